@@ -1,0 +1,37 @@
+# codesign-bench: every user-facing job is a target here.
+PY      ?= python3
+VENV    ?= .venv
+BIN     := $(VENV)/bin
+BUDGET  ?= 600
+SEED    ?= 0
+export OMP_NUM_THREADS ?= 1
+export OPENBLAS_NUM_THREADS ?= 1
+export MKL_NUM_THREADS ?= 1
+export XLA_FLAGS ?= --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1
+
+.PHONY: install test test-slow bench bench-quick report benchmark clean
+
+install:
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install -c requirements.lock -e ".[dev]"
+
+test:
+	$(BIN)/pytest -q
+
+test-slow:
+	$(BIN)/pytest -q -m slow
+
+bench:
+	$(BIN)/codesign bench --budget-cpu $(BUDGET) --seed $(SEED) --out reports
+
+bench-quick:
+	$(BIN)/codesign bench --quick --out reports/quick
+
+report:
+	$(BIN)/codesign report --out reports
+
+benchmark:
+	$(BIN)/python benchmarks/ocp_timing.py
+
+clean:
+	rm -rf $(VENV) .pytest_cache build *.egg-info src/*.egg-info

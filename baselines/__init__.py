@@ -1,0 +1,1 @@
+"""Baseline strategy plug-ins (registered through the `codesign.strategies` entry point)."""

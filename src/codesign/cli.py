@@ -1,0 +1,133 @@
+"""Command line: codesign evaluate | run | bench | report | strategies."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Sequence
+
+from . import geometry
+
+
+def _evaluate(a: argparse.Namespace) -> int:
+    from .evaluator import Evaluator
+    from .task import TaskError
+
+    try:
+        design = geometry.load_design(a.design) if a.design else geometry.NACA4412
+        t0 = time.process_time()
+        ev = Evaluator(a.task)
+        setup = time.process_time() - t0
+    except (geometry.DesignError, TaskError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        rec = ev.evaluate(design)
+    except geometry.DesignError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    d = rec.to_dict(trajectories=a.trajectories)
+    d["setup_cpu_s"] = setup
+    if a.json:
+        print(json.dumps(d))
+    else:
+        print(f"task {rec.task}  design {'NACA 4412' if not a.design else a.design}")
+        for s in rec.states:
+            print(f"  state {s.index + 1}: cost {s.cost:9.4f}  {s.status:<28} iters {s.iterations:4d}  "
+                  f"cpu {s.cpu_s:6.2f} s  T {s.duration:5.2f} s  ({s.path})")
+        print(f"  Phi (mean terminal cost) = {rec.cost:.4f}   all converged: {rec.ok}")
+        c = rec.constraints
+        print(f"  constraints: mean confidence {c['confidence_mean']:.3f} (>= {ev.task.constraints.confidence_min}), "
+              f"mean L/D {c['lift_to_drag_mean']:.3f} (>= {ev.task.constraints.lift_to_drag_min}), "
+              f"thickness margin {c['thickness_margin_min']:.4f} (>= 0), TE {c['te_thickness']:.5f} -> "
+              f"{'feasible' if rec.feasible else 'INFEASIBLE'}")
+        print(f"  cpu {rec.cpu_s:.2f} s (fit {rec.cpu_fit_s:.2f} s), setup {setup:.2f} s")
+    return 0 if rec.ok else 1
+
+
+def _run(a: argparse.Namespace) -> int:
+    from . import runner
+
+    res = runner.run(a.strategy, a.task, a.budget_cpu, a.seed, a.out)
+    print(json.dumps(res.summary()))
+    return 0
+
+
+def _bench(a: argparse.Namespace) -> int:
+    from . import report, runner
+    from . import strategies as strat
+
+    out = Path(a.out)
+    names = a.strategies or list(strat.available())
+    budget = a.budget_cpu if not a.quick else min(a.budget_cpu, 30.0)
+    t_wall, clock = time.time(), runner.CpuClock()
+    for task in a.tasks:
+        for name in names:
+            print(f"[bench] {task:<9} {name:<13} budget {budget:g} CPU s ...", flush=True)
+            res = runner.run(name, task, budget, a.seed, out / "runs" / task / name / f"seed{a.seed}")
+            s = res.summary()
+            print(f"[bench] {task:<9} {name:<13} Phi {s['phi']}  feasible {s['feasible']}  "
+                  f"{s['n_evaluations']} evaluations, {s['cpu_used_s']:.1f} CPU s ({s['stop_reason']})", flush=True)
+    path = report.make_report(out)
+    print(f"[bench] wrote {path} ({time.time() - t_wall:.0f} s wall, {clock.elapsed():.0f} CPU s)")
+    return 0
+
+
+def _report(a: argparse.Namespace) -> int:
+    from . import report
+
+    print(report.make_report(a.out))
+    return 0
+
+
+def _strategies(a: argparse.Namespace) -> int:
+    from . import strategies as strat
+
+    for name, cls in strat.available().items():
+        doc = (cls.__doc__ or "").strip().splitlines()
+        print(f"{name:<14} {cls.__module__}.{cls.__qualname__}  {doc[0] if doc else ''}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="codesign", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    e = sub.add_parser("evaluate", help="evaluate one design on one task (4 OCPs)")
+    e.add_argument("--task", required=True, help="task name (tasks/<name>.toml) or path")
+    e.add_argument("--design", help="JSON file: 18 numbers, a Kulfan dict, or {'design': ...}")
+    e.add_argument("--json", action="store_true", help="print one JSON object")
+    e.add_argument("--trajectories", action="store_true", help="include trajectories in --json")
+    e.set_defaults(func=_evaluate)
+    r = sub.add_parser("run", help="run one strategy on one task under a CPU budget")
+    r.add_argument("--strategy", required=True)
+    r.add_argument("--task", required=True)
+    r.add_argument("--budget-cpu", type=float, default=900.0, help="CPU seconds (default 900)")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--out", required=True, help="output directory")
+    r.set_defaults(func=_run)
+    b = sub.add_parser("bench", help="run every strategy on every task, then write the report")
+    b.add_argument("--budget-cpu", type=float, default=600.0)
+    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--out", default="reports")
+    b.add_argument("--tasks", nargs="+", default=["perching", "landing"])
+    b.add_argument("--strategies", nargs="+")
+    b.add_argument("--quick", action="store_true", help="smoke version: 30 CPU s per run")
+    b.set_defaults(func=_bench)
+    rp = sub.add_parser("report", help="redraw tables and figures from saved data")
+    rp.add_argument("--out", default="reports")
+    rp.set_defaults(func=_report)
+    s = sub.add_parser("strategies", help="list registered strategies")
+    s.set_defaults(func=_strategies)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    a = build_parser().parse_args(argv)
+    return int(a.func(a))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

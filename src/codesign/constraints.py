@@ -1,0 +1,84 @@
+"""Upper-level constraints of the co-design problem, as JAX functions of the design.
+
+g(psi) <= 0 componentwise is feasible:
+
+    g = [c_min - conf(psi),  LD_min - LD(psi),  -(upper_i - lower_i - t_min) (8),  -TE]
+
+where conf and LD aggregate NeuralFoil's confidence and CL/CD over the envelope's nodes
+(the task file says "mean" or "min"; we use the mean, as the paper code does, because a
+pointwise L/D >= 2.5 is impossible at low Re for any airfoil). The same NeuralFoil pass
+over the envelope feeds the surrogate fit, so `design_maps` returns both.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from . import neuralfoil_jax, surrogate
+from .surrogate import Envelope, SurrogateSpec
+from .task import ConstraintSpec, Task
+
+CONSTRAINT_NAMES = (["confidence", "lift_to_drag"] + [f"thickness_{i}" for i in range(8)]
+                    + ["te_thickness"])
+
+
+def envelope_aero(design: Any, env: Envelope, model_size: str) -> dict[str, jnp.ndarray]:
+    """NeuralFoil on the envelope's node grid: CL, CD, CM, analysis_confidence, (n_alpha, n_re)."""
+    alpha_deg, re = env.node_grid()
+    return neuralfoil_jax.aero(neuralfoil_jax.load_model(model_size), design,
+                               jnp.asarray(alpha_deg), jnp.asarray(re))
+
+
+def _aggregate(x: jnp.ndarray, how: str) -> jnp.ndarray:
+    return jnp.mean(x) if how == "mean" else jnp.min(x)
+
+
+def constraint_vector(samples: dict[str, jnp.ndarray], design: Any, c: ConstraintSpec) -> jnp.ndarray:
+    """g(psi), shape (11,), from the envelope samples and the design (<= 0 is feasible)."""
+    conf = _aggregate(samples["analysis_confidence"], c.aggregate)
+    ld = _aggregate(samples["CL"] / samples["CD"], c.aggregate)
+    design = jnp.asarray(design)
+    margin = design[:8] - design[8:16] - c.thickness_min
+    return jnp.concatenate([jnp.stack([c.confidence_min - conf, c.lift_to_drag_min - ld]),
+                            -margin, -design[17:18]])
+
+
+@partial(jax.jit, static_argnums=(1, 2, 3))
+def _design_maps(design: jnp.ndarray, env: Envelope, spec: SurrogateSpec,
+                 c: ConstraintSpec) -> tuple[jnp.ndarray, jnp.ndarray, dict[str, jnp.ndarray]]:
+    samples = envelope_aero(design, env, spec.model_size)
+    W = surrogate.fit_samples(samples, env, spec)
+    g = constraint_vector(samples, design, c)
+    ld = samples["CL"] / samples["CD"]
+    conf = samples["analysis_confidence"]
+    summary = {"confidence_mean": jnp.mean(conf), "confidence_min": jnp.min(conf),
+               "lift_to_drag_mean": jnp.mean(ld), "lift_to_drag_min": jnp.min(ld)}
+    return W, g, summary
+
+
+def design_maps(design: Any, task: Task) -> tuple[jnp.ndarray, jnp.ndarray, dict[str, jnp.ndarray]]:
+    """psi -> (surrogate coefficients W (3, ka+1, kr+1), g (11,), summary scalars). Jitted."""
+    return _design_maps(jnp.asarray(design, dtype=jnp.float64), task.envelope, task.surrogate,
+                        task.constraints)
+
+
+def constraint_report(g: Any, summary: dict[str, Any], design: Any) -> dict[str, float]:
+    """Plain-float constraint values for records and tables."""
+    design = jnp.asarray(design)
+    return {
+        "confidence_mean": float(summary["confidence_mean"]),
+        "confidence_min": float(summary["confidence_min"]),
+        "lift_to_drag_mean": float(summary["lift_to_drag_mean"]),
+        "lift_to_drag_min": float(summary["lift_to_drag_min"]),
+        "thickness_margin_min": float(jnp.min(-jnp.asarray(g)[2:10])),
+        "te_thickness": float(design[17]),
+        "max_violation": float(jnp.max(jnp.maximum(jnp.asarray(g), 0.0))),
+    }
+
+
+
+

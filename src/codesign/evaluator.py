@@ -1,0 +1,206 @@
+"""The Evaluator: the only road from a design to a cost.
+
+    design psi --(NeuralFoil on the envelope)--> surrogate W, constraints g
+               --(4 OCPs, one per initial state)--> terminal costs --> Phi = mean
+
+Cold evaluation is deterministic: each OCP starts from a simulated open-loop glide; if
+IPOPT fails there, it retries through the flat-plate solution (continuation). Warm
+evaluation starts each OCP from a previous record's solution (primal and multipliers) and
+falls back to the cold path on failure. A failed OCP is recorded (status, NaN cost), never
+raised; Phi is NaN unless every OCP converged, so a failure can never pass for a cost.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from . import constraints as cons
+from . import geometry
+from . import surrogate as sg
+from .ocp import GliderOCP, OCPSolution
+from .task import Task, load_task
+
+
+@dataclass
+class StateResult:
+    """One OCP of an evaluation: initial state `index`, how it was solved and what it cost."""
+
+    index: int
+    status: str
+    converged: bool
+    cost: float
+    objective: float
+    iterations: int
+    cpu_s: float
+    path: str
+    duration: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+@dataclass
+class EvaluationRecord:
+    """Everything one evaluation produced. `cost` is the paper's Phi (mean terminal cost)."""
+
+    task: str
+    fingerprint: str
+    design: list[float]
+    cost: float
+    states: list[StateResult]
+    constraints: dict[str, float]
+    g: list[float]
+    feasible: bool
+    cpu_s: float
+    cpu_fit_s: float
+    mode: str
+    error: str | None = None
+    solutions: list[OCPSolution | None] = field(default_factory=list, repr=False)
+    W: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def ok(self) -> bool:
+        """Every OCP converged and the cost is a number."""
+        return self.error is None and all(s.converged for s in self.states) and np.isfinite(self.cost)
+
+    @property
+    def costs(self) -> list[float]:
+        return [s.cost for s in self.states]
+
+    @property
+    def converged(self) -> list[bool]:
+        return [s.converged for s in self.states]
+
+    def to_dict(self, trajectories: bool = False) -> dict[str, Any]:
+        d: dict[str, Any] = {
+            "task": self.task, "fingerprint": self.fingerprint, "design": self.design,
+            "cost": _num(self.cost), "costs": [_num(c) for c in self.costs],
+            "converged": self.converged, "statuses": [s.status for s in self.states],
+            "ok": self.ok, "feasible": self.feasible, "constraints": self.constraints,
+            "g": self.g, "cpu_s": self.cpu_s, "cpu_fit_s": self.cpu_fit_s, "mode": self.mode,
+            "error": self.error, "states": [s.to_dict() for s in self.states],
+        }
+        if trajectories:
+            d["trajectories"] = [None if s is None or not s.success else {
+                "t": s.times().tolist(), "X": s.X.tolist(), "U": s.U.tolist(), "h": s.h.tolist()}
+                for s in self.solutions]
+        return d
+
+
+def _num(x: float) -> float | None:
+    """JSON has no NaN: a missing number is null."""
+    return float(x) if np.isfinite(x) else None
+
+
+class Evaluator:
+    """Evaluate designs on one task. Builds the task's NLP once; caches records by design."""
+
+    def __init__(self, task: Task | str, cache_size: int = 4096):
+        self.task = load_task(task) if isinstance(task, str) else task
+        self.ocp = GliderOCP(self.task)
+        self._W_flat_plate = sg.fit_flat_plate(self.task.envelope, self.task.surrogate).ravel()
+        self._flat_plate_solutions: dict[bytes, OCPSolution] = {}
+        self._cache: OrderedDict[tuple[bytes, str], EvaluationRecord] = OrderedDict()
+        self._cache_size = cache_size
+        self.compile_cpu_s = self._warmup()
+        self.n_evaluations = 0
+
+    def _warmup(self) -> float:
+        """Compile the JAX design maps and build both IPOPT solvers once, so that this one-off
+        cost (reported as `compile_cpu_s`) stays out of every evaluation's CPU time."""
+        t0 = time.process_time()
+        cons.design_maps(geometry.NACA4412, self.task)
+        self.ocp.prepare()
+        return time.process_time() - t0
+
+    # ------------------------------------------------------------------ public
+    def design_maps(self, design: Any) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
+        """psi -> (W flat, g, constraint report), without solving any OCP."""
+        psi = geometry.validate_design(design)
+        W, g, summary = cons.design_maps(psi, self.task)
+        return np.asarray(W).ravel(), np.asarray(g), cons.constraint_report(g, summary, psi)
+
+    def evaluate(self, design: Any, start: EvaluationRecord | None = None,
+                 use_cache: bool = True) -> EvaluationRecord:
+        """Evaluate one design; `start` (a previous record) asks for warm-started OCPs.
+
+        Raises geometry.DesignError for an invalid design vector; every solver problem
+        is recorded in the returned record instead."""
+        psi = geometry.validate_design(design)
+        warm = start is not None and any(s is not None and s.success for s in start.solutions)
+        key = (psi.tobytes(), "warm" if warm else "cold")
+        if use_cache and key in self._cache:
+            self._cache.move_to_end(key)
+            return self._cache[key]
+        t0 = time.process_time()
+        W, g, summary = cons.design_maps(psi, self.task)
+        W = np.asarray(W).ravel()
+        g = np.asarray(g)
+        report = cons.constraint_report(g, summary, psi)
+        cpu_fit = time.process_time() - t0
+        feasible = bool(np.all(g <= 0.0))
+        base = dict(task=self.task.name, fingerprint=self.task.fingerprint(), design=psi.tolist(),
+                    constraints=report, g=g.tolist(), feasible=feasible, cpu_fit_s=cpu_fit)
+        if not np.all(np.isfinite(W)):
+            rec = EvaluationRecord(cost=np.nan, states=[], cpu_s=time.process_time() - t0,
+                                   mode="cold", error="surrogate fit is not finite", **base)
+            return self._store(key, rec, use_cache)
+        states, sols = [], []
+        for i, x0 in enumerate(self.task.ocp.initial_states):
+            prev = start.solutions[i] if warm and i < len(start.solutions) else None
+            sol, path = self._solve_state(W, np.asarray(x0), prev if (prev and prev.success) else None)
+            sols.append(sol)
+            states.append(StateResult(i, sol.status, sol.success, sol.terminal_cost if sol.success else np.nan,
+                                      sol.objective if sol.success else np.nan, sol.iterations,
+                                      sol.cpu_s, path, sol.duration if sol.success else np.nan))
+        costs = [s.cost for s in states]
+        phi = float(np.mean(costs)) if all(s.converged for s in states) else np.nan
+        rec = EvaluationRecord(cost=phi, states=states, cpu_s=time.process_time() - t0,
+                               mode="warm" if warm else "cold", solutions=sols, W=W, **base)
+        self.n_evaluations += 1
+        return self._store(key, rec, use_cache)
+
+    # ---------------------------------------------------------------- helpers
+    def _store(self, key: tuple[bytes, str], rec: EvaluationRecord, use_cache: bool) -> EvaluationRecord:
+        if use_cache:
+            self._cache[key] = rec
+            while len(self._cache) > self._cache_size:
+                self._cache.popitem(last=False)
+        return rec
+
+    def _solve_state(self, W: np.ndarray, x0: np.ndarray,
+                     prev: OCPSolution | None) -> tuple[OCPSolution, str]:
+        """Warm: from `prev`, falling back to cold. Cold: the better of two deterministic
+        starts, the simulated glide and the flat-plate solution (continuation); different
+        starts reach different local optima, so one fixed rule decides for every design."""
+        cpu = 0.0
+        if prev is not None:
+            sol = self.ocp.solve(W, x0, prev, warm=True)
+            cpu += sol.cpu_s
+            if sol.success:
+                return sol, "warm"
+        candidates = []
+        glide = self.ocp.solve(W, x0, None)
+        cpu += glide.cpu_s
+        candidates.append((glide, "glide"))
+        fp = self._flat_plate_solution(x0)
+        if fp.success:
+            cont = self.ocp.solve(W, x0, fp.primal)
+            cpu += cont.cpu_s
+            candidates.append((cont, "continuation"))
+        good = [c for c in candidates if c[0].success]
+        sol, path = min(good, key=lambda c: c[0].terminal_cost) if good else candidates[-1]
+        sol.cpu_s = cpu
+        return sol, ("warm>" if prev is not None else "") + path
+
+    def _flat_plate_solution(self, x0: np.ndarray) -> OCPSolution:
+        """Design-free flat-plate solution for a start state (cached by state)."""
+        key = np.asarray(x0, dtype=float).tobytes()
+        if key not in self._flat_plate_solutions:
+            self._flat_plate_solutions[key] = self.ocp.solve(self._W_flat_plate, x0, None)
+        return self._flat_plate_solutions[key]

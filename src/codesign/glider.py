@@ -1,0 +1,177 @@
+"""The planar glider of Moore et al. 2014 (Drake's glider), with the paper's platform.
+
+State ``x = [x, z, theta, phi, xdot, zdot, thetadot]`` (m, m, rad, rad, m/s, m/s, rad/s):
+centre-of-mass position, pitch (counter-clockwise from +x, nose along
+``(cos theta, sin theta)``), elevator angle relative to the fuselage, and their rates.
+Control ``u = phidot`` (rad/s). Lengths ``l_*`` are measured from the glider origin towards
+the tail. Aerodynamic forces act on the wing and the elevator only:
+
+    F = 1/2 rho |v| S (CL (-v_z, v_x) - CD (v_x, v_z)),   M = 1/2 rho |v|^2 S c CM,
+
+lift perpendicular to the surface's velocity (upward for level flight), drag against it,
+and the moment positive nose-up (NeuralFoil's convention, about the quarter chord).
+
+No solver in here: every function takes an `Ops` namespace and works on NumPy arrays,
+JAX arrays or CasADi symbols alike.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping, NamedTuple
+
+from .backend import NUMPY, Ops
+
+STATE_NAMES = ("x", "z", "theta", "phi", "xdot", "zdot", "thetadot")
+N_STATES = 7
+SPEED_EPS = 1e-8  # m^2/s^2, keeps |v| differentiable at rest (as the paper's code)
+
+
+@dataclass(frozen=True)
+class GliderParams:
+    """Platform parameters (SI units). Built from `tasks/glider.toml` by `from_mapping`."""
+
+    m_f: float
+    m_w: float
+    m_e: float
+    l: float
+    l_e: float
+    l_f: float
+    l_w: float
+    S_w: float
+    S_e: float
+    c_w: float
+    c_e: float
+    rho: float = 1.225
+    mu: float = 1.789e-5
+    g: float = 9.81
+
+    @classmethod
+    def from_mapping(cls, d: Mapping[str, Any]) -> "GliderParams":
+        """Read the nested platform table (`[mass]`, `[length]`, `[area]`, `[chord]`, `[air]`)."""
+        try:
+            return cls(
+                m_f=float(d["mass"]["fuselage"]), m_w=float(d["mass"]["wing"]),
+                m_e=float(d["mass"]["elevator"]),
+                l=float(d["length"]["elevator_hinge"]), l_e=float(d["length"]["elevator_arm"]),
+                l_f=float(d["length"]["fuselage"]), l_w=float(d["length"]["wing"]),
+                S_w=float(d["area"]["wing"]), S_e=float(d["area"]["elevator"]),
+                c_w=float(d["chord"]["wing"]), c_e=float(d["chord"]["elevator"]),
+                rho=float(d["air"]["rho"]), mu=float(d["air"]["mu"]), g=float(d["air"]["g"]),
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"platform table is missing or has a bad entry: {exc!r}") from exc
+
+    @property
+    def mass(self) -> float:
+        return self.m_f + self.m_w + self.m_e
+
+    @property
+    def l_cm(self) -> float:
+        """Centre of mass, aft of the origin (m); the elevator mass sits at l + l_e."""
+        return (self.m_f * self.l_f + self.m_w * self.l_w + self.m_e * (self.l + self.l_e)) / self.mass
+
+    @property
+    def arm_wing(self) -> float:
+        """Wing aerodynamic centre, aft of the centre of mass (m)."""
+        return self.l_w - self.l_cm
+
+    @property
+    def arm_hinge(self) -> float:
+        """Elevator hinge, aft of the centre of mass (m)."""
+        return self.l - self.l_cm
+
+    @property
+    def inertia(self) -> float:
+        """Pitch inertia about the centre of mass from the three point masses (kg m^2)."""
+        c = self.l_cm
+        return (self.m_f * (self.l_f - c) ** 2 + self.m_w * (self.l_w - c) ** 2
+                + self.m_e * (self.l + self.l_e - c) ** 2)
+
+
+class SurfaceFlow(NamedTuple):
+    """Flow seen by one lifting surface: velocity of its aerodynamic centre (m/s), |v|, alpha (rad)."""
+
+    vx: Any
+    vz: Any
+    speed: Any
+    alpha: Any
+
+
+def wing_flow(p: GliderParams, x: Any, ops: Ops = NUMPY) -> SurfaceFlow:
+    """Velocity and angle of attack of the wing's aerodynamic centre."""
+    theta, xdot, zdot, thetadot = x[2], x[4], x[5], x[6]
+    a = p.arm_wing
+    vx = xdot + a * thetadot * ops.sin(theta)
+    vz = zdot - a * thetadot * ops.cos(theta)
+    speed = ops.sqrt(vx * vx + vz * vz + SPEED_EPS)
+    return SurfaceFlow(vx, vz, speed, theta - ops.atan2(vz, vx))
+
+
+def elevator_flow(p: GliderParams, x: Any, u: Any, ops: Ops = NUMPY) -> SurfaceFlow:
+    """Velocity and angle of attack of the elevator's aerodynamic centre (depends on u = phidot)."""
+    theta, phi, xdot, zdot, thetadot = x[2], x[3], x[4], x[5], x[6]
+    a, le = p.arm_hinge, p.l_e
+    vx = xdot + a * thetadot * ops.sin(theta) + le * (thetadot + u) * ops.sin(theta + phi)
+    vz = zdot - a * thetadot * ops.cos(theta) - le * (thetadot + u) * ops.cos(theta + phi)
+    speed = ops.sqrt(vx * vx + vz * vz + SPEED_EPS)
+    return SurfaceFlow(vx, vz, speed, theta + phi - ops.atan2(vz, vx))
+
+
+def reynolds(p: GliderParams, speed: Any, chord: float) -> Any:
+    """Chord Reynolds number rho |v| c / mu."""
+    return p.rho * speed * chord / p.mu
+
+
+def flat_plate(alpha: Any, ops: Ops = NUMPY) -> tuple[Any, Any, Any]:
+    """Flat-plate section (alpha in rad): CL = sin 2a, CD = 2 sin^2 a, CM = -CL/4 (paper code)."""
+    s = ops.sin(alpha)
+    cl = 2.0 * s * ops.cos(alpha)
+    return cl, 2.0 * s * s, -0.25 * cl
+
+
+def surface_load(p: GliderParams, flow: SurfaceFlow, area: float, chord: float,
+                 cl: Any, cd: Any, cm: Any) -> tuple[Any, Any, Any]:
+    """Aerodynamic force (N, world frame) and pitching moment (N m, nose-up) on one surface."""
+    k = 0.5 * p.rho * flow.speed * area
+    fx = k * (-cl * flow.vz - cd * flow.vx)
+    fz = k * (cl * flow.vx - cd * flow.vz)
+    return fx, fz, k * flow.speed * chord * cm
+
+
+def dynamics(p: GliderParams, x: Any, u: Any, wing_coeffs: tuple[Any, Any, Any],
+             ops: Ops = NUMPY) -> list[Any]:
+    """Time derivative of the state, given the wing's (CL, CD, CM) at its current flow.
+
+    The wing coefficients are an input so that the caller chooses the aerodynamic model
+    (surrogate, NeuralFoil, flat plate) and evaluates it at `wing_flow(p, x)`. The elevator
+    is always the flat plate. Returns a list of 7 expressions.
+    """
+    theta, phi, thetadot = x[2], x[3], x[6]
+    w = wing_flow(p, x, ops)
+    fxw, fzw, mw = surface_load(p, w, p.S_w, p.c_w, *wing_coeffs)
+    e = elevator_flow(p, x, u, ops)
+    fxe, fze, me = surface_load(p, e, p.S_e, p.c_e, *flat_plate(e.alpha, ops))
+    ct, st = ops.cos(theta), ops.sin(theta)
+    cte, ste = ops.cos(theta + phi), ops.sin(theta + phi)
+    # r x F about the centre of mass; a surface at distance a aft sits at -a (cos, sin).
+    rwx, rwz = -p.arm_wing * ct, -p.arm_wing * st
+    rex, rez = -p.arm_hinge * ct - p.l_e * cte, -p.arm_hinge * st - p.l_e * ste
+    torque = (rwx * fzw - rwz * fxw) + (rex * fze - rez * fxe) + mw + me
+    return [
+        x[4], x[5], thetadot, u,
+        (fxw + fxe) / p.mass,
+        (fzw + fze) / p.mass - p.g,
+        torque / p.inertia,
+    ]
+
+
+def dynamics_flat_plate(p: GliderParams, x: Any, u: Any, ops: Ops = NUMPY) -> list[Any]:
+    """Dynamics with a flat-plate wing too (Moore et al.'s original model)."""
+    return dynamics(p, x, u, flat_plate(wing_flow(p, x, ops).alpha, ops), ops)
+
+
+def mechanical_energy(p: GliderParams, x: Any) -> Any:
+    """Kinetic (translation + pitch) plus potential energy (J) of the rigid glider."""
+    return (0.5 * p.mass * (x[4] ** 2 + x[5] ** 2) + 0.5 * p.inertia * x[6] ** 2
+            + p.mass * p.g * x[1])

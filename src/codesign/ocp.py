@@ -1,0 +1,306 @@
+"""The inner optimal-control problem: one parametric NLP per task, solved by IPOPT (CasADi).
+
+Transcription: Hermite-Simpson collocation in separated form (states and controls at the
+N+1 nodes and N interval midpoints are decision variables), with a free time step h_k per
+interval (the paper's h_t). Fourth-order accurate like the paper code's RK4, but the wing
+aerodynamics is evaluated at 2N+1 collocation points instead of 4 stages x N steps.
+
+Lifting (the speed-up): at every collocation point the wing's inputs z = (alpha_w, log10 Re_w)
+and outputs c = (CL, CD, CM) are decision variables tied by equality constraints
+``z = Z(x)`` and ``c = A(z; w)``. The Chebyshev surrogate A then depends on two variables
+only, so the exact Hessian of the Lagrangian touches its ~10^3-term polynomial in 2
+directions instead of one per coloured decision variable.
+
+Parameters p = [w (the three flattened coefficient matrices), x_target (7)]; the initial
+state enters through the bounds of X_0. The NLP is built once per task; each design only
+changes p. Nothing here knows about designs, NeuralFoil or the clock.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from . import glider as gl
+from . import surrogate as sg
+from .backend import Ops
+from .task import Task
+
+CASADI = Ops(ca.sin, ca.cos, ca.tanh, ca.sqrt, ca.atan2, ca.log10, ca.fmin, ca.fmax)
+
+# Per collocation point: x (7), u (1), z (2), c (3).
+N_POINT = 13
+IPOPT_COLD = {"mu_strategy": "adaptive"}
+IPOPT_WARM = {
+    "warm_start_init_point": "yes",
+    "mu_init": 1e-5,
+    "warm_start_bound_push": 1e-6,
+    "warm_start_mult_bound_push": 1e-6,
+    "warm_start_slack_bound_push": 1e-6,
+    "mu_strategy": "adaptive",
+}
+SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+@dataclass
+class OCPSolution:
+    """One IPOPT solve. Arrays: X (N+1, 7) node states, U (N+1,) node controls,
+    Xm (N, 7) / Um (N,) midpoints, h (N,) time steps (s). `primal`, `lam_g`, `lam_x` are the
+    raw NLP vectors, kept for warm starts and implicit differentiation."""
+
+    status: str
+    success: bool
+    iterations: int
+    cpu_s: float
+    objective: float
+    terminal_cost: float
+    X: np.ndarray
+    U: np.ndarray
+    Xm: np.ndarray
+    Um: np.ndarray
+    h: np.ndarray
+    primal: np.ndarray
+    lam_g: np.ndarray
+    lam_x: np.ndarray
+    x0: np.ndarray
+    warm: bool = False
+    extras: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def duration(self) -> float:
+        return float(np.sum(self.h))
+
+    def times(self) -> np.ndarray:
+        """Node times (s), shape (N+1,)."""
+        return np.concatenate([[0.0], np.cumsum(self.h)])
+
+
+class GliderOCP:
+    """The parametric NLP of one task. Build once; call `solve(w, x0, ...)` per design/state."""
+
+    def __init__(self, task: Task):
+        self.task = task
+        self.N = task.ocp.horizon
+        self.spec = task.surrogate
+        self.n_w = self.spec.n_coefficients
+        self._build()
+        self._solvers: dict[bool, Any] = {}
+
+    # ----------------------------------------------------------------- layout
+    def _index(self) -> None:
+        N = self.N
+        # Interval k block: node point (13), h (1), midpoint (13); then the last node (13).
+        self.stride = 2 * N_POINT + 1
+        self.n_x = N * self.stride + N_POINT
+        self.node0 = np.array([k * self.stride for k in range(N + 1)])
+        self.h_idx = self.node0[:-1] + N_POINT
+        self.mid0 = self.node0[:-1] + N_POINT + 1
+
+    # ------------------------------------------------------------------ build
+    def _build(self) -> None:
+        t, p, o = self.task, self.task.glider, self.task.ocp
+        env, spec = t.envelope, self.spec
+        self._index()
+        N = self.N
+        V = ca.SX.sym("v", self.n_x)
+        W = ca.SX.sym("w", self.n_w)
+        xt = ca.SX.sym("x_target", gl.N_STATES)
+        ka, kr = spec.shape
+        Wm = [ca.reshape(W[i * ka * kr:(i + 1) * ka * kr], kr, ka).T for i in range(3)]
+
+        def aero(zv: Any) -> list[Any]:
+            sa, sr = sg.scaled_inputs(zv[0], zv[1], env, CASADI)
+            ta = ca.vertcat(*sg.chebyshev_vector(sa, spec.degree_alpha))
+            tr = ca.vertcat(*sg.chebyshev_vector(sr, spec.degree_re))
+            poly = tuple(ca.mtimes(ta.T, ca.mtimes(Wk, tr)) for Wk in Wm)
+            return list(sg.blend(poly, zv[0], env, spec.gate_slope, CASADI))
+
+        def point(i0: int) -> tuple[Any, Any, Any, Any]:
+            return V[i0:i0 + 7], V[i0 + 7], V[i0 + 8:i0 + 10], V[i0 + 10:i0 + 13]
+
+        g, lbg, ubg = [], [], []
+        self.g_blocks: dict[str, list[int]] = {}
+
+        def add(name: str, expr: Any, lo: Any, hi: Any) -> None:
+            n0 = sum(int(e.numel()) for e in g)
+            g.append(expr)
+            lbg.extend(np.broadcast_to(lo, expr.shape[0]).tolist())
+            ubg.extend(np.broadcast_to(hi, expr.shape[0]).tolist())
+            self.g_blocks.setdefault(name, []).extend(range(n0, n0 + int(expr.numel())))
+
+        f_at: dict[int, Any] = {}
+        starts = [int(i) for i in self.node0] + [int(i) for i in self.mid0]
+        for i0 in sorted(starts):
+            x, u, zv, c = point(i0)
+            w = gl.wing_flow(p, x, CASADI)
+            log_re = ca.log10(gl.reynolds(p, w.speed, p.c_w))
+            add("lift_z", zv - ca.vertcat(w.alpha, log_re), 0.0, 0.0)
+            add("lift_c", c - ca.vertcat(*aero(zv)), 0.0, 0.0)
+            f_at[i0] = ca.vertcat(*gl.dynamics(p, x, u, (c[0], c[1], c[2]), CASADI))
+            if o.ground:
+                tail = x[1] - p.arm_hinge * ca.sin(x[2])
+                add("ground_tail", tail, 0.0, ca.inf)
+        J = 0
+        Qd = ca.diag(ca.DM(o.Q))
+        for k in range(N):
+            a, b, m = int(self.node0[k]), int(self.node0[k + 1]), int(self.mid0[k])
+            h = V[int(self.h_idx[k])]
+            xa, xb, xm = V[a:a + 7], V[b:b + 7], V[m:m + 7]
+            fa, fb, fm = f_at[a], f_at[b], f_at[m]
+            add("hs_mid", xm - (0.5 * (xa + xb) + h / 8.0 * (fa - fb)), 0.0, 0.0)
+            add("hs_end", xb - xa - h / 6.0 * (fa + 4.0 * fm + fb), 0.0, 0.0)
+            e = xa - xt
+            J += h * (ca.bilin(Qd, e, e) + o.R * V[a + 7] ** 2) + o.S * h ** 2
+        eN = V[int(self.node0[-1]):int(self.node0[-1]) + 7] - xt
+        self.terminal = ca.bilin(Qd, eN, eN)
+        J += self.terminal
+        self.nlp = {"x": V, "p": ca.vertcat(W, xt), "f": J, "g": ca.vertcat(*g)}
+        self.lbg, self.ubg = np.array(lbg), np.array(ubg)
+        self.terminal_fn = ca.Function("terminal", [V, xt], [self.terminal])
+        self.dyn_fn = ca.Function("f", [V], [ca.horzcat(*[f_at[i] for i in sorted(f_at)])])
+        self.aero_fn = self._aero_function(aero)
+
+    def _aero_function(self, aero: Any) -> ca.Function:
+        z = ca.SX.sym("z", 2)
+        W = self.nlp["p"][: self.n_w]
+        return ca.Function("aero", [z, W], [ca.vertcat(*aero(z))])
+
+    def prepare(self) -> None:
+        """Build the cold and warm IPOPT instances now (each generates its derivatives)."""
+        self._solver(False)
+        self._solver(True)
+
+    def _solver(self, warm: bool) -> Any:
+        if warm not in self._solvers:
+            o = self.task.ocp
+            ipopt = {"print_level": 0, "sb": "yes", "max_iter": o.max_iter, "tol": o.tol,
+                     "max_cpu_time": o.max_cpu_time, **(IPOPT_WARM if warm else IPOPT_COLD)}
+            self._solvers[warm] = ca.nlpsol("ocp", "ipopt", self.nlp,
+                                            {"ipopt": ipopt, "print_time": False, "error_on_fail": False})
+        return self._solvers[warm]
+
+    # ----------------------------------------------------------------- bounds
+    def bounds(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        o = self.task.ocp
+        lb = np.full(self.n_x, -np.inf)
+        ub = np.full(self.n_x, np.inf)
+        pts = np.concatenate([self.node0, self.mid0])
+        lb[pts + 3], ub[pts + 3] = o.phi_min, o.phi_max
+        lb[pts + 7], ub[pts + 7] = -o.u_max, o.u_max
+        if o.ground:
+            lb[pts + 1] = 0.0
+        if np.isfinite(o.theta_max):
+            lb[pts + 2], ub[pts + 2] = -o.theta_max, o.theta_max
+        lb[self.h_idx], ub[self.h_idx] = o.h_min, o.h_max
+        lb[:7] = ub[:7] = x0
+        if o.touchdown:
+            lb[self.node0[-1] + 1] = ub[self.node0[-1] + 1] = 0.0
+        return lb, ub
+
+    def target(self, x0: np.ndarray) -> np.ndarray:
+        xt = np.array(self.task.ocp.x_target, dtype=float)
+        if self.task.ocp.target_x_is_start:
+            xt[0] = x0[0]
+        return xt
+
+    # ------------------------------------------------------------------ guess
+    def simulated_guess(self, w: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        """Cold guess: an open-loop glide (u = 0, flat-plate wing) of `duration_guess` seconds,
+        RK4 on the collocation grid, with z and c filled consistently from the surrogate w."""
+        o, p = self.task.ocp, self.task.glider
+        h = o.duration_guess / self.N
+        lb, ub = self.bounds(x0)
+
+        def f(x: np.ndarray) -> np.ndarray:
+            return np.array(gl.dynamics_flat_plate(p, x, 0.0), dtype=float)
+
+        v = np.zeros(self.n_x)
+        x = np.array(x0, dtype=float)
+        for k in range(self.N + 1):
+            v[self.node0[k]:self.node0[k] + 7] = x
+            if k == self.N:
+                break
+            k1 = f(x); k2 = f(x + 0.5 * h * k1); k3 = f(x + 0.5 * h * k2); k4 = f(x + h * k3)
+            v[self.mid0[k]:self.mid0[k] + 7] = x + 0.5 * h * k2
+            v[self.h_idx[k]] = h
+            x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return self.fill_lifted(np.clip(v, lb, ub), w)
+
+    def fill_lifted(self, v: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Set every point's z and c from its state, so the lifting constraints hold exactly."""
+        p = self.task.glider
+        v = v.copy()
+        for i0 in np.concatenate([self.node0, self.mid0]):
+            x = v[i0:i0 + 7]
+            fl = gl.wing_flow(p, x)
+            z = np.array([fl.alpha, np.log10(gl.reynolds(p, fl.speed, p.c_w))])
+            v[i0 + 8:i0 + 10] = z
+            v[i0 + 10:i0 + 13] = np.asarray(self.aero_fn(z, w)).ravel()
+        return v
+
+    # ------------------------------------------------------------------ solve
+    def solve(self, w: np.ndarray, x0: np.ndarray, start: OCPSolution | np.ndarray | None = None,
+              warm: bool = True) -> OCPSolution:
+        """Solve for surrogate coefficients w (n_w,) from initial state x0 (7,).
+
+        `start`: a previous solution (warm start: primal and multipliers, IPOPT's warm-start
+        options), a primal vector (cold options), or None (the simulated glide)."""
+        w = np.asarray(w, dtype=float).ravel()
+        x0 = np.asarray(x0, dtype=float).ravel()
+        if w.shape != (self.n_w,) or not np.all(np.isfinite(w)):
+            raise ValueError(f"surrogate coefficients must be {self.n_w} finite numbers")
+        if x0.shape != (7,) or not np.all(np.isfinite(x0)):
+            raise ValueError("initial state must be 7 finite numbers")
+        lb, ub = self.bounds(x0)
+        args: dict[str, Any] = {"p": np.concatenate([w, self.target(x0)]), "lbx": lb, "ubx": ub,
+                                "lbg": self.lbg, "ubg": self.ubg}
+        use_warm = isinstance(start, OCPSolution) and warm
+        if isinstance(start, OCPSolution):
+            v0 = start.primal.copy()
+            v0[:7] = x0
+            args["x0"] = self.fill_lifted(np.clip(v0, lb, ub), w) if not use_warm else v0
+            if use_warm:
+                args["lam_g0"], args["lam_x0"] = start.lam_g, start.lam_x
+        elif start is not None:
+            args["x0"] = np.clip(np.asarray(start, dtype=float), lb, ub)
+        else:
+            args["x0"] = self.simulated_guess(w, x0)
+        solver = self._solver(use_warm)
+        t0 = time.process_time()
+        try:
+            res = solver(**args)
+            stats = solver.stats()
+            status = str(stats.get("return_status", "unknown"))
+        except RuntimeError as exc:  # CasADi raises on evaluation errors (NaN, etc.)
+            return self._failed(x0, f"exception: {exc}", time.process_time() - t0)
+        cpu = time.process_time() - t0
+        v = np.asarray(res["x"]).ravel()
+        if not np.all(np.isfinite(v)):
+            return self._failed(x0, f"{status} (non-finite solution)", cpu)
+        return self._solution(v, res, status, stats, cpu, x0, use_warm)
+
+    def _solution(self, v: np.ndarray, res: Any, status: str, stats: dict, cpu: float,
+                  x0: np.ndarray, warm: bool) -> OCPSolution:
+        N = self.N
+        X = np.stack([v[i:i + 7] for i in self.node0])
+        Xm = np.stack([v[i:i + 7] for i in self.mid0])
+        term = float(self.terminal_fn(v, self.target(x0)))
+        return OCPSolution(
+            status=status, success=status in SUCCESS, iterations=int(stats.get("iter_count", -1)),
+            cpu_s=cpu, objective=float(res["f"]), terminal_cost=term, X=X, U=v[self.node0 + 7],
+            Xm=Xm, Um=v[self.mid0 + 7], h=v[self.h_idx], primal=v,
+            lam_g=np.asarray(res["lam_g"]).ravel(), lam_x=np.asarray(res["lam_x"]).ravel(),
+            x0=x0, warm=warm,
+            extras={"z": np.stack([v[i + 8:i + 10] for i in self.node0]),
+                    "c": np.stack([v[i + 10:i + 13] for i in self.node0]), "N": N},
+        )
+
+    def _failed(self, x0: np.ndarray, status: str, cpu: float) -> OCPSolution:
+        nan = np.full(1, np.nan)
+        return OCPSolution(status=status, success=False, iterations=-1, cpu_s=cpu, objective=np.nan,
+                           terminal_cost=np.nan, X=np.full((self.N + 1, 7), np.nan), U=nan, Xm=nan,
+                           Um=nan, h=nan, primal=np.full(self.n_x, np.nan), lam_g=nan, lam_x=nan, x0=x0)

@@ -1,0 +1,122 @@
+"""Strategies: the plug-in protocol and its registry.
+
+A strategy proposes designs; it never evaluates them. The runner asks it for requests
+(`ask`), has the Evaluator answer them under the runner's clock, and hands the records back
+(`tell`). So the clock, the budget and the evaluation are the same for every strategy, and
+a new strategy is one class:
+
+    from codesign.strategies import Strategy, Request, register
+
+    @register("my-random")
+    class MyRandom(Strategy):
+        def ask(self):
+            return [Request(self.rng.normal(self.start, 0.01))]
+        def tell(self, requests, records):
+            self.observe(records)
+
+Registering is the decorator above, or an entry point in the group ``codesign.strategies``
+(how the baselines in ``baselines/`` are registered).
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any, Callable, ClassVar
+
+import numpy as np
+
+from .. import geometry
+from ..evaluator import EvaluationRecord
+from ..task import Task
+
+ENTRY_POINT_GROUP = "codesign.strategies"
+
+
+@dataclass
+class Request:
+    """Evaluate `design`; warm-start its OCPs from `start` (a previous record) if given."""
+
+    design: np.ndarray
+    start: EvaluationRecord | None = None
+
+
+class Strategy(ABC):
+    """Base class of every strategy. Subclasses implement `ask` and `tell`.
+
+    `ask()` returns the next batch of requests (evaluated in order, possibly in parallel),
+    or None when the strategy has finished. The runner may stop it earlier (budget).
+    `observe` keeps the best feasible design seen, which `best()` reports."""
+
+    name: ClassVar[str] = ""
+
+    def __init__(self, task: Task, seed: int = 0, **options: Any):
+        self.task = task
+        self.seed = seed
+        self.options = options
+        self.rng = np.random.default_rng(seed)
+        self.start = geometry.NACA4412.copy()
+        self.best_record: EvaluationRecord | None = None
+
+    @abstractmethod
+    def ask(self) -> list[Request] | None:
+        """Next requests, or None when done."""
+
+    @abstractmethod
+    def tell(self, requests: list[Request], records: list[EvaluationRecord]) -> None:
+        """Receive the records of the last `ask`, in the same order."""
+
+    def observe(self, records: list[EvaluationRecord]) -> None:
+        """Track the best feasible, converged record (lowest Phi)."""
+        for r in records:
+            if r.ok and r.feasible and (self.best_record is None or r.cost < self.best_record.cost):
+                self.best_record = r
+
+    def best(self) -> np.ndarray | None:
+        """Best feasible design found so far (18,), or None."""
+        return None if self.best_record is None else np.asarray(self.best_record.design)
+
+
+_REGISTRY: dict[str, type[Strategy]] = {}
+_entry_points_loaded = False
+
+
+def register(name: str) -> Callable[[type[Strategy]], type[Strategy]]:
+    """Class decorator: register a strategy under `name` (duplicates are refused)."""
+
+    def deco(cls: type[Strategy]) -> type[Strategy]:
+        if name in _REGISTRY and _REGISTRY[name] is not cls:
+            raise ValueError(f"a strategy named {name!r} is already registered ({_REGISTRY[name]!r})")
+        cls.name = name
+        _REGISTRY[name] = cls
+        return cls
+
+    return deco
+
+
+def _load_entry_points() -> None:
+    global _entry_points_loaded
+    if _entry_points_loaded:
+        return
+    _entry_points_loaded = True
+    for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+        cls = ep.load()
+        if not (isinstance(cls, type) and issubclass(cls, Strategy)):
+            raise TypeError(f"entry point {ep.name!r} = {ep.value} is not a Strategy subclass")
+        if ep.name not in _REGISTRY:
+            register(ep.name)(cls)
+
+
+def available() -> dict[str, type[Strategy]]:
+    """All registered strategies, by name (decorated ones and entry points)."""
+    _load_entry_points()
+    return dict(sorted(_REGISTRY.items()))
+
+
+def create(name: str, task: Task, seed: int = 0, **options: Any) -> Strategy:
+    """Instantiate a registered strategy."""
+    strategies = available()
+    if name not in strategies:
+        raise KeyError(f"unknown strategy {name!r}; registered: {', '.join(strategies)}")
+    return strategies[name](task, seed=seed, **options)

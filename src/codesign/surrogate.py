@@ -1,0 +1,194 @@
+"""The local aerodynamic surrogate: a bivariate Chebyshev polynomial in (alpha, log10 Re).
+
+For one design psi, NeuralFoil is sampled on a tensor grid of Chebyshev (Gauss) nodes over
+the flight envelope and each coefficient (CL, CD, CM) is least-squares fitted:
+
+    C(alpha, Re) ~ T(s_a)^T W_C T(s_r),   s_a, s_r in [-1, 1] the scaled alpha and log10 Re,
+
+with ``W_C`` of shape ``(degree_alpha + 1, degree_re + 1)``. On a tensor grid the
+least-squares problem separates, ``W = pinv(V_a) F pinv(V_r)^T``, so the fit is a linear,
+differentiable map of the NeuralFoil samples: d(W)/d(psi) comes from JAX autodiff.
+
+Outside the fitted alpha range a tanh gate blends the polynomial (evaluated at the clamped
+inputs) into the flat plate, so post-stall manoeuvres stay physical (paper code: slope 20
+per radian). Re outside the envelope is clamped (the coefficients freeze at the edge).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any, Mapping
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import glider
+from .backend import JAX, NUMPY, Ops
+
+COEFFICIENTS = ("CL", "CD", "CM")
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """Flight envelope E: alpha in degrees, Re dimensionless (nodes are log10-spaced)."""
+
+    alpha_min_deg: float
+    alpha_max_deg: float
+    re_min: float
+    re_max: float
+    n_alpha: int = 32
+    n_re: int = 32
+
+    def __post_init__(self) -> None:
+        if not (self.alpha_min_deg < self.alpha_max_deg and 0 < self.re_min < self.re_max):
+            raise ValueError(f"empty or invalid envelope: {self}")
+        if self.n_alpha < 2 or self.n_re < 2:
+            raise ValueError(f"envelope needs at least 2 nodes per axis: {self}")
+
+    @classmethod
+    def from_mapping(cls, d: Mapping[str, Any]) -> "Envelope":
+        return cls(float(d["alpha_min_deg"]), float(d["alpha_max_deg"]), float(d["re_min"]),
+                   float(d["re_max"]), int(d.get("n_alpha", 32)), int(d.get("n_re", 32)))
+
+    @property
+    def alpha_min(self) -> float:
+        return float(np.deg2rad(self.alpha_min_deg))
+
+    @property
+    def alpha_max(self) -> float:
+        return float(np.deg2rad(self.alpha_max_deg))
+
+    @property
+    def log_re_min(self) -> float:
+        return float(np.log10(self.re_min))
+
+    @property
+    def log_re_max(self) -> float:
+        return float(np.log10(self.re_max))
+
+    def node_grid(self) -> tuple[np.ndarray, np.ndarray]:
+        """Tensor grid of nodes: (alpha_deg, Re), each of shape (n_alpha, n_re)."""
+        sa, sr = chebyshev_nodes(self.n_alpha), chebyshev_nodes(self.n_re)
+        alpha = 0.5 * (self.alpha_min_deg + self.alpha_max_deg) + 0.5 * (self.alpha_max_deg - self.alpha_min_deg) * sa
+        log_re = 0.5 * (self.log_re_min + self.log_re_max) + 0.5 * (self.log_re_max - self.log_re_min) * sr
+        a, r = np.meshgrid(alpha, 10.0 ** log_re, indexing="ij")
+        return a, r
+
+
+@dataclass(frozen=True)
+class SurrogateSpec:
+    """Polynomial degrees, NeuralFoil model size and blend-gate slope (1/rad)."""
+
+    degree_alpha: int = 20
+    degree_re: int = 12
+    model_size: str = "xxxlarge"
+    gate_slope: float = 20.0
+
+    @classmethod
+    def from_mapping(cls, d: Mapping[str, Any]) -> "SurrogateSpec":
+        return cls(int(d["degree_alpha"]), int(d["degree_re"]), str(d.get("model_size", "xxxlarge")),
+                   float(d.get("gate_slope", 20.0)))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.degree_alpha + 1, self.degree_re + 1)
+
+    @property
+    def n_coefficients(self) -> int:
+        """Length of the flat parameter vector w: 3 coefficient matrices."""
+        return 3 * self.shape[0] * self.shape[1]
+
+
+def chebyshev_nodes(n: int) -> np.ndarray:
+    """Chebyshev-Gauss nodes cos((2k+1) pi / 2n), k = 0..n-1, on [-1, 1] (descending)."""
+    k = np.arange(n)
+    return np.cos((2 * k + 1) * np.pi / (2 * n))
+
+
+def chebyshev_vector(s: Any, degree: int) -> list[Any]:
+    """[T_0(s), ..., T_degree(s)] by the three-term recurrence (any backend)."""
+    t = [s * 0 + 1.0, s]
+    for _ in range(2, degree + 1):
+        t.append(2.0 * s * t[-1] - t[-2])
+    return t[: degree + 1]
+
+
+def vandermonde(s: np.ndarray, degree: int) -> np.ndarray:
+    """Chebyshev Vandermonde matrix, shape s.shape + (degree + 1,)."""
+    return np.stack(chebyshev_vector(np.asarray(s, dtype=float), degree), axis=-1)
+
+
+@lru_cache(maxsize=32)
+def _projectors(env: Envelope, spec: SurrogateSpec) -> tuple[np.ndarray, np.ndarray]:
+    va = vandermonde(chebyshev_nodes(env.n_alpha), spec.degree_alpha)
+    vr = vandermonde(chebyshev_nodes(env.n_re), spec.degree_re)
+    if va.shape[0] <= spec.degree_alpha or vr.shape[0] <= spec.degree_re:
+        raise ValueError(f"degree too high for the node count: {spec} on {env}")
+    return np.linalg.pinv(va), np.linalg.pinv(vr)
+
+
+def fit_samples(samples: Mapping[str, Any], env: Envelope, spec: SurrogateSpec) -> jnp.ndarray:
+    """Least-squares coefficients from samples on `env.node_grid()`.
+
+    `samples[C]` has shape (n_alpha, n_re). Returns W of shape (3, degree_alpha+1, degree_re+1)
+    in the order CL, CD, CM. Linear in the samples, so it differentiates through JAX.
+    """
+    pa, pr = _projectors(env, spec)
+    return jnp.stack([pa @ jnp.asarray(samples[c]) @ pr.T for c in COEFFICIENTS])
+
+
+def fit(design: Any, env: Envelope, spec: SurrogateSpec) -> jnp.ndarray:
+    """Fit the surrogate for one design (18,) to NeuralFoil. Returns W (3, ka+1, kr+1)."""
+    return _fit_jit(jnp.asarray(design, dtype=jnp.float64), env, spec)
+
+
+def _fit_impl(design: jnp.ndarray, env: Envelope, spec: SurrogateSpec) -> jnp.ndarray:
+    from . import neuralfoil_jax
+
+    alpha_deg, re = env.node_grid()
+    out = neuralfoil_jax.aero(neuralfoil_jax.load_model(spec.model_size), design,
+                              jnp.asarray(alpha_deg), jnp.asarray(re))
+    return fit_samples(out, env, spec)
+
+
+_fit_jit = jax.jit(_fit_impl, static_argnums=(1, 2))
+
+
+def fit_flat_plate(env: Envelope, spec: SurrogateSpec) -> np.ndarray:
+    """Coefficients of the flat plate fitted on the envelope: a design-free reference model."""
+    alpha_deg, _ = env.node_grid()
+    cl, cd, cm = glider.flat_plate(np.deg2rad(alpha_deg))
+    return np.asarray(fit_samples({"CL": cl, "CD": cd, "CM": cm}, env, spec))
+
+
+def scaled_inputs(alpha: Any, log10_re: Any, env: Envelope, ops: Ops) -> tuple[Any, Any]:
+    """Map alpha (rad) and log10 Re to [-1, 1], clamped at the envelope's edges."""
+    sa = (2.0 * alpha - (env.alpha_min + env.alpha_max)) / (env.alpha_max - env.alpha_min)
+    sr = (2.0 * log10_re - (env.log_re_min + env.log_re_max)) / (env.log_re_max - env.log_re_min)
+    return ops.fmax(-1.0, ops.fmin(1.0, sa)), ops.fmax(-1.0, ops.fmin(1.0, sr))
+
+
+def gate(alpha: Any, env: Envelope, slope: float, ops: Ops) -> Any:
+    """Smooth indicator of the fitted alpha range: ~1 inside, ~0 outside (alpha in rad)."""
+    return 0.5 * (ops.tanh(slope * (alpha - env.alpha_min)) - ops.tanh(slope * (alpha - env.alpha_max)))
+
+
+def blend(polynomial: tuple[Any, Any, Any], alpha: Any, env: Envelope, slope: float,
+          ops: Ops) -> tuple[Any, Any, Any]:
+    """gate * polynomial + (1 - gate) * flat plate, per coefficient."""
+    g = gate(alpha, env, slope, ops)
+    plate = glider.flat_plate(alpha, ops)
+    return tuple(g * p + (1.0 - g) * f for p, f in zip(polynomial, plate))  # type: ignore[return-value]
+
+
+def evaluate(W: Any, alpha: Any, re: Any, env: Envelope, spec: SurrogateSpec,
+             ops: Ops = NUMPY) -> tuple[Any, Any, Any]:
+    """Blended surrogate (CL, CD, CM) at arrays alpha (rad) and Re of one shape (NumPy or JAX)."""
+    xp = jnp if ops is JAX else np
+    sa, sr = scaled_inputs(alpha, ops.log10(re), env, ops)
+    ta = xp.stack(chebyshev_vector(sa, spec.degree_alpha), axis=-1)
+    tr = xp.stack(chebyshev_vector(sr, spec.degree_re), axis=-1)
+    poly = tuple(xp.einsum("...i,ij,...j->...", ta, W[k], tr) for k in range(3))
+    return blend(poly, alpha, env, spec.gate_slope, ops)

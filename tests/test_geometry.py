@@ -1,0 +1,198 @@
+"""Tests for codesign.geometry: NACA 4412 constant, CST coordinates, validation, I/O, rules."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from codesign import geometry as g
+
+
+@pytest.fixture(scope="module")
+def asb_families():
+    """AeroSandbox's airfoil_families module (imported lazily: it is slow to import)."""
+    from aerosandbox.geometry.airfoil import airfoil_families
+
+    return airfoil_families
+
+
+def test_constants_shapes() -> None:
+    assert g.N_PARAMS == 18
+    assert len(g.PARAM_NAMES) == 18 and len(set(g.PARAM_NAMES)) == 18
+    assert g.PARAM_NAMES[0] == "upper_0" and g.PARAM_NAMES[15] == "lower_7"
+    assert g.PARAM_NAMES[16:] == ["leading_edge_weight", "TE_thickness"]
+    for arr in (g.NACA4412, g.LOWER_BOUNDS, g.UPPER_BOUNDS):
+        assert arr.shape == (18,) and arr.dtype == np.float64
+    assert np.all(g.LOWER_BOUNDS < g.UPPER_BOUNDS)
+    np.testing.assert_array_equal(g.validate_design(g.NACA4412), g.NACA4412)
+
+
+def test_naca4412_matches_aerosandbox_fit() -> None:
+    import aerosandbox as asb
+
+    fit = asb.Airfoil("naca4412").to_kulfan_airfoil(n_weights_per_side=8)
+    ref = g.from_kulfan_dict(fit.kulfan_parameters)
+    np.testing.assert_allclose(g.NACA4412, ref, rtol=0, atol=1e-4)
+
+
+@pytest.mark.parametrize("n", [2, 50, 100, 200])
+def test_coordinates_match_aerosandbox(asb_families, n: int) -> None:
+    rng = np.random.default_rng(n)
+    for x in (g.NACA4412, g.NACA4412 + 0.05 * rng.standard_normal(18) * np.r_[np.ones(17), 0]):
+        ref = asb_families.get_kulfan_coordinates(**g.to_kulfan_dict(x), n_points_per_side=n)
+        got = g.coordinates(x, n_points_per_side=n)
+        assert got.shape == (2 * n - 1, 2)
+        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12)
+
+
+def test_coordinates_selig_order() -> None:
+    xy = g.coordinates(g.NACA4412, n_points_per_side=60)
+    assert xy[0, 0] == 1.0 and xy[-1, 0] == 1.0 and xy[59, 0] == 0.0
+    assert np.all(np.diff(xy[:60, 0]) < 0) and np.all(np.diff(xy[59:, 0]) > 0)
+    # TE thickness split half/half.
+    assert xy[0, 1] - xy[-1, 1] == pytest.approx(g.NACA4412[17], abs=1e-15)
+
+
+def test_max_thickness_naca4412() -> None:
+    t = g.max_thickness(g.NACA4412)
+    assert t == pytest.approx(0.12, abs=2e-3)
+
+
+def test_kulfan_dict_round_trip() -> None:
+    d = g.to_kulfan_dict(g.NACA4412)
+    assert set(d) == set(g.KULFAN_KEYS)
+    assert d["upper_weights"].shape == (8,) and isinstance(d["TE_thickness"], float)
+    np.testing.assert_array_equal(g.from_kulfan_dict(d), g.NACA4412)
+    np.testing.assert_array_equal(g.validate_design(d), g.NACA4412)
+
+
+def test_kulfan_dict_batched_layout() -> None:
+    x = np.stack([g.NACA4412, g.NACA4412 * 0.5])
+    d = g.to_kulfan_dict(x)
+    assert d["upper_weights"].shape == (8, 2)  # NeuralFoil's vectorised layout
+    np.testing.assert_array_equal(d["lower_weights"][:, 1], 0.5 * g.NACA4412[8:16])
+    np.testing.assert_array_equal(d["TE_thickness"], x[:, 17])
+
+
+def test_validate_accepts_list_and_ints() -> None:
+    out = g.validate_design([0] * 18)
+    assert out.dtype == np.float64 and out.shape == (18,)
+
+
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        (np.zeros(17), r"shape \(18,\)"),
+        (np.zeros((1, 18)), r"shape \(18,\)"),
+        (["a"] * 18, "numeric"),
+        ([None] * 18, "numeric"),
+        (np.r_[np.zeros(17), np.nan], "TE_thickness=nan"),
+        (np.r_[np.inf, np.zeros(17)], "upper_0=inf"),
+    ],
+)
+def test_validate_rejects_malformed(bad, match: str) -> None:
+    with pytest.raises(g.DesignError, match=match):
+        g.validate_design(bad)
+
+
+def test_validate_rejects_out_of_bounds() -> None:
+    x = g.NACA4412.copy()
+    x[9] = 0.7
+    with pytest.raises(g.DesignError, match="lower_1 = 0.7 is above its upper bound 0.5"):
+        g.validate_design(x)
+    x = g.NACA4412.copy()
+    x[17] = -1e-3
+    with pytest.raises(g.DesignError, match="TE_thickness = -0.001 is below its lower bound 0.0"):
+        g.validate_design(x)
+
+
+def test_design_error_is_value_error() -> None:
+    assert issubclass(g.DesignError, ValueError)
+
+
+def test_bad_kulfan_dicts() -> None:
+    d = g.to_kulfan_dict(g.NACA4412)
+    missing = {k: v for k, v in d.items() if k != "TE_thickness"}
+    with pytest.raises(g.DesignError, match=r"missing \['TE_thickness'\]"):
+        g.validate_design(missing)
+    with pytest.raises(g.DesignError, match=r"unexpected \['upper'\]"):
+        g.validate_design({**d, "upper": 1.0})
+    with pytest.raises(g.DesignError, match="'upper_weights' must hold 8"):
+        g.validate_design({**d, "upper_weights": d["upper_weights"][:7]})
+
+
+def test_save_load_round_trip(tmp_path: Path) -> None:
+    path = tmp_path / "design.json"
+    x = g.NACA4412 + 1e-3 * np.arange(18) / 18
+    g.save_design(path, x, name="test", seed=3)
+    content = json.loads(path.read_text())
+    assert content["name"] == "test" and content["seed"] == 3
+    assert set(content["kulfan"]) == set(g.KULFAN_KEYS)
+    np.testing.assert_array_equal(g.load_design(path), x)  # exact: json keeps repr()
+
+
+def test_load_list_and_kulfan_forms(tmp_path: Path) -> None:
+    p1 = tmp_path / "list.json"
+    p1.write_text(json.dumps(g.NACA4412.tolist()))
+    np.testing.assert_array_equal(g.load_design(p1), g.NACA4412)
+    kulfan = g.to_kulfan_dict(g.NACA4412)
+    d = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in kulfan.items()}
+    p2 = tmp_path / "kulfan.json"
+    p2.write_text(json.dumps(d))
+    np.testing.assert_array_equal(g.load_design(p2), g.NACA4412)
+    p3 = tmp_path / "wrapped.json"
+    p3.write_text(json.dumps({"design": d, "note": "x"}))
+    np.testing.assert_array_equal(g.load_design(p3), g.NACA4412)
+
+
+def test_load_errors_name_the_file(tmp_path: Path) -> None:
+    bad_json = tmp_path / "broken.json"
+    bad_json.write_text("[0.1, 0.2,")
+    with pytest.raises(g.DesignError, match="broken.json: not valid JSON"):
+        g.load_design(bad_json)
+    short = tmp_path / "short.json"
+    short.write_text("[0.1, 0.2]")
+    with pytest.raises(g.DesignError, match=r"short.json: design must have shape \(18,\)"):
+        g.load_design(short)
+    with pytest.raises(g.DesignError, match="absent.json: cannot read"):
+        g.load_design(tmp_path / "absent.json")
+
+
+def test_save_rejects_reserved_metadata(tmp_path: Path) -> None:
+    with pytest.raises(g.DesignError, match="reserved"):
+        g.save_design(tmp_path / "x.json", g.NACA4412, kulfan=1)
+
+
+def test_naca4412_thickness_margin() -> None:
+    margin = g.thickness_margin(g.NACA4412)
+    assert margin.shape == (8,)
+    # Fact: NACA 4412 satisfies the rule; smallest margin is at CST index 5
+    # (upper_5 - lower_5 = 0.25181), i.e. 0.20181.
+    assert np.all(margin > 0)
+    assert int(np.argmin(margin)) == 5
+    assert margin.min() == pytest.approx(0.20180998, abs=1e-8)
+    assert g.te_margin(g.NACA4412) == pytest.approx(0.00257)
+
+
+def test_thin_design_fails_thickness_rule() -> None:
+    thin = g.NACA4412.copy()
+    thin[8:16] = thin[:8] - 0.03  # 3% < 5%
+    assert np.all(g.thickness_margin(thin) < 0)
+    np.testing.assert_allclose(g.thickness_margin(thin), -0.02, atol=1e-12)
+
+
+def test_margins_are_batched_and_jax_differentiable() -> None:
+    import jax
+    import jax.numpy as jnp
+
+    batch = np.stack([g.NACA4412] * 3)
+    assert g.thickness_margin(batch).shape == (3, 8)
+    assert g.te_margin(batch).shape == (3,)
+    jac = jax.jacobian(g.thickness_margin)(jnp.asarray(g.NACA4412))
+    expected = np.hstack([np.eye(8), -np.eye(8), np.zeros((8, 2))])
+    np.testing.assert_array_equal(np.asarray(jac), expected)
+    grad_te = jax.grad(g.te_margin)(jnp.asarray(g.NACA4412))
+    np.testing.assert_array_equal(np.asarray(grad_te), np.eye(18)[17])
