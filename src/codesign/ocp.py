@@ -117,7 +117,7 @@ class GliderOCP:
             ta = ca.vertcat(*sg.chebyshev_vector(sa, spec.degree_alpha))
             tr = ca.vertcat(*sg.chebyshev_vector(sr, spec.degree_re))
             poly = tuple(ca.mtimes(ta.T, ca.mtimes(Wk, tr)) for Wk in Wm)
-            return list(sg.blend(poly, zv[0], env, spec.gate_slope, CASADI))
+            return list(sg.blend(poly, zv[0], env, spec, CASADI))
 
         def point(i0: int) -> tuple[Any, Any, Any, Any]:
             return V[i0:i0 + 7], V[i0 + 7], V[i0 + 8:i0 + 10], V[i0 + 10:i0 + 13]

@@ -10,8 +10,10 @@ least-squares problem separates, ``W = pinv(V_a) F pinv(V_r)^T``, so the fit is 
 differentiable map of the NeuralFoil samples: d(W)/d(psi) comes from JAX autodiff.
 
 Outside the fitted alpha range a tanh gate blends the polynomial (evaluated at the clamped
-inputs) into the flat plate, so post-stall manoeuvres stay physical (paper code: slope 20
-per radian). Re outside the envelope is clamped (the coefficients freeze at the edge).
+inputs, so it freezes at the envelope's edge) into the flat plate, so post-stall manoeuvres
+stay physical (paper code: slope 20 per radian, centred on the envelope's edges). We widen
+the gate by `gate_margin_deg` on each side so that it is ~1 over the whole envelope and the
+blend does not spoil the fit there. Re outside the envelope is clamped likewise.
 """
 
 from __future__ import annotations
@@ -85,11 +87,12 @@ class SurrogateSpec:
     degree_re: int = 12
     model_size: str = "xxxlarge"
     gate_slope: float = 20.0
+    gate_margin_deg: float = 0.0
 
     @classmethod
     def from_mapping(cls, d: Mapping[str, Any]) -> "SurrogateSpec":
         return cls(int(d["degree_alpha"]), int(d["degree_re"]), str(d.get("model_size", "xxxlarge")),
-                   float(d.get("gate_slope", 20.0)))
+                   float(d.get("gate_slope", 20.0)), float(d.get("gate_margin_deg", 0.0)))
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -170,15 +173,17 @@ def scaled_inputs(alpha: Any, log10_re: Any, env: Envelope, ops: Ops) -> tuple[A
     return ops.fmax(-1.0, ops.fmin(1.0, sa)), ops.fmax(-1.0, ops.fmin(1.0, sr))
 
 
-def gate(alpha: Any, env: Envelope, slope: float, ops: Ops) -> Any:
-    """Smooth indicator of the fitted alpha range: ~1 inside, ~0 outside (alpha in rad)."""
-    return 0.5 * (ops.tanh(slope * (alpha - env.alpha_min)) - ops.tanh(slope * (alpha - env.alpha_max)))
+def gate(alpha: Any, env: Envelope, slope: float, ops: Ops, margin_deg: float = 0.0) -> Any:
+    """Smooth indicator of the fitted alpha range widened by `margin_deg` on each side:
+    ~1 inside, 0.5 at the widened edges, ~0 beyond (alpha in rad, slope in 1/rad)."""
+    m = float(np.deg2rad(margin_deg))
+    return 0.5 * (ops.tanh(slope * (alpha - env.alpha_min + m)) - ops.tanh(slope * (alpha - env.alpha_max - m)))
 
 
-def blend(polynomial: tuple[Any, Any, Any], alpha: Any, env: Envelope, slope: float,
+def blend(polynomial: tuple[Any, Any, Any], alpha: Any, env: Envelope, spec: SurrogateSpec,
           ops: Ops) -> tuple[Any, Any, Any]:
     """gate * polynomial + (1 - gate) * flat plate, per coefficient."""
-    g = gate(alpha, env, slope, ops)
+    g = gate(alpha, env, spec.gate_slope, ops, spec.gate_margin_deg)
     plate = glider.flat_plate(alpha, ops)
     return tuple(g * p + (1.0 - g) * f for p, f in zip(polynomial, plate))  # type: ignore[return-value]
 
@@ -191,4 +196,4 @@ def evaluate(W: Any, alpha: Any, re: Any, env: Envelope, spec: SurrogateSpec,
     ta = xp.stack(chebyshev_vector(sa, spec.degree_alpha), axis=-1)
     tr = xp.stack(chebyshev_vector(sr, spec.degree_re), axis=-1)
     poly = tuple(xp.einsum("...i,ij,...j->...", ta, W[k], tr) for k in range(3))
-    return blend(poly, alpha, env, spec.gate_slope, ops)
+    return blend(poly, alpha, env, spec, ops)

@@ -1,0 +1,242 @@
+"""Tests of codesign.task: the shipped task files, malformed files, overrides, fingerprints."""
+
+from __future__ import annotations
+
+import math
+import re
+import shutil
+from pathlib import Path
+
+import pytest
+
+from codesign import task as tk
+from codesign.glider import GliderParams
+
+PERCHING = tk.TASKS_DIR / "perching.toml"
+PLATFORM = tk.TASKS_DIR / "glider.toml"
+
+
+# ------------------------------------------------------------------ shipped tasks
+def test_load_perching() -> None:
+    t = tk.load_task("perching")
+    assert t.name == "perching" and Path(t.path) == PERCHING
+    assert isinstance(t.glider, GliderParams)
+    assert (t.glider.m_f, t.glider.m_w, t.glider.m_e) == (0.026, 0.035, 0.004)
+    assert (t.glider.S_w, t.glider.S_e, t.glider.c_w) == (0.158, 0.017, 0.12)
+    assert (t.envelope.alpha_min_deg, t.envelope.alpha_max_deg) == (-20.0, 20.0)
+    assert (t.envelope.re_min, t.envelope.re_max) == (1e3, 1e5)
+    assert (t.surrogate.degree_alpha, t.surrogate.degree_re) == (20, 12)
+    assert t.surrogate.model_size == "xxxlarge"
+    o = t.ocp
+    assert o.horizon == 50 and o.Q == (10.0, 10.0, 5.0, 0.01, 5.0, 5.0, 2.0)
+    assert (o.R, o.S) == (0.001, 0.01)
+    assert t.n_states == 4 and o.initial_states[2] == (-10.0, 1.0, 0.0, 0.0, 6.0, 3.0, 0.0)
+    assert o.phi_min == pytest.approx(-math.pi / 3) and o.phi_max == pytest.approx(math.pi / 8)
+    assert not o.ground and not o.touchdown and math.isinf(o.theta_max)
+    assert t.constraints.confidence_min == 0.6 and t.constraints.aggregate == "mean"
+    assert t.paper["nested"] == 13.43
+
+
+def test_load_landing() -> None:
+    t = tk.load_task("landing")
+    assert t.name == "landing"
+    assert t.ocp.ground and t.ocp.touchdown and t.ocp.target_x_is_start
+    assert t.ocp.theta_max == pytest.approx(math.pi / 2)
+    assert t.ocp.Q == (5.0, 50.0, 2.0, 0.0, 0.0, 5.0, 0.0)
+    assert [s[1] for s in t.ocp.initial_states] == [2.0, 3.0, 4.0, 5.0]
+    assert t.glider == tk.load_task("perching").glider            # same platform file
+    assert t.fingerprint() != tk.load_task("perching").fingerprint()
+
+
+def test_load_by_path_equals_load_by_name() -> None:
+    assert tk.load_task(PERCHING) == tk.load_task("perching")
+    assert tk.load_task(str(PERCHING)).fingerprint() == tk.load_task("perching").fingerprint()
+
+
+def test_unknown_task_name_lists_known_tasks() -> None:
+    with pytest.raises(tk.TaskError, match=r"no task file .*nosuchtask\.toml.*landing, perching"):
+        tk.load_task("nosuchtask")
+
+
+# ---------------------------------------------------------------- malformed files
+def _write(tmp_path: Path, text: str, name: str = "t.toml", platform: str | None = None) -> Path:
+    """A task file in tmp_path next to a copy of the platform file."""
+    shutil.copy(PLATFORM, tmp_path / "glider.toml")
+    if platform is not None:
+        (tmp_path / "glider.toml").write_text(platform)
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def _edit(pattern: str, repl: str, text: str | None = None) -> str:
+    """perching.toml with exactly one line-anchored substitution."""
+    text = PERCHING.read_text() if text is None else text
+    out, n = re.subn(pattern, repl, text, count=1, flags=re.M)
+    assert n == 1, pattern
+    return out
+
+
+def _raises(path: Path, *fragments: str) -> str:
+    with pytest.raises(tk.TaskError) as info:
+        tk.load_task(path)
+    msg = str(info.value)
+    assert str(path) in msg, msg
+    for f in fragments:
+        assert f in msg, (f, msg)
+    return msg
+
+
+def test_copy_of_perching_loads(tmp_path: Path) -> None:
+    # The harness itself: an unedited copy is valid (so the failures below are the edits).
+    t = tk.load_task(_write(tmp_path, PERCHING.read_text()))
+    assert t.fingerprint() == tk.load_task("perching").fingerprint()
+
+
+def test_invalid_toml(tmp_path: Path) -> None:
+    path = _write(tmp_path, PERCHING.read_text() + "\n[ocp\nbroken = \n")
+    _raises(path, "not valid TOML")
+
+
+@pytest.mark.parametrize("line, key, section", [
+    (r"^R = .*$", "'R'", "[ocp]"),
+    (r"^horizon = .*$", "'horizon'", "[ocp]"),
+    (r"^platform = .*$", "'platform'", ""),
+    (r"^x_target = .*$", "'x_target'", "[ocp]"),
+])
+def test_missing_key(tmp_path: Path, line: str, key: str, section: str) -> None:
+    _raises(_write(tmp_path, _edit(line, "")), "missing key", key, section)
+
+
+def test_missing_section(tmp_path: Path) -> None:
+    text = _edit(r"^\[surrogate\]$", "[surrogate_typo]")
+    _raises(_write(tmp_path, text), "missing key 'surrogate'")
+
+
+def test_missing_envelope_entry(tmp_path: Path) -> None:
+    _raises(_write(tmp_path, _edit(r"^re_max = .*$", "")), "re_max")
+
+
+@pytest.mark.parametrize("value", ["[1.0, 2.0]", "[1, 2, 3, 4, 5, 6, 7, 8]", '["a", 1, 1, 1, 1, 1, 1]',
+                                   "[1.0, 2.0, 3.0, nan, 0.0, 0.0, 0.0]"])
+def test_wrong_q(tmp_path: Path, value: str) -> None:
+    _raises(_write(tmp_path, _edit(r"^Q = .*$", f"Q = {value}")), "'Q'", "[ocp]")
+
+
+def test_wrong_length_initial_state(tmp_path: Path) -> None:
+    text = _edit(r"^    \[-8\.5, 0\.0, .*$", "    [-8.5, 0.0, 0.0],")
+    _raises(_write(tmp_path, text), "initial_states[1]", "7 finite numbers")
+
+
+@pytest.mark.parametrize("line, repl", [
+    (r"^R = .*$", "R = -0.001"),
+    (r"^S = .*$", "S = -1.0"),
+    (r"^Q = .*$", "Q = [10.0, 10.0, 5.0, -0.01, 5.0, 5.0, 2.0]"),
+])
+def test_negative_weights(tmp_path: Path, line: str, repl: str) -> None:
+    _raises(_write(tmp_path, _edit(line, repl)), "Q, R, S must be >= 0")
+
+
+@pytest.mark.parametrize("horizon", [1, 0, -3])
+def test_horizon_too_short(tmp_path: Path, horizon: int) -> None:
+    _raises(_write(tmp_path, _edit(r"^horizon = .*$", f"horizon = {horizon}")), "horizon must be >= 2")
+
+
+def test_non_numeric_value(tmp_path: Path) -> None:
+    _raises(_write(tmp_path, _edit(r"^horizon = .*$", 'horizon = "fifty"')), "fifty")
+
+
+@pytest.mark.parametrize("line, repl, fragment", [
+    (r"^duration_guess = .*$", "duration_guess = 20.0", "duration_guess"),
+    (r"^u_max = .*$", "u_max = 0.0", "u_max > 0"),
+    (r"^h_min = .*$", "h_min = 0.5", "h_min < h_max"),
+    (r"^phi_max = .*$", "phi_max = -2.0", "phi_min < phi_max"),
+    (r"^aggregate = .*$", 'aggregate = "median"', "aggregate"),
+    (r"^alpha_min_deg = .*$", "alpha_min_deg = 30.0", "invalid envelope"),
+])
+def test_inconsistent_values(tmp_path: Path, line: str, repl: str, fragment: str) -> None:
+    _raises(_write(tmp_path, _edit(line, repl)), fragment)
+
+
+def test_initial_phi_outside_bounds(tmp_path: Path) -> None:
+    text = _edit(r"^    \[-10\.0, 0\.0, 0\.0, 0\.0, ", "    [-10.0, 0.0, 0.0, 1.0, ")
+    _raises(_write(tmp_path, text), "initial_states[3]", "phi outside")
+
+
+def test_bad_platform_path(tmp_path: Path) -> None:
+    text = _edit(r"^platform = .*$", 'platform = "no_such_platform.toml"')
+    _raises(_write(tmp_path, text), "cannot read platform file", "no_such_platform.toml")
+
+
+def test_malformed_platform_file(tmp_path: Path) -> None:
+    broken = PLATFORM.read_text().replace("[area]", "[areas]")
+    _raises(_write(tmp_path, PERCHING.read_text(), platform=broken), "platform table", "area")
+    _raises(_write(tmp_path, PERCHING.read_text(), platform="[mass\n"), "cannot read platform file")
+
+
+def test_unknown_override() -> None:
+    t = tk.load_task("perching")
+    with pytest.raises(tk.TaskError, match=r"unknown override.*'horizn'"):
+        t.with_overrides(horizn=4)
+    with pytest.raises(tk.TaskError, match=r"'foo'"):
+        t.with_overrides(horizon=4, foo=1)
+
+
+def test_overrides_reach_each_part() -> None:
+    t = tk.load_task("perching")
+    o = t.with_overrides(horizon=4, degree_alpha=8, n_alpha=16,
+                         initial_states=[[0, 1, 0, 0, 6, 0, 0]])
+    assert o.ocp.horizon == 4 and o.surrogate.degree_alpha == 8 and o.envelope.n_alpha == 16
+    assert o.ocp.initial_states == ((0.0, 1.0, 0.0, 0.0, 6.0, 0.0, 0.0),)
+    assert all(isinstance(v, float) for v in o.ocp.initial_states[0])
+    assert t.ocp.horizon == 50 and t.surrogate.degree_alpha == 20     # original untouched
+    assert o.glider == t.glider and o.constraints == t.constraints
+
+
+# ---------------------------------------------------------------------- fingerprint
+def test_fingerprint_stable_and_sensitive(tmp_path: Path) -> None:
+    t = tk.load_task("perching")
+    fp = t.fingerprint()
+    assert re.fullmatch(r"[0-9a-f]{16}", fp)
+    assert tk.load_task("perching").fingerprint() == fp                # deterministic
+    assert t.with_overrides().fingerprint() == fp
+    assert t.with_overrides(horizon=50, degree_re=12).fingerprint() == fp   # same values
+    changed = {
+        t.with_overrides(horizon=51).fingerprint(),
+        t.with_overrides(R=0.002).fingerprint(),
+        t.with_overrides(degree_alpha=19).fingerprint(),
+        t.with_overrides(model_size="xsmall").fingerprint(),
+        t.with_overrides(gate_slope=10.0).fingerprint(),
+        t.with_overrides(re_max=2e5).fingerprint(),
+        t.with_overrides(initial_states=[[-8.5, 1.0, 0.0, 0.0, 6.0, 3.0, 0.0]]).fingerprint(),
+        t.with_overrides(tol=1e-8).fingerprint(),
+    }
+    assert fp not in changed and len(changed) == 8
+
+
+def test_fingerprint_ignores_path_and_paper_but_not_files(tmp_path: Path) -> None:
+    fp = tk.load_task("perching").fingerprint()
+    # Same content elsewhere, and a different [paper] table: same fingerprint.
+    a = tmp_path / "a"
+    a.mkdir()
+    assert tk.load_task(_write(a, PERCHING.read_text(), name="copy.toml")).fingerprint() == fp
+    b = tmp_path / "b"
+    b.mkdir()
+    assert tk.load_task(_write(b, _edit(r"^nested = .*$", "nested = 1.0"))).fingerprint() == fp
+    # Comments and formatting do not matter either.
+    c = tmp_path / "c"
+    c.mkdir()
+    assert tk.load_task(_write(c, _edit(r"^R = .*$", "R   =   1.0e-3   # reformatted"))).fingerprint() == fp
+    # A physical change in the platform file, in the envelope or in a constraint does.
+    d = tmp_path / "d"
+    d.mkdir()
+    heavier = PLATFORM.read_text().replace("fuselage = 0.026", "fuselage = 0.027")
+    assert heavier != PLATFORM.read_text()
+    assert tk.load_task(_write(d, PERCHING.read_text(), platform=heavier)).fingerprint() != fp
+    e = tmp_path / "e"
+    e.mkdir()
+    assert tk.load_task(_write(e, _edit(r"^n_re = .*$", "n_re = 30"))).fingerprint() != fp
+    f = tmp_path / "f"
+    f.mkdir()
+    text = _edit(r"^lift_to_drag_min = .*$", "lift_to_drag_min = 3.0")
+    assert tk.load_task(_write(f, text)).fingerprint() != fp
