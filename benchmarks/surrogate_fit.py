@@ -37,6 +37,7 @@ import numpy as np  # noqa: E402
 from codesign import geometry  # noqa: E402
 from codesign import neuralfoil_jax as nfj  # noqa: E402
 from codesign import surrogate as sg  # noqa: E402
+from codesign.backend import NUMPY  # noqa: E402
 from codesign.task import load_task  # noqa: E402
 
 DEGREES = [(8, 4), (12, 6), (16, 12), (20, 12), (25, 25)]
@@ -102,17 +103,18 @@ def table(rows: list[dict], default: tuple[int, int]) -> list[str]:
     head = ("| degrees (alpha, Re) | coeffs | fit CPU s | "
             "poly RMS CL | poly RMS rel CD | poly RMS CM | poly max abs CL | poly max abs CD | "
             "poly max rel CD | poly max abs CM | poly meets | "
-            "blend RMS CL | blend RMS rel CD | blend RMS CM | blend max abs CL | blend max abs CM | blend meets |")
+            "blend RMS CL | blend RMS rel CD | blend RMS CM | blend max abs CL | blend max abs CM | blend meets | "
+            "edge-gate RMS CL | edge-gate RMS CM |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in rows:
-        p, b = r["poly"], r["blend"]
+        p, b, e = r["poly"], r["blend"], r["edge"]
         tag = f"({r['degrees'][0]}, {r['degrees'][1]})" + (" **task**" if r["degrees"] == default else "")
         lines.append(
             f"| {tag} | {r['n_coefficients']} | {r['cpu_s']:.4f} | "
             f"{p['rms_cl']:.4f} | {p['rms_rel_cd']:.4f} | {p['rms_cm']:.4f} | {p['max_cl']:.3f} | "
             f"{p['max_cd']:.4f} | {p['max_rel_cd']:.3f} | {p['max_cm']:.4f} | {_ok(p)} | "
             f"{b['rms_cl']:.4f} | {b['rms_rel_cd']:.4f} | {b['rms_cm']:.4f} | {b['max_cl']:.3f} | "
-            f"{b['max_cm']:.4f} | {_ok(b)} |")
+            f"{b['max_cm']:.4f} | {_ok(b)} | {e['rms_cl']:.4f} | {e['rms_cm']:.4f} |")
     return lines
 
 
@@ -144,6 +146,9 @@ def plot(path: Path, W: np.ndarray, env: sg.Envelope, spec: sg.SurrogateSpec, ti
             ax.grid(alpha=0.3)
         axes[1, k].axvspan(env.alpha_min_deg, env.alpha_max_deg, color="0.85", zorder=0,
                            label="fitted alpha range")
+        for edge in (env.alpha_min_deg - spec.gate_margin_deg, env.alpha_max_deg + spec.gate_margin_deg):
+            axes[1, k].axvline(edge, color="0.4", lw=0.8, ls="-.",
+                               label="gate = 0.5" if edge > 0 else None)
         axes[1, k].set_xlim(-90, 90)
         axes[0, k].set_xlim(env.alpha_min_deg, env.alpha_max_deg)
     axes[0, 1].set_yscale("log")
@@ -184,9 +189,10 @@ def main(argv: list[str] | None = None) -> int:
         a_rad = np.deg2rad(alpha_deg)
         poly = errors(sg.evaluate(W, a_rad, re, env, replace(spec, gate_slope=NO_GATE)), ref)
         blend = errors(sg.evaluate(W, a_rad, re, env, spec), ref)
+        edge = errors(sg.evaluate(W, a_rad, re, env, replace(spec, gate_margin_deg=0.0)), ref)
         rows.append({"degrees": (da, dr), "n_coefficients": spec.n_coefficients, "W": W,
                      "compile_s": compile_s, "cpu_s": cpu_s, "wall_s": wall_s,
-                     "poly": poly, "blend": blend})
+                     "poly": poly, "blend": blend, "edge": edge})
         print(f"({da:2d},{dr:2d}) fit CPU {cpu_s:.4f} s (wall {wall_s:.4f} s, first call {compile_s:.2f} s) | "
               f"poly RMS CL {poly['rms_cl']:.4f} relCD {poly['rms_rel_cd']:.4f} CM {poly['rms_cm']:.4f} "
               f"max CL {poly['max_cl']:.3f} CM {poly['max_cm']:.4f} | "
@@ -208,6 +214,7 @@ def main(argv: list[str] | None = None) -> int:
     d = rows[0]
     cmd = " ".join([".venv/bin/python", "benchmarks/surrogate_fit.py", *map(shlex.quote, sys.argv[1:])])
     conf = ref["analysis_confidence"]
+    gate_edge = float(sg.gate(env.alpha_max, env, spec0.gate_slope, NUMPY, spec0.gate_margin_deg))
     md = [
         "# Surrogate fit error (NACA 4412)",
         "",
@@ -232,12 +239,13 @@ def main(argv: list[str] | None = None) -> int:
         f"compilation {d['compile_s']:.2f} s)",
         "",
         "`poly` = the fitted polynomial alone (gate off); `blend` = `surrogate.evaluate`, the tanh-gated",
-        "blend with the flat plate that the OCP uses. The gate is 0.5 at the envelope's alpha edges",
-        f"and < 0.9 within {np.rad2deg(np.arctanh(0.8) / spec0.gate_slope):.1f} deg of them, so "
-        "the blend's error inside the envelope is",
-        "dominated by the outer alpha band (dashed curves leaving the solid ones at the edges of",
-        "the upper panels). The fit's CPU time hardly depends on the degrees: it is the xxxlarge",
-        "NeuralFoil network on the node grid; the projection is two small matrix products.",
+        f"blend with the flat plate that the OCP uses (gate margin {spec0.gate_margin_deg:g} deg: the gate "
+        f"is 0.5 at alpha = +-{env.alpha_max_deg + spec0.gate_margin_deg:g} deg and "
+        f"{gate_edge:.4f} at the envelope's edges); `edge-gate` = the same blend with margin 0, as in",
+        f"the paper code (gate 0.5 on the envelope's edges, < 0.9 within "
+        f"{np.rad2deg(np.arctanh(0.8) / spec0.gate_slope):.1f} deg of them). The fit's CPU time hardly",
+        "depends on the degrees: it is the NeuralFoil network on the node grid; the projection is",
+        "two small matrix products.",
         "",
         *lines,
         "",

@@ -84,32 +84,30 @@ def test_polynomial_matches_neuralfoil_on_held_out_points(task, W, held_out) -> 
     assert e_low[0] > 1.5 * e_cl
 
 
-def test_blended_surrogate_matches_neuralfoil_where_gate_is_one(task, W, held_out) -> None:
-    # Where the gate is ~1 the blend must not cost accuracy against NeuralFoil. (The RMS
-    # thresholds themselves are not met on this subset alone: NeuralFoil's sharp low-Re
-    # features at -6..-2 deg and 9..14 deg sit here, and the outer band is easier.)
-    alpha_deg, re, ref = held_out
-    env, spec = task.envelope, task.surrogate
-    g = sg.gate(np.deg2rad(alpha_deg), env, spec.gate_slope, NUMPY)
-    inner = g >= 0.99          # |alpha| <~ 13.4 deg for the +-20 deg envelope and slope 20
-    assert inner.sum() > 100
-    a = np.deg2rad(alpha_deg)
-    blended = _errors(sg.evaluate(W, a, re, env, spec), ref, inner)
-    poly = _errors(sg.evaluate(W, a, re, env, replace(spec, gate_slope=NO_GATE)), ref, inner)
-    for b, q, limit in zip(blended, poly, (RMS_CL, RMS_REL_CD, RMS_CM)):
-        assert b <= 1.02 * q + 0.02 * limit, (blended, poly)
-    assert blended[0] <= 1.1 * RMS_CL and blended[1] <= RMS_REL_CD and blended[2] <= RMS_CM
-
-
-@pytest.mark.xfail(strict=True, reason=(
-    "library: the tanh gate is centred on the envelope edges (gate = 0.5 at alpha_min/max, "
-    "< 0.9 within 3 deg of them), so the blended surrogate drifts to the flat plate inside "
-    "the fitted range: RMS CL ~0.042 and RMS CM ~0.013 over the whole envelope at (20, 12)"))
 def test_blended_surrogate_matches_neuralfoil_over_whole_envelope(task, W, held_out) -> None:
+    # What the OCP sees: surrogate.evaluate, the gated blend with the flat plate.
     alpha_deg, re, ref = held_out
     e_cl, e_cd, e_cm = _errors(sg.evaluate(W, np.deg2rad(alpha_deg), re, task.envelope,
                                            task.surrogate), ref)
-    assert e_cl <= RMS_CL and e_cd <= RMS_REL_CD and e_cm <= RMS_CM, (e_cl, e_cd, e_cm)
+    assert e_cl <= RMS_CL, e_cl
+    assert e_cd <= RMS_REL_CD, e_cd
+    assert e_cm <= RMS_CM, e_cm
+
+
+def test_blend_costs_no_accuracy_inside_envelope(task, W, held_out) -> None:
+    # The gate is ~1 over the envelope, so against NeuralFoil the blend is as good as the
+    # bare polynomial (with the gate's 0.5 points on the envelope's edges, as in the paper
+    # code, RMS CL rose from 0.027 to 0.042 and RMS CM from 0.0044 to 0.013).
+    alpha_deg, re, ref = held_out
+    env, spec = task.envelope, task.surrogate
+    a = np.deg2rad(alpha_deg)
+    blended = _errors(sg.evaluate(W, a, re, env, spec), ref)
+    poly = _errors(sg.evaluate(W, a, re, env, replace(spec, gate_slope=NO_GATE)), ref)
+    for b, q, limit in zip(blended, poly, (RMS_CL, RMS_REL_CD, RMS_CM)):
+        assert b <= 1.02 * q + 0.02 * limit, (blended, poly)
+    # Can fail: the paper code's gate (margin 0) does cost accuracy at the alpha edges.
+    edge = _errors(sg.evaluate(W, a, re, env, replace(spec, gate_margin_deg=0.0)), ref)
+    assert edge[0] > 1.2 * poly[0] and edge[2] > 1.5 * poly[2]
 
 
 def test_fit_interpolates_neuralfoil_jax_at_nodes_consistently(task, W) -> None:
@@ -217,19 +215,33 @@ def test_far_outside_alpha_range_is_flat_plate(task, W) -> None:
         np.testing.assert_allclose(cm, -0.5 * s * c, rtol=0, atol=1e-6)
 
 
+def _gate_by_hand(alpha_deg: float, env: sg.Envelope, slope: float, margin_deg: float) -> float:
+    lo, hi = np.deg2rad(env.alpha_min_deg - margin_deg), np.deg2rad(env.alpha_max_deg + margin_deg)
+    a = np.deg2rad(alpha_deg)
+    return float(0.5 * (np.tanh(slope * (a - lo)) - np.tanh(slope * (a - hi))))
+
+
 def test_gate_values(task) -> None:
-    env, slope = task.envelope, task.surrogate.gate_slope
-    gate = lambda a_deg: float(sg.gate(np.deg2rad(a_deg), env, slope, NUMPY))  # noqa: E731
-    half_width = np.deg2rad(20.0)
-    # Mid envelope: 1 - O(exp(-2 slope half_width)) = 1 - 1.7e-6.
+    env, spec = task.envelope, task.surrogate
+    slope, margin = spec.gate_slope, spec.gate_margin_deg
+
+    def gate(a_deg: float, m: float = margin, ops=NUMPY) -> float:
+        return float(sg.gate(np.deg2rad(a_deg), env, slope, ops, m))
+
+    for a_deg in (-90.0, -27.0, -20.0, -5.0, 0.0, 13.0, 20.0, 24.0, 60.0):
+        for m in (0.0, margin):
+            assert gate(a_deg, m) == pytest.approx(_gate_by_hand(a_deg, env, slope, m), rel=1e-13, abs=1e-14)
+            assert gate(a_deg, m, JAX) == pytest.approx(gate(a_deg, m), rel=1e-13, abs=1e-14)
+    # Mid envelope ~1; exactly 1/2 (up to the far tanh) at the widened edges; ~0 far outside.
     assert abs(gate(0.0) - 1.0) < 1e-5
-    assert gate(0.0) == pytest.approx(0.5 * 2 * np.tanh(slope * half_width), rel=1e-14)
-    # Exactly half at the edges (tanh(0) = 0), symmetric, and ~0 far outside.
-    assert gate(20.0) == pytest.approx(0.5 * np.tanh(slope * 2 * half_width), rel=1e-14)
-    assert gate(-20.0) == pytest.approx(gate(20.0), rel=1e-14)
-    assert gate(80.0) < 1e-15 and gate(-80.0) < 1e-15
-    # JAX gate agrees.
-    assert float(sg.gate(np.deg2rad(7.0), env, slope, JAX)) == pytest.approx(gate(7.0), rel=1e-14)
+    for edge in (env.alpha_min_deg - margin, env.alpha_max_deg + margin):
+        assert gate(edge) == pytest.approx(0.5, abs=1e-6)
+    assert gate(80.0) < 1e-12 and gate(-80.0) < 1e-12
+    # The task's claim (tasks/perching.toml): gate >= 0.99 on the whole envelope.
+    a = np.linspace(env.alpha_min_deg, env.alpha_max_deg, 401)
+    assert np.min(sg.gate(np.deg2rad(a), env, slope, NUMPY, margin)) >= 0.99
+    # Margin 0 (the paper code) puts the 0.5 points on the envelope's edges.
+    assert gate(20.0, 0.0) == pytest.approx(0.5, abs=1e-6)
 
 
 def test_mid_envelope_evaluate_is_polynomial(task, W) -> None:
@@ -250,16 +262,36 @@ def test_clamping_and_blend_formula_outside_envelope(task, W) -> None:
         ref = sg.evaluate(W, a, np.full(3, edge), env, spec)
         for o, r in zip(out, ref):
             np.testing.assert_allclose(o, r, rtol=0, atol=1e-14)
-    # alpha = 25 deg: gate * P(alpha clamped to 20 deg) + (1 - gate) * flat plate(25 deg).
-    a25 = np.deg2rad(25.0)
-    g = 0.5 * (np.tanh(spec.gate_slope * (a25 - env.alpha_min)) - np.tanh(spec.gate_slope * (a25 - env.alpha_max)))
-    assert 1e-3 < g < 0.5
-    sa, sr = 1.0, (2 * np.log10(2e4) - env.log_re_min - env.log_re_max) / (env.log_re_max - env.log_re_min)
-    raw = [npc.chebval2d(sa, sr, W[i]) for i in range(3)]
-    got = sg.evaluate(W, np.array([a25]), np.array([2e4]), env, spec)
-    plate = (np.sin(2 * a25), 2 * np.sin(a25) ** 2, -0.25 * np.sin(2 * a25))
-    for i in range(3):
-        assert float(got[i][0]) == pytest.approx(g * raw[i] + (1 - g) * plate[i], rel=1e-12, abs=1e-14)
+    # Beyond the envelope: gate * (P(edge) + dP/ds(edge) (s - edge)) + (1 - gate) * flat plate,
+    # the polynomial continued linearly in scaled alpha (numpy's chebder as the reference).
+    sr = (2 * np.log10(2e4) - env.log_re_min - env.log_re_max) / (env.log_re_max - env.log_re_min)
+    for a_deg, edge in ((24.0, 1.0), (30.0, 1.0), (-35.0, -1.0)):
+        g = _gate_by_hand(a_deg, env, spec.gate_slope, spec.gate_margin_deg)
+        assert 1e-3 < g < 1 - 1e-3
+        a = np.deg2rad(a_deg)
+        s_raw = (2 * a - env.alpha_min - env.alpha_max) / (env.alpha_max - env.alpha_min)
+        raw = [npc.chebval2d(edge, sr, W[i]) + (s_raw - edge) * npc.chebval2d(edge, sr, npc.chebder(W[i], axis=0))
+               for i in range(3)]
+        plate = (np.sin(2 * a), 2 * np.sin(a) ** 2, -0.25 * np.sin(2 * a))
+        got = sg.evaluate(W, np.array([a]), np.array([2e4]), env, spec)
+        for i in range(3):
+            assert float(got[i][0]) == pytest.approx(g * raw[i] + (1 - g) * plate[i], rel=1e-10, abs=1e-12)
+
+
+def test_surrogate_is_c1_across_alpha_edges(task, W) -> None:
+    """Value and alpha-slope are continuous at the envelope's alpha edges (finite differences)."""
+    env, spec = task.envelope, replace(task.surrogate, gate_slope=NO_GATE)
+    for edge in (env.alpha_min, env.alpha_max):
+        for eps in (1e-6,):
+            lo = sg.evaluate(W, np.array([edge - eps, edge - 2 * eps]), np.full(2, 2e4), env, spec)
+            hi = sg.evaluate(W, np.array([edge + eps, edge + 2 * eps]), np.full(2, 2e4), env, spec)
+            for l, h in zip(lo, hi):
+                slope_lo = (l[0] - l[1]) / eps
+                slope_hi = (h[1] - h[0]) / eps
+                # the jump over 2 eps is what the slope explains; a frozen (clamped)
+                # polynomial would make slope_hi 0 instead
+                assert abs(h[0] - l[0]) <= 2 * eps * abs(slope_lo) * 1.01 + 1e-12
+                assert slope_hi == pytest.approx(slope_lo, rel=5e-3, abs=1e-3)
 
 
 def test_fit_flat_plate_reproduces_flat_plate_inside(task) -> None:
@@ -296,10 +328,6 @@ def test_fit_jacobian_matches_finite_differences(task) -> None:
             assert abs(col.ravel()[idx] - ref) <= 1e-5 * abs(ref), (j, idx)
 
 
-@pytest.mark.xfail(strict=True, raises=jax.errors.UnexpectedTracerError, reason=(
-    "library: neuralfoil_jax.load_model is lru_cached and first called inside the jitted "
-    "surrogate._fit_impl, so the cache keeps jit tracers; a second spec (new trace) with "
-    "the same model size then raises UnexpectedTracerError"))
 def test_fit_survives_new_spec_without_prewarmed_model(task) -> None:
     env = task.envelope
     try:

@@ -26,11 +26,11 @@ CONSTRAINT_NAMES = (["confidence", "lift_to_drag"] + [f"thickness_{i}" for i in 
                     + ["te_thickness"])
 
 
-def envelope_aero(design: Any, env: Envelope, model_size: str) -> dict[str, jnp.ndarray]:
+def envelope_aero(design: Any, env: Envelope,
+                  model: neuralfoil_jax.NeuralFoilModel) -> dict[str, jnp.ndarray]:
     """NeuralFoil on the envelope's node grid: CL, CD, CM, analysis_confidence, (n_alpha, n_re)."""
     alpha_deg, re = env.node_grid()
-    return neuralfoil_jax.aero(neuralfoil_jax.load_model(model_size), design,
-                               jnp.asarray(alpha_deg), jnp.asarray(re))
+    return neuralfoil_jax.aero(model, design, jnp.asarray(alpha_deg), jnp.asarray(re))
 
 
 def _aggregate(x: jnp.ndarray, how: str) -> jnp.ndarray:
@@ -47,10 +47,10 @@ def constraint_vector(samples: dict[str, jnp.ndarray], design: Any, c: Constrain
                             -margin, -design[17:18]])
 
 
-@partial(jax.jit, static_argnums=(1, 2, 3))
-def _design_maps(design: jnp.ndarray, env: Envelope, spec: SurrogateSpec,
-                 c: ConstraintSpec) -> tuple[jnp.ndarray, jnp.ndarray, dict[str, jnp.ndarray]]:
-    samples = envelope_aero(design, env, spec.model_size)
+@partial(jax.jit, static_argnums=(2, 3, 4))
+def _design_maps(design: jnp.ndarray, model: neuralfoil_jax.NeuralFoilModel, env: Envelope,
+                 spec: SurrogateSpec, c: ConstraintSpec) -> tuple[jnp.ndarray, jnp.ndarray, dict[str, jnp.ndarray]]:
+    samples = envelope_aero(design, env, model)
     W = surrogate.fit_samples(samples, env, spec)
     g = constraint_vector(samples, design, c)
     ld = samples["CL"] / samples["CD"]
@@ -62,8 +62,9 @@ def _design_maps(design: jnp.ndarray, env: Envelope, spec: SurrogateSpec,
 
 def design_maps(design: Any, task: Task) -> tuple[jnp.ndarray, jnp.ndarray, dict[str, jnp.ndarray]]:
     """psi -> (surrogate coefficients W (3, ka+1, kr+1), g (11,), summary scalars). Jitted."""
-    return _design_maps(jnp.asarray(design, dtype=jnp.float64), task.envelope, task.surrogate,
-                        task.constraints)
+    model = neuralfoil_jax.load_model(task.surrogate.model_size)
+    return _design_maps(jnp.asarray(design, dtype=jnp.float64), model, task.envelope,
+                        task.surrogate, task.constraints)
 
 
 def constraint_report(g: Any, summary: dict[str, Any], design: Any) -> dict[str, float]:

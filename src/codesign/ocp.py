@@ -114,7 +114,7 @@ class GliderOCP:
 
         def aero(zv: Any) -> list[Any]:
             sa, sr = sg.scaled_inputs(zv[0], zv[1], env, CASADI)
-            ta = ca.vertcat(*sg.chebyshev_vector(sa, spec.degree_alpha))
+            ta = ca.vertcat(*sg.alpha_basis(sa, spec.degree_alpha, CASADI))
             tr = ca.vertcat(*sg.chebyshev_vector(sr, spec.degree_re))
             poly = tuple(ca.mtimes(ta.T, ca.mtimes(Wk, tr)) for Wk in Wm)
             return list(sg.blend(poly, zv[0], env, spec, CASADI))
@@ -210,7 +210,8 @@ class GliderOCP:
     # ------------------------------------------------------------------ guess
     def simulated_guess(self, w: np.ndarray, x0: np.ndarray) -> np.ndarray:
         """Cold guess: an open-loop glide (u = 0, flat-plate wing) of `duration_guess` seconds,
-        RK4 on the collocation grid, with z and c filled consistently from the surrogate w."""
+        integrated by RK4 (sub-steps <= 5 ms) onto the collocation grid, with z and c filled
+        consistently from the surrogate w."""
         o, p = self.task.ocp, self.task.glider
         h = o.duration_guess / self.N
         lb, ub = self.bounds(x0)
@@ -218,16 +219,24 @@ class GliderOCP:
         def f(x: np.ndarray) -> np.ndarray:
             return np.array(gl.dynamics_flat_plate(p, x, 0.0), dtype=float)
 
+        def rk4(x: np.ndarray, dt: float, n: int) -> np.ndarray:
+            for _ in range(n):
+                k1 = f(x); k2 = f(x + 0.5 * dt * k1); k3 = f(x + 0.5 * dt * k2); k4 = f(x + dt * k3)
+                x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+            return x
+
+        # sub-steps of at most 5 ms keep explicit RK4 stable whatever the interval length
+        sub = max(1, int(np.ceil(h / 2 / 0.005)))
         v = np.zeros(self.n_x)
         x = np.array(x0, dtype=float)
         for k in range(self.N + 1):
             v[self.node0[k]:self.node0[k] + 7] = x
             if k == self.N:
                 break
-            k1 = f(x); k2 = f(x + 0.5 * h * k1); k3 = f(x + 0.5 * h * k2); k4 = f(x + h * k3)
-            v[self.mid0[k]:self.mid0[k] + 7] = x + 0.5 * h * k2
+            xm = rk4(x, h / 2 / sub, sub)
+            v[self.mid0[k]:self.mid0[k] + 7] = xm
             v[self.h_idx[k]] = h
-            x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+            x = rk4(xm, h / 2 / sub, sub)
         return self.fill_lifted(np.clip(v, lb, ub), w)
 
     def fill_lifted(self, v: np.ndarray, w: np.ndarray) -> np.ndarray:

@@ -9,8 +9,8 @@ with ``W_C`` of shape ``(degree_alpha + 1, degree_re + 1)``. On a tensor grid th
 least-squares problem separates, ``W = pinv(V_a) F pinv(V_r)^T``, so the fit is a linear,
 differentiable map of the NeuralFoil samples: d(W)/d(psi) comes from JAX autodiff.
 
-Outside the fitted alpha range a tanh gate blends the polynomial (evaluated at the clamped
-inputs, so it freezes at the envelope's edge) into the flat plate, so post-stall manoeuvres
+Outside the fitted alpha range a tanh gate blends the polynomial (continued linearly past
+the envelope's alpha edges, see `alpha_basis`) into the flat plate, so post-stall manoeuvres
 stay physical (paper code: slope 20 per radian, centred on the envelope's edges). We widen
 the gate by `gate_margin_deg` on each side so that it is ~1 over the whole envelope and the
 blend does not spoil the fit there. Re outside the envelope is clamped likewise.
@@ -118,6 +118,27 @@ def chebyshev_vector(s: Any, degree: int) -> list[Any]:
     return t[: degree + 1]
 
 
+def chebyshev_derivative_vector(s: Any, degree: int) -> list[Any]:
+    """[T_0'(s), ..., T_degree'(s)] with T_k' = k U_{k-1} (U: Chebyshev of the second kind)."""
+    u = [s * 0 + 1.0, 2.0 * s]
+    for _ in range(2, degree):
+        u.append(2.0 * s * u[-1] - u[-2])
+    return [s * 0.0] + [k * u[k - 1] for k in range(1, degree + 1)]
+
+
+def alpha_basis(s: Any, degree: int, ops: Ops) -> list[Any]:
+    """Chebyshev basis in scaled alpha, continued linearly beyond [-1, 1].
+
+    Inside, T_k(s). Outside, T_k(c) + T_k'(c) (s - c) with c the clamped s: the polynomial
+    keeps its edge slope instead of freezing, so the surrogate is C1 across the envelope's
+    alpha edges (a frozen polynomial would put a slope jump where the gate is still ~1).
+    The result stays linear in the coefficients W."""
+    c = ops.fmax(-1.0, ops.fmin(1.0, s))
+    t = chebyshev_vector(c, degree)
+    dt = chebyshev_derivative_vector(c, degree)
+    return [ti + di * (s - c) for ti, di in zip(t, dt)]
+
+
 def vandermonde(s: np.ndarray, degree: int) -> np.ndarray:
     """Chebyshev Vandermonde matrix, shape s.shape + (degree + 1,)."""
     return np.stack(chebyshev_vector(np.asarray(s, dtype=float), degree), axis=-1)
@@ -144,19 +165,21 @@ def fit_samples(samples: Mapping[str, Any], env: Envelope, spec: SurrogateSpec) 
 
 def fit(design: Any, env: Envelope, spec: SurrogateSpec) -> jnp.ndarray:
     """Fit the surrogate for one design (18,) to NeuralFoil. Returns W (3, ka+1, kr+1)."""
-    return _fit_jit(jnp.asarray(design, dtype=jnp.float64), env, spec)
+    from . import neuralfoil_jax
+
+    model = neuralfoil_jax.load_model(spec.model_size)  # outside jit: the cache holds arrays
+    return _fit_jit(jnp.asarray(design, dtype=jnp.float64), model, env, spec)
 
 
-def _fit_impl(design: jnp.ndarray, env: Envelope, spec: SurrogateSpec) -> jnp.ndarray:
+def _fit_impl(design: jnp.ndarray, model: Any, env: Envelope, spec: SurrogateSpec) -> jnp.ndarray:
     from . import neuralfoil_jax
 
     alpha_deg, re = env.node_grid()
-    out = neuralfoil_jax.aero(neuralfoil_jax.load_model(spec.model_size), design,
-                              jnp.asarray(alpha_deg), jnp.asarray(re))
+    out = neuralfoil_jax.aero(model, design, jnp.asarray(alpha_deg), jnp.asarray(re))
     return fit_samples(out, env, spec)
 
 
-_fit_jit = jax.jit(_fit_impl, static_argnums=(1, 2))
+_fit_jit = jax.jit(_fit_impl, static_argnums=(2, 3))
 
 
 def fit_flat_plate(env: Envelope, spec: SurrogateSpec) -> np.ndarray:
@@ -167,10 +190,11 @@ def fit_flat_plate(env: Envelope, spec: SurrogateSpec) -> np.ndarray:
 
 
 def scaled_inputs(alpha: Any, log10_re: Any, env: Envelope, ops: Ops) -> tuple[Any, Any]:
-    """Map alpha (rad) and log10 Re to [-1, 1], clamped at the envelope's edges."""
+    """Map alpha (rad) and log10 Re to [-1, 1] over the envelope. Scaled alpha is returned
+    unclamped (see `alpha_basis`); scaled log10 Re is clamped at the envelope's edges."""
     sa = (2.0 * alpha - (env.alpha_min + env.alpha_max)) / (env.alpha_max - env.alpha_min)
     sr = (2.0 * log10_re - (env.log_re_min + env.log_re_max)) / (env.log_re_max - env.log_re_min)
-    return ops.fmax(-1.0, ops.fmin(1.0, sa)), ops.fmax(-1.0, ops.fmin(1.0, sr))
+    return sa, ops.fmax(-1.0, ops.fmin(1.0, sr))
 
 
 def gate(alpha: Any, env: Envelope, slope: float, ops: Ops, margin_deg: float = 0.0) -> Any:
@@ -193,7 +217,7 @@ def evaluate(W: Any, alpha: Any, re: Any, env: Envelope, spec: SurrogateSpec,
     """Blended surrogate (CL, CD, CM) at arrays alpha (rad) and Re of one shape (NumPy or JAX)."""
     xp = jnp if ops is JAX else np
     sa, sr = scaled_inputs(alpha, ops.log10(re), env, ops)
-    ta = xp.stack(chebyshev_vector(sa, spec.degree_alpha), axis=-1)
+    ta = xp.stack(alpha_basis(sa, spec.degree_alpha, ops), axis=-1)
     tr = xp.stack(chebyshev_vector(sr, spec.degree_re), axis=-1)
     poly = tuple(xp.einsum("...i,ij,...j->...", ta, W[k], tr) for k in range(3))
     return blend(poly, alpha, env, spec, ops)

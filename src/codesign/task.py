@@ -84,7 +84,8 @@ class Task:
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
     def with_overrides(self, **ocp_or_surrogate: Any) -> "Task":
-        """A copy with some OCP / surrogate fields replaced (benchmarks, short test horizons)."""
+        """A copy with some OCP / surrogate / envelope fields replaced, validated like a file.
+        Changing the horizon alone keeps the guess's time step (duration_guess scales)."""
         ocp_keys = {k: v for k, v in ocp_or_surrogate.items() if k in OCPSpec.__dataclass_fields__}
         sur_keys = {k: v for k, v in ocp_or_surrogate.items() if k in SurrogateSpec.__dataclass_fields__}
         env_keys = {k: v for k, v in ocp_or_surrogate.items() if k in Envelope.__dataclass_fields__}
@@ -92,11 +93,19 @@ class Task:
         if unknown:
             raise TaskError(f"unknown override(s): {sorted(unknown)}")
         from dataclasses import replace
+        if "horizon" in ocp_keys and "duration_guess" not in ocp_keys:
+            # keep the guess's time step: the cold guess integrates one step per interval
+            ocp_keys["duration_guess"] = self.ocp.duration_guess * int(ocp_keys["horizon"]) / self.ocp.horizon
         ocp = replace(self.ocp, **ocp_keys)
         if "initial_states" in ocp_keys:
             ocp = replace(ocp, initial_states=tuple(tuple(map(float, s)) for s in ocp.initial_states))
-        return replace(self, ocp=ocp, surrogate=replace(self.surrogate, **sur_keys),
-                       envelope=replace(self.envelope, **env_keys))
+        try:
+            out = replace(self, ocp=ocp, surrogate=replace(self.surrogate, **sur_keys),
+                          envelope=replace(self.envelope, **env_keys))
+        except ValueError as exc:
+            raise TaskError(f"{self.path}: bad override: {exc}") from exc
+        _check(out.ocp, out.constraints, f"{self.path} (with overrides {sorted(ocp_or_surrogate)})")
+        return out
 
 
 def _need(d: Mapping[str, Any], key: str, where: str) -> Any:
@@ -114,6 +123,13 @@ def _vector(d: Mapping[str, Any], key: str, where: str, n: int = N_STATES) -> tu
     if arr.shape != (n,) or not np.all(np.isfinite(arr)):
         raise TaskError(f"{where}: '{key}' must be {n} finite numbers, got {v!r}")
     return tuple(float(a) for a in arr)
+
+
+def _flag(d: Mapping[str, Any], key: str, where: str) -> bool:
+    v = d.get(key, False)
+    if not isinstance(v, bool):
+        raise TaskError(f"{where}: '{key}' must be true or false, got {v!r}")
+    return v
 
 
 def load_task(name_or_path: str | Path) -> Task:
@@ -150,9 +166,9 @@ def load_task(name_or_path: str | Path) -> Task:
             phi_min=float(_need(o, "phi_min", w)), phi_max=float(_need(o, "phi_max", w)),
             u_max=float(_need(o, "u_max", w)), h_min=float(_need(o, "h_min", w)),
             h_max=float(_need(o, "h_max", w)), duration_guess=float(_need(o, "duration_guess", w)),
-            ground=bool(o.get("ground", False)), touchdown=bool(o.get("touchdown", False)),
+            ground=_flag(o, "ground", w), touchdown=_flag(o, "touchdown", w),
             theta_max=float(o.get("theta_max", float("inf"))),
-            target_x_is_start=bool(o.get("target_x_is_start", False)),
+            target_x_is_start=_flag(o, "target_x_is_start", w),
             max_iter=int(o.get("max_iter", 1000)), tol=float(o.get("tol", 1e-6)),
             max_cpu_time=float(o.get("max_cpu_time", 60.0)),
         )

@@ -1,0 +1,72 @@
+"""Shared fixtures: short (cheap) versions of the benchmark tasks and one shared Evaluator.
+
+A full-horizon evaluation (N = 50, 4 states) costs 10-40 CPU s, so every test here works on
+a short horizon. Note on `duration_guess`: the cold guess is ONE explicit RK4 step of
+duration_guess / N per interval, which diverges for steps above ~0.045 s (see
+test_ocp.py::test_simulated_guess_is_finite_for_any_valid_duration_guess), so the short
+tasks keep duration_guess / N = 0.03 s.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from codesign import geometry
+from codesign.task import TASKS_DIR, Task, load_task
+
+#: Paper perching states 1 and 4 (the nearest and the farthest start).
+PERCHING_STATES = [[-8.5, 1.0, 0.0, 0.0, 6.0, 3.0, 0.0], [-10.0, 0.0, 0.0, 0.0, 6.0, 3.0, 0.0]]
+#: The short task every evaluator / strategy / CLI test uses.
+SHORT = dict(horizon=12, initial_states=PERCHING_STATES, duration_guess=0.36)
+
+
+def short_perching(**extra) -> Task:
+    """Perching with N = 12 and two initial states (plus any extra overrides)."""
+    return load_task("perching").with_overrides(**{**SHORT, **extra})
+
+
+def write_short_task_file(path: Path, horizon: int = SHORT["horizon"],
+                          states: list[list[float]] = PERCHING_STATES,
+                          duration_guess: float = SHORT["duration_guess"]) -> Path:
+    """tasks/perching.toml with an absolute platform path and a short horizon, written to `path`."""
+    text = (TASKS_DIR / "perching.toml").read_text()
+    platform = (TASKS_DIR / "glider.toml").resolve()
+    text, n1 = re.subn(r'(?m)^platform = ".*"$', f'platform = "{platform}"', text)
+    text, n2 = re.subn(r"(?m)^horizon = \d+", f"horizon = {horizon}", text)
+    text, n3 = re.subn(r"(?ms)^initial_states = \[.*?^\]", "initial_states = "
+                       + repr([[float(v) for v in s] for s in states]), text)
+    text, n4 = re.subn(r"(?m)^duration_guess = [0-9.]+", f"duration_guess = {duration_guess!r}", text)
+    assert (n1, n2, n3, n4) == (1, 1, 1, 1), "tasks/perching.toml changed layout"
+    path.write_text(text)
+    return path
+
+
+@pytest.fixture(scope="session")
+def short_task() -> Task:
+    return short_perching()
+
+
+@pytest.fixture(scope="session")
+def short_evaluator(short_task):
+    """One Evaluator on the short task for the whole session (its build costs ~5 CPU s)."""
+    from codesign.evaluator import Evaluator
+
+    return Evaluator(short_task)
+
+
+@pytest.fixture(scope="session")
+def naca_record(short_evaluator):
+    """Cold evaluation of NACA 4412 on the short task (cached inside the evaluator too)."""
+    return short_evaluator.evaluate(geometry.NACA4412)
+
+
+@pytest.fixture(scope="session")
+def perturbed_design() -> np.ndarray:
+    """A valid design a little away from NACA 4412 (feasible, different cost)."""
+    d = geometry.NACA4412 + 0.003 * np.random.default_rng(5).standard_normal(18)
+    d[17] = 0.003
+    return geometry.validate_design(d)

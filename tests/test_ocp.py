@@ -1,0 +1,281 @@
+"""Tests of the inner OCP (codesign.ocp.GliderOCP) on short horizons.
+
+Independent references: terminal cost and the wing's flow by hand, the surrogate through its
+NumPy path (not the OCP's CasADi graph), and the trajectory re-integrated with scipy's
+solve_ivp from the transcription's own control representation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from codesign import constraints as cons
+from codesign import geometry
+from codesign import glider as gl
+from codesign import surrogate as sg
+from codesign.ocp import SUCCESS, GliderOCP
+from codesign.task import load_task
+
+from conftest import PERCHING_STATES, short_perching
+
+BOUND_TOL = 1e-6  # IPOPT relaxes bounds by 1e-8 relative (bound_relax_factor)
+
+
+def naca_W(task) -> np.ndarray:
+    """Surrogate coefficients of NACA 4412 for `task`, shape (3, ka+1, kr+1)."""
+    return np.asarray(cons.design_maps(geometry.NACA4412, task)[0])
+
+
+# ---------------------------------------------------------------- independent references
+def flow_ref(p: gl.GliderParams, x: np.ndarray) -> tuple[float, float]:
+    """Wing angle of attack (rad) and Reynolds number, from the rigid-body kinematics."""
+    l_cm = (p.m_f * p.l_f + p.m_w * p.l_w + p.m_e * (p.l + p.l_e)) / (p.m_f + p.m_w + p.m_e)
+    a = p.l_w - l_cm
+    vx = x[4] + a * x[6] * np.sin(x[2])
+    vz = x[5] - a * x[6] * np.cos(x[2])
+    speed = np.sqrt(vx**2 + vz**2 + 1e-8)
+    return float(x[2] - np.arctan2(vz, vx)), float(p.rho * speed * p.c_w / p.mu)
+
+
+def surrogate_at(W: np.ndarray, alpha: float, re: float, task) -> np.ndarray:
+    """The library's NumPy surrogate (a code path separate from the OCP's CasADi graph, and
+    fed with the (3, ka+1, kr+1) matrices, so it also checks the OCP's flattening of W)."""
+    return np.array(sg.evaluate(W, alpha, re, task.envelope, task.surrogate), dtype=float)
+
+
+def hs_control(sol, N: int):
+    """The transcription's control between nodes: the quadratic through U_k, Um_k, U_k+1."""
+    t = sol.times()
+
+    def u(tt: float, k: int) -> float:
+        s = (tt - t[k]) / sol.h[k]
+        a, m, b = sol.U[k], sol.Um[k], sol.U[k + 1]
+        return a * (1 - s) * (1 - 2 * s) + 4 * m * s * (1 - s) + b * s * (2 * s - 1)
+
+    return t, u
+
+
+def integrate(sol, task, W: np.ndarray) -> np.ndarray:
+    """Re-integrate glider.dynamics (wing coefficients from surrogate.evaluate) interval by
+    interval with solve_ivp; returns the states at the node times, shape (N+1, 7)."""
+    p, N = task.glider, task.ocp.horizon
+    t, u = hs_control(sol, N)
+    x = np.array(sol.X[0], dtype=float)
+    out = [x]
+    for k in range(N):
+        def rhs(tt, xx, k=k):
+            fl = gl.wing_flow(p, xx)
+            c = sg.evaluate(W, fl.alpha, gl.reynolds(p, fl.speed, p.c_w), task.envelope, task.surrogate)
+            return gl.dynamics(p, xx, u(tt, k), tuple(float(ci) for ci in c))
+
+        r = solve_ivp(rhs, (t[k], t[k + 1]), x, method="DOP853", rtol=1e-10, atol=1e-10)
+        assert r.success, r.message
+        x = r.y[:, -1]
+        out.append(x)
+    return np.array(out)
+
+
+def control_effort(sol) -> float:
+    """Integral of u^2 over the transcription's control (Simpson on each interval; exact for
+    the square of the quadratic up to the 4th-order term, good enough as a measure)."""
+    return float(np.sum(sol.h / 6.0 * (sol.U[:-1] ** 2 + 4 * sol.Um**2 + sol.U[1:] ** 2)))
+
+
+# ----------------------------------------------------------------------------- fixtures
+@pytest.fixture(scope="module")
+def hs_task():
+    """Perching, N = 16 with h <= 0.05 s: fine enough for a cm-level dynamics check."""
+    return short_perching(horizon=16, h_max=0.05, duration_guess=0.48)
+
+
+@pytest.fixture(scope="module")
+def hs_ocp(hs_task):
+    return GliderOCP(hs_task)
+
+
+@pytest.fixture(scope="module")
+def W_naca(hs_task):
+    return naca_W(hs_task)
+
+
+@pytest.fixture(scope="module")
+def hs_solutions(hs_ocp, W_naca):
+    return [hs_ocp.solve(W_naca.ravel(), np.array(x0)) for x0 in PERCHING_STATES]
+
+
+# -------------------------------------------------------------------------------- tests
+@pytest.mark.parametrize("i", range(len(PERCHING_STATES)))
+def test_converges_within_bounds(hs_task, hs_ocp, hs_solutions, i):
+    sol, o, N = hs_solutions[i], hs_task.ocp, hs_task.ocp.horizon
+    assert sol.success and sol.status in SUCCESS, sol.status
+    assert 0 < sol.iterations < o.max_iter
+    assert sol.X.shape == (N + 1, 7) and sol.U.shape == (N + 1,)
+    assert sol.Xm.shape == (N, 7) and sol.Um.shape == (N,) and sol.h.shape == (N,)
+    for a in (sol.X, sol.U, sol.Xm, sol.Um, sol.h):
+        assert np.all(np.isfinite(a))
+    np.testing.assert_array_equal(sol.X[0], PERCHING_STATES[i])
+    np.testing.assert_array_equal(sol.x0, PERCHING_STATES[i])
+    phi = np.concatenate([sol.X[:, 3], sol.Xm[:, 3]])
+    assert phi.min() >= o.phi_min - BOUND_TOL and phi.max() <= o.phi_max + BOUND_TOL
+    assert np.abs(np.concatenate([sol.U, sol.Um])).max() <= o.u_max + BOUND_TOL
+    assert sol.h.min() >= o.h_min - BOUND_TOL and sol.h.max() <= o.h_max + BOUND_TOL
+    assert sol.duration == pytest.approx(np.sum(sol.h))
+    np.testing.assert_allclose(np.diff(sol.times()), sol.h)
+    assert sol.times()[0] == 0.0
+    # the glider actually flew towards the perch
+    assert sol.X[-1, 0] > sol.X[0, 0] + 2.0
+
+
+@pytest.mark.parametrize("i", range(len(PERCHING_STATES)))
+def test_lifted_variables_match_flow_and_surrogate(hs_task, hs_solutions, W_naca, i):
+    """z = (alpha_w, log10 Re_w) at the nodes equals the wing's flow computed by hand, and
+    c = (CL, CD, CM) equals the NumPy surrogate there."""
+    sol, p = hs_solutions[i], hs_task.glider
+    for k, x in enumerate(sol.X):
+        alpha, re = flow_ref(p, x)
+        np.testing.assert_allclose(sol.extras["z"][k], [alpha, np.log10(re)], atol=1e-7)
+        np.testing.assert_allclose(sol.extras["c"][k], surrogate_at(W_naca, alpha, re, hs_task), atol=1e-7)
+
+
+@pytest.mark.parametrize("i", range(len(PERCHING_STATES)))
+def test_terminal_cost_by_hand(hs_task, hs_solutions, i):
+    sol, o = hs_solutions[i], hs_task.ocp
+    e = sol.X[-1] - np.asarray(o.x_target)
+    by_hand = float(np.sum(np.asarray(o.Q) * e**2))
+    assert sol.terminal_cost == pytest.approx(by_hand, rel=1e-10, abs=1e-12)
+    assert sol.objective >= sol.terminal_cost > 0
+
+
+@pytest.mark.parametrize("i", range(len(PERCHING_STATES)))
+def test_dynamics_match_true_integration(hs_task, hs_solutions, W_naca, i):
+    """solve_ivp of the true dynamics under the transcription's control reproduces the
+    collocated states to a few cm (Hermite-Simpson with h <= 0.05 s vs adaptive DOP853).
+
+    The control between nodes is the Hermite-Simpson quadratic through U_k, Um_k, U_k+1;
+    the node controls alone (piecewise linear) do NOT reproduce the trajectory, see
+    test_control_effort_is_penalised_everywhere."""
+    sol = hs_solutions[i]
+    Y = integrate(sol, hs_task, W_naca)
+    err = np.abs(Y - sol.X)
+    assert err[:, :2].max() < 0.05, err[:, :2].max(axis=0)       # x, z (m) at every node
+    assert err[-1, 2] < 0.05                                      # theta (rad)
+    assert err[:, 3].max() < 1e-5                                 # phi = integral of u: exact
+    assert err[-1, 4:6].max() < 0.15                              # velocities (m/s)
+    assert err[-1, 6] < 0.5                                       # pitch rate (rad/s)
+
+
+@pytest.mark.parametrize("i", range(len(PERCHING_STATES)))
+def test_warm_start_from_perturbed_coefficients(hs_task, hs_ocp, hs_solutions, i):
+    """Slightly different coefficients (a design 0.002 away): a warm start from the old
+    solution converges in far fewer iterations than a cold start, to a solution of the NEW
+    problem (its lifted coefficients are the new surrogate's)."""
+    d = geometry.NACA4412 + 0.002 * np.random.default_rng(11).standard_normal(18)
+    d[17] = geometry.NACA4412[17]
+    W2 = np.asarray(cons.design_maps(d, hs_task)[0])
+    x0 = np.array(PERCHING_STATES[i])
+    base = hs_solutions[i]
+    cold = hs_ocp.solve(W2.ravel(), x0)
+    warm = hs_ocp.solve(W2.ravel(), x0, base, warm=True)
+    assert cold.success and warm.success, (cold.status, warm.status)
+    assert warm.warm and not cold.warm
+    assert warm.iterations * 3 <= cold.iterations, (warm.iterations, cold.iterations)
+    for k, x in enumerate(warm.X):
+        alpha, re = flow_ref(hs_task.glider, x)
+        np.testing.assert_allclose(warm.extras["c"][k], surrogate_at(W2, alpha, re, hs_task), atol=1e-7)
+    assert warm.terminal_cost == pytest.approx(base.terminal_cost, rel=0.05)
+    np.testing.assert_array_equal(warm.X[0], x0)
+
+
+def test_landing_stays_above_ground_and_touches_down():
+    L = load_task("landing")
+    states = [L.ocp.initial_states[0], L.ocp.initial_states[2]]
+    task = L.with_overrides(horizon=12, initial_states=states, duration_guess=0.36)
+    ocp, W = GliderOCP(task), naca_W(task)
+    p, o = task.glider, task.ocp
+    l_cm = (p.m_f * p.l_f + p.m_w * p.l_w + p.m_e * (p.l + p.l_e)) / (p.m_f + p.m_w + p.m_e)
+    for x0 in states:
+        sol = ocp.solve(W.ravel(), np.array(x0))
+        assert sol.success, sol.status
+        np.testing.assert_array_equal(sol.X[0], x0)
+        for X in (sol.X, sol.Xm):
+            assert X[:, 1].min() >= -BOUND_TOL                          # centre of mass
+            tail = X[:, 1] - (p.l - l_cm) * np.sin(X[:, 2])             # elevator hinge
+            assert tail.min() >= -BOUND_TOL
+            assert np.abs(X[:, 2]).max() <= np.pi / 2 + BOUND_TOL
+        assert abs(sol.X[-1, 1]) <= 1e-7                                # touchdown
+        assert sol.X[:-1, 1].max() > 0.5                                # it did fly
+        xt = np.array(o.x_target, dtype=float)
+        xt[0] = x0[0]                                                   # target_x_is_start
+        e = sol.X[-1] - xt
+        assert sol.terminal_cost == pytest.approx(float(np.sum(np.asarray(o.Q) * e**2)), rel=1e-10)
+
+
+@pytest.mark.parametrize("bad_w, bad_x0, match", [
+    ("nan", None, "finite"),
+    ("short", None, "coefficients"),
+    ("long", None, "coefficients"),
+    (None, [0.0] * 6, "initial state"),
+    (None, [0.0] * 8, "initial state"),
+    (None, [-8.5, 1.0, 0.0, 0.0, np.inf, 3.0, 0.0], "initial state"),
+    (None, [-8.5, 1.0, 0.0, 0.0, np.nan, 3.0, 0.0], "initial state"),
+])
+def test_bad_inputs_raise_value_error(hs_ocp, W_naca, bad_w, bad_x0, match):
+    w = W_naca.ravel().copy()
+    if bad_w == "nan":
+        w[5] = np.nan
+    elif bad_w == "short":
+        w = w[:-1]
+    elif bad_w == "long":
+        w = np.concatenate([w, [0.0]])
+    x0 = PERCHING_STATES[0] if bad_x0 is None else bad_x0
+    with pytest.raises(ValueError, match=match):
+        hs_ocp.solve(w, np.array(x0))
+
+
+def test_cpu_time_cap_is_a_recorded_failure():
+    task = short_perching(max_cpu_time=0.01)
+    ocp = GliderOCP(task)
+    sol = ocp.solve(naca_W(task).ravel(), np.array(PERCHING_STATES[0]))  # must not raise
+    assert not sol.success
+    assert sol.status == "Maximum_CpuTime_Exceeded"
+    assert sol.cpu_s < 1.0 and sol.iterations < 10
+    assert np.all(np.isfinite(sol.X)) and np.isfinite(sol.terminal_cost)  # a usable iterate
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "BUG src/codesign/ocp.py:215-226 (simulated_guess): the cold guess is ONE explicit RK4 "
+    "step of duration_guess/N per interval; RK4 on the glider dynamics diverges for steps "
+    "above ~0.045 s, although task validation accepts duration_guess up to N*h_max "
+    "(0.1 s steps). The guess is then NaN and every cold solve (glide and flat-plate "
+    "continuation alike) fails with Invalid_Number_Detected. Fix: sub-step the RK4 "
+    "(e.g. ceil(h/0.01) steps per interval) or reject such duration_guess in task._check."))
+def test_simulated_guess_is_finite_for_any_valid_duration_guess():
+    task = short_perching(duration_guess=1.0)  # in [N h_min, N h_max] = [0.06, 1.2]
+    assert task.ocp.horizon * task.ocp.h_min <= task.ocp.duration_guess <= task.ocp.horizon * task.ocp.h_max
+    ocp = GliderOCP(task)
+    w = naca_W(task).ravel()
+    with np.errstate(all="ignore"):
+        guess = ocp.simulated_guess(w, np.array(PERCHING_STATES[0]))
+    assert np.all(np.isfinite(guess))
+    assert ocp.solve(w, np.array(PERCHING_STATES[0])).success
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "BUG src/codesign/ocp.py:157: the running cost h*(e'Qe + R u^2) is charged at the left "
+    "node of each interval only; the midpoint controls Um_k (and U_N) appear in the "
+    "Hermite-Simpson dynamics but nowhere in the objective, so IPOPT moves the control "
+    "effort into the unpenalised midpoints (bang-bang at +-u_max while U_k ~ 0 for large R) "
+    "and R has almost no effect. Consequence: the node controls alone do not describe the "
+    "flown trajectory. Fix: Simpson quadrature of the running cost, "
+    "h/6 (L(x_k,u_k) + 4 L(x_m,u_m) + L(x_k+1,u_k+1)), or tie Um_k = (U_k + U_k+1)/2."))
+def test_control_effort_is_penalised_everywhere(hs_task, hs_solutions, W_naca):
+    """With R 10^4 times larger, the control effort (integral of u^2 over the
+    transcription's own control) must drop to a small fraction."""
+    heavy = GliderOCP(hs_task.with_overrides(R=10.0))
+    for i, x0 in enumerate(PERCHING_STATES):
+        sol = heavy.solve(W_naca.ravel(), np.array(x0))
+        assert sol.success and hs_solutions[i].success
+        assert control_effort(sol) <= 0.1 * control_effort(hs_solutions[i]), (
+            control_effort(sol), control_effort(hs_solutions[i]), np.abs(sol.Um).max())
