@@ -31,7 +31,9 @@ report:
 	$(BIN)/codesign report --out reports
 
 benchmark:
-	$(BIN)/python benchmarks/ocp_timing.py
+	$(BIN)/python benchmarks/ocp_timing.py --paper --out reports
+	$(BIN)/python benchmarks/surrogate_fit.py --out reports
+	$(BIN)/python benchmarks/paper_gap.py --out reports
 
 clean:
 	rm -rf $(VENV) .pytest_cache build *.egg-info src/*.egg-info

@@ -24,10 +24,12 @@ from codesign.task import Task, load_task
 PAPER_CODE_MASSES = {"m_f": 0.04, "m_w": 0.06 * 0.158 / 0.175, "m_e": 0.06 * 0.017 / 0.175}
 
 VARIANTS = {
-    "perching": [("ours (task file)", {}), ("paper code's mass 0.1 kg", {"glider": PAPER_CODE_MASSES})],
+    "perching": [("ours (task file)", {}), ("paper code's mass 0.1 kg", {"glider": PAPER_CODE_MASSES}),
+                 ("paper code's moment sign (theta'' = (r x F - M) / I)", {"glider": {"moment_sign": -1.0}})],
     "landing": [("ours (task file)", {}), ("no touchdown constraint (z_N free)", {"touchdown": False}),
                 ("paper code's mass 0.1 kg", {"glider": PAPER_CODE_MASSES}),
-                ("paper code's initial speed 2.5 m/s", {"speed": 2.5})],
+                ("paper code's initial speed 2.5 m/s", {"speed": 2.5}),
+                ("paper code's moment sign (theta'' = (r x F - M) / I)", {"glider": {"moment_sign": -1.0}})],
 }
 
 

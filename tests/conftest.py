@@ -1,10 +1,8 @@
 """Shared fixtures: short (cheap) versions of the benchmark tasks and one shared Evaluator.
 
 A full-horizon evaluation (N = 50, 4 states) costs 10-40 CPU s, so every test here works on
-a short horizon. Note on `duration_guess`: the cold guess is ONE explicit RK4 step of
-duration_guess / N per interval, which diverges for steps above ~0.045 s (see
-test_ocp.py::test_simulated_guess_is_finite_for_any_valid_duration_guess), so the short
-tasks keep duration_guess / N = 0.03 s.
+a short horizon; `duration_guess` is overridden with it (it must lie in [N h_min, N h_max];
+the short tasks keep duration_guess / N = 0.03 s, close to the full task's 0.04 s).
 """
 
 from __future__ import annotations

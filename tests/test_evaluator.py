@@ -203,14 +203,10 @@ def test_failed_ocp_is_recorded_not_raised(failed_record):
 
 
 # ------------------------------------------------------------------------------ to_dict
-JSON_BUG = ("BUG src/codesign/evaluator.py:69 (EvaluationRecord.ok): `... and np.isfinite(self.cost)` "
-            "returns numpy.bool, so to_dict()['ok'] is not JSON-serialisable (TypeError: Object of "
-            "type bool is not JSON serializable). This also crashes `codesign evaluate --json` and "
-            "runner.run when it writes result.json. Fix: return bool(...).")
 
 
-@pytest.mark.xfail(strict=True, reason=JSON_BUG)
 def test_to_dict_is_strict_json(naca_record):
+    """Regression: `ok` used to be a numpy.bool (not JSON-serialisable)."""
     for traj in (False, True):
         d = json.loads(json.dumps(naca_record.to_dict(trajectories=traj), allow_nan=False))
         assert d["ok"] is True and d["cost"] == naca_record.cost
@@ -221,9 +217,11 @@ def test_to_dict_is_strict_json(naca_record):
             assert np.asarray(d["trajectories"][0]["X"]).shape == naca_record.solutions[0].X.shape
 
 
-@pytest.mark.xfail(strict=True, reason=JSON_BUG + " Also evaluator.py:40 (StateResult.to_dict) "
-                   "keeps NaN cost/objective/duration of failed states, which allow_nan=False "
-                   "rejects (use null, as EvaluationRecord.to_dict does for 'cost').")
+@pytest.mark.xfail(strict=True, reason=(
+    "BUG src/codesign/evaluator.py:44 (StateResult.to_dict returns dict(self.__dict__)): a failed "
+    "state keeps cost/objective/duration = NaN, so a failed record's to_dict() is not strict JSON "
+    "(ValueError: Out of range float values; `codesign evaluate --json` prints bare NaN). Fix: map "
+    "non-finite floats to None as EvaluationRecord.to_dict already does for 'cost' (_num)."))
 def test_failed_record_to_dict_is_strict_json(failed_record):
     d = json.loads(json.dumps(failed_record.to_dict(trajectories=True), allow_nan=False))
     assert d["ok"] is False and d["cost"] is None

@@ -244,14 +244,9 @@ def test_cpu_time_cap_is_a_recorded_failure():
     assert np.all(np.isfinite(sol.X)) and np.isfinite(sol.terminal_cost)  # a usable iterate
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG src/codesign/ocp.py:215-226 (simulated_guess): the cold guess is ONE explicit RK4 "
-    "step of duration_guess/N per interval; RK4 on the glider dynamics diverges for steps "
-    "above ~0.045 s, although task validation accepts duration_guess up to N*h_max "
-    "(0.1 s steps). The guess is then NaN and every cold solve (glide and flat-plate "
-    "continuation alike) fails with Invalid_Number_Detected. Fix: sub-step the RK4 "
-    "(e.g. ceil(h/0.01) steps per interval) or reject such duration_guess in task._check."))
 def test_simulated_guess_is_finite_for_any_valid_duration_guess():
+    """Regression: the cold guess used to be ONE RK4 step of duration_guess/N per interval,
+    which diverges above ~0.045 s although the task accepts steps up to h_max = 0.1 s."""
     task = short_perching(duration_guess=1.0)  # in [N h_min, N h_max] = [0.06, 1.2]
     assert task.ocp.horizon * task.ocp.h_min <= task.ocp.duration_guess <= task.ocp.horizon * task.ocp.h_max
     ocp = GliderOCP(task)

@@ -66,7 +66,7 @@ class EvaluationRecord:
     @property
     def ok(self) -> bool:
         """Every OCP converged and the cost is a number."""
-        return self.error is None and all(s.converged for s in self.states) and np.isfinite(self.cost)
+        return bool(self.error is None and all(s.converged for s in self.states) and np.isfinite(self.cost))
 
     @property
     def costs(self) -> list[float]:

@@ -45,6 +45,7 @@ class GliderParams:
     rho: float = 1.225
     mu: float = 1.789e-5
     g: float = 9.81
+    moment_sign: float = 1.0  # +1: physics (nose-up moment raises theta); -1: the paper code's
 
     @classmethod
     def from_mapping(cls, d: Mapping[str, Any]) -> "GliderParams":
@@ -157,7 +158,7 @@ def dynamics(p: GliderParams, x: Any, u: Any, wing_coeffs: tuple[Any, Any, Any],
     # r x F about the centre of mass; a surface at distance a aft sits at -a (cos, sin).
     rwx, rwz = -p.arm_wing * ct, -p.arm_wing * st
     rex, rez = -p.arm_hinge * ct - p.l_e * cte, -p.arm_hinge * st - p.l_e * ste
-    torque = (rwx * fzw - rwz * fxw) + (rex * fze - rez * fxe) + mw + me
+    torque = (rwx * fzw - rwz * fxw) + (rex * fze - rez * fxe) + p.moment_sign * (mw + me)
     return [
         x[4], x[5], thetadot, u,
         (fxw + fxe) / p.mass,

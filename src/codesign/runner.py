@@ -126,7 +126,8 @@ def run(strategy: str, task: str, budget_cpu_s: float, seed: int, out: str | Pat
                 if clock.elapsed() >= budget_cpu_s and records:
                     reason = "budget"
                     break
-                rec = ev.evaluate(req.design, start=req.start)
+                rec = ev.evaluate(req.design, start=req.start,
+                                  **({"gradient": True} if req.gradient else {}))
                 records.append(rec)
                 n += 1
                 if rec.ok and rec.feasible:

@@ -36,10 +36,12 @@ ENTRY_POINT_GROUP = "codesign.strategies"
 
 @dataclass
 class Request:
-    """Evaluate `design`; warm-start its OCPs from `start` (a previous record) if given."""
+    """Evaluate `design`; warm-start its OCPs from `start` (a previous record) if given;
+    `gradient=True` also asks for dPhi/dpsi (gradient-based strategies)."""
 
     design: np.ndarray
     start: EvaluationRecord | None = None
+    gradient: bool = False
 
 
 class Strategy(ABC):

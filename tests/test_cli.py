@@ -1,0 +1,161 @@
+"""The command line, run as a subprocess (the installed `codesign` script) on a short task file."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from codesign import geometry, runner
+from codesign.task import load_task
+
+from conftest import PERCHING_STATES, write_short_task_file
+
+_SCRIPT = Path(sys.executable).parent / "codesign"
+CODESIGN = [str(_SCRIPT)] if _SCRIPT.is_file() else [sys.executable, "-m", "codesign.cli"]
+
+
+
+def codesign(*args: str, cwd: Path | None = None, timeout: float = 600) -> subprocess.CompletedProcess:
+    return subprocess.run([*CODESIGN, *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd, timeout=timeout)
+
+
+def assert_clean_error(p: subprocess.CompletedProcess, *fragments: str) -> None:
+    """Exit code 2, one 'error: ...' message on stderr naming the problem, no traceback."""
+    assert p.returncode == 2, (p.returncode, p.stdout, p.stderr)
+    assert "Traceback" not in p.stderr, p.stderr
+    assert p.stderr.startswith("error: "), p.stderr
+    for f in fragments:
+        assert f in p.stderr, (f, p.stderr)
+    assert p.stdout == ""
+
+
+def phi_from_text(stdout: str) -> float:
+    m = re.search(r"Phi \(mean terminal cost\) = (\S+)", stdout)
+    assert m, stdout
+    return float(m.group(1))
+
+
+@pytest.fixture(scope="module")
+def task_file(tmp_path_factory) -> Path:
+    return write_short_task_file(tmp_path_factory.mktemp("cli") / "short_perching.toml")
+
+
+def test_task_file_is_the_short_task(task_file, short_task):
+    """The CLI's task file is the same problem as the in-process short task."""
+    t = load_task(task_file)
+    assert t.fingerprint() == short_task.fingerprint()
+    assert t.name == "perching" and t.ocp.horizon == 12 and len(t.ocp.initial_states) == 2
+
+
+def test_evaluate_json(task_file, naca_record):
+    p = codesign("evaluate", "--task", task_file, "--json")
+    assert p.returncode == 0, p.stderr[-3000:]
+    lines = p.stdout.strip().splitlines()
+    assert len(lines) == 1
+    d = json.loads(lines[0])
+    assert {"task", "design", "cost", "costs", "converged", "constraints", "cpu_s"} <= set(d)
+    assert d["task"] == "perching" and d["design"] == geometry.NACA4412.tolist()
+    assert len(d["costs"]) == len(d["converged"]) == len(PERCHING_STATES)
+    assert d["converged"] == [True] * len(PERCHING_STATES) and d["ok"] is True
+    assert d["cost"] == pytest.approx(float(np.mean(d["costs"])), rel=1e-12)
+    assert d["cost"] == pytest.approx(naca_record.cost, rel=1e-9)  # same problem in-process
+    assert d["constraints"]["confidence_mean"] == pytest.approx(naca_record.constraints["confidence_mean"])
+    assert d["cpu_s"] > 0
+
+
+@pytest.mark.parametrize("form", ["list", "kulfan"])
+def test_evaluate_design_file(task_file, tmp_path, short_evaluator, perturbed_design, form):
+    """--design with 18 numbers or a Kulfan dict evaluates THAT design (not NACA 4412)."""
+    if form == "list":
+        content = perturbed_design.tolist()
+    else:
+        content = {k: (v.tolist() if isinstance(v, np.ndarray) else v)
+                   for k, v in geometry.to_kulfan_dict(perturbed_design).items()}
+    f = tmp_path / f"design_{form}.json"
+    f.write_text(json.dumps(content))
+    p = codesign("evaluate", "--task", task_file, "--design", f)
+    assert p.returncode == 0, (p.stdout, p.stderr[-3000:])
+    assert "Traceback" not in p.stderr
+    assert len(re.findall(r"^  state \d+: cost", p.stdout, flags=re.M)) == len(PERCHING_STATES)
+    assert "all converged: True" in p.stdout
+    rec = short_evaluator.evaluate(perturbed_design)
+    naca = short_evaluator.evaluate(geometry.NACA4412)
+    assert rec.ok and abs(rec.cost - naca.cost) > 1e-2  # the design matters
+    assert phi_from_text(p.stdout) == pytest.approx(rec.cost, abs=6e-5)  # printed with 4 decimals
+
+
+@pytest.mark.parametrize("content, fragment", [
+    ("[0.1, 0.2,", "not valid JSON"),
+    (json.dumps(geometry.NACA4412[:17].tolist()), "shape (18,)"),
+    (json.dumps(geometry.NACA4412.tolist() + [0.0]), "shape (18,)"),
+    (json.dumps({"upper_weights": [0.2] * 8, "lower_weights": [-0.1] * 8}), "Kulfan dict"),
+    (json.dumps([*geometry.NACA4412[:17].tolist(), -0.01]), "TE_thickness"),
+    (json.dumps(["x"] * 18), "numeric"),
+    (None, "cannot read design file"),
+], ids=["malformed", "17-numbers", "19-numbers", "kulfan-missing-keys", "out-of-bounds",
+        "strings", "missing-file"])
+def test_evaluate_bad_design_file(task_file, tmp_path, content, fragment):
+    f = tmp_path / "design.json"
+    if content is not None:
+        f.write_text(content)
+    p = codesign("evaluate", "--task", task_file, "--design", f)
+    assert_clean_error(p, fragment, str(f))
+
+
+@pytest.mark.parametrize("kind", ["unknown-name", "missing-path", "bad-toml", "missing-platform"])
+def test_evaluate_bad_task(tmp_path, task_file, kind):
+    if kind == "unknown-name":
+        task, fragments = "no-such-task", ["no task file", "perching"]
+    elif kind == "missing-path":
+        task, fragments = str(tmp_path / "nope.toml"), ["no task file"]
+    elif kind == "bad-toml":
+        task = tmp_path / "bad.toml"
+        task.write_text("name = 'x'\n[ocp\nhorizon = 3\n")
+        fragments = ["not valid TOML", str(task)]
+    else:
+        task = tmp_path / "noplatform.toml"
+        task.write_text(re.sub(r'(?m)^platform = ".*"$', 'platform = "missing_glider.toml"',
+                               task_file.read_text()))
+        fragments = ["cannot read platform file"]
+    assert_clean_error(codesign("evaluate", "--task", task), *fragments)
+
+
+def test_strategies_lists_fixed():
+    p = codesign("strategies")
+    assert p.returncode == 0, p.stderr
+    lines = [ln for ln in p.stdout.splitlines() if ln.split() and ln.split()[0] == "fixed"]
+    assert len(lines) == 1 and "baselines.fixed.FixedStrategy" in lines[0]
+
+
+def test_report_from_runner_output(tmp_path, short_evaluator, naca_record):
+    run_dir = tmp_path / "runs" / "perching" / "fixed" / "seed0"
+    res = runner.run("fixed", "perching", 20.0, 0, run_dir, evaluator=short_evaluator)
+    assert res.final is not None and res.final.cost == naca_record.cost
+    p = codesign("report", "--out", tmp_path)
+    assert p.returncode == 0, p.stderr[-3000:]
+    md = tmp_path / "results.md"
+    assert md.is_file() and str(md) in p.stdout
+    text = md.read_text()
+    row = next(ln for ln in text.splitlines() if ln.startswith("| fixed |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1] == f"{naca_record.cost:.2f}"   # perching (ours)
+    assert cells[2] == "19.06"                     # perching (paper)
+    assert cells[3] == "not run"                   # landing (ours)
+    assert (tmp_path / "results.csv").is_file() and (tmp_path / "evaluations.csv").is_file()
+    for fig in ("convergence_perching.png", "trajectories_perching.png", "airfoils_perching.png"):
+        assert (tmp_path / fig).stat().st_size > 0
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "BUG src/codesign/cli.py (_report): report.make_report raises FileNotFoundError when <out>/runs "
+    "holds no run, and _report does not catch it, so `codesign report --out <empty dir>` exits 1 "
+    "with a Python traceback instead of exit code 2 and a one-line 'error: ...' like `evaluate`."))
+def test_report_without_runs_is_a_clean_error(tmp_path):
+    assert_clean_error(codesign("report", "--out", tmp_path), "no runs")

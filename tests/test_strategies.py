@@ -1,0 +1,229 @@
+"""The strategy registry, and a conformance suite run for EVERY registered strategy through
+runner.run on the short perching task (fixed only stops on its own; the others are cut
+by a small CPU budget)."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import importlib.metadata
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from codesign import geometry, runner
+from codesign import strategies as strat
+from codesign.evaluator import Evaluator
+from codesign.runner import TRACE_COLUMNS
+from codesign.strategies import Request, Strategy
+
+STRATEGIES = sorted(strat.available())
+BUDGET_CPU_S = 20.0
+SEED = 0
+
+
+
+# ----------------------------------------------------------------------------- registry
+class _Minimal(Strategy):
+    def ask(self):
+        return None
+
+    def tell(self, requests, records):
+        self.observe(records)
+
+
+def test_available_contains_fixed_from_entry_point():
+    from baselines.fixed import FixedStrategy
+
+    eps = {ep.name: ep.value for ep in importlib.metadata.entry_points(group=strat.ENTRY_POINT_GROUP)}
+    assert eps.get("fixed") == "baselines.fixed:FixedStrategy"
+    av = strat.available()
+    assert "fixed" in av and av["fixed"] is FixedStrategy and FixedStrategy.name == "fixed"
+    assert list(av) == sorted(av)
+    assert all(isinstance(c, type) and issubclass(c, Strategy) for c in av.values())
+
+
+def test_register_refuses_duplicate_names(monkeypatch):
+    monkeypatch.setattr(strat, "_REGISTRY", dict(strat._REGISTRY))
+
+    class A(_Minimal):
+        pass
+
+    class B(_Minimal):
+        pass
+
+    assert strat.register("dup-test")(A) is A
+    assert strat.register("dup-test")(A) is A  # re-registering the same class is harmless
+    with pytest.raises(ValueError, match="already registered"):
+        strat.register("dup-test")(B)
+    with pytest.raises(ValueError, match="already registered"):
+        strat.register("fixed")(B)
+    av = strat.available()
+    assert av["dup-test"] is A and av["fixed"].__name__ == "FixedStrategy"
+    assert A.name == "dup-test"
+
+
+def test_entry_point_must_be_a_strategy(monkeypatch):
+    monkeypatch.setattr(strat, "_REGISTRY", {})
+    monkeypatch.setattr(strat, "_entry_points_loaded", False)
+    fake = [importlib.metadata.EntryPoint(name="bogus", value="builtins:dict", group=strat.ENTRY_POINT_GROUP)]
+    monkeypatch.setattr(importlib.metadata, "entry_points", lambda group=None: fake)
+    with pytest.raises(TypeError, match="bogus"):
+        strat.available()
+
+
+def test_create_unknown_strategy(short_task):
+    with pytest.raises(KeyError, match="unknown strategy 'no-such-strategy'"):
+        strat.create("no-such-strategy", short_task)
+    s = strat.create("fixed", short_task, seed=3)
+    assert s.seed == 3 and s.task is short_task and s.name == "fixed"
+
+
+def test_fixed_protocol(short_task, naca_record):
+    s = strat.create("fixed", short_task)
+    reqs = s.ask()
+    assert len(reqs) == 1 and isinstance(reqs[0], Request) and reqs[0].start is None
+    np.testing.assert_array_equal(reqs[0].design, geometry.NACA4412)
+    reqs[0].design[0] = 0.9  # the request is a copy
+    np.testing.assert_array_equal(s.start, geometry.NACA4412)
+    assert s.best() is None
+    s.tell(reqs, [naca_record])
+    assert s.ask() is None
+    np.testing.assert_array_equal(s.best(), geometry.NACA4412)
+
+
+def test_observe_keeps_best_feasible_converged(short_task, naca_record, perturbed_design):
+    rep = dataclasses.replace
+    good = rep(naca_record, cost=5.0, design=perturbed_design.tolist())
+    records = [rep(naca_record, cost=9.0),
+               rep(naca_record, cost=1.0, feasible=False),     # infeasible
+               rep(naca_record, cost=float("nan")),           # not a cost
+               rep(naca_record, cost=0.5, error="boom"),      # errored
+               good,
+               rep(naca_record, cost=7.0)]
+    s = _Minimal(short_task)
+    s.observe(records)
+    assert s.best_record is good
+    np.testing.assert_array_equal(s.best(), perturbed_design)
+
+
+# -------------------------------------------------------------------------- conformance
+@dataclasses.dataclass
+class RunOutput:
+    name: str
+    out: Path
+    result: Any
+    error: BaseException | None
+    strategy: Strategy
+    rows: list[dict[str, str]]
+    header: list[str]
+
+
+def run_strategy(name: str, out: Path, evaluator: Evaluator, seed: int = SEED) -> RunOutput:
+    """runner.run, keeping the strategy instance (spied on at creation) and any exception,
+    so that each file the runner wrote can be checked separately."""
+    created: list[Strategy] = []
+    real_create = strat.create
+
+    def spy(*args, **kwargs):
+        created.append(real_create(*args, **kwargs))
+        return created[-1]
+
+    result, error = None, None
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(strat, "create", spy)
+        try:
+            result = runner.run(name, evaluator.task.name, BUDGET_CPU_S, seed, out, evaluator=evaluator)
+        except Exception as exc:  # checked by test_run_completes_and_writes_result_json
+            error = exc
+    assert len(created) == 1, "runner.run must create exactly one strategy"
+    with open(out / "trace.csv", newline="") as fh:
+        reader = csv.DictReader(fh)
+        rows = list(reader)
+        header = list(reader.fieldnames or [])
+    return RunOutput(name, out, result, error, created[0], rows, header)
+
+
+@pytest.fixture(scope="module", params=STRATEGIES)
+def run_output(request, short_evaluator, tmp_path_factory) -> RunOutput:
+    out = tmp_path_factory.mktemp(f"run-{request.param}")
+    return run_strategy(request.param, out, short_evaluator)
+
+
+def test_run_completes_and_writes_result_json(run_output, short_evaluator, short_task):
+    """Regression: runner.run used to raise while writing result.json (numpy.bool `ok`)."""
+    assert run_output.error is None, repr(run_output.error)
+    res = run_output.result
+    payload = json.loads((run_output.out / "result.json").read_text())
+    assert payload["strategy"] == run_output.name and payload["task"] == "perching"
+    assert payload["seed"] == SEED and payload["budget_cpu_s"] == BUDGET_CPU_S
+    assert payload["n_evaluations"] == len(run_output.rows) == res.n_evaluations
+    assert payload["stop_reason"] in ("finished", "budget")
+    assert payload["task_fingerprint"] == short_task.fingerprint()
+    best = run_output.strategy.best()
+    if best is None:
+        assert payload["phi"] is None and payload["final_record"] is None
+        return
+    # the runner's own cold re-scoring of the strategy's best design
+    rescored = short_evaluator.evaluate(best)
+    assert res.final is not None and res.final.design == best.tolist()
+    assert payload["phi"] == pytest.approx(rescored.cost, rel=1e-12)
+    assert payload["phi"] == pytest.approx(res.final.cost, rel=1e-12)
+    assert payload["final_record"]["design"] == best.tolist()
+    assert payload["final_record"]["mode"] == "cold"
+
+
+def test_trace_csv(run_output):
+    assert run_output.header == TRACE_COLUMNS
+    rows = run_output.rows
+    assert len(rows) >= 1
+    assert [int(r["eval"]) for r in rows] == list(range(1, len(rows) + 1))
+    assert all(r["strategy"] == run_output.name and r["task"] == "perching" and r["seed"] == str(SEED)
+               for r in rows)
+    cpu = [float(r["cpu_s"]) for r in rows]
+    assert all(b >= a for a, b in zip(cpu, cpu[1:])) and cpu[0] >= 0
+    best, running = [r["best_phi"] for r in rows], np.inf
+    for r, b in zip(rows, best):
+        if r["ok"] == "1" and r["feasible"] == "1":
+            running = min(running, float(r["phi"]))
+        if np.isfinite(running):
+            assert b != "" and float(b) == pytest.approx(running, rel=1e-9)
+        else:
+            assert b == ""
+    vals = [float(b) for b in best if b != ""]
+    assert all(b <= a for a, b in zip(vals, vals[1:]))
+    for r in rows:
+        assert r["status"] in ("ok", "infeasible", "failed", "error")
+        assert len(json.loads(r["design"])) == geometry.N_PARAMS
+        assert (r["phi"] != "") == (r["ok"] == "1")
+
+
+def test_best_design_json(run_output):
+    best = run_output.strategy.best()
+    path = run_output.out / "best_design.json"
+    if best is None:
+        assert not path.exists()
+        return
+    np.testing.assert_array_equal(geometry.load_design(path), best)
+    meta = json.loads(path.read_text())
+    assert meta["strategy"] == run_output.name and meta["task"] == "perching" and meta["seed"] == SEED
+    # the best design is one the trace recorded as ok and feasible
+    feasible = [json.loads(r["design"]) for r in run_output.rows if r["ok"] == "1" and r["feasible"] == "1"]
+    assert any(np.allclose(d, best, rtol=0, atol=1e-9) for d in feasible)
+    if run_output.name == "fixed":
+        np.testing.assert_array_equal(best, geometry.NACA4412)
+
+
+def test_same_seed_same_trace(run_output, short_task, tmp_path):
+    """A second run with the same seed on a FRESH evaluator (no shared cache) proposes the
+    same designs and gets the same costs (compared over the common prefix: the CPU budget
+    may cut the two runs at different points)."""
+    again = run_strategy(run_output.name, tmp_path, Evaluator(short_task))
+    n = min(len(again.rows), len(run_output.rows))
+    assert n >= 1
+    for a, b in zip(run_output.rows[:n], again.rows[:n]):
+        assert a["phi"] == b["phi"] and a["design"] == b["design"] and a["mode"] == b["mode"]
+    assert type(again.error) is type(run_output.error)
