@@ -83,3 +83,35 @@ def constraint_report(g: Any, summary: dict[str, Any], design: Any) -> dict[str,
 
 
 
+
+
+@partial(jax.jit, static_argnums=(3, 4, 5))
+def _design_pullback(design: jnp.ndarray, cot_W: jnp.ndarray, model: neuralfoil_jax.NeuralFoilModel,
+                     env: Envelope, spec: SurrogateSpec, c: ConstraintSpec) -> tuple[jnp.ndarray, jnp.ndarray, jnp.ndarray]:
+    def w_and_g(d: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
+        W, g, _ = _design_maps(d, model, env, spec, c)
+        return W, g
+
+    (W, g), pull = jax.vjp(w_and_g, design)
+    # Three pullbacks share one forward pass: the objective and the two envelope rows
+    # (confidence, L/D). The geometric rows do not involve NeuralFoil: forward mode on
+    # constraint_vector with the samples held fixed gives them exactly and cheaply.
+    eye = jnp.eye(g.shape[0])
+    cots_W = jnp.stack([cot_W, jnp.zeros_like(W), jnp.zeros_like(W)])
+    cots_g = jnp.stack([jnp.zeros_like(g), eye[0], eye[1]])
+    rows = jax.vmap(lambda a, b: pull((a, b))[0])(cots_W, cots_g)
+    samples = jax.lax.stop_gradient(envelope_aero(design, env, model))
+    geometric = jax.jacfwd(lambda d: constraint_vector(samples, d, c))(design)
+    g_jac = jnp.concatenate([rows[1:], geometric[2:]])
+    return rows[0], g, g_jac
+
+
+def design_gradients(design: Any, task: Task, dphi_dW: Any) -> tuple[jnp.ndarray, jnp.ndarray, jnp.ndarray]:
+    """Chain rule through the fit: (dPhi/dpsi (18,), g (11,), dg/dpsi (11, 18)).
+
+    `dphi_dW` is dPhi/dW, shape (3, ka+1, kr+1) (or flat); one forward pass of NeuralFoil over
+    the envelope serves the objective's vector-Jacobian product and the 11 constraint rows."""
+    model = neuralfoil_jax.load_model(task.surrogate.model_size)
+    cot = jnp.asarray(dphi_dW, dtype=jnp.float64).reshape((3,) + task.surrogate.shape)
+    return _design_pullback(jnp.asarray(design, dtype=jnp.float64), cot, model, task.envelope,
+                            task.surrogate, task.constraints)

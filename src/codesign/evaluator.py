@@ -62,6 +62,10 @@ class EvaluationRecord:
     error: str | None = None
     solutions: list[OCPSolution | None] = field(default_factory=list, repr=False)
     W: np.ndarray | None = field(default=None, repr=False)
+    grad: np.ndarray | None = field(default=None, repr=False)
+    g_jac: np.ndarray | None = field(default=None, repr=False)
+    grad_states: list[int] = field(default_factory=list)
+    cpu_grad_s: float = 0.0
 
     @property
     def ok(self) -> bool:
@@ -85,6 +89,8 @@ class EvaluationRecord:
             "g": self.g, "cpu_s": self.cpu_s, "cpu_fit_s": self.cpu_fit_s, "mode": self.mode,
             "error": self.error, "states": [s.to_dict() for s in self.states],
         }
+        if self.grad is not None:
+            d.update(grad=self.grad.tolist(), grad_states=self.grad_states, cpu_grad_s=self.cpu_grad_s)
         if trajectories:
             d["trajectories"] = [None if s is None or not s.success else {
                 "t": s.times().tolist(), "X": s.X.tolist(), "U": s.U.tolist(), "h": s.h.tolist()}
@@ -107,6 +113,7 @@ class Evaluator:
         self._flat_plate_solutions: dict[bytes, OCPSolution] = {}
         self._cache: OrderedDict[tuple[bytes, str], EvaluationRecord] = OrderedDict()
         self._cache_size = cache_size
+        self._sensitivity: Any = None
         self.compile_cpu_s = self._warmup()
         self.n_evaluations = 0
 
@@ -126,14 +133,17 @@ class Evaluator:
         return np.asarray(W).ravel(), np.asarray(g), cons.constraint_report(g, summary, psi)
 
     def evaluate(self, design: Any, start: EvaluationRecord | None = None,
-                 use_cache: bool = True) -> EvaluationRecord:
-        """Evaluate one design; `start` (a previous record) asks for warm-started OCPs.
+                 use_cache: bool = True, gradient: bool = False) -> EvaluationRecord:
+        """Evaluate one design; `start` (a previous record) asks for warm-started OCPs;
+        `gradient` also computes dPhi/dpsi (implicit differentiation of every converged OCP,
+        then the chain rule through the fit) and dg/dpsi.
 
         Raises geometry.DesignError for an invalid design vector; every solver problem
-        is recorded in the returned record instead."""
+        is recorded in the returned record instead. A state whose OCP failed is left out of
+        the gradient (`grad_states` lists the states used)."""
         psi = geometry.validate_design(design)
         warm = start is not None and any(s is not None and s.success for s in start.solutions)
-        key = (psi.tobytes(), "warm" if warm else "cold")
+        key = (psi.tobytes(), ("warm" if warm else "cold") + ("+grad" if gradient else ""))
         if use_cache and key in self._cache:
             self._cache.move_to_end(key)
             return self._cache[key]
@@ -160,10 +170,27 @@ class Evaluator:
                                       sol.cpu_s, path, sol.duration if sol.success else np.nan))
         costs = [s.cost for s in states]
         phi = float(np.mean(costs)) if all(s.converged for s in states) else np.nan
-        rec = EvaluationRecord(cost=phi, states=states, cpu_s=time.process_time() - t0,
+        rec = EvaluationRecord(cost=phi, states=states, cpu_s=0.0,
                                mode="warm" if warm else "cold", solutions=sols, W=W, **base)
+        if gradient:
+            self._attach_gradient(rec, psi)
+        rec.cpu_s = time.process_time() - t0
         self.n_evaluations += 1
         return self._store(key, rec, use_cache)
+
+    def _attach_gradient(self, rec: EvaluationRecord, psi: np.ndarray) -> None:
+        t0 = time.process_time()
+        if self._sensitivity is None:
+            from .sensitivity import OCPSensitivity
+            self._sensitivity = OCPSensitivity(self.ocp)
+        used = [i for i, s in enumerate(rec.solutions) if s is not None and s.success]
+        if used:
+            grads = [self._sensitivity.gradient(rec.solutions[i], rec.W).grad_w for i in used]
+            dphi_dw = np.mean(grads, axis=0)
+            grad, _, g_jac = cons.design_gradients(psi, self.task, dphi_dw)
+            rec.grad, rec.g_jac = np.asarray(grad), np.asarray(g_jac)
+        rec.grad_states = used
+        rec.cpu_grad_s = time.process_time() - t0
 
     # ---------------------------------------------------------------- helpers
     def _store(self, key: tuple[bytes, str], rec: EvaluationRecord, use_cache: bool) -> EvaluationRecord:

@@ -88,7 +88,7 @@ class GliderOCP:
         self.spec = task.surrogate
         self.n_w = self.spec.n_coefficients
         self._build()
-        self._solvers: dict[bool, Any] = {}
+        self._solvers: dict[tuple[bool, float | None], Any] = {}
 
     # ----------------------------------------------------------------- layout
     def _index(self) -> None:
@@ -161,6 +161,7 @@ class GliderOCP:
         self.nlp = {"x": V, "p": ca.vertcat(W, xt), "f": J, "g": ca.vertcat(*g)}
         self.lbg, self.ubg = np.array(lbg), np.array(ubg)
         self.terminal_fn = ca.Function("terminal", [V, xt], [self.terminal])
+        self.constraint_fn = ca.Function("g", [V, self.nlp["p"]], [self.nlp["g"]])
         self.dyn_fn = ca.Function("f", [V], [ca.horzcat(*[f_at[i] for i in sorted(f_at)])])
         self.aero_fn = self._aero_function(aero)
 
@@ -174,14 +175,17 @@ class GliderOCP:
         self._solver(False)
         self._solver(True)
 
-    def _solver(self, warm: bool) -> Any:
-        if warm not in self._solvers:
+    def _solver(self, warm: bool, tol: float | None = None) -> Any:
+        key = (warm, tol)
+        if key not in self._solvers:
             o = self.task.ocp
-            ipopt = {"print_level": 0, "sb": "yes", "max_iter": o.max_iter, "tol": o.tol,
+            ipopt = {"print_level": 0, "sb": "yes", "max_iter": o.max_iter, "tol": tol or o.tol,
                      "max_cpu_time": o.max_cpu_time, **(IPOPT_WARM if warm else IPOPT_COLD)}
-            self._solvers[warm] = ca.nlpsol("ocp", "ipopt", self.nlp,
-                                            {"ipopt": ipopt, "print_time": False, "error_on_fail": False})
-        return self._solvers[warm]
+            if tol is not None:  # a precise solve (finite differences): tight acceptance too
+                ipopt.update({"acceptable_tol": tol, "acceptable_iter": 0})
+            self._solvers[key] = ca.nlpsol("ocp", "ipopt", self.nlp,
+                                           {"ipopt": ipopt, "print_time": False, "error_on_fail": False})
+        return self._solvers[key]
 
     # ----------------------------------------------------------------- bounds
     def bounds(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -253,11 +257,12 @@ class GliderOCP:
 
     # ------------------------------------------------------------------ solve
     def solve(self, w: np.ndarray, x0: np.ndarray, start: OCPSolution | np.ndarray | None = None,
-              warm: bool = True) -> OCPSolution:
+              warm: bool = True, tol: float | None = None) -> OCPSolution:
         """Solve for surrogate coefficients w (n_w,) from initial state x0 (7,).
 
         `start`: a previous solution (warm start: primal and multipliers, IPOPT's warm-start
-        options), a primal vector (cold options), or None (the simulated glide)."""
+        options), a primal vector (cold options), or None (the simulated glide). `tol`
+        overrides the task's IPOPT tolerance (finite-difference checks)."""
         w = np.asarray(w, dtype=float).ravel()
         x0 = np.asarray(x0, dtype=float).ravel()
         if w.shape != (self.n_w,) or not np.all(np.isfinite(w)):
@@ -278,7 +283,7 @@ class GliderOCP:
             args["x0"] = np.clip(np.asarray(start, dtype=float), lb, ub)
         else:
             args["x0"] = self.simulated_guess(w, x0)
-        solver = self._solver(use_warm)
+        solver = self._solver(use_warm, tol)
         t0 = time.process_time()
         try:
             res = solver(**args)

@@ -1,0 +1,138 @@
+"""Implicit differentiation of an OCP solution: dPhi/dw from IPOPT's KKT point.
+
+At a solution (v*, lambda*) the KKT residual F(v, lambda; w) = [grad_v L; g_A] = 0, with L the
+Lagrangian and g_A the active constraints: every equality, the inequalities and variable
+bounds whose multiplier is nonzero (strictly active), inactive ones dropped. Then
+
+    dPhi/dw = -s^T dF/dw,    K s = [grad_v Phi; 0],    K = [[H, A^T], [A, 0]]  (symmetric),
+
+a single adjoint (vector-Jacobian) solve: the sensitivity matrix dv/dw is never formed.
+Active means strictly active (`strictly_active`); weakly active bounds are dropped.
+Three linear solvers for the same K:
+
+- ``banded`` (the method): K permuted by reverse Cuthill-McKee, which recovers the stage-wise
+  chain of the horizon, is banded with a bandwidth set by one collocation interval,
+  independent of N; LAPACK's banded LU then costs O(N b^2): linear in the horizon, the same
+  complexity as the structure-exploiting recursion of Xu et al. 2023 (IDOC);
+- ``sparse``: a general sparse LU (SuperLU) of K, the second path to compare with;
+- ``dense``: a dense LU, the O(N^3) baseline.
+
+Only the lifting constraints c = A(z; w) depend on w, so dF/dw is cheap and sparse.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+import scipy.linalg
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+from .ocp import GliderOCP, OCPSolution
+
+
+
+def strictly_active(lam: np.ndarray, value: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Active set of an interior-point solution: a bound is active where its multiplier
+    exceeds the distance to it. At IPOPT's solution lam * distance ~ mu (1e-9 or less), so
+    active bounds have lam >> distance and inactive ones lam << distance; a fixed threshold
+    on lam alone misclassifies bounds whose multipliers sit between the two scales."""
+    dist = np.minimum(np.abs(value - lo), np.abs(hi - value))
+    return np.abs(lam) > dist
+
+
+def _csc(dm: ca.DM) -> sp.csc_matrix:
+    m = ca.DM(dm)
+    rows, cols = m.sparsity().get_triplet()
+    return sp.csc_matrix((np.asarray(m.nonzeros()).ravel(), (rows, cols)), shape=m.shape)
+
+
+@dataclass
+class Sensitivity:
+    """dPhi/dw of one OCP solution and how long the solve took."""
+
+    grad_w: np.ndarray
+    cpu_s: float
+    n_active_bounds: int
+    kkt_size: int
+    method: str
+
+
+class OCPSensitivity:
+    """Builds, once per GliderOCP, the CasADi functions the KKT system needs."""
+
+    def __init__(self, ocp: GliderOCP):
+        self.ocp = ocp
+        v, p, f, g = ocp.nlp["x"], ocp.nlp["p"], ocp.nlp["f"], ocp.nlp["g"]
+        lam = ca.SX.sym("lam", g.shape[0])
+        w = p[: ocp.n_w]
+        lag = f + ca.dot(lam, g)
+        grad_l = ca.gradient(lag, v)
+        H = ca.hessian(lag, v)[0]
+        J = ca.jacobian(g, v)
+        self._kkt = ca.Function("kkt", [v, p, lam], [H, J, ca.gradient(ocp.terminal, v)])
+        self._cross = ca.Function("cross", [v, p, lam], [ca.jacobian(grad_l, w), ca.jacobian(g, w)])
+
+    # ------------------------------------------------------------------ system
+    def _system(self, sol: OCPSolution, w: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray, sp.csc_matrix, np.ndarray]:
+        """K, the adjoint right-hand side, dF/dw and the active bounds at a solution."""
+        o = self.ocp
+        p = np.concatenate([w, o.target(sol.x0)])
+        H, J, gphi = self._kkt(sol.primal, p, sol.lam_g)
+        H, J = _csc(H), _csc(J)
+        eq = np.isclose(o.lbg, o.ubg)
+        g_val = np.asarray(o.constraint_fn(sol.primal, p)).ravel()
+        active_g = eq | strictly_active(sol.lam_g, g_val, o.lbg, o.ubg)
+        lb, ub = o.bounds(sol.x0)
+        fixed = np.isclose(lb, ub)
+        active_x = fixed | strictly_active(sol.lam_x, sol.primal, lb, ub)
+        rows_g = np.flatnonzero(active_g)
+        rows_x = np.flatnonzero(active_x)
+        E = sp.csc_matrix((np.ones(rows_x.size), (np.arange(rows_x.size), rows_x)), shape=(rows_x.size, o.n_x))
+        A = sp.vstack([J[rows_g], E]).tocsc()
+        K = sp.bmat([[H, A.T], [A, None]]).tocsc()
+        rhs = np.concatenate([np.asarray(gphi).ravel(), np.zeros(A.shape[0])])
+        dgl_dw, dg_dw = self._cross(sol.primal, p, sol.lam_g)
+        dF = sp.vstack([_csc(dgl_dw), _csc(dg_dw)[rows_g], sp.csc_matrix((rows_x.size, o.n_w))]).tocsc()
+        return K, rhs, dF, rows_x
+
+    # ------------------------------------------------------------------- solve
+    def gradient(self, sol: OCPSolution, w: np.ndarray, method: str = "banded") -> Sensitivity:
+        """dPhi/dw (n_w,) of the terminal cost at the solution `sol` for coefficients w."""
+        if not sol.success:
+            raise ValueError(f"no sensitivity of a failed solve ({sol.status})")
+        t0 = time.process_time()
+        K, rhs, dF, rows_x = self._system(sol, np.asarray(w, dtype=float).ravel())
+        if method == "dense":
+            s = scipy.linalg.solve(K.toarray(), rhs, assume_a="sym")
+        elif method == "sparse":
+            s = spla.splu(K, permc_spec="COLAMD").solve(rhs)
+        elif method == "banded":
+            s = banded_solve(K, rhs)
+        else:
+            raise ValueError(f"unknown method {method!r}: banded, sparse or dense")
+        grad = -(dF.T @ s)
+        return Sensitivity(np.asarray(grad).ravel(), time.process_time() - t0, int(rows_x.size),
+                           int(K.shape[0]), method)
+
+
+
+def banded_solve(K: sp.csc_matrix, rhs: np.ndarray) -> np.ndarray:
+    """Solve K x = rhs for a symmetric-pattern K with a banded LU after reverse Cuthill-McKee.
+
+    For a stage-wise OCP the ordering recovers the horizon's chain structure: the bandwidth b
+    is set by one collocation interval, not by N, so the cost is O(N b^2)."""
+    perm = reverse_cuthill_mckee(K, symmetric_mode=True)
+    Kp = K[perm][:, perm].tocoo()
+    d = Kp.col - Kp.row
+    lo, up = int(max(0, -d.min())), int(max(0, d.max()))
+    ab = np.zeros((lo + up + 1, K.shape[0]))
+    ab[up + Kp.row - Kp.col, Kp.col] = Kp.data
+    x = scipy.linalg.solve_banded((lo, up), ab, rhs[perm], check_finite=False)
+    out = np.empty_like(x)
+    out[perm] = x
+    return out
