@@ -153,9 +153,5 @@ def test_report_from_runner_output(tmp_path, short_evaluator, naca_record):
         assert (tmp_path / fig).stat().st_size > 0
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG src/codesign/cli.py (_report): report.make_report raises FileNotFoundError when <out>/runs "
-    "holds no run, and _report does not catch it, so `codesign report --out <empty dir>` exits 1 "
-    "with a Python traceback instead of exit code 2 and a one-line 'error: ...' like `evaluate`."))
 def test_report_without_runs_is_a_clean_error(tmp_path):
     assert_clean_error(codesign("report", "--out", tmp_path), "no runs")

@@ -217,11 +217,6 @@ def test_to_dict_is_strict_json(naca_record):
             assert np.asarray(d["trajectories"][0]["X"]).shape == naca_record.solutions[0].X.shape
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG src/codesign/evaluator.py:44 (StateResult.to_dict returns dict(self.__dict__)): a failed "
-    "state keeps cost/objective/duration = NaN, so a failed record's to_dict() is not strict JSON "
-    "(ValueError: Out of range float values; `codesign evaluate --json` prints bare NaN). Fix: map "
-    "non-finite floats to None as EvaluationRecord.to_dict already does for 'cost' (_num)."))
 def test_failed_record_to_dict_is_strict_json(failed_record):
     d = json.loads(json.dumps(failed_record.to_dict(trajectories=True), allow_nan=False))
     assert d["ok"] is False and d["cost"] is None

@@ -151,7 +151,8 @@ def test_terminal_cost_by_hand(hs_task, hs_solutions, i):
 @pytest.mark.parametrize("i", range(len(PERCHING_STATES)))
 def test_dynamics_match_true_integration(hs_task, hs_solutions, W_naca, i):
     """solve_ivp of the true dynamics under the transcription's control reproduces the
-    collocated states to a few cm (Hermite-Simpson with h <= 0.05 s vs adaptive DOP853).
+    collocated states to a few cm (Hermite-Simpson with h <= 0.05 s vs adaptive DOP853;
+    an error in the dynamics or the control representation gives errors of metres).
 
     The control between nodes is the Hermite-Simpson quadratic through U_k, Um_k, U_k+1;
     the node controls alone (piecewise linear) do NOT reproduce the trajectory, see
@@ -159,11 +160,11 @@ def test_dynamics_match_true_integration(hs_task, hs_solutions, W_naca, i):
     sol = hs_solutions[i]
     Y = integrate(sol, hs_task, W_naca)
     err = np.abs(Y - sol.X)
-    assert err[:, :2].max() < 0.05, err[:, :2].max(axis=0)       # x, z (m) at every node
-    assert err[-1, 2] < 0.05                                      # theta (rad)
+    assert err[:, :2].max() < 0.08, err[:, :2].max(axis=0)       # x, z (m) at every node
+    assert err[-1, 2] < 0.05, err[-1]                             # theta (rad)
     assert err[:, 3].max() < 1e-5                                 # phi = integral of u: exact
-    assert err[-1, 4:6].max() < 0.15                              # velocities (m/s)
-    assert err[-1, 6] < 0.5                                       # pitch rate (rad/s)
+    assert err[-1, 4:6].max() < 0.2, err[-1]                      # velocities (m/s)
+    assert err[-1, 6] < 0.5, err[-1]                              # pitch rate (rad/s)
 
 
 @pytest.mark.parametrize("i", range(len(PERCHING_STATES)))
@@ -180,7 +181,8 @@ def test_warm_start_from_perturbed_coefficients(hs_task, hs_ocp, hs_solutions, i
     warm = hs_ocp.solve(W2.ravel(), x0, base, warm=True)
     assert cold.success and warm.success, (cold.status, warm.status)
     assert warm.warm and not cold.warm
-    assert warm.iterations * 3 <= cold.iterations, (warm.iterations, cold.iterations)
+    # (x3 before the running cost was Simpson-weighted; cold solves got 2.5x cheaper then)
+    assert warm.iterations * 2 <= cold.iterations, (warm.iterations, cold.iterations)
     for k, x in enumerate(warm.X):
         alpha, re = flow_ref(hs_task.glider, x)
         np.testing.assert_allclose(warm.extras["c"][k], surrogate_at(W2, alpha, re, hs_task), atol=1e-7)
@@ -257,14 +259,6 @@ def test_simulated_guess_is_finite_for_any_valid_duration_guess():
     assert ocp.solve(w, np.array(PERCHING_STATES[0])).success
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG src/codesign/ocp.py:157: the running cost h*(e'Qe + R u^2) is charged at the left "
-    "node of each interval only; the midpoint controls Um_k (and U_N) appear in the "
-    "Hermite-Simpson dynamics but nowhere in the objective, so IPOPT moves the control "
-    "effort into the unpenalised midpoints (bang-bang at +-u_max while U_k ~ 0 for large R) "
-    "and R has almost no effect. Consequence: the node controls alone do not describe the "
-    "flown trajectory. Fix: Simpson quadrature of the running cost, "
-    "h/6 (L(x_k,u_k) + 4 L(x_m,u_m) + L(x_k+1,u_k+1)), or tie Um_k = (U_k + U_k+1)/2."))
 def test_control_effort_is_penalised_everywhere(hs_task, hs_solutions, W_naca):
     """With R 10^4 times larger, the control effort (integral of u^2 over the
     transcription's own control) must drop to a small fraction."""

@@ -1,4 +1,4 @@
-"""Command line: codesign evaluate | run | bench | report | strategies."""
+"""Command line: codesign evaluate | run | gradcheck | bench | report | strategies."""
 
 from __future__ import annotations
 
@@ -51,7 +51,7 @@ def _evaluate(a: argparse.Namespace) -> int:
 def _run(a: argparse.Namespace) -> int:
     from . import runner
 
-    res = runner.run(a.strategy, a.task, a.budget_cpu, a.seed, a.out)
+    res = runner.run(a.strategy, a.task, a.budget_cpu, a.seed, a.out, workers=a.workers)
     print(json.dumps(res.summary()))
     return 0
 
@@ -76,10 +76,37 @@ def _bench(a: argparse.Namespace) -> int:
     return 0
 
 
+def _gradcheck(a: argparse.Namespace) -> int:
+    from .evaluator import Evaluator
+    from .gradcheck import gradcheck
+    from .task import TaskError
+
+    try:
+        design = geometry.load_design(a.design) if a.design else None
+        ev = Evaluator(a.task)
+        r = gradcheck(ev, design, rel_step=a.rel_step)
+    except (geometry.DesignError, TaskError, RuntimeError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if a.json:
+        print(json.dumps(r))
+    else:
+        print(f"task {r['task']}  Phi {r['phi']:.6f}  (implicit gradient {r['grad_cpu_s']:.2f} CPU s)")
+        print(f"  {'parameter':<22}{'implicit':>14}{'finite diff':>14}{'rel err':>10}  step")
+        for n, g, f, e, h, sig in zip(r["names"], r["grad"], r["fd"], r["rel_err"], r["steps"], r["significant"]):
+            print(f"  {n:<22}{g:14.6f}{f:14.6f}{e:10.2e}  {h:.1e}{'' if sig else '  (below 1% of max)'}")
+        print(f"  max relative error over components above 1% of the largest: {r['max_rel_err']:.2e}")
+    return 0 if r["max_rel_err"] <= a.max_rel_err else 1
+
+
 def _report(a: argparse.Namespace) -> int:
     from . import report
 
-    print(report.make_report(a.out))
+    try:
+        print(report.make_report(a.out))
+    except FileNotFoundError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     return 0
 
 
@@ -107,6 +134,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--budget-cpu", type=float, default=900.0, help="CPU seconds (default 900)")
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--out", required=True, help="output directory")
+    r.add_argument("--workers", type=int, default=1,
+                   help="worker processes for batches of designs (default 1: in-process)")
     r.set_defaults(func=_run)
     b = sub.add_parser("bench", help="run every strategy on every task, then write the report")
     b.add_argument("--budget-cpu", type=float, default=600.0)
@@ -116,6 +145,13 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--strategies", nargs="+")
     b.add_argument("--quick", action="store_true", help="smoke version: 30 CPU s per run")
     b.set_defaults(func=_bench)
+    gc = sub.add_parser("gradcheck", help="implicit gradient vs central finite differences")
+    gc.add_argument("--task", required=True)
+    gc.add_argument("--design", help="JSON design file (default NACA 4412)")
+    gc.add_argument("--json", action="store_true")
+    gc.add_argument("--rel-step", type=float, default=1e-4, help="FD step relative to max(|psi_i|, 0.01)")
+    gc.add_argument("--max-rel-err", type=float, default=1e-3, help="exit 1 above this")
+    gc.set_defaults(func=_gradcheck)
     rp = sub.add_parser("report", help="redraw tables and figures from saved data")
     rp.add_argument("--out", default="reports")
     rp.set_defaults(func=_report)

@@ -41,7 +41,7 @@ class StateResult:
     duration: float
 
     def to_dict(self) -> dict[str, Any]:
-        return dict(self.__dict__)
+        return {k: (_num(v) if isinstance(v, float) else v) for k, v in self.__dict__.items()}
 
 
 @dataclass

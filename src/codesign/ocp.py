@@ -11,6 +11,10 @@ and outputs c = (CL, CD, CM) are decision variables tied by equality constraints
 only, so the exact Hessian of the Lagrangian touches its ~10^3-term polynomial in 2
 directions instead of one per coloured decision variable.
 
+Cost: the paper's sum over intervals of h_k (|x - x_target|_Q^2 + R u^2) + S h_k^2, with
+the running term integrated by Simpson's rule on each interval (nodes and midpoint), plus
+the terminal cost |x_N - x_target|_Q^2.
+
 Parameters p = [w (the three flattened coefficient matrices), x_target (7)]; the initial
 state enters through the bounds of X_0. The NLP is built once per task; each design only
 changes p. Nothing here knows about designs, NeuralFoil or the clock.
@@ -153,8 +157,14 @@ class GliderOCP:
             fa, fb, fm = f_at[a], f_at[b], f_at[m]
             add("hs_mid", xm - (0.5 * (xa + xb) + h / 8.0 * (fa - fb)), 0.0, 0.0)
             add("hs_end", xb - xa - h / 6.0 * (fa + 4.0 * fm + fb), 0.0, 0.0)
-            e = xa - xt
-            J += h * (ca.bilin(Qd, e, e) + o.R * V[a + 7] ** 2) + o.S * h ** 2
+            # running cost h (|x - x_t|_Q^2 + R u^2) integrated by Simpson's rule over the
+            # interval (nodes and midpoint), the quadrature that matches the collocation, so
+            # that no control (node or midpoint) escapes the effort penalty
+            def run_cost(i0: int) -> Any:
+                e = V[i0:i0 + 7] - xt
+                return ca.bilin(Qd, e, e) + o.R * V[i0 + 7] ** 2
+
+            J += h / 6.0 * (run_cost(a) + 4.0 * run_cost(m) + run_cost(b)) + o.S * h ** 2
         eN = V[int(self.node0[-1]):int(self.node0[-1]) + 7] - xt
         self.terminal = ca.bilin(Qd, eN, eN)
         J += self.terminal

@@ -103,41 +103,56 @@ class RunResult:
 
 
 def run(strategy: str, task: str, budget_cpu_s: float, seed: int, out: str | Path,
-        evaluator: Evaluator | None = None, **options: Any) -> RunResult:
-    """Run one strategy on one task under a CPU budget; write trace, best design and result."""
+        evaluator: Evaluator | None = None, workers: int = 1, **options: Any) -> RunResult:
+    """Run one strategy on one task under a CPU budget; write trace, best design and result.
+
+    `workers` > 1 evaluates batches of more than one request in that many worker processes
+    (`codesign.executor.ProcessExecutor`, started before the clock, like the Evaluator);
+    batches of one request, and every batch when workers == 1, are evaluated in this process."""
+    from .executor import ProcessExecutor, SerialExecutor
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     ev = evaluator if evaluator is not None and evaluator.task.name == task else Evaluator(task)
     s = strat.create(strategy, ev.task, seed=seed, **options)
+    serial = SerialExecutor(ev)
+    pool = ProcessExecutor(ev.task, workers) if workers > 1 else None
     clock = CpuClock()
     n, best_phi, reason = 0, np.inf, "finished"
-    with open(out / "trace.csv", "w", newline="") as fh:
-        writer = csv.DictWriter(fh, TRACE_COLUMNS)
-        writer.writeheader()
-        while True:
-            if clock.elapsed() >= budget_cpu_s:
-                reason = "budget"
-                break
-            requests = s.ask()
-            if not requests:
-                break
-            records = []
-            for req in requests:
-                if clock.elapsed() >= budget_cpu_s and records:
-                    reason = "budget"
-                    break
-                rec = ev.evaluate(req.design, start=req.start,
-                                  **({"gradient": True} if req.gradient else {}))
-                records.append(rec)
+    try:
+        with open(out / "trace.csv", "w", newline="") as fh:
+            writer = csv.DictWriter(fh, TRACE_COLUMNS)
+            writer.writeheader()
+
+            def emit(i: int, rec: EvaluationRecord) -> None:
+                # one row per evaluation, in request order, as soon as it is done
+                nonlocal n, best_phi
                 n += 1
                 if rec.ok and rec.feasible:
                     best_phi = min(best_phi, rec.cost)
                 writer.writerow(_row(strategy, ev.task.name, seed, n, clock.elapsed(), rec, best_phi))
                 fh.flush()
-            s.tell(requests[: len(records)], records)
-            if reason == "budget":
-                break
-    used = clock.elapsed()
+
+            while True:
+                if clock.elapsed() >= budget_cpu_s:
+                    reason = "budget"
+                    break
+                requests = s.ask()
+                if not requests:
+                    break
+                # the budget is checked before each request is started; started ones finish
+                ex = pool if pool is not None and len(requests) > 1 else serial
+                records = ex.map(requests, should_stop=lambda: clock.elapsed() >= budget_cpu_s,
+                                 on_record=emit)
+                if len(records) < len(requests):
+                    reason = "budget"
+                s.tell(requests[: len(records)], records)
+                if reason == "budget":
+                    break
+        used = clock.elapsed()
+    finally:
+        if pool is not None:
+            pool.close()
     best = s.best()
     final, final_cpu = None, 0.0
     if best is not None:
@@ -148,7 +163,7 @@ def run(strategy: str, task: str, budget_cpu_s: float, seed: int, out: str | Pat
                              seed=seed, phi=final.cost if final.ok else None)
     result = RunResult(strategy, ev.task.name, seed, budget_cpu_s, used, n, reason, final, final_cpu, out)
     payload = {**result.summary(), "machine": machine_info(), "task_fingerprint": ev.task.fingerprint(),
-               "compile_cpu_s": ev.compile_cpu_s,
+               "compile_cpu_s": ev.compile_cpu_s, "workers": workers,
                "final_record": None if final is None else final.to_dict(trajectories=True)}
     (out / "result.json").write_text(json.dumps(payload, indent=1))
     return result

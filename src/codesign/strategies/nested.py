@@ -1,0 +1,80 @@
+"""Nested: the paper's gradient-based co-design (Adam on the augmented Lagrangian).
+
+Each upper iteration asks for one evaluation of the current design with its gradient
+(implicit differentiation of every OCP, chain rule through the surrogate fit), warm-started
+from the previous iterate's OCP solutions. With g(psi) <= 0 the upper constraints and
+nu >= 0 their multipliers, the augmented Lagrangian (paper, "Algorithm") is
+
+    L = Phi + nu^T max(0, g) + mu/2 ||max(0, g)||^2,
+
+minimised by Adam (optax) with an exponentially decaying step, lr 0.01 x 0.99^k; after each
+iteration nu <- max(0, nu + mu g) (grows with the violation, relaxes when satisfied).
+A state whose OCP fails even after the evaluator's cold retry is skipped for that
+iteration's gradient (recorded in `trace_info`); an iteration where every state fails makes
+no step and restarts cold.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import optax
+
+from .. import geometry
+from ..evaluator import EvaluationRecord
+from . import Request, Strategy
+
+
+class NestedStrategy(Strategy):
+    """Adam on the augmented Lagrangian with implicit gradients through the OCPs."""
+
+    def __init__(self, *args: Any, lr: float = 0.01, decay: float = 0.99, mu: float = 10.0,
+                 iterations: int = 80, **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        self.psi = self.start.copy()
+        self.mu = float(mu)
+        self.iterations = int(iterations)
+        self.schedule = optax.exponential_decay(lr, transition_steps=1, decay_rate=decay)
+        self.opt = optax.adam(self.schedule)
+        self.opt_state = self.opt.init(self.psi)
+        self.nu: np.ndarray | None = None
+        self.k = 0
+        self.last: EvaluationRecord | None = None
+        self.trace_info: list[dict[str, Any]] = []
+
+    def ask(self) -> list[Request] | None:
+        if self.k >= self.iterations:
+            return None
+        return [Request(self.psi.copy(), start=self.last, gradient=True)]
+
+    def tell(self, requests: list[Request], records: list[EvaluationRecord]) -> None:
+        rec = records[0]
+        self.observe([rec])
+        g = np.asarray(rec.g, dtype=float)
+        if self.nu is None:
+            self.nu = np.zeros_like(g)
+        viol = np.maximum(0.0, g)
+        costs = [s.cost for s in rec.states if s.converged]
+        phi = float(np.mean(costs)) if costs else float("nan")
+        lagrangian = phi + float(self.nu @ viol) + 0.5 * self.mu * float(viol @ viol)
+        info: dict[str, Any] = {"iteration": self.k, "phi": phi, "lagrangian": lagrangian,
+                                "max_violation": float(viol.max(initial=0.0)),
+                                "skipped_states": [s.index for s in rec.states if not s.converged],
+                                "lr": float(self.schedule(self.k)), "step_norm": 0.0}
+        if rec.grad is None or rec.g_jac is None:
+            self.last = None  # every OCP failed: no step, restart the next iteration cold
+        else:
+            weights = np.where(g > 0, self.nu + self.mu * viol, 0.0)
+            grad_l = np.asarray(rec.grad) + np.asarray(rec.g_jac).T @ weights
+            updates, self.opt_state = self.opt.update(grad_l, self.opt_state, self.psi)
+            new = np.clip(np.asarray(optax.apply_updates(self.psi, updates)),
+                          geometry.LOWER_BOUNDS, geometry.UPPER_BOUNDS)
+            info["step_norm"] = float(np.linalg.norm(new - self.psi))
+            info["grad_norm"] = float(np.linalg.norm(grad_l))
+            self.psi = new
+            self.last = rec
+        self.nu = np.maximum(0.0, self.nu + self.mu * g)
+        info["multipliers"] = self.nu.round(6).tolist()
+        self.trace_info.append(info)
+        self.k += 1
