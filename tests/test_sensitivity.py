@@ -1,0 +1,93 @@
+"""Implicit gradients through the OCP against finite differences (short horizons)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from codesign import constraints as cons
+from codesign import geometry
+from codesign.evaluator import Evaluator
+from codesign.gradcheck import fd_steps, gradcheck
+from codesign.ocp import GliderOCP
+from codesign.sensitivity import OCPSensitivity, banded_solve, strictly_active
+from codesign.task import load_task
+
+STATE = [-8.5, 0.0, 0.0, 0.0, 6.0, 3.0, 0.0]
+
+
+@pytest.fixture(scope="module")
+def short_task():
+    return load_task("perching").with_overrides(horizon=16, initial_states=[STATE])
+
+
+@pytest.fixture(scope="module")
+def solved(short_task):
+    ocp = GliderOCP(short_task)
+    W = np.asarray(cons.design_maps(geometry.NACA4412, short_task)[0]).ravel()
+    sol = ocp.solve(W, np.array(STATE), tol=1e-10)
+    assert sol.success, sol.status
+    return ocp, W, sol
+
+
+def test_three_adjoint_solvers_agree(solved):
+    ocp, W, sol = solved
+    sens = OCPSensitivity(ocp)
+    g = {m: sens.gradient(sol, W, m).grad_w for m in ("banded", "sparse", "dense")}
+    scale = np.max(np.abs(g["dense"]))
+    assert scale > 0
+    for m in ("banded", "sparse"):
+        assert np.max(np.abs(g[m] - g["dense"])) <= 1e-8 * scale
+
+
+def test_dphi_dw_matches_finite_differences_along_random_directions(solved):
+    """Directional derivative in w space, central differences with precise warm solves."""
+    ocp, W, sol = solved
+    grad = OCPSensitivity(ocp).gradient(sol, W).grad_w
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        d = rng.standard_normal(W.size)
+        d /= np.linalg.norm(d)
+        eps = 1e-5
+        hi = ocp.solve(W + eps * d, np.array(STATE), sol, warm=True, tol=1e-10)
+        lo = ocp.solve(W - eps * d, np.array(STATE), sol, warm=True, tol=1e-10)
+        assert hi.success and lo.success
+        fd = (hi.terminal_cost - lo.terminal_cost) / (2 * eps)
+        assert grad @ d == pytest.approx(fd, rel=1e-3, abs=1e-6)
+
+
+def test_gradcheck_all_18_parameters_short_horizon(short_task):
+    r = gradcheck(Evaluator(short_task))
+    assert len(r["grad"]) == len(r["fd"]) == len(r["rel_err"]) == 18
+    assert sum(r["significant"]) >= 10
+    assert r["max_rel_err"] <= 1e-3, r
+
+
+def test_fd_steps_never_cross_a_bound():
+    psi = geometry.NACA4412.copy()
+    psi[17] = 1e-7  # TE thickness almost zero
+    steps = fd_steps(psi, 1e-4)
+    assert np.all(steps > 0)
+    assert np.all(psi - steps > geometry.LOWER_BOUNDS) and np.all(psi + steps < geometry.UPPER_BOUNDS)
+    assert psi[17] - steps[17] > 0
+
+
+def test_strictly_active_uses_complementarity():
+    lam = np.array([1e-3, 1e-9, 4e-7, 0.0])
+    val = np.array([1e-8, 1e-2, 7e-2, 0.5])
+    lo, hi = np.zeros(4), np.ones(4)
+    assert strictly_active(lam, val, lo, hi).tolist() == [True, False, False, False]
+
+
+def test_banded_solve_matches_dense_on_a_random_chain():
+    """A random symmetric block-chain matrix, scrambled: RCM + banded LU recovers the solution."""
+    import scipy.sparse as sp
+
+    rng = np.random.default_rng(0)
+    n, b = 300, 4
+    A = sp.diags([rng.standard_normal(n - k) for k in range(b + 1)], list(range(b + 1)))
+    K = (A + A.T + sp.identity(n) * 10).tocsc()
+    p = rng.permutation(n)
+    K = K[p][:, p].tocsc()
+    x = rng.standard_normal(n)
+    np.testing.assert_allclose(banded_solve(K, K @ x), x, rtol=1e-9, atol=1e-9)
