@@ -65,6 +65,7 @@ class EvaluationRecord:
     grad: np.ndarray | None = field(default=None, repr=False)
     g_jac: np.ndarray | None = field(default=None, repr=False)
     grad_states: list[int] = field(default_factory=list)
+    grad_errors: list[str] = field(default_factory=list)
     cpu_grad_s: float = 0.0
 
     @property
@@ -90,7 +91,8 @@ class EvaluationRecord:
             "error": self.error, "states": [s.to_dict() for s in self.states],
         }
         if self.grad is not None:
-            d.update(grad=self.grad.tolist(), grad_states=self.grad_states, cpu_grad_s=self.cpu_grad_s)
+            d.update(grad=self.grad.tolist(), grad_states=self.grad_states, cpu_grad_s=self.cpu_grad_s,
+                     grad_errors=self.grad_errors)
         if trajectories:
             d["trajectories"] = [None if s is None or not s.success else {
                 "t": s.times().tolist(), "X": s.X.tolist(), "U": s.U.tolist(), "h": s.h.tolist()}
@@ -183,9 +185,21 @@ class Evaluator:
         if self._sensitivity is None:
             from .sensitivity import OCPSensitivity
             self._sensitivity = OCPSensitivity(self.ocp)
-        used = [i for i, s in enumerate(rec.solutions) if s is not None and s.success]
+        used, grads = [], []
+        for i, s in enumerate(rec.solutions):
+            if s is None or not s.success:
+                continue
+            try:
+                g = self._sensitivity.gradient(s, rec.W).grad_w
+            except (np.linalg.LinAlgError, RuntimeError, ValueError) as exc:
+                rec.grad_errors.append(f"state {i + 1}: {type(exc).__name__}: {exc}")
+                continue
+            if np.all(np.isfinite(g)):
+                used.append(i)
+                grads.append(g)
+            else:
+                rec.grad_errors.append(f"state {i + 1}: non-finite gradient")
         if used:
-            grads = [self._sensitivity.gradient(rec.solutions[i], rec.W).grad_w for i in used]
             dphi_dw = np.mean(grads, axis=0)
             grad, _, g_jac = cons.design_gradients(psi, self.task, dphi_dw)
             rec.grad, rec.g_jac = np.asarray(grad), np.asarray(g_jac)

@@ -118,7 +118,8 @@ def run(strategy: str, task: str, budget_cpu_s: float, seed: int, out: str | Pat
     serial = SerialExecutor(ev)
     pool = ProcessExecutor(ev.task, workers) if workers > 1 else None
     clock = CpuClock()
-    n, best_phi, reason = 0, np.inf, "finished"
+    n, best_phi, reason, logged = 0, np.inf, "finished", 0
+    (out / "strategy_log.jsonl").unlink(missing_ok=True)
     try:
         with open(out / "trace.csv", "w", newline="") as fh:
             writer = csv.DictWriter(fh, TRACE_COLUMNS)
@@ -147,6 +148,7 @@ def run(strategy: str, task: str, budget_cpu_s: float, seed: int, out: str | Pat
                 if len(records) < len(requests):
                     reason = "budget"
                 s.tell(requests[: len(records)], records)
+                logged = _append_strategy_log(out / "strategy_log.jsonl", s, logged, clock.elapsed())
                 if reason == "budget":
                     break
         used = clock.elapsed()
@@ -167,6 +169,18 @@ def run(strategy: str, task: str, budget_cpu_s: float, seed: int, out: str | Pat
                "final_record": None if final is None else final.to_dict(trajectories=True)}
     (out / "result.json").write_text(json.dumps(payload, indent=1))
     return result
+
+
+def _append_strategy_log(path: Path, s: strat.Strategy, logged: int, cpu_s: float) -> int:
+    """Append the strategy's new per-iteration entries (its `trace_info` list, if it keeps one:
+    e.g. the nested method's Lagrangian, multipliers and step size) as JSON lines."""
+    info = getattr(s, "trace_info", None)
+    if not info or len(info) <= logged:
+        return logged
+    with open(path, "a") as fh:
+        for entry in info[logged:]:
+            fh.write(json.dumps({"cpu_s": round(cpu_s, 4), **entry}) + "\n")
+    return len(info)
 
 
 def _row(strategy: str, task: str, seed: int, n: int, cpu: float, rec: EvaluationRecord,

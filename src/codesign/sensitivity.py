@@ -36,6 +36,9 @@ from .ocp import GliderOCP, OCPSolution
 
 
 
+DUAL_REGULARISATION = 1e-10
+
+
 def strictly_active(lam: np.ndarray, value: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Active set of an interior-point solution: a bound is active where its multiplier
     exceeds the distance to it. At IPOPT's solution lam * distance ~ mu (1e-9 or less), so
@@ -94,7 +97,12 @@ class OCPSensitivity:
         rows_x = np.flatnonzero(active_x)
         E = sp.csc_matrix((np.ones(rows_x.size), (np.arange(rows_x.size), rows_x)), shape=(rows_x.size, o.n_x))
         A = sp.vstack([J[rows_g], E]).tocsc()
-        K = sp.bmat([[H, A.T], [A, None]]).tocsc()
+        # -delta on the dual block, as IPOPT regularises its own KKT systems: it keeps K
+        # nonsingular when the active constraints are linearly dependent (e.g. phi at its
+        # bound at both ends and the midpoint of an interval with both u's at theirs), and
+        # changes a well-posed gradient only at the 1e-10 level.
+        reg = -DUAL_REGULARISATION * sp.identity(A.shape[0], format="csc")
+        K = sp.bmat([[H, A.T], [A, reg]]).tocsc()
         rhs = np.concatenate([np.asarray(gphi).ravel(), np.zeros(A.shape[0])])
         dgl_dw, dg_dw = self._cross(sol.primal, p, sol.lam_g)
         dF = sp.vstack([_csc(dgl_dw), _csc(dg_dw)[rows_g], sp.csc_matrix((rows_x.size, o.n_w))]).tocsc()

@@ -60,7 +60,9 @@ class NestedStrategy(Strategy):
         lagrangian = phi + float(self.nu @ viol) + 0.5 * self.mu * float(viol @ viol)
         info: dict[str, Any] = {"iteration": self.k, "phi": phi, "lagrangian": lagrangian,
                                 "max_violation": float(viol.max(initial=0.0)),
-                                "skipped_states": [s.index for s in rec.states if not s.converged],
+                                "g": g.round(8).tolist(),
+                                "skipped_states": [i for i in range(len(rec.states)) if i not in rec.grad_states],
+                                "grad_errors": rec.grad_errors,
                                 "lr": float(self.schedule(self.k)), "step_norm": 0.0}
         if rec.grad is None or rec.g_jac is None:
             self.last = None  # every OCP failed: no step, restart the next iteration cold
