@@ -36,7 +36,7 @@ def main() -> None:
     psi1[:8] *= 1.003
     rows = []
     for N in a.horizons:
-        task = base.with_overrides(horizon=N, initial_states=[list(x0)])
+        task = base.with_overrides(horizon=N, initial_states=[list(x0)], max_cpu_time=900.0)
         ocp = GliderOCP(task)
         ocp.prepare()
         W0 = np.asarray(constraints.design_maps(geometry.NACA4412, task)[0]).ravel()

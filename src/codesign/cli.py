@@ -116,6 +116,8 @@ def _strategies(a: argparse.Namespace) -> int:
     for name, cls in strat.available().items():
         doc = (cls.__doc__ or "").strip().splitlines()
         print(f"{name:<14} {cls.__module__}.{cls.__qualname__}  {doc[0] if doc else ''}")
+    for name, err in strat.load_errors().items():
+        print(f"{name:<14} FAILED TO LOAD: {err}", file=sys.stderr)
     return 0
 
 

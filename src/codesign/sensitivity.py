@@ -48,10 +48,32 @@ def strictly_active(lam: np.ndarray, value: np.ndarray, lo: np.ndarray, hi: np.n
     return np.abs(lam) > dist
 
 
-def _csc(dm: ca.DM) -> sp.csc_matrix:
-    m = ca.DM(dm)
-    rows, cols = m.sparsity().get_triplet()
-    return sp.csc_matrix((np.asarray(m.nonzeros()).ravel(), (rows, cols)), shape=m.shape)
+class _SparseOutputs:
+    """A CasADi Function returning sparse matrices as one dense vector of their nonzeros,
+    with each matrix's (row, col) pattern computed once: converting CasADi's sparse outputs
+    entry by entry costs more than evaluating them."""
+
+    def __init__(self, name: str, inputs: list, outputs: list):
+        self.patterns = []
+        nzs = []
+        for m in outputs:
+            rows, cols = m.sparsity().get_triplet()
+            self.patterns.append((np.asarray(rows), np.asarray(cols), m.shape))
+            nzs.append(ca.vertcat(*m.nonzeros()) if m.nnz() else ca.SX(0, 1))
+        self.sizes = np.cumsum([0] + [int(n.numel()) for n in nzs])
+        self.fn = ca.Function(name, inputs, [ca.vertcat(*nzs)])
+        self._buf, self._eval = self.fn.buffer()  # zero-copy evaluation on numpy arrays
+        self._out = np.zeros(int(self.sizes[-1]))
+        self._buf.set_res(0, memoryview(self._out))
+
+    def __call__(self, *args: np.ndarray) -> list[sp.csc_matrix]:
+        keep = [np.ascontiguousarray(a, dtype=float) for a in args]
+        for i, a in enumerate(keep):
+            self._buf.set_arg(i, memoryview(a))
+        self._eval()
+        vals = self._out.copy()
+        return [sp.csc_matrix((vals[a:b], (r, c)), shape=shape)
+                for (r, c, shape), a, b in zip(self.patterns, self.sizes[:-1], self.sizes[1:])]
 
 
 @dataclass
@@ -77,8 +99,8 @@ class OCPSensitivity:
         grad_l = ca.gradient(lag, v)
         H = ca.hessian(lag, v)[0]
         J = ca.jacobian(g, v)
-        self._kkt = ca.Function("kkt", [v, p, lam], [H, J, ca.gradient(ocp.terminal, v)])
-        self._cross = ca.Function("cross", [v, p, lam], [ca.jacobian(grad_l, w), ca.jacobian(g, w)])
+        self._kkt = _SparseOutputs("kkt", [v, p, lam], [H, J, ca.densify(ca.gradient(ocp.terminal, v))])
+        self._cross = _SparseOutputs("cross", [v, p, lam], [ca.jacobian(grad_l, w), ca.jacobian(g, w)])
 
     # ------------------------------------------------------------------ system
     def _system(self, sol: OCPSolution, w: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray, sp.csc_matrix, np.ndarray]:
@@ -86,7 +108,7 @@ class OCPSensitivity:
         o = self.ocp
         p = np.concatenate([w, o.target(sol.x0)])
         H, J, gphi = self._kkt(sol.primal, p, sol.lam_g)
-        H, J = _csc(H), _csc(J)
+        gphi = gphi.toarray()
         eq = np.isclose(o.lbg, o.ubg)
         g_val = np.asarray(o.constraint_fn(sol.primal, p)).ravel()
         active_g = eq | strictly_active(sol.lam_g, g_val, o.lbg, o.ubg)
@@ -105,7 +127,7 @@ class OCPSensitivity:
         K = sp.bmat([[H, A.T], [A, reg]]).tocsc()
         rhs = np.concatenate([np.asarray(gphi).ravel(), np.zeros(A.shape[0])])
         dgl_dw, dg_dw = self._cross(sol.primal, p, sol.lam_g)
-        dF = sp.vstack([_csc(dgl_dw), _csc(dg_dw)[rows_g], sp.csc_matrix((rows_x.size, o.n_w))]).tocsc()
+        dF = sp.vstack([dgl_dw, dg_dw[rows_g], sp.csc_matrix((rows_x.size, o.n_w))]).tocsc()
         return K, rhs, dF, rows_x
 
     # ------------------------------------------------------------------- solve

@@ -97,28 +97,48 @@ def register(name: str) -> Callable[[type[Strategy]], type[Strategy]]:
     return deco
 
 
+_LOAD_ERRORS: dict[str, str] = {}
+
+
 def _load_entry_points() -> None:
+    """Register every entry point of the group. A plug-in that fails to import is set aside
+    with its error (one broken plug-in must not take the others down); asking for it by
+    name then raises that error."""
     global _entry_points_loaded
     if _entry_points_loaded:
         return
     _entry_points_loaded = True
     for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
-        cls = ep.load()
+        try:
+            cls = ep.load()
+        except Exception as exc:  # noqa: BLE001 - reported, not swallowed
+            _LOAD_ERRORS[ep.name] = f"{ep.value}: {type(exc).__name__}: {exc}"
+            continue
         if not (isinstance(cls, type) and issubclass(cls, Strategy)):
-            raise TypeError(f"entry point {ep.name!r} = {ep.value} is not a Strategy subclass")
+            _LOAD_ERRORS[ep.name] = f"{ep.value} is not a Strategy subclass"
+            continue
         if ep.name not in _REGISTRY:
             register(ep.name)(cls)
 
 
 def available() -> dict[str, type[Strategy]]:
-    """All registered strategies, by name (decorated ones and entry points)."""
+    """All registered strategies, by name (decorated ones and entry points that loaded;
+    `load_errors()` says why any others did not)."""
     _load_entry_points()
     return dict(sorted(_REGISTRY.items()))
+
+
+def load_errors() -> dict[str, str]:
+    """Entry points that failed to load, with the reason."""
+    _load_entry_points()
+    return dict(_LOAD_ERRORS)
 
 
 def create(name: str, task: Task, seed: int = 0, **options: Any) -> Strategy:
     """Instantiate a registered strategy."""
     strategies = available()
+    if name in _LOAD_ERRORS and name not in strategies:
+        raise ImportError(f"strategy {name!r} failed to load: {_LOAD_ERRORS[name]}")
     if name not in strategies:
         raise KeyError(f"unknown strategy {name!r}; registered: {', '.join(strategies)}")
     return strategies[name](task, seed=seed, **options)
