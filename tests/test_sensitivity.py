@@ -10,7 +10,7 @@ from codesign import geometry
 from codesign.evaluator import Evaluator
 from codesign.gradcheck import fd_steps, gradcheck
 from codesign.ocp import GliderOCP
-from codesign.sensitivity import OCPSensitivity, banded_solve, strictly_active
+from codesign.sensitivity import OCPSensitivity, banded_solve, barrier_weights, strictly_active
 from codesign.task import load_task
 
 STATE = [-8.5, 0.0, 0.0, 0.0, 6.0, 3.0, 0.0]
@@ -72,11 +72,13 @@ def test_fd_steps_never_cross_a_bound():
     assert psi[17] - steps[17] > 0
 
 
-def test_strictly_active_uses_complementarity():
-    lam = np.array([1e-3, 1e-9, 4e-7, 0.0])
-    val = np.array([1e-8, 1e-2, 7e-2, 0.5])
-    lo, hi = np.zeros(4), np.ones(4)
-    assert strictly_active(lam, val, lo, hi).tolist() == [True, False, False, False]
+def test_active_set_uses_complementarity():
+    lam = np.array([1e-3, 1e-9, 4e-7, 0.0, 3e-6])
+    val = np.array([1e-8, 1e-2, 7e-2, 0.5, 3e-6])
+    lo, hi = np.zeros(5), np.ones(5)
+    assert strictly_active(lam, val, lo, hi).tolist() == [True, False, False, False, False]
+    w = barrier_weights(lam, val, lo, hi)
+    assert w[:4].tolist() == [0.0, 0.0, 0.0, 0.0] and w[4] == pytest.approx(1.0)
 
 
 def test_banded_solve_matches_dense_on_a_random_chain():

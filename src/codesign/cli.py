@@ -151,7 +151,7 @@ def build_parser() -> argparse.ArgumentParser:
     gc.add_argument("--task", required=True)
     gc.add_argument("--design", help="JSON design file (default NACA 4412)")
     gc.add_argument("--json", action="store_true")
-    gc.add_argument("--rel-step", type=float, default=1e-4, help="FD step relative to max(|psi_i|, 0.01)")
+    gc.add_argument("--rel-step", type=float, default=1e-6, help="FD step relative to max(|psi_i|, 0.01)")
     gc.add_argument("--max-rel-err", type=float, default=1e-3, help="exit 1 above this")
     gc.set_defaults(func=_gradcheck)
     rp = sub.add_parser("report", help="redraw tables and figures from saved data")

@@ -40,7 +40,7 @@ def _precise_phi(ev: Evaluator, psi: np.ndarray, base: Any) -> float:
     return float(np.mean(costs))
 
 
-def gradcheck(ev: Evaluator, design: Any = None, rel_step: float = 1e-4) -> dict[str, Any]:
+def gradcheck(ev: Evaluator, design: Any = None, rel_step: float = 1e-6) -> dict[str, Any]:
     """Implicit gradient and central differences for all 18 parameters, with relative errors."""
     psi = geometry.validate_design(geometry.NACA4412 if design is None else design)
     t0 = time.process_time()

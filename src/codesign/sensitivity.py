@@ -7,7 +7,9 @@ bounds whose multiplier is nonzero (strictly active), inactive ones dropped. The
     dPhi/dw = -s^T dF/dw,    K s = [grad_v Phi; 0],    K = [[H, A^T], [A, 0]]  (symmetric),
 
 a single adjoint (vector-Jacobian) solve: the sensitivity matrix dv/dw is never formed.
-Active means strictly active (`strictly_active`); weakly active bounds are dropped.
+Active means clearly active (`strictly_active`: multiplier/distance > 1e4), inactive means
+the inverse; a weakly active bound in between keeps the barrier's curvature lam/distance
+(`barrier_weights`), i.e. we differentiate the interior-point solution IPOPT returns.
 Three linear solvers for the same K:
 
 - ``banded`` (the method): K permuted by reverse Cuthill-McKee, which recovers the stage-wise
@@ -39,13 +41,28 @@ from .ocp import GliderOCP, OCPSolution
 DUAL_REGULARISATION = 1e-10
 
 
-def strictly_active(lam: np.ndarray, value: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Active set of an interior-point solution: a bound is active where its multiplier
-    exceeds the distance to it. At IPOPT's solution lam * distance ~ mu (1e-9 or less), so
-    active bounds have lam >> distance and inactive ones lam << distance; a fixed threshold
-    on lam alone misclassifies bounds whose multipliers sit between the two scales."""
+CLEAR_RATIO = 1e4  # multiplier/distance above this: active; below its inverse: inactive
+
+
+def complementarity_ratio(lam: np.ndarray, value: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """|multiplier| / distance to the nearer bound, and that distance. At IPOPT's solution
+    |lam| * distance ~ mu, so the ratio is huge for active bounds and tiny for inactive ones."""
     dist = np.minimum(np.abs(value - lo), np.abs(hi - value))
-    return np.abs(lam) > dist
+    return np.abs(lam) / np.maximum(dist, 1e-300), dist
+
+
+def strictly_active(lam: np.ndarray, value: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Bounds that are clearly active (ratio above CLEAR_RATIO): treated as equalities."""
+    return complementarity_ratio(lam, value, lo, hi)[0] > CLEAR_RATIO
+
+
+def barrier_weights(lam: np.ndarray, value: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Curvature lam / distance that the interior-point barrier adds for bounds neither
+    clearly active nor clearly inactive (weakly active, degenerate); 0 elsewhere. Keeping it
+    differentiates the barrier problem's solution, which is what IPOPT returns, where a hard
+    active/inactive choice would pick one side of a kink."""
+    ratio, _ = complementarity_ratio(lam, value, lo, hi)
+    return np.where((ratio <= CLEAR_RATIO) & (ratio >= 1.0 / CLEAR_RATIO), ratio, 0.0)
 
 
 class _SparseOutputs:
@@ -115,6 +132,12 @@ class OCPSensitivity:
         lb, ub = o.bounds(sol.x0)
         fixed = np.isclose(lb, ub)
         active_x = fixed | strictly_active(sol.lam_x, sol.primal, lb, ub)
+        sigma_x = np.where(active_x, 0.0, barrier_weights(sol.lam_x, sol.primal, lb, ub))
+        sigma_g = np.where(active_g, 0.0, barrier_weights(sol.lam_g, g_val, o.lbg, o.ubg))
+        H = H + sp.diags(sigma_x)
+        if np.any(sigma_g):
+            H = H + (J.T @ sp.diags(sigma_g) @ J)
+        H = H.tocsc()
         rows_g = np.flatnonzero(active_g)
         rows_x = np.flatnonzero(active_x)
         E = sp.csc_matrix((np.ones(rows_x.size), (np.arange(rows_x.size), rows_x)), shape=(rows_x.size, o.n_x))
