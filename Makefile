@@ -7,7 +7,7 @@ SEED    ?= 0
 export OMP_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
-export XLA_FLAGS ?= --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1
+export XLA_FLAGS ?= --xla_cpu_multi_thread_eigen=false
 
 .PHONY: install test test-slow bench bench-quick report benchmark clean
 

@@ -141,7 +141,9 @@ def test_warm_path_same_design(short_evaluator, naca_record):
     assert all(sol.warm for sol in warm.solutions)
     assert warm.cost == pytest.approx(naca_record.cost, rel=1e-5)
     assert sum(s.iterations for s in warm.states) < sum(s.iterations for s in naca_record.states)
-    assert short_evaluator.evaluate(geometry.NACA4412, start=naca_record) is warm  # cached
+    # warm records are not cached (they depend on their start); the same start repeats them
+    again = short_evaluator.evaluate(geometry.NACA4412, start=naca_record)
+    assert again is not warm and again.cost == warm.cost
 
 
 def test_warm_path_other_design(short_evaluator, naca_record, perturbed_design):

@@ -71,8 +71,14 @@ def test_entry_point_must_be_a_strategy(monkeypatch):
     monkeypatch.setattr(strat, "_entry_points_loaded", False)
     fake = [importlib.metadata.EntryPoint(name="bogus", value="builtins:dict", group=strat.ENTRY_POINT_GROUP)]
     monkeypatch.setattr(importlib.metadata, "entry_points", lambda group=None: fake)
-    with pytest.raises(TypeError, match="bogus"):
-        strat.available()
+    # a broken plug-in is set aside with its reason (the others still load) ...
+    assert "bogus" not in strat.available()
+    monkeypatch.setattr(strat, "_LOAD_ERRORS", {})
+    monkeypatch.setattr(strat, "_entry_points_loaded", False)
+    assert "not a Strategy subclass" in strat.load_errors()["bogus"]
+    # ... and asking for it by name says why
+    with pytest.raises(ImportError, match="bogus"):
+        strat.create("bogus", None)
 
 
 def test_create_unknown_strategy(short_task):

@@ -106,7 +106,7 @@ def _num(x: float) -> float | None:
 
 
 class Evaluator:
-    """Evaluate designs on one task. Builds the task's NLP once; caches records by design."""
+    """Evaluate designs on one task. Builds the task's NLP once; caches cold records by design."""
 
     def __init__(self, task: Task | str, cache_size: int = 4096):
         self.task = load_task(task) if isinstance(task, str) else task
@@ -145,7 +145,9 @@ class Evaluator:
         the gradient (`grad_states` lists the states used)."""
         psi = geometry.validate_design(design)
         warm = start is not None and any(s is not None and s.success for s in start.solutions)
-        key = (psi.tobytes(), ("warm" if warm else "cold") + ("+grad" if gradient else ""))
+        # Only cold records are cached: a warm result depends on the record it started from.
+        key = (psi.tobytes(), "cold" + ("+grad" if gradient else ""))
+        use_cache = use_cache and not warm
         if use_cache and key in self._cache:
             self._cache.move_to_end(key)
             return self._cache[key]

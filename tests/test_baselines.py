@@ -1,0 +1,249 @@
+"""The baseline strategies (sequential, evolutionary, CMA-ES) and the penalty they share.
+
+Everything runs on the short perching task (N = 12, two states) with tiny populations; the
+sequential proxy optimisation, which needs no OCP, runs on an 8 x 8 envelope grid (the full
+32 x 32 one, ~80 CPU s, is the slow test and the conformance suite's job)."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import random
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from codesign import geometry, runner
+from codesign import strategies as strat
+from codesign.strategies import penalty
+from codesign.task import load_task
+
+from conftest import short_perching
+
+NEW = ("sequential", "evolutionary", "cmaes")
+
+
+def rows_of(out: Path) -> list[dict[str, str]]:
+    with open(out / "trace.csv", newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def fake(record, design, cost):
+    """A record like `record` for another design and cost (no OCP solved)."""
+    return dataclasses.replace(record, design=list(map(float, design)), cost=float(cost))
+
+
+# -------------------------------------------------------------------------- registry
+def test_baselines_registered_by_entry_point():
+    import importlib.metadata
+
+    eps = {ep.name: ep.value for ep in importlib.metadata.entry_points(group=strat.ENTRY_POINT_GROUP)}
+    assert eps["sequential"] == "baselines.sequential:SequentialStrategy"
+    assert eps["evolutionary"] == "baselines.evolutionary:EvolutionaryStrategy"
+    assert eps["cmaes"] == "baselines.cmaes:CMAESStrategy"
+    av = strat.available()
+    for name in NEW:
+        assert av[name].name == name
+
+
+# --------------------------------------------------------------------------- penalty
+def test_penalty_ranks_feasible_infeasible_failed(naca_record):
+    assert naca_record.ok and naca_record.feasible
+    feasible = naca_record
+    g_bad = list(naca_record.g)
+    g_bad[0] = 0.02                                   # mean confidence 0.58 < 0.6
+    cheaper_but_infeasible = dataclasses.replace(naca_record, g=g_bad, feasible=False,
+                                                 cost=naca_record.cost - 1.0)
+    failed = dataclasses.replace(naca_record, cost=float("nan"))
+    errored = dataclasses.replace(naca_record, error="surrogate fit is not finite")
+    failed_infeasible = dataclasses.replace(failed, g=g_bad, feasible=False)
+    broken = dataclasses.replace(naca_record, g=[float("nan")] * len(naca_record.g))
+    f = penalty.fitness
+    assert f(feasible) == naca_record.cost                       # feasible: Phi itself
+    assert f(cheaper_but_infeasible) == pytest.approx(naca_record.cost - 1.0 + penalty.RHO * 0.02**2)
+    assert f(feasible) < f(cheaper_but_infeasible) < f(failed) < f(failed_infeasible) < f(broken)
+    assert f(failed) == f(errored) == penalty.PHI_FAILED         # NaN Phi: the documented constant
+    assert f(broken) == penalty.PHI_BROKEN
+    # a failure ranks last among typical designs: even a badly infeasible converged one
+    very_bad = dataclasses.replace(naca_record, g=[0.5] * len(naca_record.g), feasible=False)
+    assert f(very_bad) < f(failed)
+
+
+def test_repair_clips_into_the_box():
+    x = geometry.NACA4412.copy()
+    x[0], x[8], x[17] = 2.0, -3.0, -0.01
+    y = penalty.repair(x)
+    geometry.validate_design(y)
+    assert y[0] == geometry.UPPER_BOUNDS[0] and y[8] == geometry.LOWER_BOUNDS[8] and y[17] == 0.0
+    np.testing.assert_array_equal(np.delete(y, [0, 8, 17]), np.delete(x, [0, 8, 17]))
+
+
+# ------------------------------------------------------------------------ sequential
+def _numpy_envelope(design, task):
+    """Independent check: the real `neuralfoil` package (numpy) on the envelope's nodes."""
+    import neuralfoil as nf
+
+    alpha, re = task.envelope.node_grid()
+    a = nf.get_aero_from_kulfan_parameters(geometry.to_kulfan_dict(design), alpha.ravel(), re.ravel(),
+                                           model_size=task.surrogate.model_size)
+    return {"ld": float(np.mean(a["CL"] / a["CD"])), "cd": float(np.mean(a["CD"])),
+            "conf": float(np.mean(a["analysis_confidence"]))}
+
+
+@pytest.mark.parametrize("name", ["perching", "landing"])
+def test_sequential_proxy_improves_and_is_feasible(name):
+    from baselines.sequential import PROXY_BY_TASK, optimise_proxy
+
+    task = load_task(name).with_overrides(n_alpha=8, n_re=8)
+    res = optimise_proxy(task)
+    x = res.design
+    geometry.validate_design(x)
+    ref, ref0 = _numpy_envelope(x, task), _numpy_envelope(geometry.NACA4412, task)
+    key = {"lift_to_drag": "ld", "drag": "cd"}[PROXY_BY_TASK[name]]
+    assert res.proxy == PROXY_BY_TASK[name]
+    assert ref[key] == pytest.approx(res.value, rel=1e-8)       # JAX port agrees with numpy
+    assert ref0[key] == pytest.approx(res.start_value, rel=1e-8)
+    assert ref[key] > 1.05 * ref0[key]                           # the proxy improved
+    c = task.constraints
+    assert ref["conf"] >= c.confidence_min
+    assert ref["ld"] >= c.lift_to_drag_min
+    assert np.all(x[:8] - x[8:16] >= c.thickness_min - 1e-12)
+    assert x[17] >= 0.0
+    assert res.feasible and np.all(res.g <= 0)
+
+
+def test_sequential_protocol(naca_record):
+    task = short_perching(n_alpha=8, n_re=8)
+    s = strat.create("sequential", task, seed=0)
+    reqs = s.ask()
+    assert len(reqs) == 1 and reqs[0].start is None
+    assert s.proxy_result is not None and s.proxy_result.value > s.proxy_result.start_value
+    np.testing.assert_array_equal(reqs[0].design, s.proxy_result.design)
+    rec = fake(naca_record, reqs[0].design, 1.0)
+    s.tell(reqs, [rec])
+    assert s.ask() is None
+    np.testing.assert_array_equal(s.best(), reqs[0].design)
+    # deterministic: another instance (another seed) proposes the same airfoil
+    again = strat.create("sequential", task, seed=7).ask()
+    np.testing.assert_array_equal(again[0].design, reqs[0].design)
+
+
+@pytest.mark.slow
+def test_sequential_full_envelope_run(tmp_path, short_evaluator):
+    """The real thing on the full 32 x 32 envelope (~80 CPU s of proxy), then the short OCPs."""
+    res = runner.run("sequential", "perching", 1e4, 0, tmp_path, evaluator=short_evaluator)
+    rows = rows_of(tmp_path)
+    assert len(rows) == 1 and res.stop_reason == "finished"
+    d = np.array(json.loads(rows[0]["design"]))
+    ref, ref0 = _numpy_envelope(d, short_evaluator.task), _numpy_envelope(geometry.NACA4412, short_evaluator.task)
+    assert ref["ld"] > ref0["ld"] and ref["conf"] >= 0.6
+    assert float(rows[0]["cpu_s"]) > 10.0      # the proxy stage is inside the run's clock
+
+
+# ---------------------------------------------------------------------- evolutionary
+def drive(s, evaluator, max_batches=100):
+    """Run a strategy by hand (ask / evaluate / tell); return the batches of (request, record)."""
+    batches = []
+    for _ in range(max_batches):
+        outer = random.getstate()
+        reqs = s.ask()
+        assert random.getstate() == outer, "the strategy touched the global random state"
+        if reqs is None:
+            return batches
+        recs = [evaluator.evaluate(r.design, start=r.start) for r in reqs]
+        s.tell(reqs, recs)
+        batches.append(list(zip(reqs, recs)))
+    raise AssertionError("strategy did not finish")
+
+
+def test_evolutionary_protocol(short_task, short_evaluator):
+    s = strat.create("evolutionary", short_task, seed=0, population=6, generations=2)
+    batches = drive(s, short_evaluator)
+    (seed_req, seed_rec), = batches[0]
+    np.testing.assert_array_equal(seed_req.design, geometry.NACA4412)
+    assert seed_req.start is None                                # NACA 4412: cold
+    assert len(batches[1]) == 5                                  # rest of generation 0
+    assert all(r.start is seed_rec for r, _ in batches[1])      # warm from NACA 4412
+    assert s.generation == 2 and len(s.population) == 6
+    seen = {id(rec) for b in batches for _, rec in b}
+    designs = set()
+    for b in batches:
+        for req, _ in b:
+            geometry.validate_design(req.design)
+            designs.add(req.design.tobytes())
+    assert len(designs) == sum(len(b) for b in batches)         # no design requested twice
+    for b in batches[2:]:
+        assert all(req.start is not None and id(req.start) in seen for req, _ in b)
+    for ind in s.population:
+        assert ind.fitness.valid and ind.record is not None
+        assert ind.fitness.values[0] == penalty.fitness(ind.record)
+    assert s.best_record is not None and s.best_record.feasible
+
+
+def test_evolutionary_same_seed_same_trace(tmp_path, short_evaluator):
+    opts = dict(population=6, generations=2)
+    outs = {}
+    for tag, seed in (("a", 0), ("b", 0), ("c", 1)):
+        res = runner.run("evolutionary", "perching", 200.0, seed, tmp_path / tag,
+                         evaluator=short_evaluator, **opts)
+        assert res.stop_reason == "finished"
+        outs[tag] = rows_of(tmp_path / tag)
+    a, b, c = outs["a"], outs["b"], outs["c"]
+    assert [r["phi"] for r in a] == [r["phi"] for r in b]
+    assert [r["design"] for r in a] == [r["design"] for r in b]
+    assert [r["mode"] for r in a] == [r["mode"] for r in b]
+    assert a[0]["design"] == c[0]["design"] and a[1]["design"] != c[1]["design"]
+
+
+# ---------------------------------------------------------------------------- CMA-ES
+def test_cmaes_protocol(short_task, short_evaluator):
+    state = np.random.get_state()
+    s = strat.create("cmaes", short_task, seed=0, popsize=4, generations=2)
+    batches = drive(s, short_evaluator)
+    after = np.random.get_state()
+    assert state[0] == after[0] and np.array_equal(state[1], after[1]) and state[2:] == after[2:]
+    assert [len(b) for b in batches] == [1, 4, 4]
+    (req0, rec0), = batches[0]
+    np.testing.assert_array_equal(req0.design, geometry.NACA4412)
+    assert req0.start is None
+    assert all(r.start is rec0 for r, _ in batches[1])          # warm from the incumbent
+    best_after_1 = min([rec0] + [rec for _, rec in batches[1]], key=penalty.fitness)
+    assert all(r.start is best_after_1 for r, _ in batches[2])
+    for b in batches:
+        for req, _ in b:
+            geometry.validate_design(req.design)
+    assert s.generation == 2 and s.es.countiter == 2
+
+
+def test_cmaes_same_seed_same_designs(naca_record):
+    """Two instances with one seed, interleaved, ask the same designs; another seed differs."""
+    task = short_perching()
+    s1, s2, s3 = (strat.create("cmaes", task, seed=k, popsize=5, generations=3) for k in (4, 4, 5))
+
+    def cost(d):
+        return float(np.sum((np.asarray(d) - geometry.NACA4412) ** 2)) + 10.0
+
+    asked = {1: [], 2: [], 3: []}
+    for _ in range(4):
+        for k, s in ((1, s1), (2, s2), (3, s3)):
+            reqs = s.ask()
+            if reqs is None:
+                continue
+            asked[k].append(np.array([r.design for r in reqs]))
+            s.tell(reqs, [fake(naca_record, r.design, cost(r.design)) for r in reqs])
+    assert len(asked[1]) == 4                       # seed + 3 generations
+    for a, b in zip(asked[1], asked[2]):
+        np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(asked[1][1], asked[3][1])
+
+
+def test_cmaes_same_seed_same_trace(tmp_path, short_evaluator):
+    opts = dict(popsize=4, generations=2)
+    a = runner.run("cmaes", "perching", 200.0, 3, tmp_path / "a", evaluator=short_evaluator, **opts)
+    b = runner.run("cmaes", "perching", 200.0, 3, tmp_path / "b", evaluator=short_evaluator, **opts)
+    ra, rb = rows_of(tmp_path / "a"), rows_of(tmp_path / "b")
+    assert a.n_evaluations == b.n_evaluations == 9
+    assert [r["phi"] for r in ra] == [r["phi"] for r in rb]
+    assert [r["design"] for r in ra] == [r["design"] for r in rb]
