@@ -36,13 +36,16 @@ def main() -> None:
     psi1[:8] *= 1.003
     rows = []
     for N in a.horizons:
-        task = base.with_overrides(horizon=N, initial_states=[list(x0)], max_cpu_time=900.0)
+        task = base.with_overrides(horizon=N, initial_states=[list(x0)], max_cpu_time=900.0, max_iter=3000)
         ocp = GliderOCP(task)
         ocp.prepare()
         W0 = np.asarray(constraints.design_maps(geometry.NACA4412, task)[0]).ravel()
         W1 = np.asarray(constraints.design_maps(psi1, task)[0]).ravel()
         cold = ocp.solve(W0, x0)
-        warm = ocp.solve(W1, x0, cold, warm=True)
+        warm = ocp.solve(W1, x0, cold, warm=True) if cold.success else cold
+        if not warm.success:
+            print(f"N={N:4d}  skipped: {'cold' if not cold.success else 'warm'} solve failed ({warm.status})", flush=True)
+            continue
         sens = OCPSensitivity(ocp)
         times, grads = {}, {}
         for m in ("banded", "sparse", "dense"):
@@ -73,7 +76,7 @@ def main() -> None:
     W = constraints.design_maps(geometry.NACA4412, task)[0]
     constraints.design_gradients(geometry.NACA4412, task, np.ones(np.asarray(W).shape))
     t0 = time.process_time()
-    constraints.design_gradients(geometry.NACA4412, task, np.ones(np.asarray(W).shape))
+    [np.asarray(x) for x in constraints.design_gradients(geometry.NACA4412, task, np.ones(np.asarray(W).shape))]
     chain = time.process_time() - t0
     print(f"chain rule through the fit (dPhi/dw -> dPhi/dpsi, plus dg/dpsi): {chain:.2f} s per design (N-independent)")
     if a.out:
