@@ -127,14 +127,11 @@ class GliderOCP:
             return V[i0:i0 + 7], V[i0 + 7], V[i0 + 8:i0 + 10], V[i0 + 10:i0 + 13]
 
         g, lbg, ubg = [], [], []
-        self.g_blocks: dict[str, list[int]] = {}
 
         def add(name: str, expr: Any, lo: Any, hi: Any) -> None:
-            n0 = sum(int(e.numel()) for e in g)
             g.append(expr)
             lbg.extend(np.broadcast_to(lo, expr.shape[0]).tolist())
             ubg.extend(np.broadcast_to(hi, expr.shape[0]).tolist())
-            self.g_blocks.setdefault(name, []).extend(range(n0, n0 + int(expr.numel())))
 
         f_at: dict[int, Any] = {}
         starts = [int(i) for i in self.node0] + [int(i) for i in self.mid0]
@@ -172,7 +169,6 @@ class GliderOCP:
         self.lbg, self.ubg = np.array(lbg), np.array(ubg)
         self.terminal_fn = ca.Function("terminal", [V, xt], [self.terminal])
         self.constraint_fn = ca.Function("g", [V, self.nlp["p"]], [self.nlp["g"]])
-        self.dyn_fn = ca.Function("f", [V], [ca.horzcat(*[f_at[i] for i in sorted(f_at)])])
         self.aero_fn = self._aero_function(aero)
 
     def _aero_function(self, aero: Any) -> ca.Function:
