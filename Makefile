@@ -2,8 +2,9 @@
 PY      ?= python3
 VENV    ?= .venv
 BIN     := $(VENV)/bin
-BUDGET  ?= 600
+BUDGET  ?= 900
 SEED    ?= 0
+JOBS    ?= 2
 export OMP_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
@@ -22,10 +23,10 @@ test-slow:
 	$(BIN)/pytest -q -m slow
 
 bench:
-	$(BIN)/codesign bench --budget-cpu $(BUDGET) --seed $(SEED) --out reports
+	$(BIN)/codesign bench --budget-cpu $(BUDGET) --seed $(SEED) --jobs $(JOBS) --out reports
 
 bench-quick:
-	$(BIN)/codesign bench --quick --out reports/quick
+	$(BIN)/codesign bench --quick --seed $(SEED) --jobs $(JOBS) --out reports/quick
 
 report:
 	$(BIN)/codesign report --out reports

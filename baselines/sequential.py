@@ -37,7 +37,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Any
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
@@ -121,8 +121,11 @@ def proxy_value(design: Any, task: Task, proxy: str | None = None) -> float:
 
 
 def optimise_proxy(task: Task, start: Any = geometry.NACA4412, proxy: str | None = None,
-                   maxiter: int = 200, ftol: float = 1e-9) -> ProxyResult:
-    """Stage 1: maximise the task's proxy subject to g <= 0 inside the sanity box (SLSQP)."""
+                   maxiter: int = 200, ftol: float = 1e-9,
+                   should_stop: Callable[[], bool] | None = None) -> ProxyResult:
+    """Stage 1: maximise the task's proxy subject to g <= 0 inside the sanity box (SLSQP).
+    `should_stop()`, asked once per SLSQP iteration, ends it early (the best feasible iterate
+    so far is returned)."""
     proxy = proxy or proxy_for(task)
     t0 = time.process_time()
     values, jacobians = _proxy_functions(proxy, task.envelope, task.constraints,
@@ -156,6 +159,8 @@ def optimise_proxy(task: Task, start: Any = geometry.NACA4412, proxy: str | None
         history.append(v)
         if np.all(g <= 0.0) and v > best["v"] and np.array_equal(repair(x), x):
             best.update(x=x.copy(), v=v)
+        if should_stop is not None and should_stop():
+            raise StopIteration  # SciPy ends the minimisation and returns the current point
 
     res = minimize(lambda x: -val(x)[0] * scale, x0, jac=lambda x: -jac(x)[0] * scale,
                    method="SLSQP", bounds=list(zip(geometry.LOWER_BOUNDS, geometry.UPPER_BOUNDS)),
@@ -175,11 +180,13 @@ class SequentialStrategy(Strategy):
     """Design first (airfoil for an aerodynamic proxy, no trajectories), then solve its OCPs once.
 
     Options: proxy ("lift_to_drag" | "drag"; default by task: perching L/D, landing CD),
-    maxiter (SLSQP iterations, default 200)."""
+    maxiter (SLSQP iterations, default 200), reserve (fraction of the CPU budget left at the
+    start kept for the one evaluation: SLSQP stops when only that much remains; default 0.25)."""
 
     def __init__(self, task: Task, seed: int = 0, proxy: str | None = None, maxiter: int = 200,
-                 **options: Any):
+                 reserve: float = 0.25, **options: Any):
         super().__init__(task, seed=seed, **options)
+        self.reserve = float(reserve)
         self.proxy = proxy or proxy_for(task)
         if self.proxy not in PROXIES:
             raise ValueError(f"unknown proxy {self.proxy!r}; known: {PROXIES}")
@@ -192,7 +199,10 @@ class SequentialStrategy(Strategy):
         if self._asked:
             return None
         self._asked = True
-        self.proxy_result = optimise_proxy(self.task, self.start, self.proxy, self.maxiter)
+        left = self.budget_left()
+        keep = self.reserve * left if np.isfinite(left) else -np.inf
+        self.proxy_result = optimise_proxy(self.task, self.start, self.proxy, self.maxiter,
+                                           should_stop=lambda: self.budget_left() <= keep)
         return [Request(self.proxy_result.design.copy())]
 
     def tell(self, requests: list[Request], records: list[EvaluationRecord]) -> None:

@@ -6,7 +6,6 @@ import argparse
 import json
 import sys
 import time
-from pathlib import Path
 from typing import Sequence
 
 from . import geometry
@@ -48,32 +47,41 @@ def _evaluate(a: argparse.Namespace) -> int:
     return 0 if rec.ok else 1
 
 
+def _log(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
 def _run(a: argparse.Namespace) -> int:
     from . import runner
+    from .task import TaskError
 
-    res = runner.run(a.strategy, a.task, a.budget_cpu, a.seed, a.out, workers=a.workers)
+    try:
+        res = runner.run(a.strategy, a.task, a.budget_cpu, a.seed, a.out, workers=a.workers,
+                         executor=a.executor, scheduler=a.scheduler, fresh=a.fresh,
+                         log=None if a.quiet else _log)
+    except (TaskError, KeyError, ImportError, ValueError, runner.RunLocked, runner.ResumeError,
+            ConnectionError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     print(json.dumps(res.summary()))
     return 0
 
 
 def _bench(a: argparse.Namespace) -> int:
-    from . import report, runner
-    from . import strategies as strat
+    from . import bench
 
-    out = Path(a.out)
-    names = a.strategies or list(strat.available())
-    budget = a.budget_cpu if not a.quick else min(a.budget_cpu, 30.0)
-    t_wall, clock = time.time(), runner.CpuClock()
-    for task in a.tasks:
-        for name in names:
-            print(f"[bench] {task:<9} {name:<13} budget {budget:g} CPU s ...", flush=True)
-            res = runner.run(name, task, budget, a.seed, out / "runs" / task / name / f"seed{a.seed}")
-            s = res.summary()
-            print(f"[bench] {task:<9} {name:<13} Phi {s['phi']}  feasible {s['feasible']}  "
-                  f"{s['n_evaluations']} evaluations, {s['cpu_used_s']:.1f} CPU s ({s['stop_reason']})", flush=True)
-    path = report.make_report(out)
-    print(f"[bench] wrote {path} ({time.time() - t_wall:.0f} s wall, {clock.elapsed():.0f} CPU s)")
-    return 0
+    if a.executor == "dask" and not a.scheduler:
+        print("error: --executor dask needs --scheduler ADDRESS", file=sys.stderr)
+        return 2
+    try:
+        summary = bench.bench(a.out, budget_cpu_s=a.budget_cpu, seed=a.seed, tasks=a.tasks,
+                              strategies=a.strategies, quick=a.quick, jobs=a.jobs, workers=a.workers,
+                              executor=a.executor, scheduler=a.scheduler, fresh=a.fresh,
+                              progress_s=a.progress_s, log=_log)
+    except (KeyError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0 if all(c["status"] != "failed" for c in summary["cells"]) else 1
 
 
 def _gradcheck(a: argparse.Namespace) -> int:
@@ -121,6 +129,12 @@ def _strategies(a: argparse.Namespace) -> int:
     return 0
 
 
+def _executor_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--executor", choices=["process", "dask"], default="process",
+                   help="where evaluations run: this machine's processes (default) or a Dask cluster")
+    p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://127.0.0.1:8786")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="codesign", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -138,14 +152,25 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", required=True, help="output directory")
     r.add_argument("--workers", type=int, default=1,
                    help="worker processes for batches of designs (default 1: in-process)")
+    _executor_args(r)
+    r.add_argument("--fresh", action="store_true",
+                   help="discard a saved run in --out and start again (default: resume or reuse it)")
+    r.add_argument("--quiet", action="store_true", help="no per-evaluation progress on stderr")
     r.set_defaults(func=_run)
     b = sub.add_parser("bench", help="run every strategy on every task, then write the report")
-    b.add_argument("--budget-cpu", type=float, default=600.0)
+    b.add_argument("--budget-cpu", type=float, default=900.0, help="CPU seconds per run (default 900)")
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--out", default="reports")
     b.add_argument("--tasks", nargs="+", default=["perching", "landing"])
-    b.add_argument("--strategies", nargs="+")
-    b.add_argument("--quick", action="store_true", help="smoke version: 30 CPU s per run")
+    b.add_argument("--strategies", nargs="+", help="default: every registered strategy")
+    b.add_argument("--quick", action="store_true",
+                   help="smoke version: short horizon (N = 16), 20 CPU s per run, a few minutes in all")
+    b.add_argument("--jobs", type=int, default=None,
+                   help="runs at a time, each in its own process (default: the number of CPUs)")
+    b.add_argument("--workers", type=int, default=1, help="worker processes per run (default 1)")
+    _executor_args(b)
+    b.add_argument("--fresh", action="store_true", help="recompute finished runs too")
+    b.add_argument("--progress-s", type=float, default=30.0, help="seconds between progress lines")
     b.set_defaults(func=_bench)
     gc = sub.add_parser("gradcheck", help="implicit gradient vs central finite differences")
     gc.add_argument("--task", required=True)

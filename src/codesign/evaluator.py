@@ -120,12 +120,21 @@ class Evaluator:
         self.n_evaluations = 0
 
     def _warmup(self) -> float:
-        """Compile the JAX design maps and build both IPOPT solvers once, so that this one-off
-        cost (reported as `compile_cpu_s`) stays out of every evaluation's CPU time."""
+        """Compile the JAX design maps, build both IPOPT solvers and solve the design-free
+        flat-plate OCPs (the continuation start) once, so that this one-off cost (reported as
+        `compile_cpu_s`) stays out of every evaluation's CPU time and every evaluation of a
+        design costs the same whichever comes first."""
         t0 = time.process_time()
         cons.design_maps(geometry.NACA4412, self.task)
         self.ocp.prepare()
+        for x0 in self.task.ocp.initial_states:
+            self._flat_plate_solution(np.asarray(x0, dtype=float))
         return time.process_time() - t0
+
+    def clear_cache(self) -> None:
+        """Forget every cached record (the runner does this before each run it shares an
+        Evaluator with, so no strategy is handed another's evaluations for free)."""
+        self._cache.clear()
 
     # ------------------------------------------------------------------ public
     def design_maps(self, design: Any) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:

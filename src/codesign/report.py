@@ -1,214 +1,243 @@
-"""Tables and figures from saved run data alone (never from the evaluator).
+"""The bench's tables, from saved run data alone (never from the evaluator).
 
-Input: ``<out>/runs/<task>/<strategy>/seed<k>/{result.json, trace.csv}`` as the runner
-writes them. Output in ``<out>``: ``results.md``, ``results.csv`` (one row per run),
-``evaluations.csv`` (every evaluation of every run), and PNG figures.
+Output in ``<out>``: ``results.md`` (the cost table beside the paper's, budget accuracy,
+constraints, provenance), ``results.csv`` (one row per run), ``evaluations.csv`` (every
+evaluation of every run); `make_report` also redraws every figure (`figures`).
+Times are CPU seconds unless said otherwise.
 """
 
 from __future__ import annotations
 
 import csv
-import json
+import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from . import geometry
+from . import figures
+from .rundata import (TASKS, _final_phi, _float, _fmt, _paper_numbers, _strategies,
+                      _tasks, load_bench, load_runs)
 
-PAPER_ORDER = ["fixed", "sequential", "evolutionary", "cmaes", "nested"]
-TASKS = ["perching", "landing"]
-
-
-def load_runs(out: Path) -> list[dict[str, Any]]:
-    """Every run's result.json under out/runs, with its trace rows attached."""
-    runs = []
-    for path in sorted((out / "runs").glob("*/*/seed*/result.json")):
-        r = json.loads(path.read_text())
-        trace = path.parent / "trace.csv"
-        r["trace"] = list(csv.DictReader(trace.open())) if trace.is_file() else []
-        r["dir"] = str(path.parent)
-        runs.append(r)
-    return runs
+#: used/budget a run stopped by the budget may reach (the overshoot is one started request).
+RATIO_TARGET = 1.05
+#: package versions the runs should record; read at report time if they did not
+VERSION_KEYS = ["codesign", "python", "casadi", "jax", "neuralfoil", "numpy", "scipy", "deap", "cma"]
 
 
-def _paper_numbers() -> dict[str, dict[str, float]]:
-    import tomllib
+def _budget_line(runs: list[dict[str, Any]]) -> str:
+    budgets: dict[float, list[str]] = {}
+    for r in runs:
+        b = _float(r.get("budget_cpu_s"))
+        if b is not None:
+            budgets.setdefault(b, []).append(f"{r['task']}/{r['strategy']}" + (
+                f"/seed{r['seed']}" if len({q['seed'] for q in runs}) > 1 else ""))
+    if not budgets:
+        return "Budget: n/a (no run recorded one)."
+    if len(budgets) == 1:
+        return f"Budget: {next(iter(budgets)):g} CPU s per run (all {len(runs)} runs)."
+    groups = "; ".join(f"{b:g} CPU s: {', '.join(v)}" for b, v in sorted(budgets.items()))
+    return f"**Budgets differ between runs: this is not an equal-budget table.** {groups}."
 
-    from .task import TASKS_DIR
-    out = {}
-    for t in TASKS:
-        p = TASKS_DIR / f"{t}.toml"
-        if p.is_file():
-            out[t] = tomllib.loads(p.read_text()).get("paper", {})
-    return out
 
 
-def _fmt(x: Any, nd: int = 2) -> str:
-    return "n/a" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.{nd}f}"
+def _machines(runs: list[dict[str, Any]], bench: dict[str, Any] | None) -> list[dict[str, Any]]:
+    ms = [bench["machine"]] if bench and isinstance(bench.get("machine"), dict) else []
+    return ms + [r["machine"] for r in runs if r["machine"]]
 
 
-def write_tables(out: Path, runs: list[dict[str, Any]]) -> Path:
+
+def _versions(machines: list[dict[str, Any]]) -> tuple[str, str]:
+    """('name v, ...' recorded with the runs, 'name v, ...' read now for the ones missing)."""
+    from importlib import metadata
+    recorded, now = [], []
+    for k in VERSION_KEYS:
+        vals = sorted({str(m[k]) for m in machines if m.get(k) is not None})
+        if vals:
+            recorded.append(f"{k} {' / '.join(vals)}")
+        else:
+            try:
+                now.append(f"{k} {metadata.version(k)}")
+            except metadata.PackageNotFoundError:
+                now.append(f"{k} not installed")
+    return ", ".join(recorded) or "none recorded", ", ".join(now)
+
+
+
+def _machine_lines(runs: list[dict[str, Any]], bench: dict[str, Any] | None) -> list[str]:
+    ms = _machines(runs, bench)
+    hosts = sorted({f"{m.get('processor')} ({m.get('machine')}), {m.get('cpus')} CPUs, "
+                    f"{m.get('memory_gb')} GiB" for m in ms}) or ["n/a (not recorded)"]
+    recorded, now = _versions(ms)
+    dates = sorted(str(r["machine"]["date"]) for r in runs if r["machine"].get("date"))
+    lines = [f"Machine: {'; '.join(hosts)}." + (" **Runs come from different machines.**" if len(hosts) > 1 else ""),
+             f"Versions (recorded with the runs): {recorded}."]
+    if now:
+        lines.append(f"Report-time versions (not recorded with the runs, read when this report was made): {now}.")
+    if bench and (bench.get("started") or bench.get("finished")):
+        lines.append(f"Bench: started {bench.get('started', 'n/a')}, finished {bench.get('finished', 'n/a')}.")
+    lines.append("Runs finished: " + (f"{dates[0]} to {dates[-1]}" if dates else "n/a") +
+                 f"; report made {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}.")
+    return lines
+
+
+
+def _cost_cell(rs: list[dict[str, Any]]) -> str:
+    """The 'ours' cell: mean final Phi over the seeds with a feasible final design."""
+    if not rs:
+        return "not run"
+    done = [r for r in rs if r["status"] == "complete"]
+    if not done:
+        return "incomplete"
+    phis = [_final_phi(r) for r in done if _final_phi(r) is not None]
+    cell = _fmt(float(np.mean(phis))) if phis else "n/a"
+    if len(phis) > 1:
+        cell += f" (mean of {len(phis)} seeds)"
+    if len(done) > len(phis):
+        cell += f" ({len(done) - len(phis)} without feasible design)" if phis else " (no feasible design)"
+    if len(rs) > len(done):
+        cell += f" (+{len(rs) - len(done)} incomplete)"
+    return cell
+
+
+
+def _verdict(r: dict[str, Any]) -> str:
+    if r["status"] == "incomplete":
+        return "incomplete"
+    if r.get("stop_reason") != "budget":
+        return "finished early"
+    ratio = r["cpu_ratio"]
+    return "n/a" if ratio is None else ("within target" if ratio <= RATIO_TARGET else "**over target**")
+
+
+
+def _bench_lines(bench: dict[str, Any], runs: list[dict[str, Any]]) -> list[str]:
+    cells = [c for c in bench.get("cells", []) if isinstance(c, dict)]
+    counts: dict[str, int] = {}
+    for c in cells:
+        counts[str(c.get("status"))] = counts.get(str(c.get("status")), 0) + 1
+    b = _float(bench.get("budget_cpu_s"))
+    lines = ["## Bench", "",
+             f"- budget per run: {_fmt(b, 0)} CPU s; seed {bench.get('seed', 'n/a')}; jobs {bench.get('jobs', 'n/a')}",
+             f"- whole bench: {_fmt(bench.get('wall_s'), 0)} s wall, {_fmt(bench.get('cpu_s'), 0)} CPU s "
+             f"(all cells); started {bench.get('started', 'n/a')}, finished {bench.get('finished', 'n/a')}",
+             "- cells: " + (", ".join(f"{n} {s}" for s, n in sorted(counts.items())) or "none listed")]
+    odd = [f"{r['task']}/{r['strategy']}/seed{r['seed']} ({_fmt(r.get('budget_cpu_s'), 0)})" for r in runs
+           if b is not None and _float(r.get("budget_cpu_s")) not in (None, b)]
+    if odd:
+        lines.append(f"- runs whose budget is not the bench's {b:g} CPU s (older runs?): {', '.join(odd)}")
+    failed = [c for c in cells if c.get("status") == "failed"]
+    if failed:
+        lines += ["", "**Failed cells:**", "", "| task | strategy | seed | wall s | error |",
+                  "| --- | --- | ---: | ---: | --- |"]
+        lines += [f"| {c.get('task')} | {c.get('strategy')} | {c.get('seed')} | {_fmt(c.get('wall_s'), 1)} | "
+                  f"{str(c.get('error') or '').replace('|', '/').replace(chr(10), ' ')} |" for c in failed]
+    return lines + [""]
+
+
+
+def write_tables(out: Path, runs: list[dict[str, Any]], bench: dict[str, Any] | None = None) -> Path:
+    """results.csv, evaluations.csv and results.md; returns the path of results.md."""
+    out = Path(out)
     paper = _paper_numbers()
     with open(out / "results.csv", "w", newline="") as fh:
-        cols = ["task", "strategy", "seed", "phi", "feasible", "budget_cpu_s", "cpu_used_s",
-                "overshoot_s", "n_evaluations", "stop_reason", "paper_phi"]
+        cols = ["task", "strategy", "seed", "status", "phi", "feasible", "search_best_phi", "budget_cpu_s",
+                "cpu_used_s", "cpu_ratio", "overshoot_s", "n_evaluations", "stop_reason", "paper_phi"]
         w = csv.DictWriter(fh, cols, extrasaction="ignore")
         w.writeheader()
         for r in runs:
-            w.writerow({**r, "paper_phi": paper.get(r["task"], {}).get(r["strategy"])})
+            w.writerow({**r, "cpu_ratio": "" if r["cpu_ratio"] is None else f"{r['cpu_ratio']:.4f}",
+                        "paper_phi": paper.get(r["task"], {}).get(r["strategy"])})
     with open(out / "evaluations.csv", "w", newline="") as fh:
-        rows = [row for r in runs for row in r["trace"]]
-        if rows:
-            w = csv.DictWriter(fh, list(rows[0].keys()))
-            w.writeheader()
-            w.writerows(rows)
-    by = {(r["task"], r["strategy"]): r for r in runs}
-    strategies = [s for s in PAPER_ORDER if any(k[1] == s for k in by)]
-    strategies += sorted({k[1] for k in by} - set(strategies))
-    lines = ["# Results: mean terminal cost Phi over the 4 initial states (lower is better)", ""]
-    lines += ["| Method | Perching (ours) | Perching (paper) | Landing (ours) | Landing (paper) |",
-              "| --- | ---: | ---: | ---: | ---: |"]
+        rows = [{**row, "run_status": r["status"]} for r in runs for row in r["trace"]]
+        cols = list(dict.fromkeys(k for row in rows for k in row))
+        w = csv.DictWriter(fh, cols, restval="")
+        w.writeheader()
+        w.writerows(rows)
+
+    tasks, strategies = _tasks(runs), _strategies(runs)
+    cost_tasks = TASKS + [t for t in tasks if t not in TASKS]
+    L = ["# Results: mean terminal cost Phi over the 4 initial states (lower is better)", "",
+         _budget_line(runs) + (f" The bench's budget: {_fmt(bench.get('budget_cpu_s'), 0)} CPU s per run."
+                               if bench else ""), ""]
+    L += [ln + "  " for ln in _machine_lines(runs, bench)] + [""]
+    L += ["| Method | " + " | ".join(f"{t.capitalize()} (ours) | {t.capitalize()} (paper)" for t in cost_tasks) + " |",
+          "| --- |" + " ---: | ---: |" * len(cost_tasks)]
     for s in strategies:
         cells = []
-        for t in TASKS:
-            r = by.get((t, s))
-            cells += [_fmt(r["phi"]) if r else "not run", _fmt(paper.get(t, {}).get(s))]
-        lines.append(f"| {s} | " + " | ".join(cells) + " |")
-    lines += ["", "Every number in 'ours' is the runner's own cold evaluation of the strategy's best",
-              "feasible design (the same deterministic evaluation for every strategy).", ""]
-    lines += ["## Runs", "", "| task | strategy | seed | Phi | feasible | per-state costs | statuses | "
-              "budget CPU s | used CPU s | evaluations | stop |", "| --- | --- | ---: | ---: | --- | --- | --- | ---: | ---: | ---: | --- |"]
+        for t in cost_tasks:
+            cells += [_cost_cell([r for r in runs if r["task"] == t and r["strategy"] == s]),
+                      _fmt(paper.get(t, {}).get(s))]
+        L.append(f"| {s} | " + " | ".join(cells) + " |")
+    L += ["", "Every number in 'ours' is the runner's own cold evaluation of the strategy's best feasible",
+          "design (the same deterministic evaluation for every strategy). The search's own value of that",
+          "design ('search best' below, often a warm-started evaluation) can differ from it.", ""]
+
+    L += ["## Runs", "", "| task | strategy | seed | status | Phi (final) | search best | feasible | "
+          "per-state costs | solver statuses | evaluations | stop |",
+          "| --- | --- | ---: | --- | ---: | ---: | --- | --- | --- | ---: | --- |"]
     for r in runs:
         fr = r.get("final_record") or {}
-        costs = ", ".join(_fmt(c) for c in fr.get("costs", []))
-        st = ", ".join(sorted(set(fr.get("statuses", [])))) or "n/a"
-        lines.append(f"| {r['task']} | {r['strategy']} | {r['seed']} | {_fmt(r['phi'])} | {r['feasible']} | "
-                     f"{costs} | {st} | {r['budget_cpu_s']:g} | {r['cpu_used_s']:.1f} | {r['n_evaluations']} | {r['stop_reason']} |")
-    lines += ["", "## Constraints of the final designs", "",
-              "| task | strategy | mean confidence (>= 0.6) | mean L/D (>= 2.5) | min thickness margin (>= 0) | TE thickness |",
-              "| --- | --- | ---: | ---: | ---: | ---: |"]
+        costs = ", ".join(_fmt(c) for c in fr.get("costs") or []) or "n/a"
+        st = ", ".join(sorted({str(s) for s in fr.get("statuses") or []})) or "n/a"
+        note = " (no final design)" if r["status"] == "complete" and not fr else ""
+        L.append(f"| {r['task']} | {r['strategy']} | {r['seed']} | {r['status']}{note} | {_fmt(r.get('phi'))} | "
+                 f"{_fmt(r['search_best_phi'])} | {r.get('feasible') if r.get('feasible') is not None else 'n/a'} | "
+                 f"{costs} | {st} | {r.get('n_evaluations', 'n/a')} | {r.get('stop_reason', 'n/a')} |")
+
+    stopped = [r for r in runs if r["status"] == "complete" and r.get("stop_reason") == "budget"]
+    ok = [r for r in stopped if r["cpu_ratio"] is not None and r["cpu_ratio"] <= RATIO_TARGET]
+    worst = max((r["cpu_ratio"] for r in stopped if r["cpu_ratio"] is not None), default=None)
+    L += ["", "## Budget accuracy", "",
+          f"Target: used/budget <= {RATIO_TARGET:.2f} for runs that stopped on the budget (the budget is checked",
+          "before each request; a started request runs to completion, each IPOPT solve capped by the task's",
+          "max_cpu_time). Runs that finished early (fixed, sequential, nested after its iteration count) are",
+          "listed as 'finished early': a ratio below 1 is expected there.",
+          f"{len(ok)} of {len(stopped)} budget-stopped runs are within target"
+          + (f"; the largest ratio is {worst:.3f}." if worst is not None else "."), "",
+          "| task | strategy | seed | budget CPU s | used CPU s | used/budget | overshoot s | stop reason | target |",
+          "| --- | --- | ---: | ---: | ---: | ---: | ---: | --- | --- |"]
     for r in runs:
-        c = (r.get("final_record") or {}).get("constraints", {})
-        lines.append(f"| {r['task']} | {r['strategy']} | {_fmt(c.get('confidence_mean'), 3)} | "
-                     f"{_fmt(c.get('lift_to_drag_mean'), 3)} | {_fmt(c.get('thickness_margin_min'), 4)} | "
-                     f"{_fmt(c.get('te_thickness'), 5)} |")
-    if runs:
-        m = runs[0].get("machine", {})
-        lines += ["", "## Provenance", "",
-                  f"- machine: {m.get('processor')} ({m.get('machine')}), {m.get('cpus')} CPUs, "
-                  f"{m.get('memory_gb')} GiB; python {m.get('python')}, casadi {m.get('casadi')}, jax {m.get('jax')}",
-                  f"- codesign {m.get('codesign')}, produced {m.get('date')}",
-                  f"- budgets (CPU s per run): {sorted({r['budget_cpu_s'] for r in runs})}",
-                  "- figures: " + ", ".join(sorted(p.name for p in out.glob("*.png")))]
+        L.append(f"| {r['task']} | {r['strategy']} | {r['seed']} | {_fmt(r.get('budget_cpu_s'), 0)} | "
+                 f"{_fmt(r.get('cpu_used_s'), 1)} | {_fmt(r['cpu_ratio'], 3)} | {_fmt(r.get('overshoot_s'), 1)} | "
+                 f"{r.get('stop_reason', 'n/a')} | {_verdict(r)} |")
+
+    L += ["", "## Constraints of the final designs", "",
+          "| task | strategy | seed | mean confidence (>= 0.6) | mean L/D (>= 2.5) | "
+          "min thickness margin (>= 0) | TE thickness |",
+          "| --- | --- | ---: | ---: | ---: | ---: | ---: |"]
+    for r in runs:
+        c = (r.get("final_record") or {}).get("constraints") or {}
+        L.append(f"| {r['task']} | {r['strategy']} | {r['seed']} | {_fmt(c.get('confidence_mean'), 3)} | "
+                 f"{_fmt(c.get('lift_to_drag_mean'), 3)} | {_fmt(c.get('thickness_margin_min'), 4)} | "
+                 f"{_fmt(c.get('te_thickness'), 5)} |")
+    L.append("")
+    if bench:
+        L += _bench_lines(bench, runs)
+    L += ["## Provenance", "",
+          "- source: " + ("bench.json and " if bench else "no bench.json; ") +
+          f"{len(runs)} run directories under runs/ "
+          f"({sum(r['status'] == 'incomplete' for r in runs)} incomplete)",
+          "- budgets (CPU s per run): " + (", ".join(f"{b:g}" for b in sorted(
+              {_float(r.get('budget_cpu_s')) for r in runs} - {None})) or "n/a"),
+          "- figures: " + ", ".join(sorted(p.name for p in out.glob("*.png") if p.name.startswith(figures.FIGURES)))]
     notes = out / "NOTES.md"
     if notes.is_file():
-        lines += ["", f"See [{notes.name}]({notes.name}) for how our numbers relate to the paper's."]
+        L += ["", f"See [{notes.name}]({notes.name}) for how our numbers relate to the paper's."]
     path = out / "results.md"
-    path.write_text("\n".join(lines) + "\n")
+    path.write_text("\n".join(L) + "\n")
     return path
 
 
-def plot_convergence(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
-    """Best-so-far Phi against CPU time, one figure per task."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    paths = []
-    for t in TASKS:
-        rs = [r for r in runs if r["task"] == t and r["trace"]]
-        if not rs:
-            continue
-        fig, ax = plt.subplots(figsize=(6, 4))
-        for r in rs:
-            pts = [(float(row["cpu_s"]), float(row["best_phi"])) for row in r["trace"] if row["best_phi"]]
-            if not pts:
-                continue
-            x, y = zip(*pts)
-            ax.step(x, y, where="post", marker="o" if len(x) < 3 else None, label=f"{r['strategy']} (seed {r['seed']})")
-        ax.set_xlabel("CPU time (s)")
-        ax.set_ylabel("best feasible Phi so far")
-        ax.set_title(f"{t}: cost vs CPU time")
-        ax.grid(alpha=0.3)
-        ax.legend()
-        p = out / f"convergence_{t}.png"
-        fig.tight_layout()
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        paths.append(p)
-    return paths
-
-
-def plot_trajectories(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
-    """x-z paths and speeds of the 4 initial states for each run's final design."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    paths = []
-    for t in TASKS:
-        rs = [r for r in runs if r["task"] == t and (r.get("final_record") or {}).get("trajectories")]
-        if not rs:
-            continue
-        fig, axes = plt.subplots(2, len(rs), figsize=(5.5 * len(rs), 6), squeeze=False)
-        for j, r in enumerate(rs):
-            for i, tr in enumerate(r["final_record"]["trajectories"]):
-                if tr is None:
-                    continue
-                X = np.asarray(tr["X"])
-                axes[0, j].plot(X[:, 0], X[:, 1], label=f"state {i + 1}")
-                axes[1, j].plot(tr["t"], np.hypot(X[:, 4], X[:, 5]), label=f"state {i + 1}")
-            axes[0, j].plot([0], [0], "rx", ms=10)
-            axes[0, j].set_title(f"{t}: {r['strategy']} (Phi = {_fmt(r['phi'])})")
-            axes[0, j].set_xlabel("x (m)")
-            axes[0, j].set_ylabel("z (m)")
-            axes[0, j].set_aspect("equal", adjustable="datalim")
-            axes[1, j].set_xlabel("t (s)")
-            axes[1, j].set_ylabel("speed (m/s)")
-            for a in axes[:, j]:
-                a.grid(alpha=0.3)
-                a.legend(fontsize=8)
-        fig.tight_layout()
-        p = out / f"trajectories_{t}.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        paths.append(p)
-    return paths
-
-
-def plot_airfoils(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
-    """Final airfoil of every run beside NACA 4412."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    paths = []
-    for t in TASKS:
-        rs = [r for r in runs if r["task"] == t and r.get("final_record")]
-        if not rs:
-            continue
-        fig, ax = plt.subplots(figsize=(7, 2.6))
-        c = geometry.coordinates(geometry.NACA4412)
-        ax.plot(c[:, 0], c[:, 1], "k--", lw=1, label="NACA 4412")
-        for r in rs:
-            c = geometry.coordinates(r["final_record"]["design"])
-            ax.plot(c[:, 0], c[:, 1], label=r["strategy"])
-        ax.set_aspect("equal")
-        ax.set_title(f"{t}: final airfoils")
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        p = out / f"airfoils_{t}.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        paths.append(p)
-    return paths
-
 
 def make_report(out: str | Path) -> Path:
-    """Redraw the table and every figure from the saved data in `out`."""
+    """Redraw the tables and every figure from the saved data in `out`; returns results.md."""
     out = Path(out)
     runs = load_runs(out)
     if not runs:
         raise FileNotFoundError(f"no runs under {out / 'runs'}: run `codesign bench` first")
-    plot_convergence(out, runs)
-    plot_trajectories(out, runs)
-    plot_airfoils(out, runs)
-    return write_tables(out, runs)
+    figures.plot_convergence(out, runs)
+    figures.plot_airfoil_evolution(out, runs)
+    figures.plot_trajectories(out, runs)
+    figures.plot_airfoils(out, runs)
+    return write_tables(out, runs, load_bench(out))

@@ -1,27 +1,50 @@
 """The runner: owns the clock and the budget, records every evaluation, re-scores the best.
 
 CPU time is this process's (all threads, `time.process_time`) plus its child processes'
-(live ones through psutil, finished ones through `resource.getrusage`). The budget is
-checked before each request; a request that starts inside the budget runs to completion,
-and each IPOPT solve is capped by the task's `max_cpu_time`, so the overshoot is bounded
-and recorded. Rows are appended to `trace.csv` (and flushed) as they are produced.
+(live ones through psutil, finished ones through `resource.getrusage`), plus, with the Dask
+executor, what the cluster's workers report (they are not our children). The budget is
+checked before each request is started; a request that starts inside the budget runs to
+completion, and each IPOPT solve inside it is capped by the task's `max_cpu_time` (60 CPU s),
+so the overshoot is bounded by one evaluation and recorded (`overshoot_s`).
+
+A run lives in one directory (a *cell*: strategy x task x seed) and is resumable:
+
+* `evaluations.jsonl` - the journal, one line per evaluation (its full record and trace
+  row), appended with one write call as soon as the evaluation is done: the source of truth.
+* `trace.csv` - the same rows as CSV (rebuilt from the journal when a run resumes).
+* `solutions/<eval>.npz` - each evaluation's OCP solutions (written before its journal
+  line), so a replayed record warm-starts later requests exactly as the original did.
+* `strategy_log.jsonl` - the strategy's per-iteration entries (if it keeps `trace_info`).
+* `run.json` - the configuration; `result.json` and `best_design.json` - written at the end.
+
+A run killed at any point (even SIGKILL) and started again replays the journal into a fresh
+strategy with the same seed (asks are checked against the saved designs, so nothing is
+evaluated twice), then continues with the clock at the last saved row. A cell with a
+`result.json` for the same configuration is returned as it is. One process at a time holds a
+cell (an flock, released by the kernel when its holder dies).
 """
 
 from __future__ import annotations
 
 import csv
+import fcntl
+import io
 import json
+import os
 import platform
 import resource
+import shutil
 import time
+from collections import deque
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, Iterator
 
 import numpy as np
 import psutil
 
-from . import __version__, geometry
+from . import __version__, geometry, journal
 from . import strategies as strat
 from .evaluator import EvaluationRecord, Evaluator
 
@@ -30,14 +53,21 @@ TRACE_COLUMNS = ["strategy", "task", "seed", "eval", "cpu_s", "phi", "best_phi",
 
 
 class CpuClock:
-    """CPU seconds used since construction by this process and its children."""
+    """CPU seconds used since construction by this process (and, if `children`, its child
+    processes), plus `offset` (CPU already spent by a resumed run) and `extra()` (CPU that
+    remote workers report, read at each call)."""
 
-    def __init__(self) -> None:
+    def __init__(self, offset: float = 0.0, children: bool = True,
+                 extra: Callable[[], float] | None = None) -> None:
+        self.children = children
+        self.offset = float(offset)
+        self.extra = extra
         self._t0 = self._now()
 
-    @staticmethod
-    def _now() -> float:
+    def _now(self) -> float:
         own = time.process_time()
+        if not self.children:
+            return own
         dead = resource.getrusage(resource.RUSAGE_CHILDREN)
         live = 0.0
         for child in psutil.Process().children(recursive=True):
@@ -49,17 +79,19 @@ class CpuClock:
         return own + dead.ru_utime + dead.ru_stime + live
 
     def elapsed(self) -> float:
-        return self._now() - self._t0
+        return self._now() - self._t0 + self.offset + (self.extra() if self.extra else 0.0)
 
 
 def machine_info() -> dict[str, Any]:
     """Where a result was produced: kept with every result."""
-    try:
-        import casadi
-        import jax
-        versions = {"casadi": casadi.__version__, "jax": jax.__version__}
-    except Exception:  # pragma: no cover - both are dependencies
-        versions = {}
+    import importlib.metadata as md
+
+    versions = {}
+    for pkg in ("casadi", "jax", "neuralfoil", "numpy", "scipy", "deap", "cma", "optax"):
+        try:
+            versions[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:  # pragma: no cover - all are dependencies
+            versions[pkg] = None
     return {"codesign": __version__, "python": platform.python_version(), "machine": platform.machine(),
             "processor": platform.processor() or platform.machine(), "cpus": psutil.cpu_count(),
             "memory_gb": round(psutil.virtual_memory().total / 2**30, 1), **versions,
@@ -86,6 +118,18 @@ class RunResult:
     final: EvaluationRecord | None
     final_cpu_s: float
     out: Path
+    resumed: str = "new"  # "new", "resumed" (continued a killed run) or "done" (loaded, not rerun)
+
+    @classmethod
+    def load(cls, out: Path, resumed: str = "done") -> "RunResult":
+        """A finished run from its result.json (the final record without OCP solutions)."""
+        d = json.loads((Path(out) / RESULT).read_text())
+        fr = d.get("final_record")
+        final = None
+        if fr is not None:
+            final = journal.record_from_json(fr)
+        return cls(d["strategy"], d["task"], d["seed"], d["budget_cpu_s"], d["cpu_used_s"],
+                   d["n_evaluations"], d["stop_reason"], final, d["final_cpu_s"], Path(out), resumed)
 
     @property
     def overshoot_s(self) -> float:
@@ -99,76 +143,225 @@ class RunResult:
                 "stop_reason": self.stop_reason,
                 "phi": None if f is None or not f.ok else f.cost,
                 "feasible": None if f is None else f.feasible,
-                "final_cpu_s": round(self.final_cpu_s, 3)}
+                "final_cpu_s": round(self.final_cpu_s, 3),
+                "cpu_ratio": round(self.cpu_used_s / self.budget_cpu_s, 4) if self.budget_cpu_s > 0 else None,
+                "resumed": self.resumed}
 
 
-def run(strategy: str, task: str, budget_cpu_s: float, seed: int, out: str | Path,
-        evaluator: Evaluator | None = None, workers: int = 1, **options: Any) -> RunResult:
-    """Run one strategy on one task under a CPU budget; write trace, best design and result.
+class RunLocked(RuntimeError):
+    """Another live process is running the same cell (same output directory)."""
+
+
+class ResumeError(RuntimeError):
+    """A saved run cannot be continued (its journal disagrees with what the strategy asks)."""
+
+
+#: The files of one run (one cell: strategy x task x seed), all inside its output directory.
+JOURNAL, TRACE, LOG, META, RESULT, BEST, LOCK = ("evaluations.jsonl", "trace.csv", "strategy_log.jsonl",
+                                                  "run.json", "result.json", "best_design.json", ".lock")
+SOLUTIONS = "solutions"  # one .npz of OCP solutions per evaluation (warm starts after a resume)
+
+
+@contextmanager
+def _cell_lock(out: Path) -> Iterator[None]:
+    """Hold an exclusive lock on the cell for the run's lifetime (released by the kernel when
+    the process dies, even by SIGKILL), so two processes never append to the same journal."""
+    fh = open(out / LOCK, "a+")
+    try:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            fh.seek(0)
+            raise RunLocked(f"{out} is being run by another process ({fh.read().strip() or 'pid unknown'})") from None
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"pid {os.getpid()}\n")
+        fh.flush()
+        yield
+    finally:
+        fh.close()
+
+
+def is_running(out: str | Path) -> bool:
+    """True while some process holds the cell's lock."""
+    path = Path(out) / LOCK
+    if not path.is_file():
+        return False
+    with open(path, "a") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return True
+        fcntl.flock(fh, fcntl.LOCK_UN)
+    return False
+
+
+def _discard(out: Path) -> None:
+    for name in (JOURNAL, TRACE, LOG, META, RESULT, BEST):
+        (out / name).unlink(missing_ok=True)
+    shutil.rmtree(out / SOLUTIONS, ignore_errors=True)
+
+
+def run(strategy: str, task: str | Any, budget_cpu_s: float, seed: int, out: str | Path,
+        evaluator: Evaluator | None = None, workers: int = 1, executor: str = "process",
+        scheduler: str | None = None, fresh: bool = False,
+        log: Callable[[str], None] | None = None, **options: Any) -> RunResult:
+    """Run one strategy on one task under a CPU budget, or continue / return a saved run.
+
+    `out` holds one cell. If it has a finished run with the same strategy, task fingerprint,
+    seed, budget and options, that result is returned without recomputing (`fresh=True`
+    recomputes; a different configuration is recomputed and says so through `log`). If it
+    has an unfinished one (killed), the journal is replayed into a new strategy instance and
+    the run continues from its last row with the CPU clock at that row's reading.
 
     `workers` > 1 evaluates batches of more than one request in that many worker processes
-    (`codesign.executor.ProcessExecutor`, started before the clock, like the Evaluator);
-    batches of one request, and every batch when workers == 1, are evaluated in this process."""
-    from .executor import ProcessExecutor, SerialExecutor
+    (started before the clock); `executor="dask"` sends every request to the Dask cluster at
+    `scheduler` instead (its workers' CPU is reported by the executor and added to the clock).
+    `log` receives one progress line per evaluation."""
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    ev = evaluator if evaluator is not None and evaluator.task.name == task else Evaluator(task)
+    if executor not in ("process", "dask"):
+        raise ValueError(f"executor must be 'process' or 'dask', got {executor!r}")
+    if executor == "dask" and not scheduler:
+        raise ValueError("executor 'dask' needs a scheduler address")
+    with _cell_lock(out):
+        if evaluator is not None and (evaluator.task.name == task if isinstance(task, str)
+                                      else evaluator.task.fingerprint() == task.fingerprint()):
+            ev = evaluator  # its cache is the caller's business (the bench clears it per cell)
+        else:
+            ev = Evaluator(task)
+        meta = {"strategy": strategy, "task": ev.task.name, "task_fingerprint": ev.task.fingerprint(),
+                "seed": seed, "budget_cpu_s": float(budget_cpu_s), "options": journal._clean(options)}
+        if fresh or not (out / META).is_file():  # no run.json: nothing resumable here
+            _discard(out)
+        elif json.loads((out / META).read_text()) != meta:
+            if log:
+                log(f"{out}: saved run has a different configuration; recomputing")
+            _discard(out)
+        if (out / RESULT).is_file() and (out / META).is_file():
+            return RunResult.load(out, resumed="done")
+        journal.write_atomic(out / META, json.dumps(meta, indent=1))
+        return _run(strategy, ev, budget_cpu_s, seed, out, workers, executor, scheduler, log, options)
+
+
+def _run(strategy: str, ev: Evaluator, budget_cpu_s: float, seed: int, out: Path, workers: int,
+         executor: str, scheduler: str | None, log: Callable[[str], None] | None,
+         options: dict[str, Any]) -> RunResult:
+    from .executor import ProcessExecutor, SerialExecutor
+
+    # ---- what a previous (killed) attempt left: repair tails, rebuild the trace from the journal
+    for name in (JOURNAL, LOG):
+        journal.repair(out / name)
+    (out / SOLUTIONS).mkdir(exist_ok=True)
+    entries = journal.read_json_lines(out / JOURNAL)
+    rows = [e["row"] for e in entries]
+    journal.write_atomic(out / TRACE, _csv_text(rows, header=True))
+    logged = len(journal.read_json_lines(out / LOG))
+    offset = float(entries[-1]["cpu_s"]) if entries else 0.0
+    if entries and log:
+        log(f"{out}: resuming after {len(entries)} evaluations at {offset:.1f} CPU s")
+
     s = strat.create(strategy, ev.task, seed=seed, **options)
     serial = SerialExecutor(ev)
-    pool = ProcessExecutor(ev.task, workers) if workers > 1 else None
-    clock = CpuClock()
-    n, best_phi, reason, logged = 0, np.inf, "finished", 0
-    (out / "strategy_log.jsonl").unlink(missing_ok=True)
+    remote = None
+    if executor == "dask":
+        from .dask_executor import DaskExecutor
+        remote = DaskExecutor(ev.task, scheduler)
+    pool = ProcessExecutor(ev.task, workers) if workers > 1 and remote is None else None
+    clock = CpuClock(offset=offset, children=remote is None,
+                     extra=(lambda: remote.remote_cpu_s) if remote is not None else None)
+    s.budget_left = lambda: budget_cpu_s - clock.elapsed()
+    n, reason = len(entries), "finished"
+    best_phi = min([float(r["best_phi"]) for r in rows if r["best_phi"]] or [np.inf])
+    replay = deque(entries)
+    label = f"{ev.task.name}/{strategy}"
+
+    def emit(rec: EvaluationRecord, req: strat.Request) -> None:
+        # one journal line (the source of truth), then one trace row, as soon as it is done
+        nonlocal n, best_phi
+        n += 1
+        if rec.ok and rec.feasible:
+            best_phi = min(best_phi, rec.cost)
+        cpu = clock.elapsed()
+        row = _row(strategy, ev.task.name, seed, n, cpu, rec, best_phi)
+        journal.save_solutions(_solutions_path(out, n), rec.solutions)  # before its journal line
+        journal.append_json(out / JOURNAL, {"eval": n, "cpu_s": cpu, "gradient": bool(req.gradient),
+                                            "row": row, "record": journal.record_to_json(rec)})
+        journal.append_line(out / TRACE, _csv_text([row], header=False))
+        if log:
+            log(f"[{label}] eval {n:4d}  cpu {cpu:7.1f}/{budget_cpu_s:g} s  phi {row['phi'] or 'n/a':>12}  "
+                f"best {row['best_phi'] or 'n/a':>12}  {row['status']}")
+
     try:
-        with open(out / "trace.csv", "w", newline="") as fh:
-            writer = csv.DictWriter(fh, TRACE_COLUMNS)
-            writer.writeheader()
-
-            def emit(i: int, rec: EvaluationRecord) -> None:
-                # one row per evaluation, in request order, as soon as it is done
-                nonlocal n, best_phi
-                n += 1
-                if rec.ok and rec.feasible:
-                    best_phi = min(best_phi, rec.cost)
-                writer.writerow(_row(strategy, ev.task.name, seed, n, clock.elapsed(), rec, best_phi))
-                fh.flush()
-
-            while True:
-                if clock.elapsed() >= budget_cpu_s:
-                    reason = "budget"
-                    break
-                requests = s.ask()
-                if not requests:
-                    break
-                # the budget is checked before each request is started; started ones finish
-                ex = pool if pool is not None and len(requests) > 1 else serial
-                records = ex.map(requests, should_stop=lambda: clock.elapsed() >= budget_cpu_s,
-                                 on_record=emit)
-                if len(records) < len(requests):
-                    reason = "budget"
-                s.tell(requests[: len(records)], records)
-                logged = _append_strategy_log(out / "strategy_log.jsonl", s, logged, clock.elapsed())
-                if reason == "budget":
-                    break
+        while True:
+            if not replay and clock.elapsed() >= budget_cpu_s:
+                reason = "budget"
+                break
+            requests = s.ask()
+            if not requests:
+                break
+            if not replay and clock.elapsed() >= budget_cpu_s:
+                reason = "budget"  # spent inside ask (a strategy's own work): start nothing
+                break
+            records: list[EvaluationRecord] = []
+            while replay and len(records) < len(requests):
+                records.append(_replayed(replay.popleft(), requests[len(records)], out))
+            if len(records) < len(requests):
+                live = requests[len(records):]
+                if records and clock.elapsed() >= budget_cpu_s:
+                    reason = "budget"  # the saved attempt stopped inside this batch
+                else:
+                    # the budget is checked before each request is started; started ones finish
+                    ex = remote or (pool if pool is not None and len(live) > 1 else serial)
+                    done = ex.map(live, should_stop=lambda: clock.elapsed() >= budget_cpu_s,
+                                  on_record=lambda i, rec: emit(rec, live[i]))
+                    records += done
+                    if len(done) < len(live):
+                        reason = "budget"
+            s.tell(requests[: len(records)], records)
+            logged = _append_strategy_log(out / LOG, s, logged, clock.elapsed())
+            if reason == "budget":
+                break
         used = clock.elapsed()
     finally:
-        if pool is not None:
-            pool.close()
+        for ex in (pool, remote):
+            if ex is not None:
+                ex.close()
     best = s.best()
     final, final_cpu = None, 0.0
     if best is not None:
         t0 = time.process_time()
         final = ev.evaluate(best)  # the runner's own cold evaluation, the same for everyone
         final_cpu = time.process_time() - t0
-        geometry.save_design(out / "best_design.json", best, task=ev.task.name, strategy=strategy,
+        geometry.save_design(out / BEST, best, task=ev.task.name, strategy=strategy,
                              seed=seed, phi=final.cost if final.ok else None)
-    result = RunResult(strategy, ev.task.name, seed, budget_cpu_s, used, n, reason, final, final_cpu, out)
+    result = RunResult(strategy, ev.task.name, seed, budget_cpu_s, used, n, reason, final, final_cpu, out,
+                       resumed="resumed" if entries else "new")
     payload = {**result.summary(), "machine": machine_info(), "task_fingerprint": ev.task.fingerprint(),
-               "compile_cpu_s": ev.compile_cpu_s, "workers": workers,
+               "compile_cpu_s": ev.compile_cpu_s, "workers": workers, "executor": executor,
+               "replayed_evaluations": len(entries),
                "final_record": None if final is None else final.to_dict(trajectories=True)}
-    (out / "result.json").write_text(json.dumps(payload, indent=1))
+    journal.write_atomic(out / RESULT, json.dumps(payload, indent=1))
     return result
+
+
+def _solutions_path(out: Path, n: int) -> Path:
+    return out / SOLUTIONS / f"{n:05d}.npz"
+
+
+def _replayed(entry: dict[str, Any], req: strat.Request, out: Path) -> EvaluationRecord:
+    """The saved record answering `req` (with its OCP solutions, for later warm starts), after
+    checking it is the design the strategy asks for."""
+    rec = journal.record_from_json(entry["record"])
+    rec.solutions = journal.load_solutions(_solutions_path(out, int(entry["eval"])))
+    asked = geometry.validate_design(req.design)
+    if not np.array_equal(asked, np.asarray(rec.design)) or bool(req.gradient) != bool(entry["gradient"]):
+        raise ResumeError(
+            f"{out}: cannot resume: evaluation {entry['eval']} of the saved run was of a different "
+            f"design than the strategy asks for now (is the strategy deterministic given its seed?). "
+            f"The saved rows are kept; rerun with --fresh to start the cell again.")
+    return rec
 
 
 def _append_strategy_log(path: Path, s: strat.Strategy, logged: int, cpu_s: float) -> int:
@@ -181,6 +374,15 @@ def _append_strategy_log(path: Path, s: strat.Strategy, logged: int, cpu_s: floa
         for entry in info[logged:]:
             fh.write(json.dumps({"cpu_s": round(cpu_s, 4), **entry}) + "\n")
     return len(info)
+
+
+def _csv_text(rows: list[dict[str, Any]], header: bool) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, TRACE_COLUMNS, lineterminator="\n")
+    if header:
+        w.writeheader()
+    w.writerows(rows)
+    return buf.getvalue()
 
 
 def _row(strategy: str, task: str, seed: int, n: int, cpu: float, rec: EvaluationRecord,

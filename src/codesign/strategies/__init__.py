@@ -48,7 +48,10 @@ class Strategy(ABC):
     """Base class of every strategy. Subclasses implement `ask` and `tell`.
 
     `ask()` returns the next batch of requests (evaluated in order, possibly in parallel),
-    or None when the strategy has finished. The runner may stop it earlier (budget).
+    or None when the strategy has finished. The runner may stop it earlier (budget): it
+    starts no request once the budget is spent. A strategy that does long work of its own
+    inside `ask` (the sequential baseline's proxy optimisation) polls `budget_left()` (CPU
+    seconds, set by the runner; infinite outside a run) and cuts that work short.
     `observe` keeps the best feasible design seen, which `best()` reports."""
 
     name: ClassVar[str] = ""
@@ -60,6 +63,7 @@ class Strategy(ABC):
         self.rng = np.random.default_rng(seed)
         self.start = geometry.NACA4412.copy()
         self.best_record: EvaluationRecord | None = None
+        self.budget_left: Callable[[], float] = lambda: float("inf")
 
     @abstractmethod
     def ask(self) -> list[Request] | None:

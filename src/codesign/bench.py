@@ -1,0 +1,227 @@
+"""The bench: every strategy on every task, each run under the same CPU budget, then the report.
+
+Runs (cells: task x strategy x seed) are independent, so `jobs` of them run at a time, each
+in its own spawned worker process with one numerical thread (on this 2-core machine, two
+runs side by side use both cores without the inter-process traffic of a parallel
+population; the budget is CPU time, so it does not depend on how cells are packed). Each
+worker builds one Evaluator per task and reuses it across the cells it runs, clearing its
+record cache before each, so no strategy gets another's evaluations for free. Cells that
+use their whole budget are started first and the short ones (which stop on their own)
+fill the tail.
+
+Everything a cell produces is appended as it happens (see `runner`), so a bench that is
+killed and started again skips finished cells and resumes unfinished ones. A cell that
+fails is recorded with its error; the others go on. The worker processes die with the
+bench (Linux parent-death signal), so a killed bench leaves no cell running.
+
+Output: `<out>/runs/<task>/<strategy>/seed<k>/...`, `<out>/bench.json` (budget, machine,
+wall and CPU time, every cell's status), `<out>/bench.log` (the progress lines, appended),
+and the report (`report.make_report`).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import multiprocessing as mp
+import os
+import signal
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
+from typing import Any, Callable
+
+from . import journal, runner
+from . import strategies as strat
+
+#: The smoke version (`--quick`): a short horizon and a small budget, a few minutes in all.
+QUICK_OVERRIDES: dict[str, Any] = {"horizon": 16}
+QUICK_BUDGET_CPU_S = 20.0
+#: Strategies that stop on their own long before any sensible budget (started last).
+FINISH_EARLY = {"fixed", "sequential"}
+
+Log = Callable[[str], None]
+
+
+def cell_dir(out: Path, task: str, strategy: str, seed: int) -> Path:
+    return Path(out) / "runs" / task / strategy / f"seed{seed}"
+
+
+def plan(tasks: list[str], strategies: list[str]) -> list[tuple[str, str]]:
+    """(task, strategy) cells, whole-budget strategies first (longest processing time first)."""
+    cells = [(t, s) for s in strategies for t in tasks]
+    return sorted(cells, key=lambda c: c[1] in FINISH_EARLY)
+
+
+# ------------------------------------------------------------------------------ worker side
+_EVALUATORS: dict[str, Any] = {}
+
+
+def _init_worker() -> None:
+    """Die with the bench: ask Linux for SIGKILL when the parent goes (no-op elsewhere)."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        pass
+
+
+def run_cell(task_name: str, strategy: str, overrides: dict[str, Any], budget_cpu_s: float,
+             seed: int, out: str, workers: int, executor: str, scheduler: str | None,
+             fresh: bool) -> dict[str, Any]:
+    """One cell, in a bench worker. Never raises: a failure is returned with its error."""
+    from .evaluator import Evaluator
+    from .task import load_task
+
+    t0 = time.time()
+    cell = {"task": task_name, "strategy": strategy, "seed": seed, "dir": out}
+    try:
+        task = load_task(task_name)
+        if overrides:
+            task = task.with_overrides(**overrides)
+        key = task.fingerprint()
+        if key not in _EVALUATORS:
+            _EVALUATORS[key] = Evaluator(task)
+        ev = _EVALUATORS[key]
+        ev.clear_cache()
+        res = runner.run(strategy, ev.task, budget_cpu_s, seed, out, evaluator=ev, workers=workers,
+                         executor=executor, scheduler=scheduler, fresh=fresh)
+        status = {"new": "done", "resumed": "resumed", "done": "skipped"}[res.resumed]
+        return {**cell, **res.summary(), "status": status, "wall_s": round(time.time() - t0, 1),
+                "error": None}
+    except Exception as exc:  # noqa: BLE001 - recorded, the bench goes on
+        return {**cell, "status": "failed", "wall_s": round(time.time() - t0, 1),
+                "error": f"{type(exc).__name__}: {exc}"}
+
+
+# ------------------------------------------------------------------------------ bench side
+def _progress_line(out: Path, cells: list[tuple[str, str]], seed: int, budget: float) -> str:
+    parts = []
+    for t, s in cells:
+        d = cell_dir(out, t, s, seed)
+        if not runner.is_running(d):
+            continue
+        rows = _last_row(d / runner.TRACE)
+        if rows is None:
+            parts.append(f"{t}/{s}: running, no evaluation yet")
+        else:
+            parts.append(f"{t}/{s}: {rows['eval']} evals, {float(rows['cpu_s']):.0f}/{budget:g} CPU s, "
+                         f"best {rows['best_phi'] or 'n/a'}")
+    return " | ".join(parts) or "starting workers"
+
+
+def _last_row(path: Path) -> dict[str, str] | None:
+    try:
+        with open(path, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    except (OSError, csv.Error):
+        return None
+    return rows[-1] if rows and rows[-1].get("best_phi") is not None else None
+
+
+def bench(out: str | Path, budget_cpu_s: float = 900.0, seed: int = 0,
+          tasks: list[str] | None = None, strategies: list[str] | None = None, quick: bool = False,
+          jobs: int | None = None, workers: int = 1, executor: str = "process",
+          scheduler: str | None = None, fresh: bool = False, progress_s: float = 30.0,
+          log: Log | None = print) -> dict[str, Any]:
+    """Run every (task, strategy) cell under `budget_cpu_s` CPU seconds each, then the report.
+
+    Returns the bench summary (also written to `<out>/bench.json`)."""
+    from . import report
+    from .executor import _environ, worker_env
+    from .task import load_task
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    def say(line: str) -> None:  # to the caller, and appended to <out>/bench.log
+        if log:
+            log(line)
+        journal.append_line(out / "bench.log", f"{time.strftime('%H:%M:%S')} {line}")
+    tasks = list(tasks or ["perching", "landing"])
+    registered = strat.available()
+    names = list(strategies or registered)
+    unknown = [n for n in names if n not in registered]
+    if unknown:
+        raise KeyError(f"unknown strategy {unknown}; registered: {', '.join(registered)}")
+    for t in tasks:
+        load_task(t)  # a malformed task file fails here, before anything starts
+    budget = min(budget_cpu_s, QUICK_BUDGET_CPU_S) if quick else float(budget_cpu_s)
+    overrides = dict(QUICK_OVERRIDES) if quick else {}
+    cells = plan(tasks, names)
+    jobs = max(1, min(jobs or os.cpu_count() or 1, len(cells)))
+    out.mkdir(parents=True, exist_ok=True)
+    started, t_wall, clock = time.strftime("%Y-%m-%d %H:%M:%S %Z"), time.time(), runner.CpuClock()
+    say(f"[bench] {len(cells)} runs ({', '.join(tasks)} x {', '.join(names)}), {budget:g} CPU s each, "
+        f"{jobs} at a time{', quick' if quick else ''} -> {out}")
+    results: dict[tuple[str, str], dict[str, Any]] = {}
+    ctx = mp.get_context("spawn")
+    with _environ(worker_env()), ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker) as pool:
+        futures = {pool.submit(run_cell, t, s, overrides, budget, seed, str(cell_dir(out, t, s, seed)),
+                               workers, executor, scheduler, fresh): (t, s) for t, s in cells}
+        pending = set(futures)
+        while pending:
+            done, pending = wait(pending, timeout=progress_s, return_when=FIRST_COMPLETED)
+            for f in done:
+                t, s = futures[f]
+                try:
+                    r = f.result()
+                except BrokenProcessPool as exc:  # a worker was killed: the rest of its cells too
+                    r = {"task": t, "strategy": s, "seed": seed, "status": "failed", "wall_s": None,
+                         "error": f"worker process died: {exc}"}
+                results[(t, s)] = r
+                say(_cell_line(r, budget))
+            if pending and not done:
+                say(f"[bench {_hms(time.time() - t_wall)}] {len(results)}/{len(cells)} done | "
+                    + _progress_line(out, cells, seed, budget))
+    summary = {
+        "budget_cpu_s": budget, "seed": seed, "quick": quick, "overrides": overrides, "jobs": jobs,
+        "workers": workers, "executor": executor, "tasks": tasks, "strategies": names,
+        "started": started, "finished": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+        "wall_s": round(time.time() - t_wall, 1), "cpu_s": round(clock.elapsed(), 1),
+        "machine": runner.machine_info(),
+        "cells": [results[c] for c in cells],
+    }
+    summary.update(_totals(out / "bench.json", summary))
+    journal.write_atomic(out / "bench.json", json.dumps(journal._clean(summary), indent=1))
+    try:
+        path = report.make_report(out)
+        say(f"[bench] wrote {path}")
+    except FileNotFoundError as exc:
+        say(f"[bench] no report: {exc}")
+    say(f"[bench] {_hms(summary['wall_s'])} wall, {summary['cpu_s']:.0f} CPU s in all "
+        f"({summary['total_wall_s']:.0f} s wall over {summary['invocations']} invocation(s))")
+    return summary
+
+
+def _totals(previous: Path, now: dict[str, Any]) -> dict[str, Any]:
+    """Wall and CPU time over every invocation of the same bench (a killed bench resumed)."""
+    wall, cpu, k = now["wall_s"], now["cpu_s"], 1
+    try:
+        old = json.loads(previous.read_text())
+    except (OSError, ValueError):
+        old = None
+    same = old and all(old.get(x) == now[x] for x in ("budget_cpu_s", "seed", "quick", "tasks", "strategies"))
+    if same and any(c["status"] in ("skipped", "resumed") for c in now["cells"]):
+        wall += old.get("total_wall_s", old.get("wall_s", 0.0))
+        cpu += old.get("total_cpu_s", old.get("cpu_s", 0.0))
+        k += old.get("invocations", 1)
+    return {"total_wall_s": round(wall, 1), "total_cpu_s": round(cpu, 1), "invocations": k}
+
+
+def _cell_line(r: dict[str, Any], budget: float) -> str:
+    head = f"[bench] {r['task']:<9} {r['strategy']:<13}"
+    if r["status"] == "failed":
+        return f"{head} FAILED: {r['error']}"
+    phi = "n/a" if r.get("phi") is None else f"{r['phi']:.4f}"
+    return (f"{head} {r['status']:<8} Phi {phi}  feasible {r['feasible']}  "
+            f"{r['n_evaluations']} evals  {r['cpu_used_s']:.1f}/{budget:g} CPU s ({r['stop_reason']})  "
+            f"{r['wall_s']:.0f} s wall")
+
+
+def _hms(seconds: float) -> str:
+    m, s = divmod(int(seconds), 60)
+    return f"{m}m{s:02d}s"

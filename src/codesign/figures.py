@@ -1,0 +1,260 @@
+"""The bench's figures, from saved run data alone (`rundata.load_runs`): PNGs per task.
+
+``convergence_<task>`` (best-so-far feasible Phi vs CPU s), ``airfoil_evolution_<task>``,
+``trajectories_<task>`` (Fixed vs the best design, 4 initial states), ``airfoils_<task>``.
+Times are CPU seconds; lengths in metres (trajectories) or chords (airfoils).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import geometry
+from .rundata import (_final_phi, _float, _fmt, _improvements, _label, _representative, _strategies,
+                      _task_file, _tasks)
+
+COLORS = {"fixed": "tab:green", "sequential": "tab:purple", "evolutionary": "tab:orange",
+          "cmaes": "tab:blue", "nested": "tab:red"}
+FIGURES = ("convergence_", "airfoil_evolution_", "trajectories_", "airfoils_")
+
+
+def _color(strategy: str) -> str:
+    return COLORS.get(strategy, f"C{5 + sum(map(ord, strategy)) % 5}")
+
+
+
+def _coords(design: Any) -> np.ndarray | None:
+    try:
+        return geometry.coordinates(design)
+    except (ValueError, TypeError):
+        return None
+
+
+
+def _pyplot():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+
+def _save(fig: Any, path: Path) -> Path:
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    _pyplot().close(fig)
+    return path
+
+
+
+def plot_convergence(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
+    """Best-so-far feasible Phi against CPU s, one figure per task; a diamond at
+    (used CPU s, final Phi) marks the runner's cold re-score; incomplete runs dashed."""
+    plt = _pyplot()
+    from matplotlib.lines import Line2D
+    from matplotlib.ticker import NullFormatter
+    paths = []
+    for t in _tasks(runs):
+        rs = [r for r in runs if r["task"] == t]
+        fig, ax = plt.subplots(figsize=(7.5, 4.5))
+        ys, xmax = [], 0.0
+        for r in rs:
+            pts = [(float(row["cpu_s"]), _float(row["best_phi"])) for row in r["trace"]]
+            pts = [p for p in pts if p[1] is not None]
+            end = _float(r.get("cpu_used_s")) or (pts[-1][0] if pts else 0.0)
+            final = _final_phi(r)
+            if not pts and final is None:
+                continue
+            c, xmax = _color(r["strategy"]), max(xmax, end)
+            if pts:
+                x, y = map(list, zip(*pts))
+                if end > x[-1]:
+                    x, y = x + [end], y + [y[-1]]
+                ax.step(x, y, where="post", color=c, lw=1.6, ls="--" if r["status"] == "incomplete" else "-",
+                        label=_label(r, runs))
+                ax.plot(x[0], y[0], "o", color=c, ms=4)
+                ys += y
+            if final is not None:
+                ax.plot(end, final, "D", color=c, mec="k", ms=7, zorder=5,
+                        label=None if pts else _label(r, runs))
+                ys.append(final)
+        if not ys:
+            plt.close(fig)
+            continue
+        for b in sorted({_float(r.get("budget_cpu_s")) for r in rs} - {None}):
+            if b <= 1.05 * xmax:
+                ax.axvline(b, color="0.5", ls=":", lw=1)
+                ax.annotate(f"budget {b:g} s", (b, 1), xycoords=("data", "axes fraction"), rotation=90,
+                            va="top", ha="right", fontsize=7, color="0.4")
+        lo, hi = min(ys), max(ys)
+        if lo > 0 and hi / lo > 2.5:  # one run far above the rest: log scale, plain-number ticks
+            ax.set_yscale("log")
+            nice = [m * 10.0**k for k in range(int(np.floor(np.log10(lo))), int(np.ceil(np.log10(hi))) + 1)
+                    for m in (1, 1.2, 1.5, 2, 2.5, 3, 4, 5, 6, 8)]
+            ax.set_yticks([v for v in nice if lo / 1.1 <= v <= hi * 1.1])
+            ax.yaxis.set_major_formatter("{x:g}")
+            ax.yaxis.set_minor_formatter(NullFormatter())
+        ax.set_xlim(left=0)
+        ax.set_xlabel("CPU time (s)")
+        ax.set_ylabel("best feasible Phi so far" + (" (log scale)" if ax.get_yscale() == "log" else ""))
+        ax.set_title(f"{t}: best feasible Phi vs CPU time")
+        ax.grid(alpha=0.3, which="both")
+        handles, labels = ax.get_legend_handles_labels()
+        handles.append(Line2D([], [], ls="", marker="D", color="0.7", mec="k", ms=7))
+        labels.append("final cold re-score (at used CPU s)")
+        ax.legend(handles, labels, fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
+        paths.append(_save(fig, out / f"convergence_{t}.png"))
+    return paths
+
+
+
+def plot_airfoil_evolution(out: Path, runs: list[dict[str, Any]], max_intermediate: int = 6) -> list[Path]:
+    """Per task, one panel per strategy: NACA 4412 (dashed black), up to `max_intermediate`
+    earlier best-so-far feasible designs coloured by the CPU s at which they were found, and
+    the final design (bold black). Coordinates in chords."""
+    plt = _pyplot()
+    import matplotlib as mpl
+    from matplotlib.lines import Line2D
+    paths = []
+    naca = geometry.coordinates(geometry.NACA4412)
+    for t in _tasks(runs):
+        panels = []
+        for s in _strategies(runs):
+            r = _representative([r for r in runs if r["task"] == t and r["strategy"] == s])
+            if r is None:
+                continue
+            imp = _improvements(r["trace"])
+            fr = r.get("final_record") or {}
+            final = fr.get("design") if fr.get("design") is not None else (imp[-1][2] if imp else None)
+            # earlier best-so-far designs: not the final one, not the start (drawn dashed anyway)
+            imp = [i for i in imp if not np.allclose(i[2], geometry.NACA4412, atol=1e-8)
+                   and (final is None or not np.allclose(i[2], final, atol=1e-8))]
+            keep = np.unique(np.linspace(0, len(imp) - 1, min(len(imp), max_intermediate)).round().astype(int))
+            panels.append((r, [imp[i] for i in keep] if imp else [], _coords(final) if final is not None else None,
+                           len(imp)))
+        if not panels:
+            continue
+        tmax = max([_float(p[0].get("cpu_used_s")) or 0.0 for p in panels] + [1.0])
+        norm, cmap = mpl.colors.Normalize(0, tmax), mpl.colormaps["viridis"]
+        ys = np.concatenate([naca[:, 1]] + [p[2][:, 1] for p in panels if p[2] is not None])
+        lo, hi = ys.min() - 0.02, ys.max() + 0.02
+        ncols = 1 if len(panels) == 1 else 2
+        nrows = -(-len(panels) // ncols)
+        fig = plt.figure(figsize=(6.0 * ncols + 1.2, nrows * (5.6 * (hi - lo) / 1.08 + 0.45) + 0.8),
+                         layout="constrained")
+        axes = np.atleast_2d(fig.subplots(nrows, ncols, squeeze=False, sharex=True, sharey=True))
+        for ax, (r, inter, final, n_imp) in zip(axes.flat, panels):
+            ax.plot(naca[:, 0], naca[:, 1], "k--", lw=1)
+            for cpu, _, d in inter:
+                c = _coords(d)
+                if c is not None:
+                    ax.plot(c[:, 0], c[:, 1], color=cmap(norm(cpu)), lw=1)
+            if final is not None:
+                ax.plot(final[:, 0], final[:, 1], "k-", lw=2.2)
+            what = ("no feasible design" if final is None else
+                    f"final Phi {_fmt(r.get('phi'))}" if r["status"] == "complete" else "best so far")
+            ax.set_title(f"{_label(r, runs)}: {what}; {n_imp} earlier best designs"
+                         + (f", {len(inter)} shown" if n_imp > len(inter) else ""), fontsize=9)
+            ax.set_aspect("equal")
+            ax.set_xlim(-0.03, 1.05)
+            ax.set_ylim(lo, hi)
+            ax.grid(alpha=0.3)
+        for ax in axes.flat[len(panels):]:
+            ax.set_visible(False)
+        for ax in axes[-1]:
+            ax.set_xlabel("x / c")
+        for ax in axes[:, 0]:
+            ax.set_ylabel("y / c")
+        fig.suptitle(f"{t}: how each strategy's best feasible airfoil changed over the run")
+        fig.colorbar(mpl.cm.ScalarMappable(norm=norm, cmap=cmap), ax=axes, shrink=0.9, aspect=30,
+                     label="CPU time when found (s)")
+        fig.legend(handles=[Line2D([], [], color="k", ls="--", lw=1, label="NACA 4412 (start)"),
+                            Line2D([], [], color="k", lw=2.2, label="final design"),
+                            Line2D([], [], color=cmap(0.5), lw=1, label="earlier best-so-far (colour: CPU s)")],
+                   loc="outside lower center", ncols=3, fontsize=8, frameon=False)
+        paths.append(_save(fig, out / f"airfoil_evolution_{t}.png"))
+    return paths
+
+
+
+def plot_trajectories(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
+    """Per task: x-z paths (m) and speed (m/s) vs time (s) of the 4 initial states for the
+    Fixed design (dashed) and the best run's final design (solid), on the same axes."""
+    plt = _pyplot()
+    from matplotlib.lines import Line2D
+    paths = []
+    for t in _tasks(runs):
+        have = [r for r in runs if r["task"] == t and _final_phi(r) is not None
+                and (r.get("final_record") or {}).get("trajectories")]
+        if not have:
+            continue
+        best = min(have, key=_final_phi)
+        fixed = _representative([r for r in have if r["strategy"] == "fixed"])
+        shown = [(fixed, "--", "Fixed (NACA 4412)")] if fixed is not None and fixed is not best else []
+        shown.append((best, "-", f"best: {_label(best, runs)}"))
+        ocp = _task_file(t).get("ocp", {})
+        target = (ocp.get("x_target") or [0.0, 0.0])[:2]
+        fig, (axp, axv) = plt.subplots(1, 2, figsize=(13, 4.6), gridspec_kw={"width_ratios": [1.6, 1]})
+        n_states = 0
+        for r, ls, _ in shown:
+            for i, tr in enumerate(r["final_record"]["trajectories"]):
+                if not tr:
+                    continue
+                X = np.asarray(tr["X"], dtype=float)
+                if X.ndim != 2 or X.shape[1] < 6:
+                    continue
+                n_states = max(n_states, i + 1)
+                axp.plot(X[:, 0], X[:, 1], ls, color=f"C{i}", lw=1.4)
+                axp.plot(X[-1, 0], X[-1, 1], "o", color=f"C{i}", ms=4)
+                axv.plot(tr["t"], np.hypot(X[:, 4], X[:, 5]), ls, color=f"C{i}", lw=1.4)
+        if ocp.get("ground"):
+            axp.axhline(0, color="saddlebrown", lw=2)
+            axp.axhspan(axp.get_ylim()[0], 0, color="saddlebrown", alpha=0.12)
+        axp.plot(*target, "kx", ms=11, mew=2.5, zorder=5)
+        handles = [Line2D([], [], color=f"C{i}", label=f"state {i + 1}") for i in range(n_states)]
+        handles += [Line2D([], [], color="k", ls=ls, label=f"{name}, Phi {_fmt(r.get('phi'))}")
+                    for r, ls, name in shown]
+        handles.append(Line2D([], [], ls="", marker="x", color="k", mew=2.5,
+                              label="target: start x, on the ground z = 0" if ocp.get("ground")
+                              else "target (perch)"))
+        axp.legend(handles=handles, fontsize=8, loc="best")
+        axp.set_xlabel("x (m)")
+        axp.set_ylabel("z (m)")
+        axp.set_title(f"{t}: paths of the {n_states} initial states (dot: final state)")
+        axv.set_xlabel("t (s)")
+        axv.set_ylabel("speed |(xdot, zdot)| (m/s)")
+        axv.set_title("speed")
+        for a in (axp, axv):
+            a.grid(alpha=0.3)
+        fig.tight_layout()
+        paths.append(_save(fig, out / f"trajectories_{t}.png"))
+    return paths
+
+
+
+def plot_airfoils(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
+    """Final airfoil (chords) of every complete run with a final design, beside NACA 4412."""
+    plt = _pyplot()
+    paths = []
+    for t in _tasks(runs):
+        rs = [r for r in runs if r["task"] == t and (r.get("final_record") or {}).get("design") is not None]
+        if not rs:
+            continue
+        fig, ax = plt.subplots(figsize=(8, 2.8))
+        c = geometry.coordinates(geometry.NACA4412)
+        ax.plot(c[:, 0], c[:, 1], "k--", lw=1, label="NACA 4412")
+        for r in rs:
+            c = _coords(r["final_record"]["design"])
+            if c is not None:
+                ax.plot(c[:, 0], c[:, 1], color=_color(r["strategy"]), lw=1.4,
+                        label=f"{_label(r, runs)} (Phi {_fmt(r.get('phi'))})")
+        ax.set_aspect("equal")
+        ax.grid(alpha=0.3)
+        ax.set_xlabel("x / c")
+        ax.set_ylabel("y / c")
+        ax.set_title(f"{t}: final airfoils")
+        ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
+        paths.append(_save(fig, out / f"airfoils_{t}.png"))
+    return paths

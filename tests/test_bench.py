@@ -1,0 +1,73 @@
+"""`codesign bench`: cells in parallel worker processes, bench.json, the report, skip on rerun."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from codesign import bench, runner
+
+
+def test_plan_starts_whole_budget_strategies_first():
+    cells = bench.plan(["perching", "landing"], ["fixed", "nested", "sequential", "cmaes"])
+    assert len(cells) == 8 and len(set(cells)) == 8
+    assert [s for _, s in cells[:4]] == ["nested", "nested", "cmaes", "cmaes"]
+    assert {s for _, s in cells[4:]} == {"fixed", "sequential"}
+
+
+def test_unknown_strategy_fails_before_anything_runs(tmp_path):
+    with pytest.raises(KeyError, match="no-such"):
+        bench.bench(tmp_path, strategies=["fixed", "no-such"], log=None)
+    assert not (tmp_path / "runs").exists()
+
+
+def test_quick_bench_two_cells_then_rerun_skips(tmp_path):
+    lines: list[str] = []
+    s = bench.bench(tmp_path, budget_cpu_s=8.0, tasks=["perching"], strategies=["fixed", "cmaes"],
+                    quick=True, jobs=2, progress_s=5.0, log=lines.append)
+    assert [c["status"] for c in s["cells"]] == ["done", "done"], s["cells"]
+    assert s["budget_cpu_s"] == 8.0 and s["overrides"] == bench.QUICK_OVERRIDES and s["jobs"] == 2
+    assert s["cpu_s"] > 0 and s["wall_s"] > 0
+    saved = json.loads((tmp_path / "bench.json").read_text())
+    assert saved["cells"][0]["strategy"] == "cmaes" and saved["invocations"] == 1
+    for strategy in ("fixed", "cmaes"):
+        d = bench.cell_dir(tmp_path, "perching", strategy, 0)
+        r = json.loads((d / "result.json").read_text())
+        assert r["budget_cpu_s"] == 8.0 and r["phi"] is not None
+    cma = json.loads((bench.cell_dir(tmp_path, "perching", "cmaes", 0) / "result.json").read_text())
+    assert cma["stop_reason"] == "budget" and cma["cpu_used_s"] >= 8.0
+    md = (tmp_path / "results.md").read_text()
+    assert "19.06" in md and "8 CPU s" in md
+    assert any("cmaes" in m and "done" in m for m in lines)
+    # started again: both cells are finished, nothing is recomputed
+    before = (bench.cell_dir(tmp_path, "perching", "cmaes", 0) / runner.JOURNAL).read_bytes()
+    again = bench.bench(tmp_path, budget_cpu_s=8.0, tasks=["perching"], strategies=["fixed", "cmaes"],
+                        quick=True, jobs=2, log=None)
+    assert [c["status"] for c in again["cells"]] == ["skipped", "skipped"]
+    assert again["invocations"] == 2
+    assert (bench.cell_dir(tmp_path, "perching", "cmaes", 0) / runner.JOURNAL).read_bytes() == before
+
+
+def test_a_failing_cell_is_recorded_and_the_others_finish(tmp_path):
+    """A cell whose directory is held by another process fails with that reason; the rest run."""
+    import fcntl
+
+    d = bench.cell_dir(tmp_path, "perching", "cmaes", 0)
+    d.mkdir(parents=True)
+    with open(d / runner.LOCK, "a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        s = bench.bench(tmp_path, budget_cpu_s=5.0, tasks=["perching"], strategies=["fixed", "cmaes"],
+                        quick=True, jobs=1, log=None)
+    status = {c["strategy"]: c for c in s["cells"]}
+    assert status["cmaes"]["status"] == "failed" and "RunLocked" in status["cmaes"]["error"]
+    assert status["fixed"]["status"] == "done"
+    assert "failed" in (tmp_path / "results.md").read_text().lower()
+
+
+@pytest.mark.slow
+def test_make_bench_quick_end_to_end(tmp_path):
+    """The whole smoke bench (every registered strategy, both tasks): `make bench-quick`."""
+    s = bench.bench(tmp_path, quick=True, log=None)
+    assert all(c["status"] == "done" for c in s["cells"]), s["cells"]
+    assert (tmp_path / "results.md").is_file() and list(tmp_path.glob("convergence_*.png"))

@@ -1,0 +1,215 @@
+"""The runner's journal and resume: a killed run continues without losing or duplicating a row."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from codesign import geometry, journal, runner
+
+from conftest import write_short_task_file
+
+CMAES = dict(popsize=4)
+
+
+def trace_rows(out: Path) -> list[dict[str, str]]:
+    with open(out / "trace.csv", newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def assert_clean_rows(rows: list[dict[str, str]]) -> None:
+    """Rows numbered 1..n in order, with no evaluation written twice."""
+    assert [int(r["eval"]) for r in rows] == list(range(1, len(rows) + 1))
+    cpu = [float(r["cpu_s"]) for r in rows]
+    assert cpu == sorted(cpu)
+
+
+# ------------------------------------------------------------------------------ journal
+def test_solutions_round_trip(tmp_path, naca_record):
+    p = tmp_path / "s.npz"
+    sols = [*naca_record.solutions, None]
+    journal.save_solutions(p, sols)
+    back = journal.load_solutions(p)
+    assert len(back) == len(sols) and back[-1] is None
+    for a, b in zip(back, naca_record.solutions):
+        for k in ("X", "U", "h", "primal", "lam_g", "lam_x", "x0"):
+            np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
+        assert (a.status, a.success, a.iterations, a.terminal_cost) == (b.status, b.success, b.iterations, b.terminal_cost)
+    assert journal.load_solutions(tmp_path / "missing.npz") == []
+
+
+def test_record_round_trips_through_json(short_evaluator, perturbed_design):
+    rec = short_evaluator.evaluate(perturbed_design, gradient=True)
+    assert rec.grad is not None and rec.g_jac is not None
+    text = json.dumps(journal.record_to_json(rec), allow_nan=False)
+    back = journal.record_from_json(json.loads(text))
+    assert back.design == rec.design and back.cost == rec.cost and back.g == rec.g
+    assert back.states == rec.states and back.constraints == rec.constraints
+    assert back.feasible == rec.feasible and back.ok == rec.ok and back.mode == rec.mode
+    np.testing.assert_array_equal(back.grad, rec.grad)
+    np.testing.assert_array_equal(back.g_jac, rec.g_jac)
+    assert back.solutions == [] and back.W is None  # replayed records cannot warm-start
+
+
+def test_failed_record_round_trips_with_nan(short_evaluator, perturbed_design):
+    rec = short_evaluator.evaluate(perturbed_design)
+    d = journal.record_to_json(rec)
+    d["cost"] = None
+    d["states"][0].update(cost=None, converged=False, status="Maximum_CpuTime_Exceeded")
+    back = journal.record_from_json(json.loads(json.dumps(d, allow_nan=False)))
+    assert np.isnan(back.cost) and not back.ok and np.isnan(back.states[0].cost)
+
+
+def test_partial_last_line_is_dropped_and_repaired(tmp_path):
+    p = tmp_path / "j.jsonl"
+    journal.append_json(p, {"a": 1})
+    journal.append_json(p, {"a": float("nan")})
+    with open(p, "ab") as fh:
+        fh.write(b'{"a": 3, "trunc')  # what SIGKILL in the middle of a write could leave
+    assert journal.read_json_lines(p) == [{"a": 1}, {"a": None}]
+    assert journal.repair(p) > 0 and p.read_bytes().endswith(b"\n")
+    journal.append_json(p, {"a": 4})
+    assert journal.read_json_lines(p) == [{"a": 1}, {"a": None}, {"a": 4}]
+
+
+def test_damaged_complete_line_is_an_error(tmp_path):
+    p = tmp_path / "j.jsonl"
+    p.write_text('{"a": 1}\nnot json\n{"a": 2}\n')
+    with pytest.raises(ValueError, match="line 2"):
+        journal.read_json_lines(p)
+
+
+# ------------------------------------------------------------------------------ resume
+@pytest.fixture(scope="module")
+def complete_run(tmp_path_factory, short_evaluator):
+    out = tmp_path_factory.mktemp("complete") / "cmaes"
+    res = runner.run("cmaes", "perching", 12.0, 1, out, evaluator=short_evaluator, **CMAES)
+    assert res.n_evaluations >= 6, "budget too small for the resume tests"
+    return out, res
+
+
+def _killed_copy(src: Path, dst: Path, keep: int) -> None:
+    """What a run killed after `keep` evaluations leaves: the journal's first lines, a partial
+    line, trace rows possibly behind the journal, no result."""
+    dst.mkdir(parents=True)
+    shutil.copy(src / "run.json", dst / "run.json")
+    (dst / "solutions").mkdir()
+    for k in range(1, keep + 2):  # solutions are written before their journal line
+        shutil.copy(src / "solutions" / f"{k:05d}.npz", dst / "solutions")
+    lines = (src / "evaluations.jsonl").read_text().splitlines(keepends=True)
+    (dst / "evaluations.jsonl").write_text("".join(lines[:keep]) + lines[keep][: len(lines[keep]) // 2])
+    rows = (src / "trace.csv").read_text().splitlines(keepends=True)
+    (dst / "trace.csv").write_text("".join(rows[: keep]))  # header + keep-1 rows: one row behind
+
+
+def test_resume_replays_then_continues_the_same_run(tmp_path, complete_run, short_evaluator):
+    src, full = complete_run
+    keep = 5
+    dst = tmp_path / "killed"
+    _killed_copy(src, dst, keep)
+    n_before = len(journal.read_json_lines(dst / "evaluations.jsonl"))
+    res = runner.run("cmaes", "perching", 12.0, 1, dst, evaluator=short_evaluator, **CMAES)
+    assert res.resumed == "resumed"
+    a, b = trace_rows(src), trace_rows(dst)
+    assert_clean_rows(b)
+    assert n_before == keep and len(b) > keep
+    assert b[:keep] == a[:keep]  # the saved rows are kept as they were
+    # a seeded strategy, and replayed records warm-start exactly like the originals: the
+    # continued run asks for the same designs and gets the same answers
+    m = min(len(a), len(b))
+    assert m > keep + 4
+    assert [(r["design"], r["phi"], r["mode"]) for r in b[:m]] == [(r["design"], r["phi"], r["mode"]) for r in a[:m]]
+    assert len(journal.read_json_lines(dst / "evaluations.jsonl")) == len(b)
+    assert json.loads((dst / "result.json").read_text())["replayed_evaluations"] == keep
+
+
+def test_finished_cell_is_not_recomputed(complete_run, short_evaluator):
+    src, full = complete_run
+    before = (src / "evaluations.jsonl").read_bytes()
+    n = short_evaluator.n_evaluations
+    res = runner.run("cmaes", "perching", 12.0, 1, src, evaluator=short_evaluator, **CMAES)
+    assert res.resumed == "done" and res.n_evaluations == full.n_evaluations
+    assert res.summary()["phi"] == full.summary()["phi"]
+    assert short_evaluator.n_evaluations == n and (src / "evaluations.jsonl").read_bytes() == before
+
+
+def test_changed_configuration_or_fresh_recomputes(tmp_path, short_evaluator):
+    out = tmp_path / "fixed"
+    runner.run("fixed", "perching", 5.0, 0, out, evaluator=short_evaluator)
+    logs: list[str] = []
+    res = runner.run("fixed", "perching", 6.0, 0, out, evaluator=short_evaluator, log=logs.append)
+    assert res.resumed == "new" and any("different configuration" in m for m in logs)
+    res = runner.run("fixed", "perching", 6.0, 0, out, evaluator=short_evaluator, fresh=True)
+    assert res.resumed == "new" and len(trace_rows(out)) == 1
+
+
+def test_resume_refuses_a_journal_that_disagrees(tmp_path, complete_run, short_evaluator):
+    src, _ = complete_run
+    dst = tmp_path / "tampered"
+    _killed_copy(src, dst, 3)
+    lines = (dst / "evaluations.jsonl").read_text().splitlines()
+    e = json.loads(lines[1])
+    e["record"]["design"][0] += 1e-3
+    lines[1] = json.dumps(e)
+    (dst / "evaluations.jsonl").write_text("\n".join(lines[:3]) + "\n")
+    before = (dst / "evaluations.jsonl").read_bytes()
+    with pytest.raises(runner.ResumeError, match="--fresh"):
+        runner.run("cmaes", "perching", 12.0, 1, dst, evaluator=short_evaluator, **CMAES)
+    assert (dst / "evaluations.jsonl").read_bytes() == before  # nothing lost
+
+
+def test_a_running_cell_is_locked(tmp_path, short_evaluator):
+    import fcntl
+
+    out = tmp_path / "cell"
+    out.mkdir()
+    with open(out / runner.LOCK, "a") as fh:  # flock: another open file description conflicts
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        assert runner.is_running(out)
+        with pytest.raises(runner.RunLocked):
+            runner.run("fixed", "perching", 5.0, 0, out, evaluator=short_evaluator)
+    assert not runner.is_running(out)
+
+
+def _codesign(*args: str) -> list[str]:
+    return [sys.executable, "-m", "codesign.cli", *args]
+
+
+def test_sigkill_and_restart_loses_and_duplicates_nothing(tmp_path):
+    """The issue's check, with a real process: SIGKILL mid-run, start it again, compare rows."""
+    task = write_short_task_file(tmp_path / "short.toml")
+    out = tmp_path / "run"
+    args = _codesign("run", "--strategy", "cmaes", "--task", str(task), "--budget-cpu", "25",
+                     "--seed", "2", "--out", str(out))
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    deadline = time.time() + 600
+    try:
+        while time.time() < deadline and len(journal.read_json_lines(out / "evaluations.jsonl")) < 3:
+            assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+            time.sleep(0.2)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    before = journal.read_json_lines(out / "evaluations.jsonl")
+    assert len(before) >= 3 and not (out / "result.json").exists()
+    done = subprocess.run(args, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-3000:]
+    summary = json.loads(done.stdout.strip().splitlines()[-1])
+    assert summary["resumed"] == "resumed"
+    after = journal.read_json_lines(out / "evaluations.jsonl")
+    rows = trace_rows(out)
+    assert_clean_rows(rows)
+    assert after[: len(before)] == before and len(after) > len(before)
+    assert [r["design"] for r in rows] == [e["row"]["design"] for e in after]
+    assert summary["n_evaluations"] == len(after) == len(rows)
