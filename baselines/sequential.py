@@ -25,7 +25,11 @@ through `codesign.constraints.envelope_aero` / `constraint_vector`), exact gradi
 JAX autodiff, from NACA 4412. The constraints are imposed with a margin of 1e-6 (so that the
 Evaluator, which calls g <= 0 feasible with no tolerance, agrees); if SLSQP stops at an
 infeasible point the best feasible iterate is used (NACA 4412 at worst). This stage is pure
-JAX, never an OCP, and runs inside `ask()`, so its CPU time is inside the run's budget.
+JAX, never an OCP, and runs inside `ask()`, so its CPU time is inside the run's budget; it
+stops early when only the `reserve` share of the budget is left, keeping that for stage 2.
+(A run whose stage 1 was cut short that way cannot be resumed after a kill: the replayed
+stage 1 would stop at another iteration; the runner then refuses with ResumeError. With the
+bench's budgets, SLSQP converges in about a minute, far inside it, and resumes exactly.)
 
 Stage 2: one Request for that airfoil, cold (the trajectories are solved once); the runner
 then re-scores it cold like every strategy's best design. Deterministic: the seed is unused
@@ -73,6 +77,7 @@ class ProxyResult:
     message: str
     cpu_s: float
     history: list[float] = field(default_factory=list, repr=False)
+    stopped_by_budget: bool = False
 
     @property
     def feasible(self) -> bool:
@@ -150,7 +155,7 @@ def optimise_proxy(task: Task, start: Any = geometry.NACA4412, proxy: str | None
     x0 = geometry.validate_design(start)
     v0, g0 = val(x0)
     scale = 1.0 / max(abs(v0), 1e-12)
-    best = {"x": x0.copy(), "v": v0 if np.all(g0 <= 0) else -np.inf}
+    best = {"x": x0.copy(), "v": v0 if np.all(g0 <= 0) else -np.inf, "stopped": False}
     history: list[float] = []
 
     def track(x):  # SLSQP calls this once per iteration, at a point it has evaluated
@@ -160,6 +165,7 @@ def optimise_proxy(task: Task, start: Any = geometry.NACA4412, proxy: str | None
         if np.all(g <= 0.0) and v > best["v"] and np.array_equal(repair(x), x):
             best.update(x=x.copy(), v=v)
         if should_stop is not None and should_stop():
+            best["stopped"] = True
             raise StopIteration  # SciPy ends the minimisation and returns the current point
 
     res = minimize(lambda x: -val(x)[0] * scale, x0, jac=lambda x: -jac(x)[0] * scale,
@@ -173,7 +179,8 @@ def optimise_proxy(task: Task, start: Any = geometry.NACA4412, proxy: str | None
         x = best["x"]
         v, g = val(x)
     return ProxyResult(proxy, x, v, v0, g, int(res.get("nit", 0)), int(res.get("nfev", 0)),
-                       bool(res.success), str(res.message), time.process_time() - t0, history)
+                       bool(res.success), str(res.message), time.process_time() - t0, history,
+                       best["stopped"])
 
 
 class SequentialStrategy(Strategy):

@@ -3,7 +3,8 @@
     .venv/bin/python benchmarks/nested.py [--budget-cpu 900] [--tasks perching landing] [--out reports]
 
 Runs the nested strategy through the runner (so the budget, the trace and the final cold
-re-evaluation are the same as in `make bench`) into <out>/runs/<task>/nested/seed<k>/ (where `codesign report` finds it), then writes
+re-evaluation are the same as in `make bench`) into <out>/nested_runs/<task>/seed<k>/ (apart
+from the bench's cells under <out>/runs/, which it would otherwise replace), then writes
 <out>/nested.md and <out>/nested_airfoils.png (NACA 4412 against each task's final design).
 """
 
@@ -30,7 +31,7 @@ def main() -> None:
     out = Path(a.out)
     rows, designs = [], {}
     for task in a.tasks:
-        d = out / "runs" / task / "nested" / f"seed{a.seed}"
+        d = out / "nested_runs" / task / f"seed{a.seed}"
         res = runner.run("nested", task, a.budget_cpu, a.seed, d)
         trace = list(csv.DictReader(open(d / "trace.csv")))
         log = [json.loads(line) for line in open(d / "strategy_log.jsonl")] if (d / "strategy_log.jsonl").is_file() else []

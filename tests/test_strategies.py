@@ -233,3 +233,29 @@ def test_same_seed_same_trace(run_output, short_task, tmp_path):
     for a, b in zip(run_output.rows[:n], again.rows[:n]):
         assert a["phi"] == b["phi"] and a["design"] == b["design"] and a["mode"] == b["mode"]
     assert type(again.error) is type(run_output.error)
+
+
+def test_a_killed_run_resumes_from_its_journal(run_output, short_evaluator, tmp_path):
+    """Every strategy must ask for the same designs when its journal is replayed (seeded,
+    deterministic given the records it is told): a run killed after a few evaluations and
+    started again keeps its rows and asks nothing twice."""
+    import shutil
+
+    from codesign import journal
+
+    src = run_output.out
+    if run_output.name == "sequential" and run_output.strategy.proxy_result.stopped_by_budget:
+        pytest.skip("sequential's stage 1 was cut by the 20-s budget: not replayable (documented)")
+    lines = (src / runner.JOURNAL).read_text().splitlines(keepends=True)
+    keep = min(3, len(lines))
+    dst = tmp_path / "killed"
+    dst.mkdir()
+    shutil.copy(src / runner.META, dst / runner.META)
+    shutil.copytree(src / runner.SOLUTIONS, dst / runner.SOLUTIONS)
+    (dst / runner.JOURNAL).write_text("".join(lines[:keep]))
+    res = runner.run(run_output.name, "perching", BUDGET_CPU_S, SEED, dst, evaluator=short_evaluator)
+    assert res.resumed == "resumed"
+    rows = list(csv.DictReader(open(dst / "trace.csv", newline="")))
+    assert [int(r["eval"]) for r in rows] == list(range(1, len(rows) + 1))
+    assert rows[:keep] == run_output.rows[:keep]
+    assert len(journal.read_json_lines(dst / runner.JOURNAL)) == len(rows) >= keep
