@@ -43,6 +43,17 @@ def write_short_task_file(path: Path, horizon: int = SHORT["horizon"],
     return path
 
 
+def perturbed_designs(seed: int, n: int, scale: float = 0.01) -> list[np.ndarray]:
+    """`n` valid designs: NACA 4412 plus Gaussian noise of `scale`, TE thickness 0.003."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        d = geometry.NACA4412 + scale * rng.standard_normal(geometry.N_PARAMS)
+        d[17] = 0.003
+        out.append(geometry.validate_design(d))
+    return out
+
+
 @pytest.fixture(scope="session")
 def short_task() -> Task:
     return short_perching()

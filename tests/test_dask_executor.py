@@ -18,15 +18,9 @@ from codesign.executor import WORKER_ENV, SerialExecutor, WorkerError, _environ,
 from codesign.geometry import DesignError  # noqa: E402
 from codesign.strategies import Request  # noqa: E402
 
+from conftest import perturbed_designs as designs  # noqa: E402
 
-def designs(seed: int, n: int, scale: float = 0.01) -> list[np.ndarray]:
-    rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(n):
-        d = geometry.NACA4412 + scale * rng.standard_normal(geometry.N_PARAMS)
-        d[17] = 0.003
-        out.append(geometry.validate_design(d))
-    return out
+
 
 
 def _forget_evaluators() -> None:

@@ -17,15 +17,9 @@ from codesign.geometry import DesignError
 from codesign.runner import CpuClock
 from codesign.strategies import Request
 
+from conftest import perturbed_designs as designs  # noqa: E402
 
-def designs(seed: int, n: int, scale: float = 0.01) -> list[np.ndarray]:
-    rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(n):
-        d = geometry.NACA4412 + scale * rng.standard_normal(geometry.N_PARAMS)
-        d[17] = 0.003
-        out.append(geometry.validate_design(d))
-    return out
+
 
 
 @pytest.fixture(scope="module")

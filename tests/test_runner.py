@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from codesign import geometry, journal, runner
+from codesign import journal, runner
 
 from conftest import write_short_task_file
 
