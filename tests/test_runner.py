@@ -213,3 +213,14 @@ def test_sigkill_and_restart_loses_and_duplicates_nothing(tmp_path):
     assert after[: len(before)] == before and len(after) > len(before)
     assert [r["design"] for r in rows] == [e["row"]["design"] for e in after]
     assert summary["n_evaluations"] == len(after) == len(rows)
+
+
+def test_resume_refuses_saved_rows_the_strategy_no_longer_asks_for(tmp_path, short_evaluator):
+    out = tmp_path / "fixed"
+    runner.run("fixed", "perching", 5.0, 0, out, evaluator=short_evaluator)
+    line = (out / runner.JOURNAL).read_text()
+    (out / runner.JOURNAL).write_text(line + line.replace('"eval":1', '"eval":2'))
+    (out / runner.RESULT).unlink()
+    with pytest.raises(runner.ResumeError, match="not replayed"):
+        runner.run("fixed", "perching", 5.0, 0, out, evaluator=short_evaluator)
+    assert len(journal.read_json_lines(out / runner.JOURNAL)) == 2

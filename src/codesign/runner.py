@@ -323,6 +323,9 @@ def _run(strategy: str, ev: Evaluator, budget_cpu_s: float, seed: int, out: Path
             logged = _append_strategy_log(out / LOG, s, logged, clock.elapsed())
             if reason == "budget":
                 break
+        if replay:
+            raise ResumeError(f"{out}: cannot resume: the strategy stopped asking with {len(replay)} saved "
+                              f"evaluations not replayed. The saved rows are kept; rerun with --fresh.")
         used = clock.elapsed()
     finally:
         for ex in (pool, remote):
