@@ -5,6 +5,7 @@ BIN     := $(VENV)/bin
 BUDGET  ?= 900
 SEED    ?= 0
 JOBS    ?= 2
+ARGS    ?=
 export OMP_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
@@ -23,10 +24,10 @@ test-slow:
 	$(BIN)/pytest -q -m slow
 
 bench:
-	$(BIN)/codesign bench --budget-cpu $(BUDGET) --seed $(SEED) --jobs $(JOBS) --out reports
+	$(BIN)/codesign bench --budget-cpu $(BUDGET) --seed $(SEED) --jobs $(JOBS) --out reports $(ARGS)
 
 bench-quick:
-	$(BIN)/codesign bench --quick --seed $(SEED) --jobs $(JOBS) --out reports/quick
+	$(BIN)/codesign bench --quick --seed $(SEED) --jobs $(JOBS) --out reports/quick $(ARGS)
 
 report:
 	$(BIN)/codesign report --out reports

@@ -45,7 +45,7 @@ def test_quick_bench_two_cells_then_rerun_skips(tmp_path):
     again = bench.bench(tmp_path, budget_cpu_s=8.0, tasks=["perching"], strategies=["fixed", "cmaes"],
                         quick=True, jobs=2, log=None)
     assert [c["status"] for c in again["cells"]] == ["skipped", "skipped"]
-    assert again["invocations"] == 2
+    assert json.loads((tmp_path / "bench.json").read_text()) == saved  # it still describes the bench that ran
     assert (bench.cell_dir(tmp_path, "perching", "cmaes", 0) / runner.JOURNAL).read_bytes() == before
 
 

@@ -224,3 +224,29 @@ def test_resume_refuses_saved_rows_the_strategy_no_longer_asks_for(tmp_path, sho
     with pytest.raises(runner.ResumeError, match="not replayed"):
         runner.run("fixed", "perching", 5.0, 0, out, evaluator=short_evaluator)
     assert len(journal.read_json_lines(out / runner.JOURNAL)) == 2
+
+
+def test_verify_keeps_the_better_of_cold_and_own_per_state(short_evaluator, perturbed_design, naca_record):
+    """The runner's re-score: cold starts and a re-solve from the strategy's own solution."""
+    own = short_evaluator.evaluate(perturbed_design, start=naca_record)  # a warm chain's record
+    cold = short_evaluator.evaluate(perturbed_design)
+    v = short_evaluator.evaluate(perturbed_design, start=own, verify=True)
+    assert v.mode == "verify" and v.ok
+    for sv, sc, so in zip(v.states, cold.states, own.states):
+        assert sv.cold_cost == pytest.approx(sc.cost, rel=1e-9)
+        assert sv.cost <= min(sc.cost, so.cost) * (1 + 1e-6) + 1e-9
+    assert v.cold_cost == pytest.approx(cold.cost, rel=1e-9) and v.cost <= v.cold_cost
+    alone = short_evaluator.evaluate(perturbed_design, verify=True)  # nothing of its own: cold
+    assert alone.cost == pytest.approx(cold.cost, rel=1e-9)
+
+
+def test_rescore_of_a_finished_run_from_its_saved_data(complete_run, short_evaluator, tmp_path):
+    src, full = complete_run
+    dst = tmp_path / "copy"
+    shutil.copytree(src, dst)
+    before = json.loads((dst / runner.RESULT).read_text())
+    res = runner.rescore(dst, short_evaluator)
+    after = json.loads((dst / runner.RESULT).read_text())
+    assert after["phi"] == pytest.approx(before["phi"], rel=1e-9)  # same procedure, same answer
+    assert after["final_record"]["design"] == before["final_record"]["design"] and "rescored" in after
+    assert after["n_evaluations"] == before["n_evaluations"] and res.summary()["phi_cold"] is not None

@@ -186,7 +186,11 @@ def bench(out: str | Path, budget_cpu_s: float = 900.0, seed: int = 0,
         "cells": [results[c] for c in cells],
     }
     summary.update(_totals(out / "bench.json", summary))
-    journal.write_atomic(out / "bench.json", json.dumps(journal._clean(summary), indent=1))
+    if all(c["status"] == "skipped" for c in summary["cells"]) and (out / "bench.json").is_file():
+        say("[bench] every run had finished already: bench.json kept, report redrawn")
+        summary = {**json.loads((out / "bench.json").read_text()), "cells": summary["cells"]}
+    else:
+        journal.write_atomic(out / "bench.json", json.dumps(journal._clean(summary), indent=1))
     try:
         path = report.make_report(out)
         say(f"[bench] wrote {path}")

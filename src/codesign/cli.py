@@ -1,4 +1,4 @@
-"""Command line: codesign evaluate | run | gradcheck | bench | report | strategies."""
+"""Command line: codesign evaluate | run | gradcheck | bench | report | rescore | strategies."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 from typing import Sequence
 
 from . import geometry
@@ -118,6 +119,31 @@ def _report(a: argparse.Namespace) -> int:
     return 0
 
 
+def _rescore(a: argparse.Namespace) -> int:
+    from . import report, runner
+    from .evaluator import Evaluator
+
+    cells = sorted(p.parent for p in Path(a.out, "runs").glob("*/*/seed*/result.json"))
+    if not cells:
+        print(f"error: no finished runs under {Path(a.out) / 'runs'}", file=sys.stderr)
+        return 2
+    evaluators: dict[str, Evaluator] = {}
+    for d in cells:
+        task = d.parent.parent.name
+        if task not in evaluators:
+            evaluators[task] = Evaluator(task)
+        try:
+            res = runner.rescore(d, evaluators[task])
+        except (runner.RunLocked, runner.ResumeError, OSError, ValueError, KeyError) as exc:
+            print(f"error: {d}: {exc}", file=sys.stderr)
+            return 2
+        s = res.summary()
+        _log(f"[rescore] {task}/{res.strategy}: Phi {s['phi']} (cold starts alone {s['phi_cold']}), "
+             f"{s['final_cpu_s']:.1f} CPU s")
+    print(report.make_report(a.out))
+    return 0
+
+
 def _strategies(a: argparse.Namespace) -> int:
     from . import strategies as strat
 
@@ -182,6 +208,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser("report", help="redraw tables and figures from saved data")
     rp.add_argument("--out", default="reports")
     rp.set_defaults(func=_report)
+    rs = sub.add_parser("rescore", help="redo the runner's final re-score of every finished run, then the report")
+    rs.add_argument("--out", default="reports")
+    rs.set_defaults(func=_rescore)
     s = sub.add_parser("strategies", help="list registered strategies")
     s.set_defaults(func=_strategies)
     return p

@@ -39,6 +39,7 @@ class StateResult:
     cpu_s: float
     path: str
     duration: float
+    cold_cost: float | None = None  # verify mode: the cold path's terminal cost (NaN if it failed)
 
     def to_dict(self) -> dict[str, Any]:
         return {k: (_num(v) if isinstance(v, float) else v) for k, v in self.__dict__.items()}
@@ -74,6 +75,12 @@ class EvaluationRecord:
         return bool(self.error is None and all(s.converged for s in self.states) and np.isfinite(self.cost))
 
     @property
+    def cold_cost(self) -> float:
+        """Phi from the cold starts alone (verify mode; NaN otherwise or if any state failed)."""
+        c = [np.nan if s.cold_cost is None else s.cold_cost for s in self.states]
+        return float(np.mean(c)) if c and np.all(np.isfinite(c)) else np.nan
+
+    @property
     def costs(self) -> list[float]:
         return [s.cost for s in self.states]
 
@@ -90,6 +97,8 @@ class EvaluationRecord:
             "g": self.g, "cpu_s": self.cpu_s, "cpu_fit_s": self.cpu_fit_s, "mode": self.mode,
             "error": self.error, "states": [s.to_dict() for s in self.states],
         }
+        if self.mode == "verify":
+            d["cold_cost"] = _num(self.cold_cost)
         if self.grad is not None:
             d.update(grad=self.grad.tolist(), grad_states=self.grad_states, cpu_grad_s=self.cpu_grad_s,
                      grad_errors=self.grad_errors)
@@ -144,10 +153,16 @@ class Evaluator:
         return np.asarray(W).ravel(), np.asarray(g), cons.constraint_report(g, summary, psi)
 
     def evaluate(self, design: Any, start: EvaluationRecord | None = None,
-                 use_cache: bool = True, gradient: bool = False) -> EvaluationRecord:
+                 use_cache: bool = True, gradient: bool = False, verify: bool = False) -> EvaluationRecord:
         """Evaluate one design; `start` (a previous record) asks for warm-started OCPs;
         `gradient` also computes dPhi/dpsi (implicit differentiation of every converged OCP,
         then the chain rule through the fit) and dg/dpsi.
+
+        `verify` (the runner's final re-score) solves every OCP from the cold starts *and*, if
+        `start` is given, warm from `start`'s solution, and keeps per state the lowest terminal
+        cost among the converged solves, all made here (mode "verify"; each state's best cold
+        cost is kept too, `StateResult.cold_cost`, and `EvaluationRecord.cold_cost`). A
+        strategy's own trajectories thus count only once re-solved to convergence here.
 
         Raises geometry.DesignError for an invalid design vector; every solver problem
         is recorded in the returned record instead. A state whose OCP failed is left out of
@@ -156,7 +171,7 @@ class Evaluator:
         warm = start is not None and any(s is not None and s.success for s in start.solutions)
         # Only cold records are cached: a warm result depends on the record it started from.
         key = (psi.tobytes(), "cold" + ("+grad" if gradient else ""))
-        use_cache = use_cache and not warm
+        use_cache = use_cache and not warm and not verify
         if use_cache and key in self._cache:
             self._cache.move_to_end(key)
             return self._cache[key]
@@ -176,15 +191,19 @@ class Evaluator:
         states, sols = [], []
         for i, x0 in enumerate(self.task.ocp.initial_states):
             prev = start.solutions[i] if warm and i < len(start.solutions) else None
-            sol, path = self._solve_state(W, np.asarray(x0), prev if (prev and prev.success) else None)
+            prev = prev if (prev and prev.success) else None
+            if verify:
+                sol, path, cold_cost = self._verify_state(W, np.asarray(x0), prev)
+            else:
+                (sol, path), cold_cost = self._solve_state(W, np.asarray(x0), prev), None
             sols.append(sol)
             states.append(StateResult(i, sol.status, sol.success, sol.terminal_cost if sol.success else np.nan,
                                       sol.objective if sol.success else np.nan, sol.iterations,
-                                      sol.cpu_s, path, sol.duration if sol.success else np.nan))
+                                      sol.cpu_s, path, sol.duration if sol.success else np.nan, cold_cost))
         costs = [s.cost for s in states]
         phi = float(np.mean(costs)) if all(s.converged for s in states) else np.nan
-        rec = EvaluationRecord(cost=phi, states=states, cpu_s=0.0,
-                               mode="warm" if warm else "cold", solutions=sols, W=W, **base)
+        mode = "verify" if verify else "warm" if warm else "cold"
+        rec = EvaluationRecord(cost=phi, states=states, cpu_s=0.0, mode=mode, solutions=sols, W=W, **base)
         if gradient:
             self._attach_gradient(rec, psi)
         rec.cpu_s = time.process_time() - t0
@@ -249,6 +268,22 @@ class Evaluator:
         sol, path = min(good, key=lambda c: c[0].terminal_cost) if good else candidates[-1]
         sol.cpu_s = cpu
         return sol, ("warm>" if prev is not None else "") + path
+
+    def _verify_state(self, W: np.ndarray, x0: np.ndarray,
+                      prev: OCPSolution | None) -> tuple[OCPSolution, str, float]:
+        """The cold path's best solve and, from `prev`, a warm re-solve: the lower converged
+        terminal cost wins. Returns (solution, path, the cold path's terminal cost)."""
+        cold, path = self._solve_state(W, x0, None)
+        cold_cost = cold.terminal_cost if cold.success else np.nan
+        if prev is None:
+            return cold, path, cold_cost
+        own = self.ocp.solve(W, x0, prev, warm=True)
+        cpu = cold.cpu_s + own.cpu_s
+        if own.success and (not cold.success or own.terminal_cost < cold.terminal_cost):
+            own.cpu_s = cpu
+            return own, "own", cold_cost
+        cold.cpu_s = cpu
+        return cold, path, cold_cost
 
     def _flat_plate_solution(self, x0: np.ndarray) -> OCPSolution:
         """Design-free flat-plate solution for a start state (cached by state)."""

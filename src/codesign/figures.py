@@ -51,7 +51,7 @@ def _save(fig: Any, path: Path) -> Path:
 
 def plot_convergence(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
     """Best-so-far feasible Phi against CPU s, one figure per task; a diamond at
-    (used CPU s, final Phi) marks the runner's cold re-score; incomplete runs dashed."""
+    (used CPU s, final Phi) marks the runner's re-score; incomplete runs dashed."""
     plt = _pyplot()
     from matplotlib.lines import Line2D
     from matplotlib.ticker import NullFormatter
@@ -103,7 +103,7 @@ def plot_convergence(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
         ax.grid(alpha=0.3, which="both")
         handles, labels = ax.get_legend_handles_labels()
         handles.append(Line2D([], [], ls="", marker="D", color="0.7", mec="k", ms=7))
-        labels.append("final cold re-score (at used CPU s)")
+        labels.append("runner's final re-score (at used CPU s)")
         ax.legend(handles, labels, fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
         paths.append(_save(fig, out / f"convergence_{t}.png"))
     return paths

@@ -67,7 +67,10 @@ def record_from_json(d: dict[str, Any]) -> EvaluationRecord:
     states = [StateResult(index=int(s["index"]), status=s["status"], converged=bool(s["converged"]),
                           cost=_float(s["cost"]), objective=_float(s["objective"]),
                           iterations=int(s["iterations"]), cpu_s=_float(s["cpu_s"]), path=s["path"],
-                          duration=_float(s["duration"])) for s in d["states"]]
+                          duration=_float(s["duration"]),
+                          cold_cost=None if "cold_cost" not in s or (s["cold_cost"] is None and d.get("mode") != "verify")
+                          else _float(s["cold_cost"]))
+              for s in d["states"]]
     return EvaluationRecord(
         task=d["task"], fingerprint=d["fingerprint"], design=[float(v) for v in d["design"]],
         cost=_float(d["cost"]), states=states,

@@ -120,7 +120,10 @@ def _bench_lines(bench: dict[str, Any], runs: list[dict[str, Any]]) -> list[str]
     lines = ["## Bench", "",
              f"- budget per run: {_fmt(b, 0)} CPU s; seed {bench.get('seed', 'n/a')}; jobs {bench.get('jobs', 'n/a')}",
              f"- whole bench: {_fmt(bench.get('wall_s'), 0)} s wall, {_fmt(bench.get('cpu_s'), 0)} CPU s "
-             f"(all cells); started {bench.get('started', 'n/a')}, finished {bench.get('finished', 'n/a')}",
+             f"(all cells, setup included); started {bench.get('started', 'n/a')}, finished {bench.get('finished', 'n/a')}"
+             + ("" if int(bench.get("invocations") or 1) <= 1 else
+                f"; over its {bench['invocations']} invocations (killed and resumed): "
+                f"{_fmt(bench.get('total_wall_s'), 0)} s wall, {_fmt(bench.get('total_cpu_s'), 0)} CPU s"),
              "- cells: " + (", ".join(f"{n} {s}" for s, n in sorted(counts.items())) or "none listed")]
     odd = [f"{r['task']}/{r['strategy']}/seed{r['seed']} ({_fmt(r.get('budget_cpu_s'), 0)})" for r in runs
            if b is not None and _float(r.get("budget_cpu_s")) not in (None, b)]
@@ -133,7 +136,6 @@ def _bench_lines(bench: dict[str, Any], runs: list[dict[str, Any]]) -> list[str]
         lines += [f"| {c.get('task')} | {c.get('strategy')} | {c.get('seed')} | {_fmt(c.get('wall_s'), 1)} | "
                   f"{str(c.get('error') or '').replace('|', '/').replace(chr(10), ' ')} |" for c in failed]
     return lines + [""]
-
 
 
 def write_tables(out: Path, runs: list[dict[str, Any]], bench: dict[str, Any] | None = None) -> Path:
@@ -169,20 +171,24 @@ def write_tables(out: Path, runs: list[dict[str, Any]], bench: dict[str, Any] | 
             cells += [_cost_cell([r for r in runs if r["task"] == t and r["strategy"] == s]),
                       _fmt(paper.get(t, {}).get(s))]
         L.append(f"| {s} | " + " | ".join(cells) + " |")
-    L += ["", "Every number in 'ours' is the runner's own cold evaluation of the strategy's best feasible",
-          "design (the same deterministic evaluation for every strategy). The search's own value of that",
-          "design ('search best' below, often a warm-started evaluation) can differ from it.", ""]
+    L += ["", "Every number in 'ours' is the runner's own re-score of the strategy's best feasible design,",
+          "the same procedure for every strategy: each OCP is solved from the two cold starts (glide,",
+          "flat-plate continuation) and re-solved from the strategy's own trajectory for that design, and",
+          "the lower converged terminal cost counts, every solve made by the runner. 'cold only' below is",
+          "the cold starts alone; 'search best' is the strategy's own value, often warm-started. Cold",
+          "starts can miss the basin a design's optimised trajectories sit in, most for designs far from",
+          "NACA 4412; see NOTES.md.", ""]
 
-    L += ["## Runs", "", "| task | strategy | seed | status | Phi (final) | search best | feasible | "
+    L += ["## Runs", "", "| task | strategy | seed | status | Phi (final) | cold only | search best | feasible | "
           "per-state costs | solver statuses | evaluations | stop |",
-          "| --- | --- | ---: | --- | ---: | ---: | --- | --- | --- | ---: | --- |"]
+          "| --- | --- | ---: | --- | ---: | ---: | ---: | --- | --- | --- | ---: | --- |"]
     for r in runs:
         fr = r.get("final_record") or {}
         costs = ", ".join(_fmt(c) for c in fr.get("costs") or []) or "n/a"
         st = ", ".join(sorted({str(s) for s in fr.get("statuses") or []})) or "n/a"
         note = " (no final design)" if r["status"] == "complete" and not fr else ""
         L.append(f"| {r['task']} | {r['strategy']} | {r['seed']} | {r['status']}{note} | {_fmt(r.get('phi'))} | "
-                 f"{_fmt(r['search_best_phi'])} | {r.get('feasible') if r.get('feasible') is not None else 'n/a'} | "
+                 f"{_fmt(r.get('phi_cold'))} | {_fmt(r['search_best_phi'])} | {r.get('feasible') if r.get('feasible') is not None else 'n/a'} | "
                  f"{costs} | {st} | {r.get('n_evaluations', 'n/a')} | {r.get('stop_reason', 'n/a')} |")
 
     stopped = [r for r in runs if r["status"] == "complete" and r.get("stop_reason") == "budget"]

@@ -84,6 +84,8 @@ def load_runs(out: Path) -> list[dict[str, Any]]:
         best = [b for b in best if b is not None]
         r["search_best_phi"] = best[-1] if best else None
         r["machine"] = r.get("machine") or {}
+        if r.get("phi_cold") is None:  # older result.json: the final record carries it
+            r["phi_cold"] = (r.get("final_record") or {}).get("cold_cost")
         runs.append(r)
     order = {n: i for i, n in enumerate(TASKS + PAPER_ORDER)}
     return sorted(runs, key=lambda r: (order.get(r["task"], 99), r["task"], order.get(r["strategy"], 99),
@@ -133,7 +135,7 @@ def _tasks(runs: list[dict[str, Any]]) -> list[str]:
 
 
 def _final_phi(r: dict[str, Any]) -> float | None:
-    """The runner's cold re-score of the run's best design, if it is feasible."""
+    """The runner's re-score of the run's best design, if it is feasible."""
     return _float(r.get("phi")) if r["status"] == "complete" and r.get("feasible") else None
 
 

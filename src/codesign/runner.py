@@ -142,6 +142,7 @@ class RunResult:
                 "overshoot_s": round(self.overshoot_s, 3), "n_evaluations": self.n_evaluations,
                 "stop_reason": self.stop_reason,
                 "phi": None if f is None or not f.ok else f.cost,
+                "phi_cold": None if f is None or not np.isfinite(f.cold_cost) else f.cold_cost,
                 "feasible": None if f is None else f.feasible,
                 "final_cpu_s": round(self.final_cpu_s, 3),
                 "cpu_ratio": round(self.cpu_used_s / self.budget_cpu_s, 4) if self.budget_cpu_s > 0 else None,
@@ -332,13 +333,9 @@ def _run(strategy: str, ev: Evaluator, budget_cpu_s: float, seed: int, out: Path
             if ex is not None:
                 ex.close()
     best = s.best()
-    final, final_cpu = None, 0.0
-    if best is not None:
-        t0 = time.process_time()
-        final = ev.evaluate(best)  # the runner's own cold evaluation, the same for everyone
-        final_cpu = time.process_time() - t0
-        geometry.save_design(out / BEST, best, task=ev.task.name, strategy=strategy,
-                             seed=seed, phi=final.cost if final.ok else None)
+    own = s.best_record if best is not None and s.best_record is not None and \
+        np.array_equal(np.asarray(s.best_record.design), np.asarray(best)) else None
+    final, final_cpu = _final(ev, best, own, out, strategy, seed)
     result = RunResult(strategy, ev.task.name, seed, budget_cpu_s, used, n, reason, final, final_cpu, out,
                        resumed="resumed" if entries else "new")
     payload = {**result.summary(), "machine": machine_info(), "task_fingerprint": ev.task.fingerprint(),
@@ -347,6 +344,52 @@ def _run(strategy: str, ev: Evaluator, budget_cpu_s: float, seed: int, out: Path
                "final_record": None if final is None else final.to_dict(trajectories=True)}
     journal.write_atomic(out / RESULT, json.dumps(payload, indent=1))
     return result
+
+
+def _final(ev: Evaluator, best: np.ndarray | None, own: EvaluationRecord | None, out: Path,
+           strategy: str, seed: int) -> tuple[EvaluationRecord | None, float]:
+    """The runner's re-score of a strategy's best design, the same procedure for everyone:
+    every OCP solved from the cold starts and re-solved from the strategy's own solution for
+    that design (if it kept one); per state the lower converged terminal cost counts
+    (`Evaluator.evaluate(verify=True)`; the cold-only Phi is kept beside it)."""
+    if best is None:
+        return None, 0.0
+    t0 = time.process_time()
+    final = ev.evaluate(best, start=own, verify=True)
+    cpu = time.process_time() - t0
+    geometry.save_design(out / BEST, best, task=ev.task.name, strategy=strategy,
+                         seed=seed, phi=final.cost if final.ok else None)
+    return final, cpu
+
+
+def rescore(out: str | Path, evaluator: Evaluator | None = None) -> RunResult:
+    """Redo the final re-score of a finished run from its saved data (the journal and its OCP
+    solutions), e.g. after the re-score procedure changed; result.json is rewritten with the
+    new final record and everything else as it was. The best design is the lowest Phi among
+    the journal's converged, feasible records (what `Strategy.observe` keeps)."""
+    out = Path(out)
+    with _cell_lock(out):
+        d = json.loads((out / RESULT).read_text())
+        ev = evaluator if evaluator is not None and evaluator.task.fingerprint() == d["task_fingerprint"] \
+            else Evaluator(json.loads((out / META).read_text())["task"])
+        if ev.task.fingerprint() != d["task_fingerprint"]:
+            raise ResumeError(f"{out}: the task file changed since this run; it cannot be re-scored")
+        own, best_n = None, None
+        for e in journal.read_json_lines(out / JOURNAL):
+            rec = journal.record_from_json(e["record"])
+            if rec.ok and rec.feasible and (own is None or rec.cost < own.cost):
+                own, best_n = rec, int(e["eval"])
+        if own is not None:
+            own.solutions = journal.load_solutions(_solutions_path(out, best_n))
+        best = None if own is None else np.asarray(own.design)
+        final, final_cpu = _final(ev, best, own, out, d["strategy"], d["seed"])
+        d.update(phi=None if final is None or not final.ok else final.cost,
+                 phi_cold=None if final is None or not np.isfinite(final.cold_cost) else final.cold_cost,
+                 feasible=None if final is None else final.feasible, final_cpu_s=round(final_cpu, 3),
+                 final_record=None if final is None else final.to_dict(trajectories=True),
+                 rescored=time.strftime("%Y-%m-%d %H:%M:%S %Z"))
+        journal.write_atomic(out / RESULT, json.dumps(d, indent=1))
+    return RunResult.load(out)
 
 
 def _solutions_path(out: Path, n: int) -> Path:
