@@ -137,7 +137,8 @@ def test_strategies_lists_fixed():
 def test_report_from_runner_output(tmp_path, short_evaluator, naca_record):
     run_dir = tmp_path / "runs" / "perching" / "fixed" / "seed0"
     res = runner.run("fixed", "perching", 20.0, 0, run_dir, evaluator=short_evaluator)
-    assert res.final is not None and res.final.cost == naca_record.cost
+    # the re-score re-solves from the run's own (cold) solution too: the same optimum
+    assert res.final is not None and res.final.cost == pytest.approx(naca_record.cost, rel=1e-6)
     p = codesign("report", "--out", tmp_path)
     assert p.returncode == 0, p.stderr[-3000:]
     md = tmp_path / "results.md"
