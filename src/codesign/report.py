@@ -227,6 +227,10 @@ def write_tables(out: Path, runs: list[dict[str, Any]], bench: dict[str, Any] | 
           "- budgets (CPU s per run): " + (", ".join(f"{b:g}" for b in sorted(
               {_float(r.get('budget_cpu_s')) for r in runs} - {None})) or "n/a"),
           "- figures: " + ", ".join(sorted(p.name for p in out.glob("*.png") if p.name.startswith(figures.FIGURES)))]
+    rescored = sorted({str(r["rescored"]) for r in runs if r.get("rescored")})
+    if rescored:
+        L.append(f"- final re-scores redone from the saved runs by `codesign rescore` "
+                 f"({sum(bool(r.get('rescored')) for r in runs)} runs, {rescored[0]} to {rescored[-1]})")
     notes = out / "NOTES.md"
     if notes.is_file():
         L += ["", f"See [{notes.name}]({notes.name}) for how our numbers relate to the paper's."]
