@@ -21,7 +21,6 @@ and the report (`report.make_report`).
 
 from __future__ import annotations
 
-import csv
 import json
 import multiprocessing as mp
 import os
@@ -32,7 +31,7 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any, Callable
 
-from . import journal, runner
+from . import journal, rundata, runner
 from . import strategies as strat
 
 #: The smoke version (`--quick`): a short horizon and a small budget, a few minutes in all.
@@ -104,22 +103,14 @@ def _progress_line(out: Path, cells: list[tuple[str, str]], seed: int, budget: f
         d = cell_dir(out, t, s, seed)
         if not runner.is_running(d):
             continue
-        rows = _last_row(d / runner.TRACE)
-        if rows is None:
+        rows = rundata.read_trace(d / runner.TRACE)
+        if not rows:
             parts.append(f"{t}/{s}: running, no evaluation yet")
         else:
-            parts.append(f"{t}/{s}: {rows['eval']} evals, {float(rows['cpu_s']):.0f}/{budget:g} CPU s, "
-                         f"best {rows['best_phi'] or 'n/a'}")
+            last = rows[-1]
+            parts.append(f"{t}/{s}: {last['eval']} evals, {float(last['cpu_s']):.0f}/{budget:g} CPU s, "
+                         f"best {last['best_phi'] or 'n/a'}")
     return " | ".join(parts) or "starting workers"
-
-
-def _last_row(path: Path) -> dict[str, str] | None:
-    try:
-        with open(path, newline="") as fh:
-            rows = list(csv.DictReader(fh))
-    except (OSError, csv.Error):
-        return None
-    return rows[-1] if rows and rows[-1].get("best_phi") is not None else None
 
 
 def bench(out: str | Path, budget_cpu_s: float = 900.0, seed: int = 0,
@@ -190,7 +181,7 @@ def bench(out: str | Path, budget_cpu_s: float = 900.0, seed: int = 0,
         say("[bench] every run had finished already: bench.json kept, report redrawn")
         summary = {**json.loads((out / "bench.json").read_text()), "cells": summary["cells"]}
     else:
-        journal.write_atomic(out / "bench.json", json.dumps(journal._clean(summary), indent=1))
+        journal.write_atomic(out / "bench.json", json.dumps(journal.json_safe(summary), indent=1))
     try:
         path = report.make_report(out)
         say(f"[bench] wrote {path}")

@@ -30,14 +30,14 @@ _SOLUTION_ARRAYS = ("X", "U", "Xm", "Um", "h", "primal", "lam_g", "lam_x", "x0")
 _SOLUTION_SCALARS = ("status", "success", "iterations", "cpu_s", "objective", "terminal_cost", "warm")
 
 
-def _clean(x: Any) -> Any:
+def json_safe(x: Any) -> Any:
     """JSON-safe copy: numpy to Python, non-finite floats to None (strict JSON)."""
     if isinstance(x, dict):
-        return {str(k): _clean(v) for k, v in x.items()}
+        return {str(k): json_safe(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
+        return [json_safe(v) for v in x]
     if isinstance(x, np.ndarray):
-        return _clean(x.tolist())
+        return json_safe(x.tolist())
     if isinstance(x, (np.floating, float)):
         return float(x) if math.isfinite(x) else None
     if isinstance(x, (np.integer,)):
@@ -53,7 +53,7 @@ def _float(x: Any) -> float:
 
 def record_to_json(rec: EvaluationRecord) -> dict[str, Any]:
     """Every field of `rec` but its OCP solutions and fit coefficients, as strict-JSON data."""
-    return _clean({
+    return json_safe({
         "task": rec.task, "fingerprint": rec.fingerprint, "design": rec.design, "cost": rec.cost,
         "states": [s.__dict__ for s in rec.states], "constraints": rec.constraints, "g": rec.g,
         "feasible": rec.feasible, "cpu_s": rec.cpu_s, "cpu_fit_s": rec.cpu_fit_s, "mode": rec.mode,
@@ -97,7 +97,7 @@ def append_line(path: Path, text: str) -> None:
 
 
 def append_json(path: Path, obj: Any) -> None:
-    append_line(path, json.dumps(_clean(obj), allow_nan=False, separators=(",", ":")))
+    append_line(path, json.dumps(json_safe(obj), allow_nan=False, separators=(",", ":")))
 
 
 def repair(path: Path) -> int:

@@ -233,14 +233,14 @@ def run(strategy: str, task: str | Any, budget_cpu_s: float, seed: int, out: str
         else:
             ev = Evaluator(task)
         meta = {"strategy": strategy, "task": ev.task.name, "task_fingerprint": ev.task.fingerprint(),
-                "seed": seed, "budget_cpu_s": float(budget_cpu_s), "options": journal._clean(options)}
+                "seed": seed, "budget_cpu_s": float(budget_cpu_s), "options": journal.json_safe(options)}
         if fresh or not (out / META).is_file():  # no run.json: nothing resumable here
             _discard(out)
         elif json.loads((out / META).read_text()) != meta:
             if log:
                 log(f"{out}: saved run has a different configuration; recomputing")
             _discard(out)
-        if (out / RESULT).is_file() and (out / META).is_file():
+        if (out / RESULT).is_file():  # (a result without its run.json was discarded above)
             return RunResult.load(out, resumed="done")
         journal.write_atomic(out / META, json.dumps(meta, indent=1))
         return _run(strategy, ev, budget_cpu_s, seed, out, workers, executor, scheduler, log, options)
@@ -374,19 +374,18 @@ def rescore(out: str | Path, evaluator: Evaluator | None = None) -> RunResult:
             else Evaluator(json.loads((out / META).read_text())["task"])
         if ev.task.fingerprint() != d["task_fingerprint"]:
             raise ResumeError(f"{out}: the task file changed since this run; it cannot be re-scored")
-        own, best_n = None, None
-        for e in journal.read_json_lines(out / JOURNAL):
-            rec = journal.record_from_json(e["record"])
-            if rec.ok and rec.feasible and (own is None or rec.cost < own.cost):
-                own, best_n = rec, int(e["eval"])
+        entries = journal.read_json_lines(out / JOURNAL)
+        records = [journal.record_from_json(e["record"]) for e in entries]
+        own = strat.best_of(records)
         if own is not None:
-            own.solutions = journal.load_solutions(_solutions_path(out, best_n))
+            n = next(int(e["eval"]) for e, r in zip(entries, records) if r is own)
+            own.solutions = journal.load_solutions(_solutions_path(out, n))
         best = None if own is None else np.asarray(own.design)
-        final, final_cpu = _final(ev, best, own, out, d["strategy"], d["seed"])
-        d.update(phi=None if final is None or not final.ok else final.cost,
-                 phi_cold=None if final is None or not np.isfinite(final.cold_cost) else final.cold_cost,
-                 feasible=None if final is None else final.feasible, final_cpu_s=round(final_cpu, 3),
-                 final_record=None if final is None else final.to_dict(trajectories=True),
+        res = RunResult.load(out)
+        res.final, res.final_cpu_s = _final(ev, best, own, out, d["strategy"], d["seed"])
+        s = res.summary()
+        d.update({k: s[k] for k in ("phi", "phi_cold", "feasible", "final_cpu_s")},
+                 final_record=None if res.final is None else res.final.to_dict(trajectories=True),
                  rescored=time.strftime("%Y-%m-%d %H:%M:%S %Z"))
         journal.write_atomic(out / RESULT, json.dumps(d, indent=1))
     return RunResult.load(out)
@@ -416,9 +415,8 @@ def _append_strategy_log(path: Path, s: strat.Strategy, logged: int, cpu_s: floa
     info = getattr(s, "trace_info", None)
     if not info or len(info) <= logged:
         return logged
-    with open(path, "a") as fh:
-        for entry in info[logged:]:
-            fh.write(json.dumps({"cpu_s": round(cpu_s, 4), **entry}) + "\n")
+    for entry in info[logged:]:
+        journal.append_line(path, json.dumps({"cpu_s": round(cpu_s, 4), **entry}))
     return len(info)
 
 

@@ -44,6 +44,15 @@ class Request:
     gradient: bool = False
 
 
+def best_of(records: list[EvaluationRecord],
+            best: EvaluationRecord | None = None) -> EvaluationRecord | None:
+    """The lowest-Phi converged, feasible record among `records` and `best` (the first wins ties)."""
+    for r in records:
+        if r.ok and r.feasible and (best is None or r.cost < best.cost):
+            best = r
+    return best
+
+
 class Strategy(ABC):
     """Base class of every strategy. Subclasses implement `ask` and `tell`.
 
@@ -75,9 +84,7 @@ class Strategy(ABC):
 
     def observe(self, records: list[EvaluationRecord]) -> None:
         """Track the best feasible, converged record (lowest Phi)."""
-        for r in records:
-            if r.ok and r.feasible and (self.best_record is None or r.cost < self.best_record.cost):
-                self.best_record = r
+        self.best_record = best_of(records, self.best_record)
 
     def best(self) -> np.ndarray | None:
         """Best feasible design found so far (18,), or None."""
