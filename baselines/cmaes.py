@@ -3,14 +3,17 @@ baseline. It is absent from the paper; it is here so that the gradient-based met
 compared against a weak opponent only.
 
 * Start: mean NACA 4412, sigma0 = 0.02 (option `sigma0`), per-coordinate multipliers 1 for
-  the 16 CST weights and the LE weight and 0.1 for the TE thickness (`CMA_stds`; the TE
-  box is [0, 0.05]), so the initial spread matches the evolutionary baseline's mutation.
+  the 16 CST weights and the LE weight and 0.1 for the TE thickness (`CMA_stds`): a TE
+  spread of 0.002 chord, a fifth of the task's 0.01-wide TE box [0, 0.01] (pycma's rule of
+  thumb: the optimum within x0 +- 3 sigma), so the initial spread matches the evolutionary
+  baseline's mutation.
 * Population: pycma's default 4 + 3 ln 18 = 12 (option `popsize`), evaluated as one batch
   (in parallel when the runner has workers).
-* Box: the geometry sanity box through pycma's `bounds` (BoundTransform, so every asked
-  solution is inside it; `penalty.repair` clips as a safeguard). Thickness and TE >= 0 are
-  constraints, penalised like every strategy's: fitness = `penalty.fitness` (Phi + RHO *
-  sum(max(0, g)^2), failures at PHI_FAILED).
+* Box: the task's design box (`Strategy.lower` / `upper`: the geometry sanity box with TE
+  thickness in the task file's [design] bounds) through pycma's `bounds` (BoundTransform,
+  so every asked solution is inside it; `penalty.repair` clips as a safeguard). Thickness
+  and TE >= 0 are constraints, penalised like every strategy's: fitness = `penalty.fitness`
+  (Phi + RHO * sum(max(0, g)^2), failures at PHI_FAILED).
 * Stops on pycma's own termination criteria, after `generations` generations if given, or
   when the runner's budget ends; a generation cut by the budget is not told to pycma (the
   run is over), its records still count for the best feasible design.
@@ -30,13 +33,13 @@ from typing import Any
 import cma
 import numpy as np
 
-from codesign import geometry
 from codesign.evaluator import EvaluationRecord
 from codesign.strategies import Request, Strategy
 from codesign.strategies.penalty import fitness as penalised_fitness
 from codesign.strategies.penalty import repair
 
-#: sigma0 multipliers per coordinate (TE thickness 0.1: its box is 0.05 wide).
+#: sigma0 multipliers per coordinate (TE thickness 0.1: 0.002 chord at sigma0 0.02, a fifth
+#: of the task's 0.01-wide TE box).
 CMA_STDS = [1.0] * 17 + [0.1]
 
 
@@ -54,7 +57,7 @@ class CMAESStrategy(Strategy):
         opts = {
             "seed": np.nan,                       # do not touch numpy's global RNG
             "randn": self._randn,                 # sample from the strategy's own Generator
-            "bounds": [geometry.LOWER_BOUNDS.tolist(), geometry.UPPER_BOUNDS.tolist()],
+            "bounds": [self.lower.tolist(), self.upper.tolist()],   # the task's design box
             "CMA_stds": CMA_STDS,
             "verbose": -9, "verb_log": 0, "verb_disp": 0,
         }
@@ -83,7 +86,7 @@ class CMAESStrategy(Strategy):
         if self.es.stop():
             return None
         self._asked = self.es.ask()
-        return [Request(repair(x), start=self.incumbent) for x in self._asked]
+        return [Request(repair(x, self.lower, self.upper), start=self.incumbent) for x in self._asked]
 
     def tell(self, requests: list[Request], records: list[EvaluationRecord]) -> None:
         self.observe(records)

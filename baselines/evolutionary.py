@@ -3,13 +3,14 @@
 DEAP's `eaSimple` generation loop, driven through ask/tell (the runner evaluates):
 
 * population 50 (option `population`); generation 0 is NACA 4412 plus 49 Gaussian
-  perturbations of it (sigma = 0.02 per Kulfan weight, 0.002 for the TE thickness, whose
-  box is [0, 0.05]), clipped into the geometry sanity box;
+  perturbations of it (sigma = 0.02 per Kulfan weight, 0.002 for the TE thickness, a fifth
+  of the task's TE box [0, 0.01]), clipped into the task's design box (`Strategy.lower` /
+  `upper`: the geometry sanity box with TE thickness in the task file's [design] bounds);
 * selection: tournament of 3 (`tools.selTournament`, DEAP's usual choice; the paper gives no size);
 * variation as `algorithms.varAnd`: consecutive pairs are mated by single-point crossover
   (`tools.cxOnePoint`) with probability cxpb = 0.9, then each child is mutated with
   probability mutpb = 0.06 by `tools.mutGaussian` (mu 0, the sigmas above, indpb = 0.2,
-  i.e. about 4 of the 18 genes), then clipped into the box (`penalty.repair`);
+  i.e. about 4 of the 18 genes), then clipped into the design box (`penalty.repair`);
 * generational replacement (offspring replace the population, no elitism, as eaSimple;
   the best feasible design ever seen is kept by `Strategy.observe`);
 * 100 generations (option `generations`) or until the runner's budget ends.
@@ -47,7 +48,8 @@ from codesign.strategies.penalty import fitness as penalised_fitness
 from codesign.strategies.penalty import repair
 
 #: Mutation / initial-spread sigma per gene: 0.02 for the 16 CST weights and the LE weight
-#: (NACA 4412's weights are 0.002..0.28), 0.002 for the TE thickness (0.00257, box [0, 0.05]).
+#: (NACA 4412's weights are 0.002..0.28), 0.002 for the TE thickness (NACA 4412: 0.00257; the
+#: task's TE box is [0, 0.01], so 0.002 is a fifth of its width).
 SIGMA = np.array([0.02] * 17 + [0.002])
 
 
@@ -130,7 +132,8 @@ class EvolutionaryStrategy(Strategy):
             return [Request(first.design())]
         if self._phase == "init":
             naca = self.population[0].record
-            rest = [Individual(repair(self.start + self.sigma * self.rng.standard_normal(geometry.N_PARAMS)))
+            rest = [Individual(repair(self.start + self.sigma * self.rng.standard_normal(geometry.N_PARAMS),
+                                      self.lower, self.upper))
                     for _ in range(self.population_size - 1)]
             for ind in rest:
                 ind.parent = naca
@@ -205,7 +208,7 @@ class EvolutionaryStrategy(Strategy):
                     del ind.fitness.values
                     ind.record = None
         for ind in off:
-            ind[:] = repair(ind).tolist()
+            ind[:] = repair(ind, self.lower, self.upper).tolist()
         return off
 
     def _log(self) -> None:

@@ -7,7 +7,8 @@ Stage 1, no trajectories: optimise the airfoil for an aerodynamic proxy,
 
 where g is the same 11-vector every strategy is held to (mean NeuralFoil confidence >= 0.6,
 mean L/D >= 2.5 -- for landing this is the issue's "CD subject to L/D >= 2.5" --,
-upper_i - lower_i >= 0.05, TE thickness >= 0), inside the geometry sanity box.
+upper_i - lower_i >= 0.05, TE thickness >= 0), inside the task's design box (the geometry
+sanity box with TE thickness in the task file's [design] bounds, [0, 0.01]; SLSQP's `bounds`).
 
 Operating points: the proxy is measured on the task's flight envelope, on exactly the nodes
 and with exactly the aggregate (mean) the upper-level constraints use: the 32 x 32 Chebyshev
@@ -24,7 +25,9 @@ Method: gradient-based, SLSQP (scipy) on the JAX NeuralFoil (`codesign.neuralfoi
 through `codesign.constraints.envelope_aero` / `constraint_vector`), exact gradients by
 JAX autodiff, from NACA 4412. The constraints are imposed with a margin of 1e-6 (so that the
 Evaluator, which calls g <= 0 feasible with no tolerance, agrees); if SLSQP stops at an
-infeasible point the best feasible iterate is used (NACA 4412 at worst). This stage is pure
+infeasible point the best feasible iterate is used (NACA 4412 at worst); when no iterate
+improves feasibly on the start, SLSQP is restarted from it once with a 10x smaller objective
+scale, i.e. a 10x shorter first step (`OBJECTIVE_SCALES`). This stage is pure
 JAX, never an OCP, and runs inside `ask()`, so its CPU time is inside the run's budget; it
 stops early when only the `reserve` share of the budget is left, keeping that for stage 2.
 (A run whose stage 1 was cut short that way cannot be resumed after a kill: the replayed
@@ -60,6 +63,12 @@ PROXY_BY_TASK = {"perching": "lift_to_drag", "landing": "drag"}
 PROXIES = ("lift_to_drag", "drag")
 #: Constraints are imposed as g + MARGIN <= 0 in stage 1.
 MARGIN = 1e-6
+#: Objective scales tried in turn, times 1/|proxy(start)|. SLSQP's first step, with an identity
+#: Hessian, is as long as the scaled gradient; when it lands on NeuralFoil's zero-confidence
+#: plateau (no gradient leads back to feasibility) no iterate improves on the start, and SLSQP
+#: is restarted from the start with a 10x shorter first step. (Seen with the [0, 0.01] TE box
+#: on perching's 8 x 8 test envelope; the 32 x 32 envelope converges at the first scale.)
+OBJECTIVE_SCALES = (1.0, 0.1)
 
 
 @dataclass
@@ -78,6 +87,7 @@ class ProxyResult:
     cpu_s: float
     history: list[float] = field(default_factory=list, repr=False)
     stopped_by_budget: bool = False
+    restarts: int = 0
 
     @property
     def feasible(self) -> bool:
@@ -128,9 +138,11 @@ def proxy_value(design: Any, task: Task, proxy: str | None = None) -> float:
 def optimise_proxy(task: Task, start: Any = geometry.NACA4412, proxy: str | None = None,
                    maxiter: int = 200, ftol: float = 1e-9,
                    should_stop: Callable[[], bool] | None = None) -> ProxyResult:
-    """Stage 1: maximise the task's proxy subject to g <= 0 inside the sanity box (SLSQP).
+    """Stage 1: maximise the task's proxy subject to g <= 0 inside the task's design box
+    (`Task.design_box()`, SLSQP bounds; `start` is clipped into it, and so is the result).
     `should_stop()`, asked once per SLSQP iteration, ends it early (the best feasible iterate
-    so far is returned)."""
+    so far is returned). A run that finds no feasible improvement on the start is restarted
+    with the next of OBJECTIVE_SCALES."""
     proxy = proxy or proxy_for(task)
     t0 = time.process_time()
     values, jacobians = _proxy_functions(proxy, task.envelope, task.constraints,
@@ -152,9 +164,9 @@ def optimise_proxy(task: Task, start: Any = geometry.NACA4412, proxy: str | None
             cache[("v", key[1])] = (float(v), np.asarray(g))
         return cache[key]
 
-    x0 = geometry.validate_design(start)
+    lower, upper = task.design_box()
+    x0 = repair(geometry.validate_design(start), lower, upper)
     v0, g0 = val(x0)
-    scale = 1.0 / max(abs(v0), 1e-12)
     best = {"x": x0.copy(), "v": v0 if np.all(g0 <= 0) else -np.inf, "stopped": False}
     history: list[float] = []
 
@@ -162,25 +174,32 @@ def optimise_proxy(task: Task, start: Any = geometry.NACA4412, proxy: str | None
         x = np.asarray(x, np.float64)
         v, g = val(x)
         history.append(v)
-        if np.all(g <= 0.0) and v > best["v"] and np.array_equal(repair(x), x):
+        if np.all(g <= 0.0) and v > best["v"] and np.array_equal(repair(x, lower, upper), x):
             best.update(x=x.copy(), v=v)
         if should_stop is not None and should_stop():
             best["stopped"] = True
             raise StopIteration  # SciPy ends the minimisation and returns the current point
 
-    res = minimize(lambda x: -val(x)[0] * scale, x0, jac=lambda x: -jac(x)[0] * scale,
-                   method="SLSQP", bounds=list(zip(geometry.LOWER_BOUNDS, geometry.UPPER_BOUNDS)),
-                   constraints=[{"type": "ineq", "fun": lambda x: -(val(x)[1] + MARGIN),
-                                 "jac": lambda x: -jac(x)[1]}],
-                   options={"maxiter": maxiter, "ftol": ftol}, callback=track)
-    x = repair(res.x)
-    v, g = val(x)
-    if not (np.all(g <= 0.0) and v >= best["v"]):  # ended infeasible: best feasible iterate
-        x = best["x"]
+    nit = nfev = restarts = 0
+    for restarts, factor in enumerate(OBJECTIVE_SCALES):
+        scale = factor / max(abs(v0), 1e-12)
+        res = minimize(lambda x: -val(x)[0] * scale, x0, jac=lambda x: -jac(x)[0] * scale,
+                       method="SLSQP", bounds=list(zip(lower, upper)),
+                       constraints=[{"type": "ineq", "fun": lambda x: -(val(x)[1] + MARGIN),
+                                     "jac": lambda x: -jac(x)[1]}],
+                       options={"maxiter": maxiter, "ftol": ftol}, callback=track)
+        nit, nfev = nit + int(res.get("nit", 0)), nfev + int(res.get("nfev", 0))
+        x = repair(res.x, lower, upper)
         v, g = val(x)
-    return ProxyResult(proxy, x, v, v0, g, int(res.get("nit", 0)), int(res.get("nfev", 0)),
-                       bool(res.success), str(res.message), time.process_time() - t0, history,
-                       best["stopped"])
+        if np.all(g <= 0.0) and v >= best["v"]:  # else it ended infeasible: best feasible iterate
+            best.update(x=x, v=v)
+        if best["stopped"] or best["v"] > v0:
+            break
+    x = best["x"]
+    v, g = val(x)
+    message = str(res.message) + (f" (restart {restarts}, objective scale x{factor:g})" if restarts else "")
+    return ProxyResult(proxy, x, v, v0, g, nit, nfev, bool(res.success), message,
+                       time.process_time() - t0, history, best["stopped"], restarts)
 
 
 class SequentialStrategy(Strategy):
@@ -210,7 +229,8 @@ class SequentialStrategy(Strategy):
         keep = self.reserve * left if np.isfinite(left) else -np.inf
         self.proxy_result = optimise_proxy(self.task, self.start, self.proxy, self.maxiter,
                                            should_stop=lambda: self.budget_left() <= keep)
-        return [Request(self.proxy_result.design.copy())]
+        # clipped into the task's design box before it is requested (already inside: a no-op)
+        return [Request(repair(self.proxy_result.design, self.lower, self.upper))]
 
     def tell(self, requests: list[Request], records: list[EvaluationRecord]) -> None:
         if records:

@@ -117,7 +117,7 @@ def parallel_efficiency(task_name: str, n: int, seed: int) -> dict:
     for _ in range(n):
         d = geometry.NACA4412 + 0.01 * rng.standard_normal(geometry.N_PARAMS)
         d[17] = abs(d[17])
-        reqs.append(Request(np.clip(d, geometry.LOWER_BOUNDS, geometry.UPPER_BOUNDS), start=naca))
+        reqs.append(Request(np.clip(d, *task.design_box()), start=naca))
     out = {"task": task_name, "n": n, "load_before": os.getloadavg()}
     costs = {}
     for w in (1, 2):

@@ -33,6 +33,30 @@ VARIANTS = {
 }
 
 
+#: The paper's public code run at the paper's settings, outside this repository (issue #9):
+#: the measurement this report quotes, with its provenance. Not recomputed here.
+PAPER_CODE_RUN = """## The paper's own code at the paper's settings (measured outside this repository)
+
+cvlab-epfl/AEROCOD at commit cbe0783, run on this kind of machine in 2D at the paper's stated
+settings (mass 0.065 kg, R = 0.001, the paper's 4 landing states and Q, its own cold initial
+guess, 111 RK4 steps of one free dt):
+
+| task | states 1-4 (terminal cost) | mean | paper's table (Fixed) | solver |
+| --- | --- | ---: | ---: | --- |
+| landing | 29.63 / 31.06 / 30.33 / 29.77 | **30.20** | 182.94 | all Solve_Succeeded |
+| perching | 8.75 / 14.54 / 9.83 / 19.86 | **13.24** | 19.06 | two of four stopped at IPOPT's 1000-iteration cap |
+
+Its landing is a nose-down dive to theta = -90 deg, a flare at alpha about 28 deg and a
+touchdown about 2.4 m from the start at 4.6-5.8 m/s. None of the variants tried there (mass
+0.1, v0 2.5, R 0.02, moment sign, dt fixed at 0.02, another dt guess) comes near 183: they
+range from 3.4 to 55.6. Found on the way: in 2D mode that code's wing chord is 0.01 m (Re
+about 4,100 at 6 m/s), and its stage cost is `R u^2 + 1e-4 |x - x_target|_Q^2` per step with
+no h factor. **The paper's landing number (182.94) is not reproducible from its own public
+code**; its landing is the same kind of manoeuvre as ours. We keep the paper's column in
+results.md with a footnote pointing here and do not hunt the 182.94 further.
+"""
+
+
 def variant(base: Task, over: dict) -> Task:
     """The task with one modelling choice changed."""
     task = base
@@ -73,6 +97,7 @@ def main() -> None:
              "| --- | --- | ---: | ---: | ---: | ---: | ---: | --- |"]
     for r in rows:
         lines.append(f"| {r[0]} | {r[1]} | {r[2]:.2f} | {r[3]:.2f} | {r[4]:.2f} | {r[5]:.2f} | {r[6]} | {r[7]} |")
+    lines += ["", PAPER_CODE_RUN]
     Path(a.out).mkdir(parents=True, exist_ok=True)
     (Path(a.out) / "paper_gap.md").write_text("\n".join(lines) + "\n")
 

@@ -1,7 +1,7 @@
 """Shared fixtures: short (cheap) versions of the benchmark tasks and one shared Evaluator.
 
-A full-horizon evaluation (N = 50, 4 states) costs 10-40 CPU s, so every test here works on
-a short horizon; `duration_guess` is overridden with it (it must lie in [N h_min, N h_max];
+A full-mesh evaluation (200 intervals, 4 states) costs tens of CPU s, so every test here works on
+a short mesh; `duration_guess` is overridden with it (it must lie in [N h_min, N h_max];
 the short tasks keep duration_guess / N = 0.03 s, close to the full task's 0.04 s).
 """
 
@@ -19,17 +19,23 @@ from codesign.task import TASKS_DIR, Task, load_task
 #: Paper perching states 1 and 4 (the nearest and the farthest start).
 PERCHING_STATES = [[-8.5, 1.0, 0.0, 0.0, 6.0, 3.0, 0.0], [-10.0, 0.0, 0.0, 0.0, 6.0, 3.0, 0.0]]
 #: The short task every evaluator / strategy / CLI test uses.
-SHORT = dict(horizon=12, initial_states=PERCHING_STATES, duration_guess=0.36)
+#: 6 uniform steps x 2 Hermite-Simpson segments = 12 intervals, cold starts sequenced over 2
+#: levels (6 x 1, then 6 x 2): the task files' kind of mesh, small.
+SHORT = dict(horizon=6, segments=2, uniform_steps=True, cold_levels=2, initial_states=PERCHING_STATES,
+             duration_guess=0.36)
+#: Overrides that make a horizon-only override mean N plain intervals (no segments, no sequencing).
+PLAIN = dict(segments=1, cold_levels=1)
 
 
 def short_perching(**extra) -> Task:
-    """Perching with N = 12 and two initial states (plus any extra overrides)."""
+    """Perching with 12 intervals and two initial states (plus any extra overrides)."""
     return load_task("perching").with_overrides(**{**SHORT, **extra})
 
 
 def write_short_task_file(path: Path, horizon: int = SHORT["horizon"],
                           states: list[list[float]] = PERCHING_STATES,
-                          duration_guess: float = SHORT["duration_guess"]) -> Path:
+                          duration_guess: float = SHORT["duration_guess"],
+                          segments: int = SHORT["segments"], cold_levels: int = SHORT["cold_levels"]) -> Path:
     """tasks/perching.toml with an absolute platform path and a short horizon, written to `path`."""
     text = (TASKS_DIR / "perching.toml").read_text()
     platform = (TASKS_DIR / "glider.toml").resolve()
@@ -38,7 +44,10 @@ def write_short_task_file(path: Path, horizon: int = SHORT["horizon"],
     text, n3 = re.subn(r"(?ms)^initial_states = \[.*?^\]", "initial_states = "
                        + repr([[float(v) for v in s] for s in states]), text)
     text, n4 = re.subn(r"(?m)^duration_guess = [0-9.]+", f"duration_guess = {duration_guess!r}", text)
-    assert (n1, n2, n3, n4) == (1, 1, 1, 1), "tasks/perching.toml changed layout"
+    text, n5 = re.subn(r"(?m)^segments = \d+", f"segments = {segments}", text)
+    text, n6 = re.subn(r"(?m)^cold_levels = \d+", f"cold_levels = {cold_levels}", text)
+    text, n7 = re.subn(r"(?m)^uniform_steps = \w+", "uniform_steps = true", text)
+    assert (n1, n2, n3, n4, n5, n6, n7) == (1,) * 7, "tasks/perching.toml changed layout"
     path.write_text(text)
     return path
 

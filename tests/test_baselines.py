@@ -72,12 +72,42 @@ def test_penalty_ranks_feasible_infeasible_failed(naca_record):
 
 
 def test_repair_clips_into_the_box():
+    task = load_task("perching")
+    lower, upper = task.design_box()
     x = geometry.NACA4412.copy()
     x[0], x[8], x[17] = 2.0, -3.0, -0.01
-    y = penalty.repair(x)
-    geometry.validate_design(y)
-    assert y[0] == geometry.UPPER_BOUNDS[0] and y[8] == geometry.LOWER_BOUNDS[8] and y[17] == 0.0
+    y = penalty.repair(x, lower, upper)
+    task.check_design(y)
+    assert y[0] == upper[0] and y[8] == lower[8] and y[17] == 0.0
     np.testing.assert_array_equal(np.delete(y, [0, 8, 17]), np.delete(x, [0, 8, 17]))
+    x[17] = 0.03                                   # inside the sanity box, above the task's bound
+    assert penalty.repair(x, lower, upper)[17] == task.design.te_thickness_max == 0.01
+
+
+@pytest.mark.parametrize("name, opts", [
+    ("evolutionary", dict(population=8, generations=4, sigma=0.2, mutpb=0.5)),
+    ("cmaes", dict(popsize=6, generations=4, sigma0=0.2)),
+])
+def test_population_requests_stay_in_the_task_box(naca_record, name, opts):
+    """A fitness that rewards a thick trailing edge and a wide spread (TE sigma 0.02, twice
+    the TE box) push the TE gene against the task's bound 0.01: no request crosses it. Fake
+    records, no OCP."""
+    task = short_perching()
+    lower, upper = task.design_box()
+    s = strat.create(name, task, seed=1, **opts)
+    np.testing.assert_array_equal(s.lower, lower)
+    np.testing.assert_array_equal(s.upper, upper)
+    te = []
+    for _ in range(20):
+        reqs = s.ask()
+        if reqs is None:
+            break
+        for r in reqs:
+            assert np.all(r.design >= lower) and np.all(r.design <= upper), r.design
+            task.check_design(r.design)
+            te.append(r.design[17])
+        s.tell(reqs, [fake(naca_record, r.design, 20.0 - 100.0 * r.design[17]) for r in reqs])
+    assert max(te) > 0.0075                        # the bound was pressed on, and held
 
 
 # ------------------------------------------------------------------------ sequential
@@ -111,6 +141,7 @@ def test_sequential_proxy_improves_and_is_feasible(name):
     assert ref["ld"] >= c.lift_to_drag_min
     assert np.all(x[:8] - x[8:16] >= c.thickness_min - 1e-12)
     assert x[17] >= 0.0
+    task.check_design(x)                                         # inside the task's design box
     assert res.feasible and np.all(res.g <= 0)
 
 
@@ -119,6 +150,7 @@ def test_sequential_protocol(naca_record):
     s = strat.create("sequential", task, seed=0)
     reqs = s.ask()
     assert len(reqs) == 1 and reqs[0].start is None
+    task.check_design(reqs[0].design)
     assert s.proxy_result is not None and s.proxy_result.value > s.proxy_result.start_value
     np.testing.assert_array_equal(reqs[0].design, s.proxy_result.design)
     rec = fake(naca_record, reqs[0].design, 1.0)
@@ -171,7 +203,7 @@ def test_evolutionary_protocol(short_task, short_evaluator):
     designs = set()
     for b in batches:
         for req, _ in b:
-            geometry.validate_design(req.design)
+            short_task.check_design(req.design)
             designs.add(req.design.tobytes())
     assert len(designs) == sum(len(b) for b in batches)         # no design requested twice
     for b in batches[2:]:
@@ -213,7 +245,7 @@ def test_cmaes_protocol(short_task, short_evaluator):
     assert all(r.start is best_after_1 for r, _ in batches[2])
     for b in batches:
         for req, _ in b:
-            geometry.validate_design(req.design)
+            short_task.check_design(req.design)
     assert s.generation == 2 and s.es.countiter == 2
 
 

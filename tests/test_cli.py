@@ -51,7 +51,7 @@ def test_task_file_is_the_short_task(task_file, short_task):
     """The CLI's task file is the same problem as the in-process short task."""
     t = load_task(task_file)
     assert t.fingerprint() == short_task.fingerprint()
-    assert t.name == "perching" and t.ocp.horizon == 12 and len(t.ocp.initial_states) == 2
+    assert t.name == "perching" and t.ocp.horizon * t.ocp.segments == 12 and len(t.ocp.initial_states) == 2
 
 
 def test_evaluate_json(task_file, naca_record):
@@ -146,7 +146,10 @@ def test_report_from_runner_output(tmp_path, short_evaluator, naca_record):
     text = md.read_text()
     row = next(ln for ln in text.splitlines() if ln.startswith("| fixed |"))
     cells = [c.strip() for c in row.strip("|").split("|")]
-    assert cells[1] == f"{naca_record.cost:.2f}"   # perching (ours)
+    # perching (ours): the short test mesh is deliberately coarse, so its audit fails and says so
+    assert cells[1] == f"{naca_record.cost:.2f} (verify FAILED)"
+    result = json.loads((run_dir / "result.json").read_text())
+    assert result["verify"]["passed"] is False and (run_dir / "final_solutions.npz").is_file()
     assert cells[2] == "19.06"                     # perching (paper)
     assert cells[3] == "not run"                   # landing (ours)
     assert (tmp_path / "results.csv").is_file() and (tmp_path / "evaluations.csv").is_file()

@@ -175,6 +175,23 @@ def test_invalid_design_raises(short_evaluator, design):
     assert short_evaluator.n_evaluations == n
 
 
+@pytest.mark.parametrize("method", ["evaluate", "design_maps"])
+def test_design_outside_the_task_box_is_refused_before_any_work(short_evaluator, short_task, method):
+    """TE thickness 0.03 is inside the geometry sanity box but above the task's design bound
+    0.01 ([design] te_thickness_max): refused, naming the key, before NeuralFoil or any OCP."""
+    d = geometry.NACA4412.copy()
+    d[17] = 0.03
+    n = short_evaluator.n_evaluations
+    t0 = time.process_time()
+    with pytest.raises(geometry.DesignError) as info:
+        getattr(short_evaluator, method)(d)
+    assert time.process_time() - t0 < 0.05
+    msg = str(info.value)
+    assert "TE_thickness = 0.03 is above the task's design bound 0.01" in msg, msg
+    assert f"{short_task.path} [design] te_thickness_max" in msg and "perching.toml" in msg, msg
+    assert short_evaluator.n_evaluations == n
+
+
 def test_thickness_violation_is_infeasible(short_evaluator, short_task):
     d = geometry.NACA4412.copy()
     d[15] = 0.25  # lower_7: upper_7 - lower_7 = 0.028 < 0.05

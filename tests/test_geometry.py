@@ -9,6 +9,10 @@ import numpy as np
 import pytest
 
 from codesign import geometry as g
+from codesign.task import load_task
+
+#: The thickness rule's threshold: the task files' [constraints] thickness_min (5 % chord).
+T_MIN = load_task("perching").constraints.thickness_min
 
 
 @pytest.fixture(scope="module")
@@ -167,7 +171,7 @@ def test_save_rejects_reserved_metadata(tmp_path: Path) -> None:
 
 
 def test_naca4412_thickness_margin() -> None:
-    margin = g.thickness_margin(g.NACA4412)
+    margin = g.thickness_margin(g.NACA4412, T_MIN)
     assert margin.shape == (8,)
     # Fact: NACA 4412 satisfies the rule; smallest margin is at CST index 5
     # (upper_5 - lower_5 = 0.25181), i.e. 0.20181.
@@ -180,8 +184,10 @@ def test_naca4412_thickness_margin() -> None:
 def test_thin_design_fails_thickness_rule() -> None:
     thin = g.NACA4412.copy()
     thin[8:16] = thin[:8] - 0.03  # 3% < 5%
-    assert np.all(g.thickness_margin(thin) < 0)
-    np.testing.assert_allclose(g.thickness_margin(thin), -0.02, atol=1e-12)
+    assert T_MIN == 0.05
+    assert np.all(g.thickness_margin(thin, T_MIN) < 0)
+    np.testing.assert_allclose(g.thickness_margin(thin, T_MIN), -0.02, atol=1e-12)
+    np.testing.assert_allclose(g.thickness_margin(thin, 0.01), 0.02, atol=1e-12)  # t_min is the caller's
 
 
 def test_margins_are_batched_and_jax_differentiable() -> None:
@@ -189,10 +195,24 @@ def test_margins_are_batched_and_jax_differentiable() -> None:
     import jax.numpy as jnp
 
     batch = np.stack([g.NACA4412] * 3)
-    assert g.thickness_margin(batch).shape == (3, 8)
+    assert g.thickness_margin(batch, T_MIN).shape == (3, 8)
     assert g.te_margin(batch).shape == (3,)
-    jac = jax.jacobian(g.thickness_margin)(jnp.asarray(g.NACA4412))
+    jac = jax.jacobian(lambda x: g.thickness_margin(x, T_MIN))(jnp.asarray(g.NACA4412))
     expected = np.hstack([np.eye(8), -np.eye(8), np.zeros((8, 2))])
     np.testing.assert_array_equal(np.asarray(jac), expected)
     grad_te = jax.grad(g.te_margin)(jnp.asarray(g.NACA4412))
     np.testing.assert_array_equal(np.asarray(grad_te), np.eye(18)[17])
+
+
+def test_check_in_box_names_parameter_value_bound_and_source() -> None:
+    lower, upper = g.LOWER_BOUNDS.copy(), g.UPPER_BOUNDS.copy()
+    upper[g.TE_INDEX] = 0.01
+    where = [("lo-src", "hi-src")] * g.N_PARAMS
+    np.testing.assert_array_equal(g.check_in_box(g.NACA4412, lower, upper, where), g.NACA4412)
+    x = g.NACA4412.copy()
+    x[g.TE_INDEX] = 0.03
+    with pytest.raises(g.DesignError, match=r"TE_thickness = 0\.03 is above the task's design bound 0\.01 \(hi-src\)"):
+        g.check_in_box(x, lower, upper, where)
+    x[g.TE_INDEX], x[3] = 0.01, lower[3] - 0.1                    # the bound itself is inside
+    with pytest.raises(g.DesignError, match=r"upper_3 = .* is below the task's design bound .* \(lo-src\)"):
+        g.check_in_box(x, lower, upper, where)

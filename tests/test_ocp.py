@@ -18,7 +18,7 @@ from codesign import surrogate as sg
 from codesign.ocp import SUCCESS, GliderOCP
 from codesign.task import load_task
 
-from conftest import PERCHING_STATES, short_perching
+from conftest import PERCHING_STATES, PLAIN, short_perching
 
 BOUND_TOL = 1e-6  # IPOPT relaxes bounds by 1e-8 relative (bound_relax_factor)
 
@@ -87,7 +87,7 @@ def control_effort(sol) -> float:
 @pytest.fixture(scope="module")
 def hs_task():
     """Perching, N = 16 with h <= 0.05 s: fine enough for a cm-level dynamics check."""
-    return short_perching(horizon=16, h_max=0.05, duration_guess=0.48)
+    return short_perching(horizon=16, h_max=0.05, duration_guess=0.48, **PLAIN)
 
 
 @pytest.fixture(scope="module")
@@ -193,7 +193,7 @@ def test_warm_start_from_perturbed_coefficients(hs_task, hs_ocp, hs_solutions, i
 def test_landing_stays_above_ground_and_touches_down():
     L = load_task("landing")
     states = [L.ocp.initial_states[0], L.ocp.initial_states[2]]
-    task = L.with_overrides(horizon=12, initial_states=states, duration_guess=0.36)
+    task = L.with_overrides(horizon=12, initial_states=states, duration_guess=0.36, **PLAIN)
     ocp, W = GliderOCP(task), naca_W(task)
     p, o = task.glider, task.ocp
     l_cm = (p.m_f * p.l_f + p.m_w * p.l_w + p.m_e * (p.l + p.l_e)) / (p.m_f + p.m_w + p.m_e)

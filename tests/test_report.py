@@ -41,6 +41,49 @@ def trajectories(task: str, n: int = 5) -> list[dict]:
     return out
 
 
+THRESHOLDS = {"local_error_max": 1e-3, "refinement_change_max": 0.01, "replay_change_max": 0.05,
+              "cl_rms_max": 0.03, "cd_rel_rms_max": 0.1, "cm_rms_max": 0.01, "rtol": 1e-10, "atol": 1e-12}
+MESH = {"horizon": 50, "segments": 1, "intervals": 50, "refined_segments": 2, "h_min": 0.005, "h_max": 0.1}
+STATE_KEYS = {"local_error_max", "local_error_by_state", "replay_terminal_cost", "terminal_cost",
+              "refined_terminal_cost", "surrogate_errors", "min_confidence_visited", "post_stall_time_fraction"}
+COMPONENTS = ["x", "z", "theta", "phi", "xdot", "zdot", "thetadot"]
+
+
+def verify_state(i: int, cost: float, *, local_error: float = 2e-5, replay: float = 0.004,
+                 refined: float = -0.002) -> dict:
+    """One state's audit as `VerifyReport.to_dict` writes it; its checks follow the thresholds."""
+    by = dict.fromkeys(COMPONENTS, local_error / 10)
+    by["zdot"] = local_error
+    checks = {"converged": True, "local_error": local_error <= THRESHOLDS["local_error_max"],
+              "replay": abs(replay) <= THRESHOLDS["replay_change_max"], "surrogate": True,
+              "refined_converged": True}
+    return {"index": i, "status": "Solve_Succeeded", "terminal_cost": cost, "local_error_max": local_error,
+            "local_error_by_state": by, "local_error_worst_interval": 7, "local_error_worst_h": 0.02,
+            "intervals": 50, "scale": dict.fromkeys(COMPONENTS, 1.0),
+            "replay_terminal_cost": cost * (1 + replay), "replay_change": replay,
+            "refined_terminal_cost": cost * (1 + refined), "refined_change": refined,
+            "refined_status": "Solve_Succeeded", "refined_iterations": 12,
+            "surrogate_errors": {"n_points": 101, "n_collocation_points": 101, "cl_max": 0.02, "cl_rms": 0.008,
+                                 "cd_rel_max": 0.05, "cd_rel_rms": 0.021, "cm_max": 0.004, "cm_rms": 0.0017},
+            "min_confidence_visited": 0.71, "post_stall_time_fraction": 0.12, "checks": checks,
+            "passed": all(checks.values()), "error": None}
+
+
+def verify_dict(task: str, d: list[float], phi: float, states: list[dict] | None = None) -> dict:
+    """A design's audit (`VerifyReport.to_dict`): four passing states of cost `phi` unless
+    `states` is given; its Phi is the mean of the states' terminal costs."""
+    states = states if states is not None else [verify_state(i, phi) for i in range(4)]
+    phi = float(np.mean([s["terminal_cost"] for s in states]))
+    refined = [s["refined_terminal_cost"] for s in states]
+    phi_refined = float(np.mean(refined)) if all(c is not None for c in refined) else None
+    change = None if phi_refined is None else (phi_refined - phi) / phi
+    return {"task": task, "design": d, "phi": phi, "phi_refined": phi_refined, "phi_change": change,
+            "phi_replay": float(np.mean([s["replay_terminal_cost"] for s in states])),
+            "passed": all(s["passed"] for s in states) and change is not None and abs(change) <= 0.01,
+            "cpu_s": 41.5, "scaling": "gap / max(1, max_t |x_i(t)|) per state component i, over the solver's "
+            "trajectory", "thresholds": THRESHOLDS, "mesh": MESH, "states": states}
+
+
 def trace_row(strategy, task, k, cpu, phi, best, feasible=True, d=None) -> dict:
     return {"strategy": strategy, "task": task, "seed": 0, "eval": k, "cpu_s": f"{cpu:.4f}",
             "phi": "" if phi is None else f"{phi:.10g}", "best_phi": "" if best is None else f"{best:.10g}",
@@ -50,8 +93,10 @@ def trace_row(strategy, task, k, cpu, phi, best, feasible=True, d=None) -> dict:
 
 
 def make_run(root: Path, task: str, strategy: str, *, budget=600.0, used=100.0, stop="finished",
-             phis=(17.4, 16.0, 16.5, 15.0), final=True, result=True, seed=0) -> Path:
-    """A run directory: trace with the given search Phis (all feasible), and result.json."""
+             phis=(17.4, 16.0, 16.5, 15.0), final=True, result=True, seed=0, verify="pass") -> Path:
+    """A run directory: trace with the given search Phis (all feasible), and result.json with
+    `verify`: "pass" (a passing audit of the final design, null without one), a verify dict,
+    or None (no "verify" key, as in runs made before `codesign verify`)."""
     d = root / "runs" / task / strategy / f"seed{seed}"
     d.mkdir(parents=True)
     rows, best = [], np.inf
@@ -76,6 +121,10 @@ def make_run(root: Path, task: str, strategy: str, *, budget=600.0, used=100.0, 
                    "cpu_used_s": used, "overshoot_s": max(0.0, used - budget), "n_evaluations": len(phis),
                    "stop_reason": stop, "phi": phi, "feasible": None if fr is None else True,
                    "final_cpu_s": 30.0, "machine": MACHINE, "final_record": fr}
+        if verify == "pass":
+            payload["verify"] = None if fr is None else verify_dict(task, fr["design"], phi)
+        elif verify is not None:
+            payload["verify"] = verify
         (d / "result.json").write_text(json.dumps(payload))
     return d
 
@@ -176,7 +225,7 @@ def test_improvements_follow_the_best_so_far():
             trace_row("x", "perching", 3, 3.0, 12.0, 17.0, feasible=False),
             trace_row("x", "perching", 4, 4.0, 16.0, 16.0)]
     rows = [{k: str(v) for k, v in r.items()} for r in rows]
-    assert [(c, p) for c, p, _ in rundata._improvements(rows)] == [(1.0, 17.0), (4.0, 16.0)]
+    assert [(c, p) for c, p, _ in rundata.improvements(rows)] == [(1.0, 17.0), (4.0, 16.0)]
 
 
 def test_real_runs(tmp_path):
@@ -205,3 +254,103 @@ def test_null_phi_corrupt_result_and_missing_trajectories(tmp_path):
     assert table_row(text, "nested")[1] == "incomplete"
     assert "| perching | cmaes | 0 | 300 | 310.0 | 1.033 | 10.0 | budget | within target |" in text
     assert (tmp_path / "airfoil_evolution_perching.png").is_file()
+
+
+def test_failed_and_missing_verification(tmp_path):
+    """A final design that failed its audit is shown FAILED with the failed checks, in the
+    Runs table, the cost table and the Verification section; one never audited as 'not
+    verified'; neither is hidden."""
+    states = [verify_state(0, 12.0, local_error=4e-3, replay=-0.08), verify_state(1, 11.5),
+              verify_state(2, 11.6, replay=0.02), verify_state(3, 13.8)]
+    make_run(tmp_path, "perching", "nested", verify=verify_dict("perching", design(3), 15.1, states))
+    make_run(tmp_path, "perching", "fixed", used=40.0, phis=(17.4,), verify=None)
+    make_run(tmp_path, "landing", "fixed", used=50.0, phis=(18.7,))
+    text = report.make_report(tmp_path).read_text()
+    runs = text.split("## Runs")[1].split("\n## ")[0]
+    nested = table_row(runs, "perching | nested")
+    assert nested[12:17] == ["FAILED (local_error, replay)", "4.0e-03", "-0.20%", "8.00%", "ok"]
+    assert table_row(runs, "perching | fixed")[12] == "not verified"
+    assert table_row(runs, "landing | fixed")[12:15] == ["passed", "2.0e-05", "-0.20%"]
+    cost = text.split("## Runs")[0]
+    assert table_row(cost, "nested")[1] == "15.10 (verify FAILED)"
+    assert table_row(cost, "fixed")[1] == "17.50 (not verified)" and table_row(cost, "fixed")[3] == "18.80"
+    assert "Landing (paper) [1]" in cost and "cbe0783 gives 30.20 for Fixed" in cost and "paper_gap.md" in cost
+    assert "'(verify FAILED)'" in cost and "'(not verified)'" in cost
+    section = text.split("## Verification")[1].split("\n## ")[0]
+    rows = [ln for ln in section.splitlines() if ln.startswith("| perching | nested |")]
+    assert [table_row(ln, "perching | nested")[3] for ln in rows] == ["1", "2", "3", "4"]
+    first = table_row(rows[0], "perching | nested")
+    assert first[5:11] == ["12.0000", "4.0e-03 (zdot)", "11.0400", "-8.00%", "11.9760", "-0.20%"]
+    assert first[11:16] == ["0.0080", "0.0210", "0.0017", "0.710", "12.00%"]
+    assert first[16] == "FAILED (local_error, replay)" and table_row(rows[1], "perching | nested")[16] == "yes"
+    assert "| landing | fixed | 0 | 1 |" in section and "| perching | fixed |" not in section.split("Not verified")[0]
+    assert "Not verified (final design but no audit in result.json): perching/fixed/seed0" in section
+    assert "local error <= 0.001" in section and "|replay change| <= 5%" in section and "<= 1%" in section
+    assert "max(1, max_t |x_i(t)|)" in section
+    assert "Mesh (perching, landing: 50 free steps x 1 Hermite-Simpson segments = 50 intervals" in section
+    assert f"codesign verify --run {tmp_path.as_posix()}/runs/<task>/<strategy>/seed<k>" in section
+    rows = {(r["task"], r["strategy"]): r for r in csv.DictReader(open(tmp_path / "results.csv"))}
+    assert rows["perching", "nested"]["verified"] == "failed"
+    assert float(rows["perching", "nested"]["local_error_max"]) == pytest.approx(4e-3)
+    assert float(rows["perching", "nested"]["replay_change_max"]) == pytest.approx(0.08)
+    assert float(rows["perching", "nested"]["phi_refined_change"]) == pytest.approx(-0.002)
+    assert rows["perching", "fixed"]["verified"] == "not verified" and rows["landing", "fixed"]["verified"] == "passed"
+
+
+def test_refinement_failure_is_named(tmp_path):
+    """Phi moving more than the tolerance under mesh refinement fails the design even when
+    every state passes its own checks."""
+    states = [verify_state(i, 15.1, refined=-0.03) for i in range(4)]
+    v = verify_dict("perching", design(3), 15.1, states)
+    assert not v["passed"]
+    make_run(tmp_path, "perching", "nested", verify=v)
+    text = report.make_report(tmp_path).read_text()
+    assert table_row(text, "perching | nested")[12:15] == ["FAILED (refinement)", "2.0e-05", "-3.00%"]
+
+
+def test_unconverged_state_and_no_final_design(tmp_path):
+    """A state whose OCP did not converge is a failed audit with its error; a run without a
+    final design has nothing to verify."""
+    dead = {"index": 2, "status": "Infeasible_Problem_Detected", "terminal_cost": None, "local_error_max": None,
+            "local_error_by_state": {}, "replay_terminal_cost": None, "replay_change": None,
+            "refined_terminal_cost": None, "refined_change": None, "surrogate_errors": {},
+            "min_confidence_visited": None, "post_stall_time_fraction": None, "checks": {"converged": False},
+            "passed": False, "error": "the OCP did not converge"}
+    v = {**verify_dict("perching", design(3), 15.1), "phi": None, "phi_refined": None, "phi_change": None,
+         "passed": False}
+    v["states"][2] = dead
+    make_run(tmp_path, "perching", "nested", verify=v)
+    make_run(tmp_path, "perching", "cmaes", final=False, phis=())
+    text = report.make_report(tmp_path).read_text()
+    assert table_row(text, "perching | nested")[12:14] == ["FAILED (converged)", "2.0e-05"]
+    assert table_row(text, "perching | cmaes")[12] == "n/a (no final design)"
+    section = text.split("## Verification")[1]
+    row = next(ln for ln in section.splitlines() if ln.startswith("| perching | nested | 0 | 3 |"))
+    cells = table_row(row, "perching | nested")
+    assert cells[4:7] == ["Infeasible_Problem_Detected", "n/a", "n/a"]
+    assert cells[16] == "FAILED (converged): the OCP did not converge"
+
+
+def test_committed_runs_carry_their_verification():
+    """Every committed run with a final design carries the audit of that design (result.json's
+    "verify", from `codesign verify`), with every field the report reads."""
+    results = sorted(REAL_RUNS.glob("*/*/seed*/result.json"))
+    if not results:
+        pytest.skip("no reports/runs")
+    problems = []
+    for path in results:
+        res = json.loads(path.read_text())
+        if res.get("final_record") is None:
+            continue
+        where = path.parent.relative_to(REAL_RUNS)
+        v = res.get("verify")
+        if not isinstance(v, dict):
+            problems.append(f"{where}: no verify record of its final design")
+            continue
+        missing = {"task", "design", "states", "phi", "phi_refined", "passed"} - set(v)
+        if missing or not v.get("states"):
+            problems.append(f"{where}: verify lacks {sorted(missing) or 'states'}")
+            continue
+        problems += [f"{where} state {s.get('index')}: lacks {sorted(STATE_KEYS - set(s))}"
+                     for s in v["states"] if STATE_KEYS - set(s)]
+    assert not problems, "\n".join(problems)

@@ -13,12 +13,14 @@ from codesign.ocp import GliderOCP
 from codesign.sensitivity import OCPSensitivity, banded_solve, barrier_weights, strictly_active
 from codesign.task import load_task
 
+from conftest import PLAIN
+
 STATE = [-8.5, 0.0, 0.0, 0.0, 6.0, 3.0, 0.0]
 
 
 @pytest.fixture(scope="module")
 def short_task():
-    return load_task("perching").with_overrides(horizon=16, initial_states=[STATE])
+    return load_task("perching").with_overrides(horizon=16, initial_states=[STATE], **PLAIN)
 
 
 @pytest.fixture(scope="module")
@@ -63,13 +65,20 @@ def test_gradcheck_all_18_parameters_short_horizon(short_task):
     assert r["max_rel_err"] <= 1e-3, r
 
 
-def test_fd_steps_never_cross_a_bound():
+def test_fd_steps_never_cross_a_bound(short_task):
+    lower, upper = short_task.design_box()
     psi = geometry.NACA4412.copy()
     psi[17] = 1e-7  # TE thickness almost zero
-    steps = fd_steps(psi, 1e-4)
+    steps = fd_steps(psi, 1e-4, lower, upper)
     assert np.all(steps > 0)
-    assert np.all(psi - steps > geometry.LOWER_BOUNDS) and np.all(psi + steps < geometry.UPPER_BOUNDS)
+    assert np.all(psi - steps > lower) and np.all(psi + steps < upper)
     assert psi[17] - steps[17] > 0
+    psi[17] = upper[17] - 1e-7  # just under the task's TE bound 0.01 (the sanity box's is 0.05)
+    steps = fd_steps(psi, 1e-4, lower, upper)
+    assert psi[17] + steps[17] < upper[17] == 0.01
+    psi[17] = upper[17]         # on the bound: no central difference fits
+    with pytest.raises(geometry.DesignError, match="TE_thickness = 0.01"):
+        fd_steps(psi, 1e-4, lower, upper)
 
 
 def test_active_set_uses_complementarity():

@@ -212,6 +212,21 @@ def test_trace_csv(run_output):
         assert (r["phi"] != "") == (r["ok"] == "1")
 
 
+def test_requests_stay_inside_the_task_box(run_output, short_task):
+    """Every design a strategy asked for lies in the task's design box (the sanity box with
+    TE thickness in [0, 0.01], tasks/*.toml [design]); the Evaluator refuses anything else,
+    which would have ended the run with an error."""
+    lower, upper = short_task.design_box()
+    s = run_output.strategy
+    np.testing.assert_array_equal(s.lower, lower)
+    np.testing.assert_array_equal(s.upper, upper)
+    assert not isinstance(run_output.error, geometry.DesignError), repr(run_output.error)
+    for r in run_output.rows:
+        d = np.asarray(json.loads(r["design"]))
+        assert np.all(d >= lower) and np.all(d <= upper), (r["eval"], d)
+        short_task.check_design(d)
+
+
 def test_best_design_json(run_output):
     best = run_output.strategy.best()
     path = run_output.out / "best_design.json"
@@ -232,6 +247,10 @@ def test_same_seed_same_trace(run_output, short_task, tmp_path):
     """A second run with the same seed on a FRESH evaluator (no shared cache) proposes the
     same designs and gets the same costs (compared over the common prefix: the CPU budget
     may cut the two runs at different points)."""
+    if run_output.name == "sequential" and run_output.strategy.proxy_result.stopped_by_budget:
+        # where the budget stops SLSQP depends on CPU time (the first run also pays the JIT
+        # compile): the same reason a budget-cut stage 1 is not replayable (documented)
+        pytest.skip("sequential's stage 1 was cut by the 20-s budget: its last iterate depends on CPU time")
     again = run_strategy(run_output.name, tmp_path, Evaluator(short_task))
     n = min(len(again.rows), len(run_output.rows))
     assert n >= 1

@@ -7,8 +7,10 @@ import re
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from codesign import geometry
 from codesign import task as tk
 from codesign.glider import GliderParams
 
@@ -35,6 +37,38 @@ def test_load_perching() -> None:
     assert not o.ground and not o.touchdown and math.isinf(o.theta_max)
     assert t.constraints.confidence_min == 0.6 and t.constraints.aggregate == "mean"
     assert t.paper["nested"] == 13.43
+
+
+@pytest.mark.parametrize("name", ["perching", "landing"])
+def test_task_files_carry_the_design_box(name: str) -> None:
+    """TE thickness in [0, 0.01] chord (the paper code's clamp); the rest is the sanity box."""
+    t = tk.load_task(name)
+    assert t.design == tk.DesignSpec(te_thickness_min=0.0, te_thickness_max=0.01)
+    lower, upper = t.design_box()
+    assert lower.shape == upper.shape == (geometry.N_PARAMS,)
+    assert (lower[geometry.TE_INDEX], upper[geometry.TE_INDEX]) == (0.0, 0.01)
+    te = [geometry.TE_INDEX]
+    np.testing.assert_array_equal(np.delete(lower, te), np.delete(geometry.LOWER_BOUNDS, te))
+    np.testing.assert_array_equal(np.delete(upper, te), np.delete(geometry.UPPER_BOUNDS, te))
+    assert upper[geometry.TE_INDEX] < geometry.UPPER_BOUNDS[geometry.TE_INDEX] == 0.05
+    lower[0] = 9.0                                                  # a copy: the task is untouched
+    assert t.design_box()[0][0] == geometry.LOWER_BOUNDS[0]
+    np.testing.assert_array_equal(t.check_design(geometry.NACA4412), geometry.NACA4412)
+    assert t.with_overrides(horizon=12).design == t.design
+
+
+def test_check_design_names_the_task_key() -> None:
+    t = tk.load_task("perching")
+    d = geometry.NACA4412.copy()
+    d[geometry.TE_INDEX] = 0.03
+    with pytest.raises(geometry.DesignError) as info:
+        t.check_design(d)
+    msg = str(info.value)
+    assert "TE_thickness = 0.03 is above the task's design bound 0.01" in msg, msg
+    assert f"{PERCHING} [design] te_thickness_max" in msg, msg
+    d[geometry.TE_INDEX] = 0.06                                     # outside the sanity box too
+    with pytest.raises(geometry.DesignError, match="above its upper bound 0.05"):
+        t.check_design(d)
 
 
 def test_load_landing() -> None:
@@ -113,6 +147,29 @@ def test_missing_section(tmp_path: Path) -> None:
     _raises(_write(tmp_path, text), "missing key 'surrogate'")
 
 
+def test_missing_design_section(tmp_path: Path) -> None:
+    text = _edit(r"^\[design\]$", "[design_typo]")
+    _raises(_write(tmp_path, text), "missing section [design]")
+
+
+@pytest.mark.parametrize("key", ["te_thickness_min", "te_thickness_max"])
+def test_missing_design_key(tmp_path: Path, key: str) -> None:
+    _raises(_write(tmp_path, _edit(rf"^{key} = .*$", "")), "[design]", "missing key", f"'{key}'")
+
+
+@pytest.mark.parametrize("line, repl, fragment", [
+    (r"^te_thickness_max = .*$", 'te_thickness_max = "0.01"', "'te_thickness_max' must be a finite number"),
+    (r"^te_thickness_max = .*$", "te_thickness_max = true", "'te_thickness_max' must be a finite number"),
+    (r"^te_thickness_max = .*$", "te_thickness_max = nan", "'te_thickness_max' must be a finite number"),
+    (r"^te_thickness_max = .*$", "te_thickness_max = 0.06", "'te_thickness_max' = 0.06 is outside the geometry sanity box"),
+    (r"^te_thickness_min = .*$", "te_thickness_min = -0.001", "'te_thickness_min' = -0.001 is outside"),
+    (r"^te_thickness_min = .*$", "te_thickness_min = 0.01", "need te_thickness_min < te_thickness_max"),
+    (r"^te_thickness_max = .*$", "te_thickness_max = 0.01\nte_thickness_mx = 0.02", "unknown key(s) ['te_thickness_mx']"),
+])
+def test_bad_design_value(tmp_path: Path, line: str, repl: str, fragment: str) -> None:
+    _raises(_write(tmp_path, _edit(line, repl)), "[design]", fragment)
+
+
 def test_missing_envelope_entry(tmp_path: Path) -> None:
     _raises(_write(tmp_path, _edit(r"^re_max = .*$", "")), "re_max")
 
@@ -137,9 +194,11 @@ def test_negative_weights(tmp_path: Path, line: str, repl: str) -> None:
     _raises(_write(tmp_path, _edit(line, repl)), "Q, R, S must be >= 0")
 
 
-@pytest.mark.parametrize("horizon", [1, 0, -3])
-def test_horizon_too_short(tmp_path: Path, horizon: int) -> None:
-    _raises(_write(tmp_path, _edit(r"^horizon = .*$", f"horizon = {horizon}")), "horizon must be >= 2")
+@pytest.mark.parametrize("horizon, segments", [(1, 1), (0, 100), (-3, 4), (10, 0)])
+def test_mesh_too_short(tmp_path: Path, horizon: int, segments: int) -> None:
+    text = _edit(r"^horizon = .*$", f"horizon = {horizon}")
+    text = _edit(r"^segments = .*$", f"segments = {segments}", text)
+    _raises(_write(tmp_path, text), "at least 2 intervals")
 
 
 def test_non_numeric_value(tmp_path: Path) -> None:
@@ -240,3 +299,8 @@ def test_fingerprint_ignores_path_and_paper_but_not_files(tmp_path: Path) -> Non
     f.mkdir()
     text = _edit(r"^lift_to_drag_min = .*$", "lift_to_drag_min = 3.0")
     assert tk.load_task(_write(f, text)).fingerprint() != fp
+    # ... and so does the design box.
+    h = tmp_path / "h"
+    h.mkdir()
+    text = _edit(r"^te_thickness_max = .*$", "te_thickness_max = 0.02")
+    assert tk.load_task(_write(h, text)).fingerprint() != fp

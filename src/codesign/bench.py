@@ -35,7 +35,7 @@ from . import journal, rundata, runner
 from . import strategies as strat
 
 #: The smoke version (`--quick`): a short horizon and a small budget, a few minutes in all.
-QUICK_OVERRIDES: dict[str, Any] = {"horizon": 16}
+QUICK_OVERRIDES: dict[str, Any] = {"horizon": 8}  # 8 steps x the task's 4 segments: 32 intervals
 QUICK_BUDGET_CPU_S = 20.0
 #: Strategies that stop on their own long before any sensible budget (started last).
 FINISH_EARLY = {"fixed", "sequential"}

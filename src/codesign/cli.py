@@ -1,4 +1,4 @@
-"""Command line: codesign evaluate | run | gradcheck | bench | report | rescore | strategies."""
+"""Command line: codesign evaluate | verify | run | gradcheck | bench | report | rescore | strategies."""
 
 from __future__ import annotations
 
@@ -46,6 +46,72 @@ def _evaluate(a: argparse.Namespace) -> int:
               f"{'feasible' if rec.feasible else 'INFEASIBLE'}")
         print(f"  cpu {rec.cpu_s:.2f} s (fit {rec.cpu_fit_s:.2f} s), setup {setup:.2f} s")
     return 0 if rec.ok else 1
+
+
+def _verify(a: argparse.Namespace) -> int:
+    from . import runner
+    from .evaluator import Evaluator
+    from .task import TaskError
+    from .verify import Verifier
+
+    try:
+        if a.run:
+            design, solutions, task = runner.final_solutions(a.run)
+            if a.task not in (task, None):
+                raise TaskError(f"{a.run} is a run on task '{task}', not '{a.task}'")
+            ev = Evaluator(task)
+            W = ev.design_maps(design)[0]
+            label = f"{a.run} (the run's final design)"
+        else:
+            if not a.task:
+                raise TaskError("--task is needed unless --run names a run")
+            design = geometry.load_design(a.design) if a.design else geometry.NACA4412
+            ev = Evaluator(a.task)
+            rec = ev.evaluate(design)
+            W, solutions = rec.W, rec.solutions
+            label = a.design or "NACA 4412"
+    except (geometry.DesignError, TaskError, FileNotFoundError, ValueError, KeyError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    report = Verifier(ev.task, ev.ocp).audit(design, W, solutions, refine=not a.no_refine)
+    if a.json:
+        print(json.dumps(report.to_dict()))
+    else:
+        print(_verify_text(report, label))
+    return 0 if report.passed else 1
+
+
+def _verify_text(r, label: str) -> str:
+    """The human-readable verify report."""
+    t, fmt = r.thresholds, lambda v, f=".3g": "n/a" if v is None else format(v, f)
+    m = r.mesh
+    lines = [f"task {r.task}  design {label}",
+             f"  mesh: {m['horizon']} free steps x {m['segments']} Hermite-Simpson segments = {m['intervals']} "
+             f"intervals, h in [{m['h_min']}, {m['h_max']}] s; refined: {m['refined_segments']} segments per step",
+             f"  local error scaling: {r.scaling}"]
+    for s in r.states:
+        if s.error and s.local_error_max is None:
+            lines.append(f"  state {s.index + 1}: FAILED ({s.status}): {s.error}")
+            continue
+        worst = max(s.local_error_by_state, key=s.local_error_by_state.get) if s.local_error_by_state else "?"
+        se = s.surrogate_errors
+        lines += [
+            f"  state {s.index + 1}: {'passed' if s.passed else 'FAILED ' + ', '.join(k for k, ok in s.checks.items() if not ok)}",
+            f"    local error max {fmt(s.local_error_max)} (<= {t['local_error_max']:g}; worst in {worst}, "
+            f"interval {s.local_error_worst_interval}, h {fmt(s.local_error_worst_h, '.4f')} s)",
+            f"    terminal cost {fmt(s.terminal_cost, '.4f')}; open-loop replay {fmt(s.replay_terminal_cost, '.4f')} "
+            f"({fmt(s.replay_change, '+.2%')}, |.| <= {t['replay_change_max']:.0%}); refined "
+            f"{fmt(s.refined_terminal_cost, '.4f')} ({fmt(s.refined_change, '+.2%')}, {s.refined_status})",
+            f"    surrogate vs NeuralFoil at {se.get('n_points')} of {se.get('n_collocation_points')} points: "
+            f"RMS CL {fmt(se.get('cl_rms'))} (<= {t['cl_rms_max']:g}), CD {fmt(se.get('cd_rel_rms'))} rel "
+            f"(<= {t['cd_rel_rms_max']:g}), CM {fmt(se.get('cm_rms'))} (<= {t['cm_rms_max']:g}); "
+            f"max CL {fmt(se.get('cl_max'))}, CD {fmt(se.get('cd_rel_max'))}, CM {fmt(se.get('cm_max'))}",
+            f"    lowest NeuralFoil confidence visited {fmt(s.min_confidence_visited)}; "
+            f"post-stall time fraction {fmt(s.post_stall_time_fraction, '.1%')}"]
+    lines.append(f"  Phi {fmt(r.phi, '.4f')}  refined {fmt(r.phi_refined, '.4f')} ({fmt(r.phi_change, '+.2%')}, "
+                 f"|.| <= {t['refinement_change_max']:.0%})  replayed {fmt(r.phi_replay, '.4f')}")
+    lines.append(f"  {'PASSED' if r.passed else 'FAILED'}  ({r.cpu_s:.1f} CPU s)")
+    return "\n".join(lines)
 
 
 def _log(line: str) -> None:
@@ -170,6 +236,15 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.add_argument("--trajectories", action="store_true", help="include trajectories in --json")
     e.set_defaults(func=_evaluate)
+    v = sub.add_parser("verify", help="audit a design's OCP solutions against an adaptive integrator, "
+                                      "a refined mesh and NeuralFoil")
+    v.add_argument("--task", help="task name or path (may be omitted with --run)")
+    src = v.add_mutually_exclusive_group()
+    src.add_argument("--design", help="JSON design file (default NACA 4412), evaluated as `evaluate` does")
+    src.add_argument("--run", help="a run directory: audit its final design's saved solutions")
+    v.add_argument("--json", action="store_true", help="print one JSON object")
+    v.add_argument("--no-refine", action="store_true", help="skip the 2x mesh-refinement re-solve")
+    v.set_defaults(func=_verify)
     r = sub.add_parser("run", help="run one strategy on one task under a CPU budget")
     r.add_argument("--strategy", required=True)
     r.add_argument("--task", required=True)
@@ -190,7 +265,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--tasks", nargs="+", default=["perching", "landing"])
     b.add_argument("--strategies", nargs="+", help="default: every registered strategy")
     b.add_argument("--quick", action="store_true",
-                   help="smoke version: short horizon (N = 16), 20 CPU s per run, a few minutes in all")
+                   help="smoke version: 8 steps (32 intervals), 20 CPU s per run, a few minutes in all")
     b.add_argument("--jobs", type=int, default=None,
                    help="runs at a time, each in its own process (default: the number of CPUs)")
     b.add_argument("--workers", type=int, default=1, help="worker processes per run (default 1)")

@@ -4,6 +4,8 @@ g(psi) <= 0 componentwise is feasible:
 
     g = [c_min - conf(psi),  LD_min - LD(psi),  -(upper_i - lower_i - t_min) (8),  -TE]
 
+(the thickness rows are `geometry.thickness_margin` with the task's t_min = thickness_min)
+
 where conf and LD aggregate NeuralFoil's confidence and CL/CD over the envelope's nodes
 (the task file says "mean" or "min"; we use the mean, as the paper code does, because a
 pointwise L/D >= 2.5 is impossible at low Re for any airfoil). The same NeuralFoil pass
@@ -18,7 +20,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from . import neuralfoil_jax, surrogate
+from . import geometry, neuralfoil_jax, surrogate
 from .surrogate import Envelope, SurrogateSpec
 from .task import ConstraintSpec, Task
 
@@ -42,7 +44,7 @@ def constraint_vector(samples: dict[str, jnp.ndarray], design: Any, c: Constrain
     conf = _aggregate(samples["analysis_confidence"], c.aggregate)
     ld = _aggregate(samples["CL"] / samples["CD"], c.aggregate)
     design = jnp.asarray(design)
-    margin = design[:8] - design[8:16] - c.thickness_min
+    margin = geometry.thickness_margin(design, c.thickness_min)
     return jnp.concatenate([jnp.stack([c.confidence_min - conf, c.lift_to_drag_min - ld]),
                             -margin, -design[17:18]])
 

@@ -3,8 +3,11 @@
     design psi --(NeuralFoil on the envelope)--> surrogate W, constraints g
                --(4 OCPs, one per initial state)--> terminal costs --> Phi = mean
 
-Cold evaluation is deterministic: each OCP starts from a simulated open-loop glide; if
-IPOPT fails there, it retries through the flat-plate solution (continuation). Warm
+Cold evaluation is deterministic: each OCP is solved from two starts, a simulated open-loop
+glide and the flat-plate solution (continuation), the lower terminal cost counting. Each
+cold start is mesh-sequenced (the task's `cold_levels`): solved on a mesh with
+2^(levels-1) times fewer segments per step, then refined level by level to the task's
+mesh, each level started from the one before (`ocp.refine_primal`). Warm
 evaluation starts each OCP from a previous record's solution (primal and multipliers) and
 falls back to the cold path on failure. A failed OCP is recorded (status, NaN cost), never
 raised; Phi is NaN unless every OCP converged, so a failure can never pass for a cost.
@@ -22,7 +25,7 @@ import numpy as np
 from . import constraints as cons
 from . import geometry
 from . import surrogate as sg
-from .ocp import GliderOCP, OCPSolution
+from .ocp import GliderOCP, OCPSolution, refine_primal
 from .task import Task, load_task
 
 
@@ -120,6 +123,11 @@ class Evaluator:
     def __init__(self, task: Task | str, cache_size: int = 4096):
         self.task = load_task(task) if isinstance(task, str) else task
         self.ocp = GliderOCP(self.task)
+        o = self.task.ocp
+        #: the cold path's meshes, coarsest first, ending with the task's own (`self.ocp`)
+        self.ladder = [GliderOCP(self.task.with_overrides(segments=o.segments >> (o.cold_levels - 1 - level),
+                                                          cold_levels=1, duration_guess=o.duration_guess))
+                       for level in range(o.cold_levels - 1)] + [self.ocp]
         self._W_flat_plate = sg.fit_flat_plate(self.task.envelope, self.task.surrogate).ravel()
         self._flat_plate_solutions: dict[bytes, OCPSolution] = {}
         self._cache: OrderedDict[tuple[bytes, str], EvaluationRecord] = OrderedDict()
@@ -135,7 +143,8 @@ class Evaluator:
         design costs the same whichever comes first."""
         t0 = time.process_time()
         cons.design_maps(geometry.NACA4412, self.task)
-        self.ocp.prepare()
+        for ocp in self.ladder:
+            ocp.prepare(warm=ocp is self.ocp)
         for x0 in self.task.ocp.initial_states:
             self._flat_plate_solution(np.asarray(x0, dtype=float))
         return time.process_time() - t0
@@ -147,8 +156,9 @@ class Evaluator:
 
     # ------------------------------------------------------------------ public
     def design_maps(self, design: Any) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
-        """psi -> (W flat, g, constraint report), without solving any OCP."""
-        psi = geometry.validate_design(design)
+        """psi -> (W flat, g, constraint report), without solving any OCP. Raises
+        geometry.DesignError for a design outside the sanity box or the task's design box."""
+        psi = self.task.check_design(design)
         W, g, summary = cons.design_maps(psi, self.task)
         return np.asarray(W).ravel(), np.asarray(g), cons.constraint_report(g, summary, psi)
 
@@ -164,10 +174,11 @@ class Evaluator:
         cost is kept too, `StateResult.cold_cost`, and `EvaluationRecord.cold_cost`). A
         strategy's own trajectories thus count only once re-solved to convergence here.
 
-        Raises geometry.DesignError for an invalid design vector; every solver problem
-        is recorded in the returned record instead. A state whose OCP failed is left out of
-        the gradient (`grad_states` lists the states used)."""
-        psi = geometry.validate_design(design)
+        Raises geometry.DesignError for an invalid design vector or one outside the task's
+        design box (`Task.check_design`), before any work; every solver problem is recorded
+        in the returned record instead. A state whose OCP failed is left out of the gradient
+        (`grad_states` lists the states used)."""
+        psi = self.task.check_design(design)
         warm = start is not None and any(s is not None and s.success for s in start.solutions)
         # Only cold records are cached: a warm result depends on the record it started from.
         key = (psi.tobytes(), "cold" + ("+grad" if gradient else ""))
@@ -256,12 +267,12 @@ class Evaluator:
             if sol.success:
                 return sol, "warm"
         candidates = []
-        glide = self.ocp.solve(W, x0, None)
+        glide = self._cold_start(W, x0, None)
         cpu += glide.cpu_s
         candidates.append((glide, "glide"))
         fp = self._flat_plate_solution(x0)
         if fp.success:
-            cont = self.ocp.solve(W, x0, fp.primal)
+            cont = self._cold_start(W, x0, fp.primal)
             cpu += cont.cpu_s
             candidates.append((cont, "continuation"))
         good = [c for c in candidates if c[0].success]
@@ -285,9 +296,34 @@ class Evaluator:
         cold.cpu_s = cpu
         return cold, path, cold_cost
 
+    def _cold_start(self, W: np.ndarray, x0: np.ndarray, start: np.ndarray | None) -> OCPSolution:
+        """One cold start by mesh sequencing: solved on the coarsest mesh from `start` (a
+        primal vector of that mesh, or None: the simulated glide), then on each finer mesh
+        from the one before. If a level fails, the task's mesh is solved directly from the
+        start instead (`start` is then interpolated up, or the glide). CPU s summed."""
+        sol, cpu = self.ladder[0].solve(W, x0, start), 0.0
+        cpu += sol.cpu_s
+        for coarse, fine in zip(self.ladder[:-1], self.ladder[1:]):
+            if not sol.success:
+                break
+            sol = fine.solve(W, x0, fine.fill_lifted(refine_primal(coarse, fine, sol.primal), W))
+            cpu += sol.cpu_s
+        if not sol.success and len(self.ladder) > 1:
+            sol = self.ocp.solve(W, x0, None if start is None else self._lift_start(start, W, x0))
+            cpu += sol.cpu_s
+        sol.cpu_s = cpu
+        return sol
+
+    def _lift_start(self, start: np.ndarray, W: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        """A coarsest-mesh primal vector interpolated up to the task's mesh."""
+        for coarse, fine in zip(self.ladder[:-1], self.ladder[1:]):
+            start = fine.fill_lifted(refine_primal(coarse, fine, start), W)
+        return start
+
     def _flat_plate_solution(self, x0: np.ndarray) -> OCPSolution:
-        """Design-free flat-plate solution for a start state (cached by state)."""
+        """Design-free flat-plate solution for a start state on the coarsest mesh (cached by
+        state): the continuation start."""
         key = np.asarray(x0, dtype=float).tobytes()
         if key not in self._flat_plate_solutions:
-            self._flat_plate_solutions[key] = self.ocp.solve(self._W_flat_plate, x0, None)
+            self._flat_plate_solutions[key] = self.ladder[0].solve(self._W_flat_plate, x0, None)
         return self._flat_plate_solutions[key]

@@ -1,7 +1,8 @@
 """The bench's figures, from saved run data alone (`rundata.load_runs`): PNGs per task.
 
 ``convergence_<task>`` (best-so-far feasible Phi vs CPU s), ``airfoil_evolution_<task>``,
-``trajectories_<task>`` (Fixed vs the best design, 4 initial states), ``airfoils_<task>``.
+``trajectories_<task>`` (Fixed vs the best design, 4 initial states, dots at the collocation
+nodes), ``airfoils_<task>``.
 Times are CPU seconds; lengths in metres (trajectories) or chords (airfoils).
 """
 
@@ -13,12 +14,14 @@ from typing import Any
 import numpy as np
 
 from . import geometry
-from .rundata import (_final_phi, _float, _fmt, _improvements, _label, _representative, _strategies,
-                      _task_file, _tasks)
+from .rundata import (final_phi, fmt, improvements, representative, run_label, strategies_in, task_file,
+                      tasks_in, to_float)
 
 COLORS = {"fixed": "tab:green", "sequential": "tab:purple", "evolutionary": "tab:orange",
           "cmaes": "tab:blue", "nested": "tab:red"}
 FIGURES = ("convergence_", "airfoil_evolution_", "trajectories_", "airfoils_")
+#: how `plot_trajectories` marks the collocation nodes on a path or a speed curve
+NODE_MARKER = {"marker": ".", "ms": 3.5}
 
 
 def _color(strategy: str) -> str:
@@ -56,15 +59,15 @@ def plot_convergence(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
     from matplotlib.lines import Line2D
     from matplotlib.ticker import NullFormatter
     paths = []
-    for t in _tasks(runs):
+    for t in tasks_in(runs):
         rs = [r for r in runs if r["task"] == t]
         fig, ax = plt.subplots(figsize=(7.5, 4.5))
         ys, xmax = [], 0.0
         for r in rs:
-            pts = [(float(row["cpu_s"]), _float(row["best_phi"])) for row in r["trace"]]
+            pts = [(float(row["cpu_s"]), to_float(row["best_phi"])) for row in r["trace"]]
             pts = [p for p in pts if p[1] is not None]
-            end = _float(r.get("cpu_used_s")) or (pts[-1][0] if pts else 0.0)
-            final = _final_phi(r)
+            end = to_float(r.get("cpu_used_s")) or (pts[-1][0] if pts else 0.0)
+            final = final_phi(r)
             if not pts and final is None:
                 continue
             c, xmax = _color(r["strategy"]), max(xmax, end)
@@ -73,17 +76,17 @@ def plot_convergence(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
                 if end > x[-1]:
                     x, y = x + [end], y + [y[-1]]
                 ax.step(x, y, where="post", color=c, lw=1.6, ls="--" if r["status"] == "incomplete" else "-",
-                        label=_label(r, runs))
+                        label=run_label(r, runs))
                 ax.plot(x[0], y[0], "o", color=c, ms=4)
                 ys += y
             if final is not None:
                 ax.plot(end, final, "D", color=c, mec="k", ms=7, zorder=5,
-                        label=None if pts else _label(r, runs))
+                        label=None if pts else run_label(r, runs))
                 ys.append(final)
         if not ys:
             plt.close(fig)
             continue
-        for b in sorted({_float(r.get("budget_cpu_s")) for r in rs} - {None}):
+        for b in sorted({to_float(r.get("budget_cpu_s")) for r in rs} - {None}):
             if b <= 1.05 * xmax:
                 ax.axvline(b, color="0.5", ls=":", lw=1)
                 ax.annotate(f"budget {b:g} s", (b, 1), xycoords=("data", "axes fraction"), rotation=90,
@@ -119,13 +122,13 @@ def plot_airfoil_evolution(out: Path, runs: list[dict[str, Any]], max_intermedia
     from matplotlib.lines import Line2D
     paths = []
     naca = geometry.coordinates(geometry.NACA4412)
-    for t in _tasks(runs):
+    for t in tasks_in(runs):
         panels = []
-        for s in _strategies(runs):
-            r = _representative([r for r in runs if r["task"] == t and r["strategy"] == s])
+        for s in strategies_in(runs):
+            r = representative([r for r in runs if r["task"] == t and r["strategy"] == s])
             if r is None:
                 continue
-            imp = _improvements(r["trace"])
+            imp = improvements(r["trace"])
             fr = r.get("final_record") or {}
             final = fr.get("design") if fr.get("design") is not None else (imp[-1][2] if imp else None)
             # earlier best-so-far designs: not the final one, not the start (drawn dashed anyway)
@@ -136,7 +139,7 @@ def plot_airfoil_evolution(out: Path, runs: list[dict[str, Any]], max_intermedia
                            len(imp)))
         if not panels:
             continue
-        tmax = max([_float(p[0].get("cpu_used_s")) or 0.0 for p in panels] + [1.0])
+        tmax = max([to_float(p[0].get("cpu_used_s")) or 0.0 for p in panels] + [1.0])
         norm, cmap = mpl.colors.Normalize(0, tmax), mpl.colormaps["viridis"]
         ys = np.concatenate([naca[:, 1]] + [p[2][:, 1] for p in panels if p[2] is not None])
         lo, hi = ys.min() - 0.02, ys.max() + 0.02
@@ -154,8 +157,8 @@ def plot_airfoil_evolution(out: Path, runs: list[dict[str, Any]], max_intermedia
             if final is not None:
                 ax.plot(final[:, 0], final[:, 1], "k-", lw=2.2)
             what = ("no feasible design" if final is None else
-                    f"final Phi {_fmt(r.get('phi'))}" if r["status"] == "complete" else "best so far")
-            ax.set_title(f"{_label(r, runs)}: {what}; {n_imp} earlier best designs"
+                    f"final Phi {fmt(r.get('phi'))}" if r["status"] == "complete" else "best so far")
+            ax.set_title(f"{run_label(r, runs)}: {what}; {n_imp} earlier best designs"
                          + (f", {len(inter)} shown" if n_imp > len(inter) else ""), fontsize=9)
             ax.set_aspect("equal")
             ax.set_xlim(-0.03, 1.05)
@@ -181,23 +184,25 @@ def plot_airfoil_evolution(out: Path, runs: list[dict[str, Any]], max_intermedia
 
 def plot_trajectories(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
     """Per task: x-z paths (m) and speed (m/s) vs time (s) of the 4 initial states for the
-    Fixed design (dashed) and the best run's final design (solid), on the same axes."""
+    Fixed design (dashed) and the best run's final design (solid), on the same axes. A small
+    dot marks every collocation node (one row of the saved trajectory's "X"), so that one can
+    see whether a manoeuvre is resolved by the mesh; a ring marks the final state."""
     plt = _pyplot()
     from matplotlib.lines import Line2D
     paths = []
-    for t in _tasks(runs):
-        have = [r for r in runs if r["task"] == t and _final_phi(r) is not None
+    for t in tasks_in(runs):
+        have = [r for r in runs if r["task"] == t and final_phi(r) is not None
                 and (r.get("final_record") or {}).get("trajectories")]
         if not have:
             continue
-        best = min(have, key=_final_phi)
-        fixed = _representative([r for r in have if r["strategy"] == "fixed"])
+        best = min(have, key=final_phi)
+        fixed = representative([r for r in have if r["strategy"] == "fixed"])
         shown = [(fixed, "--", "Fixed (NACA 4412)")] if fixed is not None and fixed is not best else []
-        shown.append((best, "-", f"best: {_label(best, runs)}"))
-        ocp = _task_file(t).get("ocp", {})
+        shown.append((best, "-", f"best: {run_label(best, runs)}"))
+        ocp = task_file(t).get("ocp", {})
         target = (ocp.get("x_target") or [0.0, 0.0])[:2]
         fig, (axp, axv) = plt.subplots(1, 2, figsize=(13, 4.6), gridspec_kw={"width_ratios": [1.6, 1]})
-        n_states = 0
+        n_states, n_nodes = 0, set()
         for r, ls, _ in shown:
             for i, tr in enumerate(r["final_record"]["trajectories"]):
                 if not tr:
@@ -206,26 +211,32 @@ def plot_trajectories(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
                 if X.ndim != 2 or X.shape[1] < 6:
                     continue
                 n_states = max(n_states, i + 1)
-                axp.plot(X[:, 0], X[:, 1], ls, color=f"C{i}", lw=1.4)
-                axp.plot(X[-1, 0], X[-1, 1], "o", color=f"C{i}", ms=4)
-                axv.plot(tr["t"], np.hypot(X[:, 4], X[:, 5]), ls, color=f"C{i}", lw=1.4)
+                n_nodes.add(len(X))
+                axp.plot(X[:, 0], X[:, 1], ls, color=f"C{i}", lw=1.2, **NODE_MARKER)
+                axp.plot(X[-1, 0], X[-1, 1], "o", color=f"C{i}", mfc="none", mew=1.5, ms=7)
+                t_nodes = np.asarray(tr.get("t") or [], dtype=float)
+                if t_nodes.shape == (len(X),):
+                    axv.plot(t_nodes, np.hypot(X[:, 4], X[:, 5]), ls, color=f"C{i}", lw=1.2, **NODE_MARKER)
         if ocp.get("ground"):
             axp.axhline(0, color="saddlebrown", lw=2)
             axp.axhspan(axp.get_ylim()[0], 0, color="saddlebrown", alpha=0.12)
         axp.plot(*target, "kx", ms=11, mew=2.5, zorder=5)
         handles = [Line2D([], [], color=f"C{i}", label=f"state {i + 1}") for i in range(n_states)]
-        handles += [Line2D([], [], color="k", ls=ls, label=f"{name}, Phi {_fmt(r.get('phi'))}")
+        handles += [Line2D([], [], color="k", ls=ls, label=f"{name}, Phi {fmt(r.get('phi'))}")
                     for r, ls, name in shown]
+        nodes = "/".join(str(n) for n in sorted(n_nodes))
+        handles.append(Line2D([], [], ls="", color="k", **NODE_MARKER, label=f"collocation nodes ({nodes} per path)"))
+        handles.append(Line2D([], [], ls="", marker="o", color="k", mfc="none", mew=1.5, ms=7, label="final state"))
         handles.append(Line2D([], [], ls="", marker="x", color="k", mew=2.5,
                               label="target: start x, on the ground z = 0" if ocp.get("ground")
                               else "target (perch)"))
         axp.legend(handles=handles, fontsize=8, loc="best")
         axp.set_xlabel("x (m)")
         axp.set_ylabel("z (m)")
-        axp.set_title(f"{t}: paths of the {n_states} initial states (dot: final state)")
+        axp.set_title(f"{t}: paths of the {n_states} initial states (dots: the {nodes} collocation nodes)")
         axv.set_xlabel("t (s)")
         axv.set_ylabel("speed |(xdot, zdot)| (m/s)")
-        axv.set_title("speed")
+        axv.set_title("speed (dots: collocation nodes)")
         for a in (axp, axv):
             a.grid(alpha=0.3)
         fig.tight_layout()
@@ -238,7 +249,7 @@ def plot_airfoils(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
     """Final airfoil (chords) of every complete run with a final design, beside NACA 4412."""
     plt = _pyplot()
     paths = []
-    for t in _tasks(runs):
+    for t in tasks_in(runs):
         rs = [r for r in runs if r["task"] == t and (r.get("final_record") or {}).get("design") is not None]
         if not rs:
             continue
@@ -249,7 +260,7 @@ def plot_airfoils(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
             c = _coords(r["final_record"]["design"])
             if c is not None:
                 ax.plot(c[:, 0], c[:, 1], color=_color(r["strategy"]), lw=1.4,
-                        label=f"{_label(r, runs)} (Phi {_fmt(r.get('phi'))})")
+                        label=f"{run_label(r, runs)} (Phi {fmt(r.get('phi'))})")
         ax.set_aspect("equal")
         ax.grid(alpha=0.3)
         ax.set_xlabel("x / c")

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -52,8 +52,10 @@ NACA4412: np.ndarray = np.array(
 )
 
 #: Sanity box every design must lie in (inclusive). This rejects garbage input
-#: (typos, wrong units, diverged optimisers); it is NOT an optimisation constraint
-#: and says nothing about where NeuralFoil is accurate (see ``analysis_confidence``).
+#: (typos, wrong units, diverged optimisers); it is NOT the optimisation's design box
+#: (that is the task's, `Task.design_box()`: this box with the TE thickness narrowed by
+#: the task file's ``[design]`` section) and says nothing about where NeuralFoil is
+#: accurate (see ``analysis_confidence``).
 LOWER_BOUNDS: np.ndarray = np.array(
     [-0.3] * N_WEIGHTS_PER_SIDE + [-1.0] * N_WEIGHTS_PER_SIDE + [-1.0, 0.0],
     dtype=np.float64,
@@ -63,9 +65,8 @@ UPPER_BOUNDS: np.ndarray = np.array(
     dtype=np.float64,
 )
 
-#: Minimum of ``upper_i - lower_i`` for every CST index i (the "5% chord" rule as
-#: written in the paper's code).
-THICKNESS_MIN: float = 0.05
+#: Index of the trailing-edge thickness in a design vector.
+TE_INDEX: int = N_PARAMS - 1
 
 
 class DesignError(ValueError):
@@ -115,6 +116,27 @@ def validate_design(x: Any) -> np.ndarray:
             raise DesignError(
                 f"{PARAM_NAMES[i]} = {v!r} is above its upper bound {hi!r}"
             )
+    return vec
+
+
+def check_in_box(x: Any, lower: np.ndarray, upper: np.ndarray,
+                 where: Sequence[tuple[str, str]]) -> np.ndarray:
+    """Check a design against the box ``[lower, upper]`` (inclusive, chord units, shape (18,)).
+
+    ``where[i]`` names where parameter i's (lower, upper) bound comes from (a task file's
+    section and key, say), quoted in the ``DesignError`` raised for the first entry outside.
+    Returns the design as a float64 array of shape (18,); no sanity-box check (call
+    ``validate_design`` first).
+    """
+    vec = _as_vector(x)
+    for i, (v, lo, hi) in enumerate(zip(vec.tolist(), np.asarray(lower, dtype=np.float64).tolist(),
+                                        np.asarray(upper, dtype=np.float64).tolist())):
+        if v < lo:
+            raise DesignError(f"{PARAM_NAMES[i]} = {v!r} is below the task's design bound {lo!r} "
+                              f"({where[i][0]})")
+        if v > hi:
+            raise DesignError(f"{PARAM_NAMES[i]} = {v!r} is above the task's design bound {hi!r} "
+                              f"({where[i][1]})")
     return vec
 
 
@@ -218,13 +240,15 @@ def save_design(path: str | Path, x: Any, **metadata: Any) -> None:
         raise DesignError(f"{path}: cannot write design file: {exc}") from exc
 
 
-def thickness_margin(x: Any) -> Any:
-    """``upper_i - lower_i - THICKNESS_MIN`` for i = 0..7; shape (..., 8).
+def thickness_margin(x: Any, t_min: float) -> Any:
+    """The thickness rule: ``upper_i - lower_i - t_min`` for i = 0..7; shape (..., 8).
 
-    Feasible when all entries are >= 0. Pure array arithmetic, so it works on
-    numpy and jax arrays of shape (..., 18) and is differentiable.
+    ``t_min`` (chord units) is the task's ``[constraints] thickness_min`` (the paper's
+    "5 % chord", read on the CST weights as in the paper's code). Feasible when all entries
+    are >= 0. Pure array arithmetic, so it works on numpy and jax arrays of shape
+    (..., 18) and is differentiable.
     """
-    return x[..., :8] - x[..., 8:16] - THICKNESS_MIN
+    return x[..., :8] - x[..., 8:16] - t_min
 
 
 def te_margin(x: Any) -> Any:

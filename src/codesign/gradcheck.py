@@ -3,8 +3,9 @@
 Each finite difference re-evaluates Phi(psi +- delta_i e_i) with every OCP warm-started from
 the base solution and solved to a tight tolerance, so both sides stay on the base point's
 local optimum. Steps: delta_i = rel_step * max(|psi_i|, 0.01), halved until psi +- delta_i
-stays strictly inside the design box and keeps TE thickness >= 0 (a step that crosses a
-bound would difference two different problems).
+stays strictly inside the task's design box (`Task.design_box()`, whose TE lower bound keeps
+TE thickness >= 0; a step that crosses a bound would difference two different problems, and
+the Evaluator refuses a design outside the box).
 """
 
 from __future__ import annotations
@@ -20,10 +21,15 @@ from .evaluator import Evaluator
 PRECISE_TOL = 1e-10
 
 
-def fd_steps(psi: np.ndarray, rel_step: float) -> np.ndarray:
+def fd_steps(psi: np.ndarray, rel_step: float, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Central-difference steps (18,) for psi, each less than half its room to the box
+    [lower, upper] (chord units; the task's design box)."""
     steps = rel_step * np.maximum(np.abs(psi), 0.01)
-    room = np.minimum(psi - geometry.LOWER_BOUNDS, geometry.UPPER_BOUNDS - psi)
-    room[17] = min(room[17], psi[17])  # TE thickness >= 0
+    room = np.minimum(psi - lower, upper - psi)
+    on_bound = np.flatnonzero(room <= 0)
+    if on_bound.size:  # no central difference fits (and the halving below would never end)
+        names = ", ".join(f"{geometry.PARAM_NAMES[i]} = {float(psi[i])!r}" for i in on_bound)
+        raise geometry.DesignError(f"cannot central-difference a design on its box bound: {names}")
     while np.any(steps >= 0.5 * room):
         steps = np.where(steps >= 0.5 * room, steps / 2, steps)
     return steps
@@ -42,7 +48,7 @@ def _precise_phi(ev: Evaluator, psi: np.ndarray, base: Any) -> float:
 
 def gradcheck(ev: Evaluator, design: Any = None, rel_step: float = 1e-6) -> dict[str, Any]:
     """Implicit gradient and central differences for all 18 parameters, with relative errors."""
-    psi = geometry.validate_design(geometry.NACA4412 if design is None else design)
+    psi = ev.task.check_design(geometry.NACA4412 if design is None else design)
     t0 = time.process_time()
     rec = ev.evaluate(psi, use_cache=False)
     # re-solve the base point precisely, then differentiate there
@@ -58,7 +64,7 @@ def gradcheck(ev: Evaluator, design: Any = None, rel_step: float = 1e-6) -> dict
     ev._attach_gradient(rec, psi)
     grad_cpu = time.process_time() - tg
     phi0 = float(np.mean([s.terminal_cost for s in base]))
-    steps = fd_steps(psi, rel_step)
+    steps = fd_steps(psi, rel_step, *ev.task.design_box())
     fd = np.zeros(18)
     for j in range(18):
         e = np.zeros(18)

@@ -140,7 +140,8 @@ def write_atomic(path: Path, text: str) -> None:
 
 
 def save_solutions(path: Path, solutions: list[OCPSolution | None]) -> None:
-    """Write a record's OCP solutions (arrays and scalars, no pickles) to `path` (.npz), atomically."""
+    """Write a record's OCP solutions (arrays and scalars, no pickles) to `path` (compressed
+    .npz), atomically."""
     arrays: dict[str, Any] = {"n": np.asarray(len(solutions))}
     for i, sol in enumerate(solutions):
         if sol is None:
@@ -150,7 +151,7 @@ def save_solutions(path: Path, solutions: list[OCPSolution | None]) -> None:
         for k in _SOLUTION_SCALARS:
             arrays[f"{i}.{k}"] = np.asarray(getattr(sol, k))
     tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.npz")
-    np.savez(tmp, **arrays)
+    np.savez_compressed(tmp, **arrays)
     os.replace(tmp, path)
 
 

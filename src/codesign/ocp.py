@@ -1,9 +1,13 @@
 """The inner optimal-control problem: one parametric NLP per task, solved by IPOPT (CasADi).
 
 Transcription: Hermite-Simpson collocation in separated form (states and controls at the
-N+1 nodes and N interval midpoints are decision variables), with a free time step h_k per
-interval (the paper's h_t). Fourth-order accurate like the paper code's RK4, but the wing
-aerodynamics is evaluated at 2N+1 collocation points instead of 4 stages x N steps.
+nodes and interval midpoints are decision variables), with N free time steps h_k (the
+paper's h_t), each split into `segments` equal collocation intervals (M = N x segments in
+all). Fourth-order accurate like the paper code's RK4, with the wing aerodynamics evaluated
+at 2M+1 collocation points. Refining the mesh (more segments) keeps the decision space of
+the free steps: the same OCP, resolved more finely. With `uniform_steps` every step is equal
+(h_k+1 = h_k), so the mesh is uniform and its one free quantity is the manoeuvre's duration
+(the paper code's single free dt); without, each h_k is free (the paper's h_t).
 
 Lifting (the speed-up): at every collocation point the wing's inputs z = (alpha_w, log10 Re_w)
 and outputs c = (CL, CD, CM) are decision variables tied by equality constraints
@@ -11,9 +15,9 @@ and outputs c = (CL, CD, CM) are decision variables tied by equality constraints
 only, so the exact Hessian of the Lagrangian touches its ~10^3-term polynomial in 2
 directions instead of one per coloured decision variable.
 
-Cost: the paper's sum over intervals of h_k (|x - x_target|_Q^2 + R u^2) + S h_k^2, with
-the running term integrated by Simpson's rule on each interval (nodes and midpoint), plus
-the terminal cost |x_N - x_target|_Q^2.
+Cost: the paper's sum over mesh steps h of h (|x - x_target|_Q^2 + R u^2) + S h^2, with
+the running term integrated by Simpson's rule on each collocation interval (nodes and
+midpoint), plus the terminal cost |x_M - x_target|_Q^2.
 
 Parameters p = [w (the three flattened coefficient matrices), x_target (7)]; the initial
 state enters through the bounds of X_0. The NLP is built once per task; each design only
@@ -52,8 +56,9 @@ SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 @dataclass
 class OCPSolution:
-    """One IPOPT solve. Arrays: X (N+1, 7) node states, U (N+1,) node controls,
-    Xm (N, 7) / Um (N,) midpoints, h (N,) time steps (s). `primal`, `lam_g`, `lam_x` are the
+    """One IPOPT solve. Arrays over the M = N x segments collocation intervals: X (M+1, 7)
+    node states, U (M+1,) node controls, Xm (M, 7) / Um (M,) midpoints, h (M,) interval
+    lengths (s; each free step h_k split evenly over its segments). `primal`, `lam_g`, `lam_x` are the
     raw NLP vectors, kept for warm starts and implicit differentiation."""
 
     status: str
@@ -89,6 +94,8 @@ class GliderOCP:
     def __init__(self, task: Task):
         self.task = task
         self.N = task.ocp.horizon
+        self.segments = task.ocp.segments
+        self.M = self.N * self.segments  # collocation intervals
         self.spec = task.surrogate
         self.n_w = self.spec.n_coefficients
         self._build()
@@ -96,13 +103,28 @@ class GliderOCP:
 
     # ----------------------------------------------------------------- layout
     def _index(self) -> None:
-        N = self.N
-        # Interval k block: node point (13), h (1), midpoint (13); then the last node (13).
-        self.stride = 2 * N_POINT + 1
-        self.n_x = N * self.stride + N_POINT
-        self.node0 = np.array([k * self.stride for k in range(N + 1)])
-        self.h_idx = self.node0[:-1] + N_POINT
-        self.mid0 = self.node0[:-1] + N_POINT + 1
+        """Variable layout. Free step k (one h_k, the paper's h_t) spans `segments` = m
+        Hermite-Simpson intervals of length h_k / m. Step k's block is: its first node (13),
+        h_k (1), that interval's midpoint (13), then (node, midpoint) for the other m - 1
+        intervals; the last node (13) closes the vector. With m = 1 this is the plain layout
+        node, h, midpoint per interval."""
+        N, m = self.N, self.segments
+        self.block = 1 + 2 * N_POINT * m
+        self.n_x = N * self.block + N_POINT
+        node0, mid0 = [], []
+        for k in range(N):
+            b = k * self.block
+            node0.append(b)
+            mid0.append(b + N_POINT + 1)
+            for s in range(1, m):
+                node0.append(b + 1 + 2 * N_POINT * s)
+                mid0.append(node0[-1] + N_POINT)
+        node0.append(N * self.block)
+        self.node0 = np.array(node0)
+        self.mid0 = np.array(mid0)
+        self.h_idx = np.arange(N) * self.block + N_POINT
+        #: free step of each collocation interval, shape (N m,)
+        self.step_of = np.repeat(np.arange(N), m)
 
     # ------------------------------------------------------------------ build
     def _build(self) -> None:
@@ -147,9 +169,14 @@ class GliderOCP:
                 add("ground_tail", tail, 0.0, ca.inf)
         J = 0
         Qd = ca.diag(ca.DM(o.Q))
-        for k in range(N):
-            a, b, m = int(self.node0[k]), int(self.node0[k + 1]), int(self.mid0[k])
-            h = V[int(self.h_idx[k])]
+
+        def run_cost(i0: int) -> Any:
+            e = V[i0:i0 + 7] - xt
+            return ca.bilin(Qd, e, e) + o.R * V[i0 + 7] ** 2
+
+        for j in range(self.M):
+            a, b, m = int(self.node0[j]), int(self.node0[j + 1]), int(self.mid0[j])
+            h = V[int(self.h_idx[self.step_of[j]])] / self.segments
             xa, xb, xm = V[a:a + 7], V[b:b + 7], V[m:m + 7]
             fa, fb, fm = f_at[a], f_at[b], f_at[m]
             add("hs_mid", xm - (0.5 * (xa + xb) + h / 8.0 * (fa - fb)), 0.0, 0.0)
@@ -157,11 +184,15 @@ class GliderOCP:
             # running cost h (|x - x_t|_Q^2 + R u^2) integrated by Simpson's rule over the
             # interval (nodes and midpoint), the quadrature that matches the collocation, so
             # that no control (node or midpoint) escapes the effort penalty
-            def run_cost(i0: int) -> Any:
-                e = V[i0:i0 + 7] - xt
-                return ca.bilin(Qd, e, e) + o.R * V[i0 + 7] ** 2
-
-            J += h / 6.0 * (run_cost(a) + 4.0 * run_cost(m) + run_cost(b)) + o.S * h ** 2
+            J += h / 6.0 * (run_cost(a) + 4.0 * run_cost(m) + run_cost(b))
+        # the paper's S h_t^2 per step of the mesh, i.e. S (h_k / m)^2 per collocation interval;
+        # S is tiny (its sum is below 1e-3 on every mesh here), so refining barely moves it
+        J += o.S / self.segments * ca.sumsqr(V[self.h_idx])
+        if o.uniform_steps and N > 1:
+            # one free duration: every step equal (a chain h_k+1 = h_k keeps the KKT matrix banded,
+            # where a single shared h would couple every interval)
+            hs = V[self.h_idx]
+            add("uniform_steps", hs[1:] - hs[:-1], 0.0, 0.0)
         eN = V[int(self.node0[-1]):int(self.node0[-1]) + 7] - xt
         self.terminal = ca.bilin(Qd, eN, eN)
         J += self.terminal
@@ -176,10 +207,11 @@ class GliderOCP:
         W = self.nlp["p"][: self.n_w]
         return ca.Function("aero", [z, W], [ca.vertcat(*aero(z))])
 
-    def prepare(self) -> None:
-        """Build the cold and warm IPOPT instances now (each generates its derivatives)."""
+    def prepare(self, warm: bool = True) -> None:
+        """Build the cold (and warm) IPOPT instances now (each generates its derivatives)."""
         self._solver(False)
-        self._solver(True)
+        if warm:
+            self._solver(True)
 
     def _solver(self, warm: bool, tol: float | None = None) -> Any:
         key = (warm, tol)
@@ -223,7 +255,7 @@ class GliderOCP:
         integrated by RK4 (sub-steps <= 5 ms) onto the collocation grid, with z and c filled
         consistently from the surrogate w."""
         o, p = self.task.ocp, self.task.glider
-        h = o.duration_guess / self.N
+        h = o.duration_guess / self.M
         lb, ub = self.bounds(x0)
 
         def f(x: np.ndarray) -> np.ndarray:
@@ -239,13 +271,13 @@ class GliderOCP:
         sub = max(1, int(np.ceil(h / 2 / 0.005)))
         v = np.zeros(self.n_x)
         x = np.array(x0, dtype=float)
-        for k in range(self.N + 1):
-            v[self.node0[k]:self.node0[k] + 7] = x
-            if k == self.N:
+        v[self.h_idx] = h * self.segments
+        for j in range(self.M + 1):
+            v[self.node0[j]:self.node0[j] + 7] = x
+            if j == self.M:
                 break
             xm = rk4(x, h / 2 / sub, sub)
-            v[self.mid0[k]:self.mid0[k] + 7] = xm
-            v[self.h_idx[k]] = h
+            v[self.mid0[j]:self.mid0[j] + 7] = xm
             x = rk4(xm, h / 2 / sub, sub)
         return self.fill_lifted(np.clip(v, lb, ub), w)
 
@@ -312,15 +344,37 @@ class GliderOCP:
         return OCPSolution(
             status=status, success=status in SUCCESS, iterations=int(stats.get("iter_count", -1)),
             cpu_s=cpu, objective=float(res["f"]), terminal_cost=term, X=X, U=v[self.node0 + 7],
-            Xm=Xm, Um=v[self.mid0 + 7], h=v[self.h_idx], primal=v,
+            Xm=Xm, Um=v[self.mid0 + 7], h=v[self.h_idx][self.step_of] / self.segments, primal=v,
             lam_g=np.asarray(res["lam_g"]).ravel(), lam_x=np.asarray(res["lam_x"]).ravel(),
             x0=x0, warm=warm,
             extras={"z": np.stack([v[i + 8:i + 10] for i in self.node0]),
-                    "c": np.stack([v[i + 10:i + 13] for i in self.node0]), "N": N},
+                    "c": np.stack([v[i + 10:i + 13] for i in self.node0]), "N": N,
+                    "segments": self.segments},
         )
 
     def _failed(self, x0: np.ndarray, status: str, cpu: float) -> OCPSolution:
         nan = np.full(1, np.nan)
         return OCPSolution(status=status, success=False, iterations=-1, cpu_s=cpu, objective=np.nan,
-                           terminal_cost=np.nan, X=np.full((self.N + 1, 7), np.nan), U=nan, Xm=nan,
+                           terminal_cost=np.nan, X=np.full((self.M + 1, 7), np.nan), U=nan, Xm=nan,
                            Um=nan, h=nan, primal=np.full(self.n_x, np.nan), lam_g=nan, lam_x=nan, x0=x0)
+
+
+def refine_primal(coarse: GliderOCP, fine: GliderOCP, primal: np.ndarray) -> np.ndarray:
+    """Primal start for `fine` (twice the segments of `coarse`) from a coarse primal vector: each
+    interval's midpoint becomes a node; the new midpoints (s = 1/4, 3/4) take the quadratic
+    through the interval's node, midpoint and node (states and controls); the free steps
+    are the same. Lifted variables are left for `GliderOCP.fill_lifted`."""
+    if fine.segments != 2 * coarse.segments or fine.N != coarse.N:
+        raise ValueError("the fine OCP must have twice the coarse one's segments, same steps")
+    v = np.zeros(fine.n_x)
+    v[fine.h_idx] = primal[coarse.h_idx]
+    P = lambda i: primal[i:i + 8]  # noqa: E731 - state and control of one point
+    for j in range(coarse.M):
+        a, m, b = P(coarse.node0[j]), P(coarse.mid0[j]), P(coarse.node0[j + 1])
+        q1 = 0.375 * a + 0.75 * m - 0.125 * b
+        q3 = -0.125 * a + 0.75 * m + 0.375 * b
+        for i0, val in ((fine.node0[2 * j], a), (fine.mid0[2 * j], q1), (fine.node0[2 * j + 1], m),
+                        (fine.mid0[2 * j + 1], q3)):
+            v[i0:i0 + 8] = val
+    v[fine.node0[-1]:fine.node0[-1] + 8] = P(coarse.node0[-1])
+    return v

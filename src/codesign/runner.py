@@ -47,6 +47,7 @@ import psutil
 from . import __version__, geometry, journal
 from . import strategies as strat
 from .evaluator import EvaluationRecord, Evaluator
+from .verify import Verifier
 
 TRACE_COLUMNS = ["strategy", "task", "seed", "eval", "cpu_s", "phi", "best_phi", "feasible", "ok",
                  "status", "error", "max_violation", "n_converged", "eval_cpu_s", "mode", "design"]
@@ -161,6 +162,7 @@ class ResumeError(RuntimeError):
 JOURNAL, TRACE, LOG, META, RESULT, BEST, LOCK = ("evaluations.jsonl", "trace.csv", "strategy_log.jsonl",
                                                   "run.json", "result.json", "best_design.json", ".lock")
 SOLUTIONS = "solutions"  # one .npz of OCP solutions per evaluation (warm starts after a resume)
+FINAL_SOLUTIONS = "final_solutions.npz"  # the final re-score's OCP solutions (what verify audits)
 
 
 @contextmanager
@@ -335,31 +337,62 @@ def _run(strategy: str, ev: Evaluator, budget_cpu_s: float, seed: int, out: Path
     best = s.best()
     own = s.best_record if best is not None and s.best_record is not None and \
         np.array_equal(np.asarray(s.best_record.design), np.asarray(best)) else None
-    final, final_cpu = _final(ev, best, own, out, strategy, seed)
+    final, final_cpu, verified = _final(ev, best, own, out, strategy, seed)
     result = RunResult(strategy, ev.task.name, seed, budget_cpu_s, used, n, reason, final, final_cpu, out,
                        resumed="resumed" if entries else "new")
     payload = {**result.summary(), "machine": machine_info(), "task_fingerprint": ev.task.fingerprint(),
                "compile_cpu_s": ev.compile_cpu_s, "workers": workers, "executor": executor,
                "replayed_evaluations": len(entries),
-               "final_record": None if final is None else final.to_dict(trajectories=True)}
+               "final_record": None if final is None else final.to_dict(trajectories=True),
+               "verify": verified}
     journal.write_atomic(out / RESULT, json.dumps(payload, indent=1))
     return result
 
 
 def _final(ev: Evaluator, best: np.ndarray | None, own: EvaluationRecord | None, out: Path,
-           strategy: str, seed: int) -> tuple[EvaluationRecord | None, float]:
+           strategy: str, seed: int) -> tuple[EvaluationRecord | None, float, dict[str, Any] | None]:
     """The runner's re-score of a strategy's best design, the same procedure for everyone:
     every OCP solved from the cold starts and re-solved from the strategy's own solution for
     that design (if it kept one); per state the lower converged terminal cost counts
-    (`Evaluator.evaluate(verify=True)`; the cold-only Phi is kept beside it)."""
+    (`Evaluator.evaluate(verify=True)`; the cold-only Phi is kept beside it). Its solutions
+    are saved (`final_solutions.npz`) and audited by `codesign.verify`; returns the record,
+    the re-score's CPU seconds and the audit (a dict, None without a design)."""
     if best is None:
-        return None, 0.0
+        return None, 0.0, None
     t0 = time.process_time()
     final = ev.evaluate(best, start=own, verify=True)
     cpu = time.process_time() - t0
+    journal.save_solutions(out / FINAL_SOLUTIONS, final.solutions)
     geometry.save_design(out / BEST, best, task=ev.task.name, strategy=strategy,
                          seed=seed, phi=final.cost if final.ok else None)
-    return final, cpu
+    return final, cpu, audit(ev, final)
+
+
+_VERIFIERS: dict[int, Verifier] = {}
+
+
+def audit(ev: Evaluator, rec: EvaluationRecord) -> dict[str, Any]:
+    """`codesign.verify`'s report on a record's solutions (JSON-ready dict). One Verifier
+    (with its refined OCP) is kept per Evaluator of this process."""
+    v = _VERIFIERS.get(id(ev))
+    if v is None or v.ocp is not ev.ocp:
+        v = _VERIFIERS[id(ev)] = Verifier(ev.task, ev.ocp)
+    return v.audit(rec.design, rec.W, rec.solutions).to_dict()
+
+
+def final_solutions(out: str | Path) -> tuple[np.ndarray, list[Any], str]:
+    """(final design (18,), its saved OCP solutions, task name) of a finished run.
+    Raises FileNotFoundError naming the missing file."""
+    out = Path(out)
+    for name in (RESULT, FINAL_SOLUTIONS):
+        if not (out / name).is_file():
+            raise FileNotFoundError(f"{out / name} is missing: is {out} a finished run "
+                                    f"(made by this version of `codesign run`)?")
+    d = json.loads((out / RESULT).read_text())
+    fr = d.get("final_record")
+    if fr is None:
+        raise ValueError(f"{out / RESULT}: the run has no final design (no feasible design was found)")
+    return np.asarray(fr["design"], dtype=float), journal.load_solutions(out / FINAL_SOLUTIONS), d["task"]
 
 
 def rescore(out: str | Path, evaluator: Evaluator | None = None) -> RunResult:
@@ -382,10 +415,11 @@ def rescore(out: str | Path, evaluator: Evaluator | None = None) -> RunResult:
             own.solutions = journal.load_solutions(_solutions_path(out, n))
         best = None if own is None else np.asarray(own.design)
         res = RunResult.load(out)
-        res.final, res.final_cpu_s = _final(ev, best, own, out, d["strategy"], d["seed"])
+        res.final, res.final_cpu_s, verified = _final(ev, best, own, out, d["strategy"], d["seed"])
         s = res.summary()
         d.update({k: s[k] for k in ("phi", "phi_cold", "feasible", "final_cpu_s")},
                  final_record=None if res.final is None else res.final.to_dict(trajectories=True),
+                 verify=verified,
                  rescored=time.strftime("%Y-%m-%d %H:%M:%S %Z"))
         journal.write_atomic(out / RESULT, json.dumps(d, indent=1))
     return RunResult.load(out)

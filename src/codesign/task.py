@@ -1,8 +1,9 @@
 """Task definitions: `tasks/*.toml` read into one validated, immutable `Task`.
 
 A task file names its platform file (relative to itself), the flight envelope, the
-surrogate's degrees, the OCP (horizon, weights, bounds, initial states) and the upper-level
-constraint thresholds. Every error names the file and the key.
+surrogate's degrees, the OCP (horizon, weights, bounds, initial states), the upper-level
+constraint thresholds and the design search's box bound (`[design]`). Every error names the
+file and the key.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from . import geometry
 from .glider import N_STATES, GliderParams
 from .surrogate import Envelope, SurrogateSpec
 
@@ -31,6 +33,9 @@ class OCPSpec:
     """The inner optimal-control problem of one task (SI units, angles in rad)."""
 
     horizon: int
+    segments: int
+    uniform_steps: bool
+    cold_levels: int
     Q: tuple[float, ...]
     R: float
     S: float
@@ -62,6 +67,63 @@ class ConstraintSpec:
 
 
 @dataclass(frozen=True)
+class VerifySpec:
+    """Acceptance thresholds of `codesign verify` (the task file's `[verify]` section).
+
+    local_error_max: largest one-interval gap, scaled per state component by
+    max(1, max_t |x_i|); refinement_change_max: relative change of Phi under 2x refinement;
+    replay_change_max: relative change of a terminal cost when the controls are flown open
+    loop; cl_rms_max / cd_rel_rms_max / cm_rms_max: the surrogate against NeuralFoil along
+    the path (CD relative); rtol / atol: the adaptive integrator's tolerances."""
+
+    local_error_max: float = 1e-3
+    refinement_change_max: float = 0.01
+    replay_change_max: float = 0.05
+    cl_rms_max: float = 0.03
+    cd_rel_rms_max: float = 0.10
+    cm_rms_max: float = 0.01
+    rtol: float = 1e-10
+    atol: float = 1e-10
+
+    @classmethod
+    def from_mapping(cls, d: Mapping[str, Any], where: str) -> "VerifySpec":
+        """Every key is required (thresholds are decided in the task file, before any result)."""
+        values = {}
+        for key in cls.__dataclass_fields__:
+            v = _need(d, key, f"{where} [verify]")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v) and v > 0):
+                raise TaskError(f"{where} [verify]: '{key}' must be a positive number, got {v!r}")
+            values[key] = float(v)
+        unknown = sorted(set(d) - set(cls.__dataclass_fields__))
+        if unknown:
+            raise TaskError(f"{where} [verify]: unknown key(s) {unknown}")
+        return cls(**values)
+
+
+#: The task file's section and keys of the design box, by design-vector index.
+DESIGN_SECTION = "design"
+DESIGN_KEYS: dict[int, tuple[str, str]] = {geometry.TE_INDEX: ("te_thickness_min", "te_thickness_max")}
+
+
+@dataclass(frozen=True)
+class DesignSpec:
+    """The box bound of the design search (chord units): the geometry sanity box
+    (`geometry.LOWER_BOUNDS` / `UPPER_BOUNDS`) with the trailing-edge thickness narrowed to
+    [te_thickness_min, te_thickness_max]. Every strategy searches inside it and the Evaluator
+    refuses a design outside it."""
+
+    te_thickness_min: float
+    te_thickness_max: float
+
+    def box(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower (18,), upper (18,)), float64 copies, chord units."""
+        lower, upper = geometry.LOWER_BOUNDS.copy(), geometry.UPPER_BOUNDS.copy()
+        lower[geometry.TE_INDEX] = self.te_thickness_min
+        upper[geometry.TE_INDEX] = self.te_thickness_max
+        return lower, upper
+
+
+@dataclass(frozen=True)
 class Task:
     name: str
     path: str
@@ -70,17 +132,37 @@ class Task:
     surrogate: SurrogateSpec
     ocp: OCPSpec
     constraints: ConstraintSpec
+    design: DesignSpec
     paper: Mapping[str, float] = field(default_factory=dict)
+    verify: VerifySpec = field(default_factory=VerifySpec)
 
     @property
     def n_states(self) -> int:
         return len(self.ocp.initial_states)
+
+    def design_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """The design search's box (lower (18,), upper (18,)), chord units: see DesignSpec."""
+        return self.design.box()
+
+    def design_bound_sources(self) -> list[tuple[str, str]]:
+        """Where each parameter's (lower, upper) design bound comes from, for error messages:
+        the task file's [design] key, or the geometry sanity box."""
+        sanity = ("geometry.LOWER_BOUNDS", "geometry.UPPER_BOUNDS")
+        keys = {i: tuple(f"{self.path} [{DESIGN_SECTION}] {k}" for k in ks) for i, ks in DESIGN_KEYS.items()}
+        return [keys.get(i, sanity) for i in range(geometry.N_PARAMS)]
+
+    def check_design(self, design: Any) -> np.ndarray:
+        """A design (18,) inside the sanity box and the task's design box, as float64; raises
+        geometry.DesignError naming the parameter, its value, the bound and its task file key."""
+        psi = geometry.validate_design(design)
+        return geometry.check_in_box(psi, *self.design_box(), self.design_bound_sources())
 
     def fingerprint(self) -> str:
         """Hash of everything that changes a cost: cache keys and result provenance use it."""
         d = asdict(self)
         d.pop("path")
         d.pop("paper")
+        d.pop("verify")  # audit thresholds change no cost
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
     def with_overrides(self, **ocp_or_surrogate: Any) -> "Task":
@@ -94,7 +176,8 @@ class Task:
             raise TaskError(f"unknown override(s): {sorted(unknown)}")
         from dataclasses import replace
         if "horizon" in ocp_keys and "duration_guess" not in ocp_keys:
-            # keep the guess's time step: the cold guess integrates one step per interval
+            # keep the guess's step length (more steps, a longer guessed manoeuvre); more
+            # segments per step keep the guessed duration
             ocp_keys["duration_guess"] = self.ocp.duration_guess * int(ocp_keys["horizon"]) / self.ocp.horizon
         ocp = replace(self.ocp, **ocp_keys)
         if "initial_states" in ocp_keys:
@@ -132,6 +215,38 @@ def _flag(d: Mapping[str, Any], key: str, where: str) -> bool:
     return v
 
 
+def _number(d: Mapping[str, Any], key: str, where: str) -> float:
+    v = _need(d, key, where)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+        raise TaskError(f"{where}: '{key}' must be a finite number, got {v!r}")
+    return float(v)
+
+
+def _design(raw: Mapping[str, Any], where: str) -> DesignSpec:
+    """The [design] section: the TE thickness bounds, inside the sanity box, min < max."""
+    if DESIGN_SECTION not in raw:
+        raise TaskError(f"{where}: missing section [{DESIGN_SECTION}] (the design search's box bound: "
+                        f"te_thickness_min, te_thickness_max, chord units)")
+    d = raw[DESIGN_SECTION]
+    w = f"{where} [{DESIGN_SECTION}]"
+    if not isinstance(d, Mapping):
+        raise TaskError(f"{w}: must be a table")
+    known = {k for ks in DESIGN_KEYS.values() for k in ks}
+    unknown = sorted(set(d) - known)
+    if unknown:
+        raise TaskError(f"{w}: unknown key(s) {unknown}; known: {sorted(known)}")
+    spec = DesignSpec(_number(d, "te_thickness_min", w), _number(d, "te_thickness_max", w))
+    i = geometry.TE_INDEX
+    lo, hi = float(geometry.LOWER_BOUNDS[i]), float(geometry.UPPER_BOUNDS[i])
+    for key, v in (("te_thickness_min", spec.te_thickness_min), ("te_thickness_max", spec.te_thickness_max)):
+        if not lo <= v <= hi:
+            raise TaskError(f"{w}: '{key}' = {v!r} is outside the geometry sanity box [{lo!r}, {hi!r}]")
+    if not spec.te_thickness_min < spec.te_thickness_max:
+        raise TaskError(f"{w}: need te_thickness_min < te_thickness_max, got "
+                        f"{spec.te_thickness_min!r} >= {spec.te_thickness_max!r}")
+    return spec
+
+
 def load_task(name_or_path: str | Path) -> Task:
     """Load `tasks/<name>.toml` (a bare name) or a path to a task file."""
     path = Path(name_or_path)
@@ -161,7 +276,8 @@ def load_task(name_or_path: str | Path) -> Task:
             raise TaskError(f"{w}: 'initial_states' must be a non-empty list of states")
         initial = tuple(_vector({"s": s}, "s", f"{w} initial_states[{i}]") for i, s in enumerate(states))
         ocp = OCPSpec(
-            horizon=int(_need(o, "horizon", w)), Q=_vector(o, "Q", w), R=float(_need(o, "R", w)),
+            horizon=int(_need(o, "horizon", w)), segments=int(_need(o, "segments", w)),
+            uniform_steps=_flag(o, "uniform_steps", w), cold_levels=int(_need(o, "cold_levels", w)), Q=_vector(o, "Q", w), R=float(_need(o, "R", w)),
             S=float(_need(o, "S", w)), x_target=_vector(o, "x_target", w), initial_states=initial,
             phi_min=float(_need(o, "phi_min", w)), phi_max=float(_need(o, "phi_max", w)),
             u_max=float(_need(o, "u_max", w)), h_min=float(_need(o, "h_min", w)),
@@ -175,18 +291,25 @@ def load_task(name_or_path: str | Path) -> Task:
         c = raw.get("constraints", {})
         constraints = ConstraintSpec(float(c.get("confidence_min", 0.6)), float(c.get("lift_to_drag_min", 2.5)),
                                      float(c.get("thickness_min", 0.05)), str(c.get("aggregate", "mean")))
+        design = _design(raw, where)
     except TaskError:
         raise
     except (KeyError, TypeError, ValueError) as exc:
         raise TaskError(f"{where}: {exc}") from exc
     _check(ocp, constraints, where)
-    return Task(str(raw.get("name", path.stem)), str(path), glider, envelope, surrogate, ocp,
-                constraints, dict(raw.get("paper", {})))
+    return Task(name=str(raw.get("name", path.stem)), path=str(path), glider=glider, envelope=envelope,
+                surrogate=surrogate, ocp=ocp, constraints=constraints, design=design,
+                paper=dict(raw.get("paper", {})),
+                verify=VerifySpec.from_mapping(_need(raw, "verify", where), where))
 
 
 def _check(o: OCPSpec, c: ConstraintSpec, where: str) -> None:
-    if o.horizon < 2:
-        raise TaskError(f"{where}: horizon must be >= 2, got {o.horizon}")
+    if o.horizon < 1 or o.segments < 1 or o.horizon * o.segments < 2:
+        raise TaskError(f"{where} [ocp]: need horizon >= 1, segments >= 1 and at least 2 intervals "
+                        f"(horizon x segments), got {o.horizon} x {o.segments}")
+    if o.cold_levels < 1 or o.segments % 2 ** (o.cold_levels - 1):
+        raise TaskError(f"{where} [ocp]: cold_levels must be >= 1 and 2^(cold_levels - 1) must divide "
+                        f"segments, got cold_levels {o.cold_levels}, segments {o.segments}")
     if min(o.Q) < 0 or o.R < 0 or o.S < 0:
         raise TaskError(f"{where}: Q, R, S must be >= 0")
     if not (o.phi_min < o.phi_max and o.u_max > 0 and 0 < o.h_min < o.h_max):

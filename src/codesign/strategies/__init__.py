@@ -61,7 +61,10 @@ class Strategy(ABC):
     starts no request once the budget is spent. A strategy that does long work of its own
     inside `ask` (the sequential baseline's proxy optimisation) polls `budget_left()` (CPU
     seconds, set by the runner; infinite outside a run) and cuts that work short.
-    `observe` keeps the best feasible design seen, which `best()` reports."""
+    `observe` keeps the best feasible design seen, which `best()` reports.
+
+    `lower`, `upper` (18,) are the task's design box (`Task.design_box()`, chord units): every
+    requested design must lie inside it (the Evaluator refuses anything outside)."""
 
     name: ClassVar[str] = ""
 
@@ -70,6 +73,7 @@ class Strategy(ABC):
         self.seed = seed
         self.options = options
         self.rng = np.random.default_rng(seed)
+        self.lower, self.upper = task.design_box()
         self.start = geometry.NACA4412.copy()
         self.best_record: EvaluationRecord | None = None
         self.budget_left: Callable[[], float] = lambda: float("inf")

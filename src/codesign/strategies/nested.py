@@ -9,6 +9,8 @@ nu >= 0 their multipliers, the augmented Lagrangian (paper, "Algorithm") is
 
 minimised by Adam (optax) with an exponentially decaying step, lr 0.01 x 0.99^k; after each
 iteration nu <- max(0, nu + mu g) (grows with the violation, relaxes when satisfied).
+Each step is projected (clipped) back into the task's design box (`Strategy.lower` / `upper`:
+the geometry sanity box with TE thickness in the task file's [design] bounds, [0, 0.01]).
 A state whose OCP fails even after the evaluator's cold retry is skipped for that
 iteration's gradient (recorded in `trace_info`); an iteration where every state fails makes
 no step and restarts cold.
@@ -21,7 +23,6 @@ from typing import Any
 import numpy as np
 import optax
 
-from .. import geometry
 from ..evaluator import EvaluationRecord
 from . import Request, Strategy
 
@@ -70,8 +71,8 @@ class NestedStrategy(Strategy):
             weights = np.where(g > 0, self.nu + self.mu * viol, 0.0)
             grad_l = np.asarray(rec.grad) + np.asarray(rec.g_jac).T @ weights
             updates, self.opt_state = self.opt.update(grad_l, self.opt_state, self.psi)
-            new = np.clip(np.asarray(optax.apply_updates(self.psi, updates)),
-                          geometry.LOWER_BOUNDS, geometry.UPPER_BOUNDS)
+            # projected step: back into the task's design box (the Evaluator refuses outside)
+            new = np.clip(np.asarray(optax.apply_updates(self.psi, updates)), self.lower, self.upper)
             info["step_norm"] = float(np.linalg.norm(new - self.psi))
             info["grad_norm"] = float(np.linalg.norm(grad_l))
             self.psi = new

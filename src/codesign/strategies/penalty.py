@@ -16,16 +16,18 @@ strategy and task):
 * PHI_FAILED = 1e6 replaces the NaN Phi of a failed evaluation (an OCP did not converge, or
   the surrogate fit was not finite). It ranks a failure below every converged design whose
   penalty is < 1e6 - Phi, i.e. whose summed squared violation is < ~100 (every constraint
-  violated by less than ~3), which covers every design in the geometry sanity box that
-  NeuralFoil gives finite numbers for; between two failures the less infeasible ranks first.
+  violated by less than ~3), which covers every design in the design box that NeuralFoil
+  gives finite numbers for; between two failures the less infeasible ranks first.
 * PHI_BROKEN = 1e7 for a record whose g is not finite (nothing to rank it by).
 
 The fitness is only for ranking inside a strategy; what a strategy reports is its best
 *feasible, converged* record (Strategy.observe), re-scored cold by the runner.
 
-`repair` is the shared handling of the geometry sanity box (geometry.LOWER_BOUNDS /
-UPPER_BOUNDS): designs are clipped into it before they are requested (the Evaluator refuses
-anything outside). The thickness rule and TE >= 0 are constraints (in g), not bounds.
+`repair` is the shared handling of the task's design box (`Task.design_box()`, held by every
+strategy as `Strategy.lower` / `upper`: the geometry sanity box with the TE thickness narrowed
+to the task file's [design] bounds, [0, 0.01] chord): designs are clipped into it before they
+are requested (the Evaluator refuses anything outside). The thickness rule and TE >= 0 are
+constraints (in g) as well; TE >= 0 is also the box's lower TE bound.
 """
 
 from __future__ import annotations
@@ -63,8 +65,10 @@ def fitness(record: Any, rho: float = RHO) -> float:
     return penalised(record.cost, record.g, bool(record.ok), rho)
 
 
-def repair(design: Any) -> np.ndarray:
-    """Clip a design into the geometry sanity box (float64 copy, shape (18,))."""
+def repair(design: Any, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Clip a design into the box [lower, upper] (each (18,), chord units; a strategy passes
+    its task's design box, `Strategy.lower` / `upper`). Non-finite entries are replaced by
+    NACA 4412's first. Returns a float64 copy, shape (18,)."""
     x = np.asarray(design, dtype=np.float64).reshape(geometry.N_PARAMS)
     x = np.where(np.isfinite(x), x, geometry.NACA4412)
-    return np.clip(x, geometry.LOWER_BOUNDS, geometry.UPPER_BOUNDS)
+    return np.clip(x, lower, upper)

@@ -1,0 +1,107 @@
+"""Which transcription resolves the glider? Accuracy and CPU time of candidate meshes.
+
+For each task and each candidate mesh (free steps N, Hermite-Simpson segments per step,
+h_max), NACA 4412 is evaluated cold (the Evaluator's two starts per state), a nearby design
+is evaluated warm from that record, and the cold solutions are audited by
+`codesign.verify` (local error, open-loop replay, 2x refinement). Prints one row per
+(task, mesh) and writes <out>/mesh_study.md.
+
+    .venv/bin/python -P benchmarks/mesh_study.py --out reports
+    .venv/bin/python -P benchmarks/mesh_study.py --tasks perching --meshes 50x1:0.1 50x2:0.1 --states 0
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from codesign import geometry
+from codesign.evaluator import Evaluator
+from codesign.task import load_task
+from codesign.verify import Verifier
+
+DEFAULT_MESHES = ["50x1:0.1", "50x2:0.1", "50x4:0.1", "50x2u/2:0.1", "50x4u/3:0.1"]
+
+
+def parse_mesh(text: str) -> dict:
+    """'NxS[u][/L]:HMAX' -> task overrides: horizon N free steps, S segments each, 'u' for
+    uniform steps (one free duration), L cold-start levels (mesh sequencing), h_max HMAX s."""
+    steps, rest = text.split("x")
+    rest, h_max = rest.split(":")
+    rest, _, levels = rest.partition("/")
+    uniform = rest.endswith("u")
+    return {"horizon": int(steps), "segments": int(rest.rstrip("u")), "h_max": float(h_max),
+            "uniform_steps": uniform, "cold_levels": int(levels or 1)}
+
+
+def nearby(design: np.ndarray, seed: int = 0, scale: float = 0.005) -> np.ndarray:
+    """A design a small random step from `design` (the warm path's typical request)."""
+    d = design + scale * np.random.default_rng(seed).standard_normal(design.shape)
+    d[17] = design[17]
+    return geometry.validate_design(d)
+
+
+def study(task_name: str, mesh: str, states: list[int] | None) -> dict:
+    base = load_task(task_name)
+    over = {**parse_mesh(mesh), "duration_guess": base.ocp.duration_guess}
+    if states is not None:
+        over["initial_states"] = [list(base.ocp.initial_states[i]) for i in states]
+    task = base.with_overrides(**over)
+    ev = Evaluator(task)
+    t0 = time.process_time()
+    rec = ev.evaluate(geometry.NACA4412)
+    cold = time.process_time() - t0
+    warm_rec = ev.evaluate(nearby(geometry.NACA4412), start=rec)
+    report = Verifier(task, ev.ocp).audit(rec.design, rec.W, rec.solutions)
+    s = report.states
+    def worst(key):
+        vals = [getattr(a, key) for a in s]
+        return None if any(v is None for v in vals) else max(abs(v) for v in vals)
+    return {"task": task_name, "mesh": mesh, "intervals": task.ocp.horizon * task.ocp.segments,
+            "phi": rec.cost, "cold_s": cold, "warm_s": warm_rec.cpu_s, "warm_ok": warm_rec.ok,
+            "compile_s": ev.compile_cpu_s, "local": worst("local_error_max"),
+            "replay": worst("replay_change"), "refined": report.phi_change, "passed": report.passed,
+            "verify_s": report.cpu_s, "h_max_used": max(float(np.max(x.h)) for x in rec.solutions if x.success),
+            "duration": [round(float(x.duration), 3) for x in rec.solutions if x.success],
+            "per_state_local": [a.local_error_max for a in s]}
+
+
+def fmt(v, spec=".3g"):
+    return "n/a" if v is None else format(v, spec)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--tasks", nargs="+", default=["perching", "landing"])
+    ap.add_argument("--meshes", nargs="+", default=DEFAULT_MESHES, help="NxS:HMAX (steps x segments : h_max s)")
+    ap.add_argument("--states", nargs="*", type=int, default=None, help="initial-state indices (default all)")
+    ap.add_argument("--out", default=None)
+    a = ap.parse_args()
+    head = ("| task | mesh N x segments : h_max | intervals | Phi (NACA 4412) | max local error | "
+            "max replay change | Phi change 2x | passed | cold eval s | warm eval s | verify s | durations s |")
+    lines = ["# Mesh study: accuracy and CPU time of candidate transcriptions", "",
+             f"`benchmarks/mesh_study.py`, NACA 4412, {time.strftime('%Y-%m-%d %H:%M %Z')}, CPU seconds, one thread.",
+             "Local error: one-interval gap scaled by max(1, max |x_i|) (target <= 1e-3); replay: relative change",
+             "of a terminal cost flown open loop (target 5 %); refinement: relative change of Phi with twice the",
+             "segments per step (target 1 %). Warm eval: a design 0.005 away, from NACA 4412's solutions.", "",
+             head, "| " + " | ".join(["---"] * 2 + ["---:"] * 10) + " |"]
+    print(head, flush=True)
+    for t in a.tasks:
+        for m in a.meshes:
+            r = study(t, m, a.states)
+            row = (f"| {t} | {m} | {r['intervals']} | {fmt(r['phi'], '.3f')} | {fmt(r['local'])} | "
+                   f"{fmt(r['replay'])} | {fmt(r['refined'])} | {r['passed']} | {r['cold_s']:.1f} | "
+                   f"{r['warm_s']:.2f}{'' if r['warm_ok'] else ' (failed)'} | {r['verify_s']:.1f} | {r['duration']} |")
+            lines.append(row)
+            print(row, "per-state local:", [fmt(v) for v in r["per_state_local"]], flush=True)
+    if a.out:
+        path = Path(a.out) / "mesh_study.md"
+        path.write_text("\n".join(lines) + "\n")
+        print(path)
+
+
+if __name__ == "__main__":
+    main()

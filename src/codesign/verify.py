@@ -1,0 +1,382 @@
+"""Verification: is an OCP solution a solution of the continuous problem?
+
+Audits the solutions of one evaluation against physics they do not share code with. It
+reads solutions and never changes a cost. Four checks per initial state:
+
+1. **Local error.** Each collocation interval is integrated from its start node by an
+   adaptive high-order integrator (SciPy's DOP853) under the transcription's own control
+   interpolant. The rigid-body equations are re-derived here from the platform data, in
+   vector form (`rigid_body_rhs`), not taken from `glider.dynamics`. The gap to the next
+   node, per state component, is divided by max(1, max_t |x_i(t)|) over the trajectory.
+2. **Open-loop replay.** The whole control history is flown from x0 with the same
+   integrator. The replayed terminal cost is compared with the solver's.
+3. **Mesh convergence.** The same OCP (same free steps, same cost) is re-solved with twice
+   the collocation intervals per step, from the interpolated solution. The relative changes
+   of each terminal cost and of Phi are reported.
+4. **Surrogate along the path.** At every collocation point where the wing is inside the
+   envelope, the surrogate's (CL, CD, CM) are compared with the `neuralfoil` package itself
+   (direct, not the fit, not our JAX port). Also reported: the lowest NeuralFoil confidence
+   there, and the share of flight time beyond the fitted alpha range (flat-plate regime).
+
+Thresholds are the task file's `[verify]` section. A state passes when every check
+passes. A design passes when every state passes and Phi moves by at most the refinement
+tolerance.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any, Callable, Sequence
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from . import geometry
+from . import surrogate as sg
+from .glider import STATE_NAMES, GliderParams
+from .ocp import GliderOCP, OCPSolution, refine_primal
+from .task import Task, VerifySpec
+
+SCALING = "gap / max(1, max_t |x_i(t)|) per state component i, over the solver's trajectory"
+
+Rhs = Callable[[np.ndarray, float], np.ndarray]
+
+
+# ------------------------------------------------------------------ independent physics
+def _plate(alpha: float) -> tuple[float, float, float]:
+    """Flat-plate section written out again: CL = sin 2a, CD = 1 - cos 2a, CM = -CL / 4."""
+    cl = np.sin(2.0 * alpha)
+    return cl, 1.0 - np.cos(2.0 * alpha), -0.25 * cl
+
+
+def _cross(r: np.ndarray, f: np.ndarray) -> float:
+    """z-component of r x f for planar vectors (x, z)."""
+    return float(r[0] * f[1] - r[1] * f[0])
+
+
+def _surface(p: GliderParams, v: np.ndarray, surface_angle: float, area: float, chord: float,
+             coeffs: Callable[[float, float], tuple[float, float, float]]) -> tuple[np.ndarray, float, float, float]:
+    """Force (N, world frame), moment (N m, nose-up), alpha (rad) and Re of one surface
+    moving at velocity v (m/s); `coeffs(alpha, Re)` gives its section coefficients."""
+    speed = float(np.hypot(v[0], v[1]))
+    alpha = surface_angle - float(np.arctan2(v[1], v[0]))
+    re = p.rho * speed * chord / p.mu
+    cl, cd, cm = coeffs(alpha, re)
+    q = 0.5 * p.rho * speed * speed * area
+    drag_dir = -v / max(speed, 1e-12)
+    lift_dir = np.array([drag_dir[1], -drag_dir[0]])  # drag direction turned clockwise by 90 deg
+    return q * (cl * lift_dir + cd * drag_dir), q * chord * cm, alpha, re
+
+
+def centre_of_mass_offsets(p: GliderParams) -> tuple[float, float, float, float]:
+    """(total mass (kg), pitch inertia about the centre of mass (kg m^2), wing and hinge
+    distances aft of the centre of mass (m)), from the platform's point masses."""
+    m = p.m_f + p.m_w + p.m_e
+    positions = np.array([p.l_f, p.l_w, p.l + p.l_e])
+    masses = np.array([p.m_f, p.m_w, p.m_e])
+    cm = float(masses @ positions) / m
+    inertia = float(masses @ (positions - cm) ** 2)
+    return m, inertia, p.l_w - cm, p.l - cm
+
+
+def rigid_body_rhs(p: GliderParams, wing: Callable[[float, float], tuple[float, float, float]]) -> Rhs:
+    """dx/dt of the planar glider, Newton-Euler in vector form, for state x (7,) and control
+    u = phidot (rad/s). `wing(alpha, Re)` gives the wing's (CL, CD, CM); the elevator is a
+    flat plate. Written independently of `glider.dynamics` (checked against it in the tests)."""
+    mass, inertia, a_w, a_h = centre_of_mass_offsets(p)
+    gravity = np.array([0.0, -p.g * mass])
+
+    def f(x: np.ndarray, u: float) -> np.ndarray:
+        theta, phi, omega = x[2], x[3], x[6]
+        v_cm = np.array([x[4], x[5]])
+        nose = np.array([np.cos(theta), np.sin(theta)])
+        tail = np.array([np.cos(theta + phi), np.sin(theta + phi)])
+
+        def spin(rate: float, r: np.ndarray) -> np.ndarray:  # omega x r in the plane
+            return rate * np.array([-r[1], r[0]])
+
+        r_w = -a_w * nose
+        r_hinge = -a_h * nose
+        r_e = r_hinge - p.l_e * tail
+        v_w = v_cm + spin(omega, r_w)
+        v_e = v_cm + spin(omega, r_hinge) + spin(omega + u, -p.l_e * tail)
+        f_w, m_w, _, _ = _surface(p, v_w, theta, p.S_w, p.c_w, wing)
+        f_e, m_e, _, _ = _surface(p, v_e, theta + phi, p.S_e, p.c_e, lambda a, r: _plate(a))
+        acc = (f_w + f_e + gravity) / mass
+        torque = _cross(r_w, f_w) + _cross(r_e, f_e) + p.moment_sign * (m_w + m_e)
+        return np.array([x[4], x[5], omega, u, acc[0], acc[1], torque / inertia])
+
+    return f
+
+
+def wing_inputs(p: GliderParams, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Wing angle of attack (rad) and Reynolds number at states X (n, 7)."""
+    _, _, a_w, _ = centre_of_mass_offsets(p)
+    theta, omega = X[:, 2], X[:, 6]
+    vx = X[:, 4] + a_w * omega * np.sin(theta)
+    vz = X[:, 5] - a_w * omega * np.cos(theta)
+    return theta - np.arctan2(vz, vx), p.rho * np.hypot(vx, vz) * p.c_w / p.mu
+
+
+def surrogate_wing(task: Task, W: np.ndarray) -> Callable[[float, float], tuple[float, float, float]]:
+    """The blended surrogate of coefficients W (flat, as in the OCP) as wing(alpha, Re)."""
+    W3 = np.asarray(W, dtype=float).reshape((3,) + task.surrogate.shape)
+
+    def wing(alpha: float, re: float) -> tuple[float, float, float]:
+        cl, cd, cm = sg.evaluate(W3, np.float64(alpha), np.float64(re), task.envelope, task.surrogate)
+        return float(cl), float(cd), float(cm)
+
+    return wing
+
+
+# ------------------------------------------------------------------ transcription checks
+def quadratic_control(u_a: float, u_m: float, u_b: float) -> Callable[[float], float]:
+    """The Hermite-Simpson control interpolant on one interval: the quadratic through
+    (0, u_a), (1/2, u_m), (1, u_b), as a function of s = (t - t_k) / h in [0, 1]."""
+    def u(s: float) -> float:
+        return u_a * (1 - s) * (1 - 2 * s) + 4 * u_m * s * (1 - s) + u_b * s * (2 * s - 1)
+    return u
+
+
+def integrate_interval(rhs: Rhs, x: np.ndarray, h: float, u: Callable[[float], float],
+                       rtol: float, atol: float) -> np.ndarray:
+    """State after one interval of length h (s) from x under control u(s), by DOP853."""
+    sol = solve_ivp(lambda t, y: rhs(y, u(t / h)), (0.0, h), np.asarray(x, dtype=float),
+                    method="DOP853", rtol=rtol, atol=atol)
+    if not sol.success:
+        raise RuntimeError(f"integrator failed: {sol.message}")
+    return sol.y[:, -1]
+
+
+def state_scale(X: np.ndarray) -> np.ndarray:
+    """Per-component scale max(1, max_t |x_i|) of a trajectory X (n, 7)."""
+    return np.maximum(1.0, np.max(np.abs(X), axis=0))
+
+
+def local_errors(rhs: Rhs, X: np.ndarray, U: np.ndarray, Um: np.ndarray, h: np.ndarray,
+                 rtol: float = 1e-10, atol: float = 1e-10) -> np.ndarray:
+    """Unscaled one-interval gaps |x(t_k+1; X_k) - X_k+1|, shape (M, n), for node states X
+    (M+1, n), node / midpoint controls U (M+1,) / Um (M,) and interval lengths h (M,)."""
+    out = np.empty((len(h), X.shape[1]))
+    for k, hk in enumerate(h):
+        end = integrate_interval(rhs, X[k], float(hk), quadratic_control(U[k], Um[k], U[k + 1]), rtol, atol)
+        out[k] = np.abs(end - X[k + 1])
+    return out
+
+
+def replay(rhs: Rhs, x0: np.ndarray, U: np.ndarray, Um: np.ndarray, h: np.ndarray,
+           rtol: float = 1e-10, atol: float = 1e-10) -> np.ndarray:
+    """Open-loop flight of the whole control history from x0: node states (M+1, n)."""
+    xs = [np.asarray(x0, dtype=float)]
+    for k, hk in enumerate(h):
+        xs.append(integrate_interval(rhs, xs[-1], float(hk), quadratic_control(U[k], Um[k], U[k + 1]), rtol, atol))
+    return np.array(xs)
+
+
+# ------------------------------------------------------------------ surrogate audit
+def collocation_weights(h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Simpson time weights (s) of the nodes (M+1,) and midpoints (M,): they sum to the duration."""
+    wn = np.zeros(len(h) + 1)
+    wn[:-1] += h / 6.0
+    wn[1:] += h / 6.0
+    return wn, 4.0 * h / 6.0
+
+
+def surrogate_audit(task: Task, design: np.ndarray, W: np.ndarray, sol: OCPSolution) -> dict[str, Any]:
+    """The surrogate beside NeuralFoil direct at the collocation points inside the envelope."""
+    import neuralfoil  # the package itself: the independent reference
+
+    env, spec = task.envelope, task.surrogate
+    X = np.concatenate([sol.X, sol.Xm])
+    wn, wm = collocation_weights(sol.h)
+    weights = np.concatenate([wn, wm])
+    alpha, re = wing_inputs(task.glider, X)
+    beyond = (alpha < env.alpha_min) | (alpha > env.alpha_max)
+    inside = ~beyond & (re >= env.re_min) & (re <= env.re_max)
+    out: dict[str, Any] = {"n_points": int(inside.sum()), "n_collocation_points": int(len(X)),
+                           "post_stall_time_fraction": float(weights[beyond].sum() / weights.sum())}
+    if not inside.any():
+        out.update(cl_max=None, cl_rms=None, cd_rel_max=None, cd_rel_rms=None, cm_max=None, cm_rms=None,
+                   min_confidence_visited=None)
+        return out
+    W3 = np.asarray(W, dtype=float).reshape((3,) + spec.shape)
+    cl, cd, cm = (np.asarray(c) for c in sg.evaluate(W3, alpha[inside], re[inside], env, spec))
+    nf = neuralfoil.get_aero_from_kulfan_parameters(
+        geometry.to_kulfan_dict(design), alpha=np.rad2deg(alpha[inside]), Re=re[inside],
+        model_size=spec.model_size)
+    e_cl = np.abs(cl - nf["CL"])
+    e_cd = np.abs(cd - nf["CD"]) / np.abs(nf["CD"])
+    e_cm = np.abs(cm - nf["CM"])
+    rms = lambda e: float(np.sqrt(np.mean(e ** 2)))  # noqa: E731
+    out.update(cl_max=float(e_cl.max()), cl_rms=rms(e_cl), cd_rel_max=float(e_cd.max()),
+               cd_rel_rms=rms(e_cd), cm_max=float(e_cm.max()), cm_rms=rms(e_cm),
+               min_confidence_visited=float(np.min(nf["analysis_confidence"])))
+    return out
+
+
+# ------------------------------------------------------------------ the report
+@dataclass
+class StateAudit:
+    """The audit of one initial state's OCP solution."""
+
+    index: int
+    status: str
+    terminal_cost: float | None
+    local_error_max: float | None = None
+    local_error_by_state: dict[str, float] = field(default_factory=dict)
+    local_error_worst_interval: int | None = None
+    local_error_worst_h: float | None = None
+    intervals: int = 0
+    scale: dict[str, float] = field(default_factory=dict)
+    replay_terminal_cost: float | None = None
+    replay_change: float | None = None
+    refined_terminal_cost: float | None = None
+    refined_change: float | None = None
+    refined_status: str | None = None
+    refined_iterations: int | None = None
+    surrogate_errors: dict[str, Any] = field(default_factory=dict)
+    min_confidence_visited: float | None = None
+    post_stall_time_fraction: float | None = None
+    checks: dict[str, bool] = field(default_factory=dict)
+    passed: bool = False
+    error: str | None = None
+
+
+@dataclass
+class VerifyReport:
+    """The audit of one design's evaluation on one task (see the module docstring)."""
+
+    task: str
+    design: list[float]
+    states: list[StateAudit]
+    phi: float | None
+    phi_refined: float | None
+    phi_change: float | None
+    phi_replay: float | None
+    thresholds: dict[str, float]
+    mesh: dict[str, Any]
+    passed: bool
+    cpu_s: float
+    scaling: str = SCALING
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    def summary(self) -> dict[str, Any]:
+        """What a results row carries: pass, largest local error, refinement change, replay."""
+        errs = [s.local_error_max for s in self.states if s.local_error_max is not None]
+        replays = [abs(s.replay_change) for s in self.states if s.replay_change is not None]
+        cl = [s.surrogate_errors.get("cl_rms") for s in self.states if s.surrogate_errors.get("cl_rms") is not None]
+        return {"passed": self.passed, "local_error_max": max(errs) if len(errs) == len(self.states) else None,
+                "phi": self.phi, "phi_refined": self.phi_refined, "phi_change": self.phi_change,
+                "replay_change_max": max(replays) if len(replays) == len(self.states) else None,
+                "surrogate_ok": all(s.checks.get("surrogate", False) for s in self.states),
+                "cl_rms_max": max(cl) if cl else None,
+                "failed_checks": sorted({k for s in self.states for k, ok in s.checks.items() if not ok}
+                                        | ({"refinement"} if not self._phi_ok() else set())),
+                "cpu_s": self.cpu_s, "mesh": self.mesh}
+
+    def _phi_ok(self) -> bool:
+        return self.phi_change is not None and abs(self.phi_change) <= self.thresholds["refinement_change_max"]
+
+
+def _num(x: float) -> float | None:
+    return float(x) if x is not None and np.isfinite(x) else None
+
+
+def _rel(a: float, b: float) -> float:
+    return (a - b) / abs(b) if b != 0 else float("inf")
+
+
+class Verifier:
+    """Audits solutions of one task. Builds the refined OCP once (on first use)."""
+
+    def __init__(self, task: Task, ocp: GliderOCP | None = None):
+        self.task = task
+        self.spec: VerifySpec = task.verify
+        self.ocp = ocp if ocp is not None else GliderOCP(task)
+        self._fine: GliderOCP | None = None
+
+    @property
+    def fine(self) -> GliderOCP:
+        if self._fine is None:
+            o = self.task.ocp
+            # twice the intervals make each IPOPT iteration twice as long: twice the CPU cap
+            self._fine = GliderOCP(self.task.with_overrides(segments=2 * o.segments, duration_guess=o.duration_guess,
+                                                            max_cpu_time=2 * o.max_cpu_time))
+        return self._fine
+
+    def terminal_cost(self, x: np.ndarray, x0: np.ndarray) -> float:
+        e = np.asarray(x) - self.ocp.target(x0)
+        return float(e @ np.diag(self.task.ocp.Q) @ e)
+
+    def audit_state(self, index: int, design: np.ndarray, W: np.ndarray,
+                    sol: OCPSolution | None, refine: bool = True) -> StateAudit:
+        """All four checks on one state's solution (a failed solve is a failed audit)."""
+        if sol is None or not sol.success:
+            return StateAudit(index, "no solution" if sol is None else sol.status, None,
+                              checks={"converged": False}, error="the OCP did not converge")
+        vs, p = self.spec, self.task.glider
+        rhs = rigid_body_rhs(p, surrogate_wing(self.task, W))
+        a = StateAudit(index, sol.status, float(sol.terminal_cost), intervals=len(sol.h))
+        try:
+            scale = state_scale(sol.X)
+            gaps = local_errors(rhs, sol.X, sol.U, sol.Um, sol.h, vs.rtol, vs.atol) / scale
+            k, i = np.unravel_index(int(gaps.argmax()), gaps.shape)
+            a.local_error_max = float(gaps.max())
+            a.local_error_by_state = dict(zip(STATE_NAMES, gaps.max(axis=0).tolist()))
+            a.local_error_worst_interval, a.local_error_worst_h = int(k), float(sol.h[k])
+            a.scale = dict(zip(STATE_NAMES, scale.tolist()))
+            xs = replay(rhs, sol.x0, sol.U, sol.Um, sol.h, vs.rtol, vs.atol)
+            a.replay_terminal_cost = self.terminal_cost(xs[-1], sol.x0)
+            a.replay_change = _rel(a.replay_terminal_cost, sol.terminal_cost)
+        except RuntimeError as exc:
+            a.error = f"integration: {exc}"
+        if refine:
+            fine = self.fine
+            start = fine.fill_lifted(refine_primal(self.ocp, fine, sol.primal), W)
+            ref = fine.solve(W, sol.x0, start)
+            a.refined_status, a.refined_iterations = ref.status, ref.iterations
+            if ref.success:
+                a.refined_terminal_cost = float(ref.terminal_cost)
+                a.refined_change = _rel(ref.terminal_cost, sol.terminal_cost)
+        sur = surrogate_audit(self.task, design, W, sol)
+        a.min_confidence_visited = sur.pop("min_confidence_visited")
+        a.post_stall_time_fraction = sur.pop("post_stall_time_fraction")
+        a.surrogate_errors = sur
+        a.checks = {
+            "converged": True,
+            "local_error": a.local_error_max is not None and a.local_error_max <= vs.local_error_max,
+            "replay": a.replay_change is not None and abs(a.replay_change) <= vs.replay_change_max,
+            "surrogate": sur["n_points"] == 0 or (sur["cl_rms"] <= vs.cl_rms_max and sur["cd_rel_rms"] <= vs.cd_rel_rms_max
+                                                 and sur["cm_rms"] <= vs.cm_rms_max),
+        }
+        if refine:
+            a.checks["refined_converged"] = a.refined_terminal_cost is not None
+        a.passed = all(a.checks.values())
+        return a
+
+    def audit(self, design: Any, W: np.ndarray, solutions: Sequence[OCPSolution | None],
+              refine: bool = True) -> VerifyReport:
+        """Audit one evaluation's solutions (one per initial state) of design psi (18,)."""
+        t0 = time.process_time()
+        psi = np.asarray(design, dtype=float)
+        W = np.asarray(W, dtype=float).ravel()
+        states = [self.audit_state(i, psi, W, s, refine) for i, s in enumerate(solutions)]
+        costs = [s.terminal_cost for s in states]
+        phi = float(np.mean(costs)) if costs and all(c is not None for c in costs) else None
+        refined = [s.refined_terminal_cost for s in states]
+        phi_ref = float(np.mean(refined)) if refine and refined and all(c is not None for c in refined) else None
+        replays = [s.replay_terminal_cost for s in states]
+        phi_replay = float(np.mean(replays)) if replays and all(c is not None for c in replays) else None
+        change = _rel(phi_ref, phi) if phi is not None and phi_ref is not None else None
+        vs = self.spec
+        phi_ok = change is not None and abs(change) <= vs.refinement_change_max
+        o = self.task.ocp
+        mesh = {"horizon": o.horizon, "segments": o.segments, "intervals": o.horizon * o.segments,
+                "refined_segments": 2 * o.segments, "h_min": o.h_min, "h_max": o.h_max}
+        return VerifyReport(self.task.name, psi.tolist(), states, _num(phi), _num(phi_ref), _num(change),
+                            _num(phi_replay), asdict(vs), mesh,
+                            bool(states and all(s.passed for s in states) and (phi_ok or not refine)),
+                            time.process_time() - t0)

@@ -1,0 +1,194 @@
+"""Tests of codesign.verify: the audit's own checks against closed-form cases, and the
+audit of real (short-horizon) glider solutions.
+
+References: the exact interval map expm(h A) of linear systems (with a quadratic control
+folded into an augmented state), the Hermite-Simpson map of a linear system (the (2,2)
+Pade approximant, known in closed form), `glider.dynamics` for the independent rigid-body
+equations, and the `neuralfoil` package for the surrogate audit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from codesign import constraints as cons
+from codesign import geometry
+from codesign import glider as gl
+from codesign import verify as vf
+from codesign.evaluator import Evaluator
+from codesign.ocp import GliderOCP, refine_primal
+
+from conftest import short_perching
+
+OMEGA = 6.0  # rad/s: the oscillator x'' = -omega^2 x
+
+
+def oscillator() -> np.ndarray:
+    return np.array([[0.0, 1.0], [-OMEGA**2, 0.0]])
+
+
+def hermite_simpson_map(A: np.ndarray, h: float) -> np.ndarray:
+    """The Hermite-Simpson step of x' = A x: (I - hA/2 + h^2A^2/12)^-1 (I + hA/2 + h^2A^2/12)."""
+    I, hA = np.eye(len(A)), h * A
+    return np.linalg.solve(I - hA / 2 + hA @ hA / 12, I + hA / 2 + hA @ hA / 12)
+
+
+def hs_trajectory(A: np.ndarray, x0: np.ndarray, h: float, n: int) -> np.ndarray:
+    R = hermite_simpson_map(A, h)
+    X = [x0]
+    for _ in range(n):
+        X.append(R @ X[-1])
+    return np.array(X)
+
+
+# ------------------------------------------------------------------ closed-form checks
+@pytest.mark.parametrize("h", [0.02, 0.1, 0.25])
+def test_local_error_is_the_exact_hermite_simpson_defect(h):
+    """On x' = A x the gap after one interval is |(expm(hA) - R(hA)) x_k| exactly."""
+    A, n = oscillator(), 8
+    X = hs_trajectory(A, np.array([1.0, 0.5]), h, n)
+    zeros = np.zeros(n + 1)
+    gaps = vf.local_errors(lambda x, u: A @ x, X, zeros, zeros[:-1], np.full(n, h))
+    exact = np.abs((X[:-1] @ (expm(h * A) - hermite_simpson_map(A, h)).T))
+    np.testing.assert_allclose(gaps, exact, rtol=1e-6, atol=1e-12)
+
+
+def test_a_coarse_transcription_fails_and_a_fine_one_passes():
+    A, x0, T = oscillator(), np.array([1.0, 0.0]), 2.0
+    scaled = {}
+    for n in (8, 200):
+        X = hs_trajectory(A, x0, T / n, n)
+        zeros = np.zeros(n + 1)
+        gaps = vf.local_errors(lambda x, u: A @ x, X, zeros, zeros[:-1], np.full(n, T / n))
+        scaled[n] = float((gaps / vf.state_scale(X)).max())
+    assert scaled[8] > 1e-3, "omega h = 1.5: Hermite-Simpson is far from the exact map"
+    assert scaled[200] < 1e-6
+
+
+def test_exact_nodes_have_no_local_error_and_a_moved_node_is_found():
+    A, h, n = oscillator(), 0.05, 10
+    E = expm(h * A)
+    X = [np.array([0.3, -1.0])]
+    for _ in range(n):
+        X.append(E @ X[-1])
+    X = np.array(X)
+    zeros = np.zeros(n + 1)
+    gaps = vf.local_errors(lambda x, u: A @ x, X, zeros, zeros[:-1], np.full(n, h))
+    assert gaps.max() < 1e-9
+    X[6, 1] += 1e-3
+    gaps = vf.local_errors(lambda x, u: A @ x, X, zeros, zeros[:-1], np.full(n, h))
+    k, i = np.unravel_index(gaps.argmax(), gaps.shape)
+    assert (k, i) == (5, 1) and gaps[k, i] == pytest.approx(1e-3, rel=1e-6)
+
+
+def test_the_control_is_the_transcriptions_quadratic():
+    """x' = A x + B u with u the quadratic through (u_a, u_m, u_b): the exact end state, from
+    the augmented system z = (x, u(t), u'(t)) with u'' constant, matches the integrator."""
+    A, B = oscillator(), np.array([0.0, 1.0])
+    h, ua, um, ub = 0.3, 1.0, -2.0, 0.5
+    # u(s) = ua (1-s)(1-2s) + 4 um s(1-s) + ub s(2s-1), s = t/h: u(0), u'(0), u''
+    du0 = (-3 * ua + 4 * um - ub) / h
+    ddu = (4 * ua - 8 * um + 4 * ub) / h**2
+    Aug = np.zeros((5, 5))
+    Aug[:2, :2], Aug[:2, 2] = A, B
+    Aug[2, 3] = 1.0  # u' = v
+    Aug[3, 4] = 1.0  # v' = w (w = u'' constant)
+    x0 = np.array([0.2, 0.1])
+    z_end = expm(h * Aug) @ np.concatenate([x0, [ua, du0, ddu]])
+    assert z_end[2] == pytest.approx(ub)  # the quadratic does end at u_b
+    end = vf.integrate_interval(lambda x, u: A @ x + B * u, x0, h, vf.quadratic_control(ua, um, ub), 1e-12, 1e-12)
+    np.testing.assert_allclose(end, z_end[:2], rtol=1e-9, atol=1e-12)
+
+
+def test_replay_chains_the_intervals():
+    A, h, n = oscillator(), 0.1, 12
+    zeros = np.zeros(n + 1)
+    xs = vf.replay(lambda x, u: A @ x, np.array([1.0, 0.0]), zeros, zeros[:-1], np.full(n, h))
+    np.testing.assert_allclose(xs[-1], expm(n * h * A) @ np.array([1.0, 0.0]), rtol=1e-8, atol=1e-9)
+
+
+def test_collocation_weights_sum_to_the_duration():
+    h = np.array([0.1, 0.05, 0.2])
+    wn, wm = vf.collocation_weights(h)
+    assert wn.sum() + wm.sum() == pytest.approx(h.sum())
+
+
+# ------------------------------------------------------------------ the glider
+def test_rigid_body_equations_agree_with_the_glider_module():
+    """Two codes, one physics: the Newton-Euler form here against glider.dynamics."""
+    task = short_perching()
+    p = task.glider
+    wing = vf.surrogate_wing(task, np.asarray(cons.design_maps(geometry.NACA4412, task)[0]).ravel())
+    f = vf.rigid_body_rhs(p, wing)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        x = np.array([rng.uniform(-9, 0), rng.uniform(0, 2), rng.uniform(-1, 1), rng.uniform(-1, 0.4),
+                      rng.uniform(2, 8), rng.uniform(-3, 3), rng.uniform(-8, 8)])
+        u = rng.uniform(-13, 13)
+        fl = gl.wing_flow(p, x)
+        ref = np.array(gl.dynamics(p, x, u, wing(fl.alpha, gl.reynolds(p, fl.speed, p.c_w))))
+        np.testing.assert_allclose(f(x, u), ref, rtol=1e-6, atol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def short_audit():
+    """A short, deliberately coarse perching transcription (N = 12, h up to 0.1 s) and its audit."""
+    task = short_perching()
+    ev = Evaluator(task)
+    rec = ev.evaluate(geometry.NACA4412)
+    assert rec.ok
+    return task, ev, rec, vf.Verifier(task, ev.ocp).audit(rec.design, rec.W, rec.solutions)
+
+
+def test_a_coarse_glider_transcription_fails_verification(short_audit):
+    _, _, rec, report = short_audit
+    assert not report.passed
+    for s in report.states:
+        assert s.local_error_max > 1e-2 and not s.checks["local_error"] and not s.passed
+        assert set(s.local_error_by_state) == set(gl.STATE_NAMES)
+        assert s.terminal_cost == pytest.approx(rec.costs[s.index])
+    d = report.to_dict()
+    for key in ("task", "design", "states", "phi", "phi_refined", "passed"):
+        assert key in d
+    for key in ("local_error_max", "local_error_by_state", "replay_terminal_cost", "terminal_cost",
+                "refined_terminal_cost", "surrogate_errors", "min_confidence_visited", "post_stall_time_fraction"):
+        assert key in d["states"][0]
+
+
+def test_surrogate_audit_matches_neuralfoil_and_catches_a_wrong_model(short_audit):
+    task, ev, rec, report = short_audit
+    for s in report.states:
+        e = s.surrogate_errors
+        assert e["n_points"] > 0 and e["cl_rms"] < 0.03 and e["cm_rms"] < 0.01
+        assert 0.0 < s.min_confidence_visited <= 1.0 and 0.0 <= s.post_stall_time_fraction <= 1.0
+    # the flat plate is not NeuralFoil's NACA 4412: the same path audited with its fit fails
+    plate = vf.surrogate_audit(task, geometry.NACA4412, ev._W_flat_plate, rec.solutions[0])
+    assert plate["cl_rms"] > 0.1
+
+
+def test_refined_start_keeps_the_coarse_points_and_resolves(short_audit):
+    task, ev, rec, _ = short_audit
+    coarse, fine = ev.ocp, GliderOCP(task.with_overrides(segments=2 * task.ocp.segments))
+    sol = rec.solutions[0]
+    v = refine_primal(coarse, fine, sol.primal)
+    Xf = np.stack([v[i:i + 7] for i in fine.node0])
+    np.testing.assert_array_equal(Xf[0::2], sol.X)
+    np.testing.assert_array_equal(Xf[1::2], sol.Xm)
+    np.testing.assert_array_equal(v[fine.h_idx], sol.primal[coarse.h_idx])
+    with pytest.raises(ValueError):
+        refine_primal(coarse, coarse, sol.primal)
+
+
+def test_the_short_mesh_is_uniform_and_sequenced(short_audit):
+    """The task files' kind of mesh: uniform steps (one free duration), segments per step,
+    cold starts solved first on the coarser level of the Evaluator's ladder."""
+    task, ev, rec, report = short_audit
+    o = task.ocp
+    assert [l.segments for l in ev.ladder] == [o.segments // 2, o.segments] and ev.ladder[-1] is ev.ocp
+    for sol in rec.solutions:
+        assert sol.X.shape == (o.horizon * o.segments + 1, 7) and sol.h.shape == (o.horizon * o.segments,)
+        np.testing.assert_allclose(sol.h, sol.h[0], rtol=1e-8)
+    assert report.mesh == {"horizon": o.horizon, "segments": o.segments, "intervals": o.horizon * o.segments,
+                           "refined_segments": 2 * o.segments, "h_min": o.h_min, "h_max": o.h_max}
