@@ -159,3 +159,41 @@ def test_report_from_runner_output(tmp_path, short_evaluator, naca_record):
 
 def test_report_without_runs_is_a_clean_error(tmp_path):
     assert_clean_error(codesign("report", "--out", tmp_path), "no runs")
+
+
+VERIFY_STATE_KEYS = ("local_error_max", "local_error_by_state", "replay_terminal_cost", "terminal_cost",
+                     "refined_terminal_cost", "surrogate_errors", "min_confidence_visited",
+                     "post_stall_time_fraction")
+
+
+def test_verify_json_on_a_coarse_mesh_fails_with_its_figures(task_file, naca_record):
+    """`codesign verify --json`: the contract's keys; the short mesh is too coarse: exit 1."""
+    p = codesign("verify", "--task", task_file, "--json")
+    assert p.returncode == 1, p.stderr[-3000:]
+    d = json.loads(p.stdout)
+    for key in ("task", "design", "states", "phi", "phi_refined", "passed"):
+        assert key in d
+    assert d["passed"] is False and d["phi"] == pytest.approx(naca_record.cost, rel=1e-6)
+    assert len(d["states"]) == 2
+    for s in d["states"]:
+        assert all(k in s for k in VERIFY_STATE_KEYS) and s["checks"]["local_error"] is False
+    text = codesign("verify", "--task", task_file, "--no-refine")
+    assert text.returncode == 1 and "FAILED" in text.stdout and "max(1, max_t |x_i(t)|)" in text.stdout
+
+
+def test_verify_run_audits_saved_solutions_and_refuses_a_missing_run(tmp_path, task_file, short_evaluator):
+    run_dir = tmp_path / "runs" / "perching" / "fixed" / "seed0"
+    runner.run("fixed", "perching", 20.0, 0, run_dir, evaluator=short_evaluator)
+    other = codesign("verify", "--run", run_dir)  # the run used the short task, not tasks/perching.toml
+    assert other.returncode == 2 and "another definition of task 'perching'" in other.stderr
+    p = codesign("verify", "--run", run_dir, "--task", task_file, "--json", "--no-refine")
+    assert p.returncode == 1, p.stderr[-3000:]
+    d = json.loads(p.stdout)
+    saved = json.loads((run_dir / "result.json").read_text())["verify"]
+    assert [s["local_error_max"] for s in d["states"]] == pytest.approx(
+        [s["local_error_max"] for s in saved["states"]], rel=1e-9)
+    missing = codesign("verify", "--run", tmp_path / "nowhere")
+    assert missing.returncode == 2 and "result.json is missing" in missing.stderr
+    (run_dir / "final_solutions.npz").unlink()
+    gone = codesign("verify", "--run", run_dir, "--task", task_file)
+    assert gone.returncode == 2 and "final_solutions.npz is missing" in gone.stderr

@@ -11,7 +11,7 @@ import pytest
 from codesign import geometry
 from codesign import surrogate as sg
 from codesign.evaluator import Evaluator
-from codesign.ocp import SUCCESS
+from codesign.ocp import SUCCESS, GliderOCP, refine_primal
 from codesign.runner import status_of
 
 from conftest import PERCHING_STATES, short_perching
@@ -70,18 +70,27 @@ def test_record_fields(naca_record, short_task):
 
 
 def test_cold_path_is_best_of_glide_and_continuation(short_evaluator, naca_record, short_task):
-    """Re-derive the cold rule with the OCP directly: glide start, and the flat-plate
-    solution (design-free) as a start; the record keeps the lower terminal cost."""
-    ocp = short_evaluator.ocp
+    """Re-derive the cold rule with the OCPs directly: each start (the glide; the flat-plate
+    solution, design-free) solved on the coarse mesh, then from its interpolation on the
+    task's mesh (mesh sequencing); the record keeps the lower terminal cost."""
+    o = short_task.ocp
+    coarse = GliderOCP(short_task.with_overrides(segments=o.segments // 2, cold_levels=1,
+                                                 duration_guess=o.duration_guess))
+    fine = short_evaluator.ocp
     W = naca_record.W
     W_fp = sg.fit_flat_plate(short_task.envelope, short_task.surrogate).ravel()
+
+    def sequenced(start):
+        first = coarse.solve(W, x0, start)
+        assert first.success
+        return fine.solve(W, x0, fine.fill_lifted(refine_primal(coarse, fine, first.primal), W))
+
     for s, x0 in zip(naca_record.states, PERCHING_STATES):
         x0 = np.array(x0)
-        glide = ocp.solve(W, x0, None)
-        fp = ocp.solve(W_fp, x0, None)
-        cands = {"glide": glide}
+        cands = {"glide": sequenced(None)}
+        fp = coarse.solve(W_fp, x0, None)
         if fp.success:
-            cands["continuation"] = ocp.solve(W, x0, fp.primal)
+            cands["continuation"] = sequenced(fp.primal)
         good = {k: v.terminal_cost for k, v in cands.items() if v.success}
         assert good, "no cold start converged"
         best = min(good, key=good.get)

@@ -249,7 +249,7 @@ def test_cpu_time_cap_is_a_recorded_failure():
 def test_simulated_guess_is_finite_for_any_valid_duration_guess():
     """Regression: the cold guess used to be ONE RK4 step of duration_guess/N per interval,
     which diverges above ~0.045 s although the task accepts steps up to h_max = 0.1 s."""
-    task = short_perching(duration_guess=1.0)  # in [N h_min, N h_max] = [0.06, 1.2]
+    task = short_perching(duration_guess=0.58)  # in [N h_min, N h_max] = [0.03, 0.6]; 0.048 s per interval
     assert task.ocp.horizon * task.ocp.h_min <= task.ocp.duration_guess <= task.ocp.horizon * task.ocp.h_max
     ocp = GliderOCP(task)
     w = naca_W(task).ravel()

@@ -51,14 +51,17 @@ def _evaluate(a: argparse.Namespace) -> int:
 def _verify(a: argparse.Namespace) -> int:
     from . import runner
     from .evaluator import Evaluator
-    from .task import TaskError
+    from .task import TaskError, load_task
     from .verify import Verifier
 
     try:
         if a.run:
-            design, solutions, task = runner.final_solutions(a.run)
-            if a.task not in (task, None):
-                raise TaskError(f"{a.run} is a run on task '{task}', not '{a.task}'")
+            design, solutions, task_name, fingerprint = runner.final_solutions(a.run)
+            task = load_task(a.task or task_name)
+            if task.fingerprint() != fingerprint:
+                raise TaskError(f"{a.run} was run on another definition of task '{task_name}' than "
+                                f"{task.path} (fingerprints {fingerprint} and {task.fingerprint()}): "
+                                f"pass that run's task file with --task")
             ev = Evaluator(task)
             W = ev.design_maps(design)[0]
             label = f"{a.run} (the run's final design)"

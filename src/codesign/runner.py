@@ -380,9 +380,10 @@ def audit(ev: Evaluator, rec: EvaluationRecord) -> dict[str, Any]:
     return v.audit(rec.design, rec.W, rec.solutions).to_dict()
 
 
-def final_solutions(out: str | Path) -> tuple[np.ndarray, list[Any], str]:
-    """(final design (18,), its saved OCP solutions, task name) of a finished run.
-    Raises FileNotFoundError naming the missing file."""
+def final_solutions(out: str | Path) -> tuple[np.ndarray, list[Any], str, str]:
+    """(final design (18,), its saved OCP solutions, task name, task fingerprint) of a
+    finished run. Raises FileNotFoundError naming the missing file, ValueError if the run has
+    no final design."""
     out = Path(out)
     for name in (RESULT, FINAL_SOLUTIONS):
         if not (out / name).is_file():
@@ -392,7 +393,8 @@ def final_solutions(out: str | Path) -> tuple[np.ndarray, list[Any], str]:
     fr = d.get("final_record")
     if fr is None:
         raise ValueError(f"{out / RESULT}: the run has no final design (no feasible design was found)")
-    return np.asarray(fr["design"], dtype=float), journal.load_solutions(out / FINAL_SOLUTIONS), d["task"]
+    return (np.asarray(fr["design"], dtype=float), journal.load_solutions(out / FINAL_SOLUTIONS), d["task"],
+            d["task_fingerprint"])
 
 
 def rescore(out: str | Path, evaluator: Evaluator | None = None) -> RunResult:
