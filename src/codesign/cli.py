@@ -49,6 +49,7 @@ def _evaluate(a: argparse.Namespace) -> int:
 
 
 def _verify(a: argparse.Namespace) -> int:
+    from . import constraints as cons
     from . import runner
     from .evaluator import Evaluator
     from .task import TaskError, load_task
@@ -56,14 +57,14 @@ def _verify(a: argparse.Namespace) -> int:
 
     try:
         if a.run:
+            # the run's saved solutions: only the fit (W) is recomputed, no OCP is solved
             design, solutions, task_name, fingerprint = runner.final_solutions(a.run)
             task = load_task(a.task or task_name)
             if task.fingerprint() != fingerprint:
                 raise TaskError(f"{a.run} was run on another definition of task '{task_name}' than "
                                 f"{task.path} (fingerprints {fingerprint} and {task.fingerprint()}): "
                                 f"pass that run's task file with --task")
-            ev = Evaluator(task)
-            W = ev.design_maps(design)[0]
+            W, ocp = cons.design_maps(task.check_design(design), task)[0], None
             label = f"{a.run} (the run's final design)"
         else:
             if not a.task:
@@ -71,12 +72,12 @@ def _verify(a: argparse.Namespace) -> int:
             design = geometry.load_design(a.design) if a.design else geometry.NACA4412
             ev = Evaluator(a.task)
             rec = ev.evaluate(design)
-            W, solutions = rec.W, rec.solutions
+            task, W, solutions, ocp = ev.task, rec.W, rec.solutions, ev.ocp
             label = a.design or "NACA 4412"
     except (geometry.DesignError, TaskError, FileNotFoundError, ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    report = Verifier(ev.task, ev.ocp).audit(design, W, solutions, refine=not a.no_refine)
+    report = Verifier(task, ocp).audit(design, W, solutions, refine=not a.no_refine)
     if a.json:
         print(json.dumps(report.to_dict()))
     else:

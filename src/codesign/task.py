@@ -90,10 +90,10 @@ class VerifySpec:
         """Every key is required (thresholds are decided in the task file, before any result)."""
         values = {}
         for key in cls.__dataclass_fields__:
-            v = _need(d, key, f"{where} [verify]")
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v) and v > 0):
+            v = _number(d, key, f"{where} [verify]")
+            if not v > 0:
                 raise TaskError(f"{where} [verify]: '{key}' must be a positive number, got {v!r}")
-            values[key] = float(v)
+            values[key] = v
         unknown = sorted(set(d) - set(cls.__dataclass_fields__))
         if unknown:
             raise TaskError(f"{where} [verify]: unknown key(s) {unknown}")
@@ -277,7 +277,8 @@ def load_task(name_or_path: str | Path) -> Task:
         initial = tuple(_vector({"s": s}, "s", f"{w} initial_states[{i}]") for i, s in enumerate(states))
         ocp = OCPSpec(
             horizon=int(_need(o, "horizon", w)), segments=int(_need(o, "segments", w)),
-            uniform_steps=_flag(o, "uniform_steps", w), cold_levels=int(_need(o, "cold_levels", w)), Q=_vector(o, "Q", w), R=float(_need(o, "R", w)),
+            uniform_steps=_flag(o, "uniform_steps", w), cold_levels=int(_need(o, "cold_levels", w)),
+            Q=_vector(o, "Q", w), R=float(_need(o, "R", w)),
             S=float(_need(o, "S", w)), x_target=_vector(o, "x_target", w), initial_states=initial,
             phi_min=float(_need(o, "phi_min", w)), phi_max=float(_need(o, "phi_max", w)),
             u_max=float(_need(o, "u_max", w)), h_min=float(_need(o, "h_min", w)),

@@ -263,23 +263,6 @@ class VerifyReport:
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
-    def summary(self) -> dict[str, Any]:
-        """What a results row carries: pass, largest local error, refinement change, replay."""
-        errs = [s.local_error_max for s in self.states if s.local_error_max is not None]
-        replays = [abs(s.replay_change) for s in self.states if s.replay_change is not None]
-        cl = [s.surrogate_errors.get("cl_rms") for s in self.states if s.surrogate_errors.get("cl_rms") is not None]
-        return {"passed": self.passed, "local_error_max": max(errs) if len(errs) == len(self.states) else None,
-                "phi": self.phi, "phi_refined": self.phi_refined, "phi_change": self.phi_change,
-                "replay_change_max": max(replays) if len(replays) == len(self.states) else None,
-                "surrogate_ok": all(s.checks.get("surrogate", False) for s in self.states),
-                "cl_rms_max": max(cl) if cl else None,
-                "failed_checks": sorted({k for s in self.states for k, ok in s.checks.items() if not ok}
-                                        | ({"refinement"} if not self._phi_ok() else set())),
-                "cpu_s": self.cpu_s, "mesh": self.mesh}
-
-    def _phi_ok(self) -> bool:
-        return self.phi_change is not None and abs(self.phi_change) <= self.thresholds["refinement_change_max"]
-
 
 def _num(x: float) -> float | None:
     return float(x) if x is not None and np.isfinite(x) else None
