@@ -304,3 +304,20 @@ def test_fingerprint_ignores_path_and_paper_but_not_files(tmp_path: Path) -> Non
     h.mkdir()
     text = _edit(r"^te_thickness_max = .*$", "te_thickness_max = 0.02")
     assert tk.load_task(_write(h, text)).fingerprint() != fp
+
+
+@pytest.mark.parametrize("line, repl, fragment", [
+    (r"^local_error_max = .*$", "", "missing key 'local_error_max'"),
+    (r"^replay_change_max = .*$", "replay_change_max = 0.0", "'replay_change_max' must be a positive number"),
+    (r"^rtol = .*$", 'rtol = "1e-10"', "'rtol' must be a finite number"),
+    (r"^atol = .*$", "atol = 1e-10\nsloppy = 1.0", "unknown key(s) ['sloppy']"),
+])
+def test_bad_verify_value(tmp_path: Path, line: str, repl: str, fragment: str) -> None:
+    _raises(_write(tmp_path, _edit(line, repl)), "[verify]", fragment)
+
+
+def test_verify_thresholds_do_not_change_the_fingerprint() -> None:
+    t = tk.load_task("perching")
+    from dataclasses import replace
+    assert replace(t, verify=replace(t.verify, local_error_max=0.5)).fingerprint() == t.fingerprint()
+    assert t.verify.local_error_max == 1e-3 and t.verify.refinement_change_max == 0.01
