@@ -2,8 +2,9 @@
 PY      ?= python3
 VENV    ?= .venv
 BIN     := $(VENV)/bin
-BUDGET  ?= 900
+BUDGET  ?= 300
 SEED    ?= 0
+SEEDS   ?= 3
 JOBS    ?= 2
 ARGS    ?=
 export OMP_NUM_THREADS ?= 1
@@ -24,10 +25,10 @@ test-slow:
 	$(BIN)/pytest -q -m slow
 
 bench:
-	$(BIN)/codesign bench --budget-cpu $(BUDGET) --seed $(SEED) --jobs $(JOBS) --out reports $(ARGS)
+	$(BIN)/codesign bench --budget-cpu $(BUDGET) --seed $(SEED) --seeds $(SEEDS) --jobs $(JOBS) --out reports $(ARGS)
 
 bench-quick:
-	$(BIN)/codesign bench --quick --seed $(SEED) --jobs $(JOBS) --out reports/quick $(ARGS)
+	$(BIN)/codesign bench --quick --seed $(SEED) --seeds 1 --jobs $(JOBS) --out reports/quick $(ARGS)
 
 report:
 	$(BIN)/codesign report --out reports

@@ -2,14 +2,18 @@
 
 DEAP's `eaSimple` generation loop, driven through ask/tell (the runner evaluates):
 
-* population 50 (option `population`); generation 0 is NACA 4412 plus 49 Gaussian
-  perturbations of it (sigma = 0.02 per Kulfan weight, 0.002 for the TE thickness, a fifth
+* population 10 (option `population`; the paper's 50 x 100 generations is 5000
+  evaluations, and the bench's budget of 300 CPU s buys about 90 warm perching evaluations
+  (3.2 s each at the verified mesh) and about 25 landing ones (12 s): with 10 the run sees
+  about 9 perching and 2-3 landing generations, with 50 it would not finish generation 0 on
+  landing); generation 0 is NACA 4412 plus 9 Gaussian perturbations of it (sigma = 0.02 per Kulfan weight, 0.002 for the TE thickness, a fifth
   of the task's TE box [0, 0.01]), clipped into the task's design box (`Strategy.lower` /
   `upper`: the geometry sanity box with TE thickness in the task file's [design] bounds);
 * selection: tournament of 3 (`tools.selTournament`, DEAP's usual choice; the paper gives no size);
 * variation as `algorithms.varAnd`: consecutive pairs are mated by single-point crossover
   (`tools.cxOnePoint`) with probability cxpb = 0.9, then each child is mutated with
-  probability mutpb = 0.06 by `tools.mutGaussian` (mu 0, the sigmas above, indpb = 0.2,
+  probability mutpb = 0.2 (DEAP's examples' value; the paper's 0.06 leaves a 10-member
+  population almost without mutation over a few generations) by `tools.mutGaussian` (mu 0, the sigmas above, indpb = 0.2,
   i.e. about 4 of the 18 genes), then clipped into the design box (`penalty.repair`);
 * generational replacement (offspring replace the population, no elitism, as eaSimple;
   the best feasible design ever seen is kept by `Strategy.observe`);
@@ -18,7 +22,7 @@ DEAP's `eaSimple` generation loop, driven through ask/tell (the runner evaluates
 Fitness: `codesign.strategies.penalty.fitness` -- Phi plus RHO * sum(max(0, g)^2), failed
 evaluations at PHI_FAILED -- the function every strategy shares.
 
-Warm starts: NACA 4412 is evaluated first (cold) and the other 49 individuals of generation 0,
+Warm starts: NACA 4412 is evaluated first (cold) and the other individuals of generation 0,
 its perturbations, warm-start from its record; afterwards each child's Request.start is the
 record of its better parent (a child that was not mated, of the parent it was cloned from).
 Children identical to a design already evaluated reuse that record and are not requested
@@ -86,13 +90,13 @@ def _clone(ind: Individual) -> Individual:
 
 
 class EvolutionaryStrategy(Strategy):
-    """DEAP genetic algorithm (paper): population 50, 1-point crossover 0.9, mutation 0.06.
+    """DEAP genetic algorithm (paper's operators): population 10, 1-point crossover 0.9, mutation 0.2.
 
-    Options: population (50), generations (100), cxpb (0.9), mutpb (0.06), indpb (0.2),
+    Options: population (10), generations (100), cxpb (0.9), mutpb (0.2), indpb (0.2),
     sigma (0.02; TE gene 0.1 x sigma), tournsize (3)."""
 
-    def __init__(self, task, seed: int = 0, population: int = 50, generations: int = 100,
-                 cxpb: float = 0.9, mutpb: float = 0.06, indpb: float = 0.2, sigma: float = 0.02,
+    def __init__(self, task, seed: int = 0, population: int = 10, generations: int = 100,
+                 cxpb: float = 0.9, mutpb: float = 0.2, indpb: float = 0.2, sigma: float = 0.02,
                  tournsize: int = 3, **options: Any):
         super().__init__(task, seed=seed, **options)
         if population < 2:

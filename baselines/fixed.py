@@ -9,6 +9,8 @@ from codesign.strategies import Request, Strategy
 class FixedStrategy(Strategy):
     """Asks for the NACA 4412 design once, then stops."""
 
+    deterministic = True
+
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self._asked = False

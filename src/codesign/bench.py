@@ -47,9 +47,13 @@ def cell_dir(out: Path, task: str, strategy: str, seed: int) -> Path:
     return Path(out) / "runs" / task / strategy / f"seed{seed}"
 
 
-def plan(tasks: list[str], strategies: list[str]) -> list[tuple[str, str]]:
-    """(task, strategy) cells, whole-budget strategies first (longest processing time first)."""
-    cells = [(t, s) for s in strategies for t in tasks]
+def plan(tasks: list[str], strategies: list[str], seeds: list[int]) -> list[tuple[str, str, int]]:
+    """(task, strategy, seed) cells: a deterministic strategy (`Strategy.deterministic`) on
+    the first seed only, every other on each seed; whole-budget strategies first (longest
+    processing time first)."""
+    registered = strat.available()
+    cells = [(t, s, k) for s in strategies for k in (seeds[:1] if registered[s].deterministic else seeds)
+             for t in tasks]
     return sorted(cells, key=lambda c: c[1] in FINISH_EARLY)
 
 
@@ -71,7 +75,8 @@ def _init_worker() -> None:
 def run_cell(task_name: str, strategy: str, overrides: dict[str, Any], budget_cpu_s: float,
              seed: int, out: str, workers: int, executor: str, scheduler: str | None,
              fresh: bool) -> dict[str, Any]:
-    """One cell, in a bench worker. Never raises: a failure is returned with its error."""
+    """One cell, in a bench worker; its final score is not audited here (the bench audits
+    the pooled score, `codesign.rescore`)."""
     from .evaluator import Evaluator
     from .task import load_task
 
@@ -87,7 +92,7 @@ def run_cell(task_name: str, strategy: str, overrides: dict[str, Any], budget_cp
         ev = _EVALUATORS[key]
         ev.clear_cache()
         res = runner.run(strategy, ev.task, budget_cpu_s, seed, out, evaluator=ev, workers=workers,
-                         executor=executor, scheduler=scheduler, fresh=fresh)
+                         executor=executor, scheduler=scheduler, fresh=fresh, audit_final=False)
         status = {"new": "done", "resumed": "resumed", "done": "skipped"}[res.resumed]
         return {**cell, **res.summary(), "status": status, "wall_s": round(time.time() - t0, 1),
                 "error": None}
@@ -97,28 +102,30 @@ def run_cell(task_name: str, strategy: str, overrides: dict[str, Any], budget_cp
 
 
 # ------------------------------------------------------------------------------ bench side
-def _progress_line(out: Path, cells: list[tuple[str, str]], seed: int, budget: float) -> str:
+def _progress_line(out: Path, cells: list[tuple[str, str, int]], budget: float) -> str:
     parts = []
-    for t, s in cells:
+    for t, s, seed in cells:
         d = cell_dir(out, t, s, seed)
         if not runner.is_running(d):
             continue
         rows = rundata.read_trace(d / runner.TRACE)
         if not rows:
-            parts.append(f"{t}/{s}: running, no evaluation yet")
+            parts.append(f"{t}/{s}/seed{seed}: running, no evaluation yet")
         else:
             last = rows[-1]
-            parts.append(f"{t}/{s}: {last['eval']} evals, {float(last['cpu_s']):.0f}/{budget:g} CPU s, "
+            parts.append(f"{t}/{s}/seed{seed}: {last['eval']} evals, {float(last['cpu_s']):.0f}/{budget:g} CPU s, "
                          f"best {last['best_phi'] or 'n/a'}")
     return " | ".join(parts) or "starting workers"
 
 
-def bench(out: str | Path, budget_cpu_s: float = 900.0, seed: int = 0,
+def bench(out: str | Path, budget_cpu_s: float = 300.0, seed: int = 0, seeds: int = 3,
           tasks: list[str] | None = None, strategies: list[str] | None = None, quick: bool = False,
           jobs: int | None = None, workers: int = 1, executor: str = "process",
           scheduler: str | None = None, fresh: bool = False, progress_s: float = 30.0,
           log: Log | None = print) -> dict[str, Any]:
-    """Run every (task, strategy) cell under `budget_cpu_s` CPU seconds each, then the report.
+    """Run every (task, strategy, seed) cell under `budget_cpu_s` CPU seconds each (seeds
+    `seed` .. `seed + seeds - 1` for stochastic strategies, `seed` for deterministic ones),
+    then the pooled score of every final design (`codesign.rescore`), then the report.
 
     Returns the bench summary (also written to `<out>/bench.json`)."""
     from . import report
@@ -142,34 +149,36 @@ def bench(out: str | Path, budget_cpu_s: float = 900.0, seed: int = 0,
         load_task(t)  # a malformed task file fails here, before anything starts
     budget = min(budget_cpu_s, QUICK_BUDGET_CPU_S) if quick else float(budget_cpu_s)
     overrides = dict(QUICK_OVERRIDES) if quick else {}
-    cells = plan(tasks, names)
+    seed_list = list(range(seed, seed + max(1, int(seeds))))
+    cells = plan(tasks, names, seed_list)
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(cells)))
     out.mkdir(parents=True, exist_ok=True)
     started, t_wall, clock = time.strftime("%Y-%m-%d %H:%M:%S %Z"), time.time(), runner.CpuClock()
-    say(f"[bench] {len(cells)} runs ({', '.join(tasks)} x {', '.join(names)}), {budget:g} CPU s each, "
+    say(f"[bench] {len(cells)} runs ({', '.join(tasks)} x {', '.join(names)}, seeds {seed_list} for "
+        f"stochastic strategies), {budget:g} CPU s each, "
         f"{jobs} at a time{', quick' if quick else ''} -> {out}")
-    results: dict[tuple[str, str], dict[str, Any]] = {}
+    results: dict[tuple[str, str, int], dict[str, Any]] = {}
     ctx = mp.get_context("spawn")
     with _environ(worker_env()), ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker) as pool:
-        futures = {pool.submit(run_cell, t, s, overrides, budget, seed, str(cell_dir(out, t, s, seed)),
-                               workers, executor, scheduler, fresh): (t, s) for t, s in cells}
+        futures = {pool.submit(run_cell, t, s, overrides, budget, k, str(cell_dir(out, t, s, k)),
+                               workers, executor, scheduler, fresh): (t, s, k) for t, s, k in cells}
         pending = set(futures)
         while pending:
             done, pending = wait(pending, timeout=progress_s, return_when=FIRST_COMPLETED)
             for f in done:
-                t, s = futures[f]
+                t, s, k = futures[f]
                 try:
                     r = f.result()
                 except BrokenProcessPool as exc:  # a worker was killed: the rest of its cells too
-                    r = {"task": t, "strategy": s, "seed": seed, "status": "failed", "wall_s": None,
+                    r = {"task": t, "strategy": s, "seed": k, "status": "failed", "wall_s": None,
                          "error": f"worker process died: {exc}"}
-                results[(t, s)] = r
+                results[(t, s, k)] = r
                 say(_cell_line(r, budget))
             if pending and not done:
                 say(f"[bench {_hms(time.time() - t_wall)}] {len(results)}/{len(cells)} done | "
-                    + _progress_line(out, cells, seed, budget))
+                    + _progress_line(out, cells, budget))
     summary = {
-        "budget_cpu_s": budget, "seed": seed, "quick": quick, "overrides": overrides, "jobs": jobs,
+        "budget_cpu_s": budget, "seed": seed, "seeds": seed_list, "quick": quick, "overrides": overrides, "jobs": jobs,
         "workers": workers, "executor": executor, "tasks": tasks, "strategies": names,
         "started": started, "finished": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
         "wall_s": round(time.time() - t_wall, 1), "cpu_s": round(clock.elapsed(), 1),
@@ -199,7 +208,7 @@ def _totals(previous: Path, now: dict[str, Any]) -> dict[str, Any]:
         old = json.loads(previous.read_text())
     except (OSError, ValueError):
         old = None
-    same = old and all(old.get(x) == now[x] for x in ("budget_cpu_s", "seed", "quick", "tasks", "strategies"))
+    same = old and all(old.get(x) == now[x] for x in ("budget_cpu_s", "seeds", "quick", "tasks", "strategies"))
     if same and any(c["status"] in ("skipped", "resumed") for c in now["cells"]):
         wall += old.get("total_wall_s", old.get("wall_s", 0.0))
         cpu += old.get("total_cpu_s", old.get("cpu_s", 0.0))
@@ -208,7 +217,7 @@ def _totals(previous: Path, now: dict[str, Any]) -> dict[str, Any]:
 
 
 def _cell_line(r: dict[str, Any], budget: float) -> str:
-    head = f"[bench] {r['task']:<9} {r['strategy']:<13}"
+    head = f"[bench] {r['task']:<9} {r['strategy']:<13} seed{r['seed']}"
     if r["status"] == "failed":
         return f"{head} FAILED: {r['error']}"
     phi = "n/a" if r.get("phi") is None else f"{r['phi']:.4f}"

@@ -145,7 +145,7 @@ def _bench(a: argparse.Namespace) -> int:
         print("error: --executor dask needs --scheduler ADDRESS", file=sys.stderr)
         return 2
     try:
-        summary = bench.bench(a.out, budget_cpu_s=a.budget_cpu, seed=a.seed, tasks=a.tasks,
+        summary = bench.bench(a.out, budget_cpu_s=a.budget_cpu, seed=a.seed, seeds=a.seeds, tasks=a.tasks,
                               strategies=a.strategies, quick=a.quick, jobs=a.jobs, workers=a.workers,
                               executor=a.executor, scheduler=a.scheduler, fresh=a.fresh,
                               progress_s=a.progress_s, log=_log)
@@ -263,8 +263,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="no per-evaluation progress on stderr")
     r.set_defaults(func=_run)
     b = sub.add_parser("bench", help="run every strategy on every task, then write the report")
-    b.add_argument("--budget-cpu", type=float, default=900.0, help="CPU seconds per run (default 900)")
-    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--budget-cpu", type=float, default=300.0, help="CPU seconds per run (default 300)")
+    b.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
+    b.add_argument("--seeds", type=int, default=3,
+                   help="seeds per stochastic strategy, --seed onwards (default 3; deterministic ones run once)")
     b.add_argument("--out", default="reports")
     b.add_argument("--tasks", nargs="+", default=["perching", "landing"])
     b.add_argument("--strategies", nargs="+", help="default: every registered strategy")

@@ -42,7 +42,7 @@ class StateResult:
     cpu_s: float
     path: str
     duration: float
-    cold_cost: float | None = None  # verify mode: the cold path's terminal cost (NaN if it failed)
+    cold_cost: float | None = None  # a score's record: the cold starts' terminal cost (NaN if they failed)
 
     def to_dict(self) -> dict[str, Any]:
         return {k: (_num(v) if isinstance(v, float) else v) for k, v in self.__dict__.items()}
@@ -79,7 +79,8 @@ class EvaluationRecord:
 
     @property
     def cold_cost(self) -> float:
-        """Phi from the cold starts alone (verify mode; NaN otherwise or if any state failed)."""
+        """Phi from the cold starts alone (a score's record, mode "score"; NaN otherwise or if
+        any state failed)."""
         c = [np.nan if s.cold_cost is None else s.cold_cost for s in self.states]
         return float(np.mean(c)) if c and np.all(np.isfinite(c)) else np.nan
 
@@ -100,7 +101,7 @@ class EvaluationRecord:
             "g": self.g, "cpu_s": self.cpu_s, "cpu_fit_s": self.cpu_fit_s, "mode": self.mode,
             "error": self.error, "states": [s.to_dict() for s in self.states],
         }
-        if self.mode == "verify":
+        if self.mode == "score":
             d["cold_cost"] = _num(self.cold_cost)
         if self.grad is not None:
             d.update(grad=self.grad.tolist(), grad_states=self.grad_states, cpu_grad_s=self.cpu_grad_s,
@@ -115,6 +116,13 @@ class EvaluationRecord:
 def _num(x: float) -> float | None:
     """JSON has no NaN: a missing number is null."""
     return float(x) if np.isfinite(x) else None
+
+
+def pick_lowest_objective(candidates: list[tuple[OCPSolution, str]]) -> tuple[OCPSolution, str]:
+    """The converged (solution, label) with the lowest OCP objective (the last candidate, a
+    failure, when none converged). Ties keep the earlier candidate."""
+    good = [c for c in candidates if c[0].success]
+    return min(good, key=lambda c: c[0].objective) if good else candidates[-1]
 
 
 class Evaluator:
@@ -163,16 +171,13 @@ class Evaluator:
         return np.asarray(W).ravel(), np.asarray(g), cons.constraint_report(g, summary, psi)
 
     def evaluate(self, design: Any, start: EvaluationRecord | None = None,
-                 use_cache: bool = True, gradient: bool = False, verify: bool = False) -> EvaluationRecord:
+                 use_cache: bool = True, gradient: bool = False) -> EvaluationRecord:
         """Evaluate one design; `start` (a previous record) asks for warm-started OCPs;
         `gradient` also computes dPhi/dpsi (implicit differentiation of every converged OCP,
         then the chain rule through the fit) and dg/dpsi.
 
-        `verify` (the runner's final re-score) solves every OCP from the cold starts *and*, if
-        `start` is given, warm from `start`'s solution, and keeps per state the lowest terminal
-        cost among the converged solves, all made here (mode "verify"; each state's best cold
-        cost is kept too, `StateResult.cold_cost`, and `EvaluationRecord.cold_cost`). A
-        strategy's own trajectories thus count only once re-solved to convergence here.
+        A final design's score (every kind of start, the lowest objective among verified
+        solutions) is `codesign.scoring`'s job, not this method's.
 
         Raises geometry.DesignError for an invalid design vector or one outside the task's
         design box (`Task.check_design`), before any work; every solver problem is recorded
@@ -182,7 +187,7 @@ class Evaluator:
         warm = start is not None and any(s is not None and s.success for s in start.solutions)
         # Only cold records are cached: a warm result depends on the record it started from.
         key = (psi.tobytes(), "cold" + ("+grad" if gradient else ""))
-        use_cache = use_cache and not warm and not verify
+        use_cache = use_cache and not warm
         if use_cache and key in self._cache:
             self._cache.move_to_end(key)
             return self._cache[key]
@@ -203,17 +208,14 @@ class Evaluator:
         for i, x0 in enumerate(self.task.ocp.initial_states):
             prev = start.solutions[i] if warm and i < len(start.solutions) else None
             prev = prev if (prev and prev.success) else None
-            if verify:
-                sol, path, cold_cost = self._verify_state(W, np.asarray(x0), prev)
-            else:
-                (sol, path), cold_cost = self._solve_state(W, np.asarray(x0), prev), None
+            sol, path = self._solve_state(W, np.asarray(x0), prev)
             sols.append(sol)
             states.append(StateResult(i, sol.status, sol.success, sol.terminal_cost if sol.success else np.nan,
                                       sol.objective if sol.success else np.nan, sol.iterations,
-                                      sol.cpu_s, path, sol.duration if sol.success else np.nan, cold_cost))
+                                      sol.cpu_s, path, sol.duration if sol.success else np.nan))
         costs = [s.cost for s in states]
         phi = float(np.mean(costs)) if all(s.converged for s in states) else np.nan
-        mode = "verify" if verify else "warm" if warm else "cold"
+        mode = "warm" if warm else "cold"
         rec = EvaluationRecord(cost=phi, states=states, cpu_s=0.0, mode=mode, solutions=sols, W=W, **base)
         if gradient:
             self._attach_gradient(rec, psi)
@@ -257,44 +259,31 @@ class Evaluator:
 
     def _solve_state(self, W: np.ndarray, x0: np.ndarray,
                      prev: OCPSolution | None) -> tuple[OCPSolution, str]:
-        """Warm: from `prev`, falling back to cold. Cold: the better of two deterministic
-        starts, the simulated glide and the flat-plate solution (continuation); different
-        starts reach different local optima, so one fixed rule decides for every design."""
+        """Warm: from `prev`, falling back to cold. Cold: of the two deterministic starts
+        (`cold_candidates`) the converged one with the lower OCP objective, what the planner
+        minimises (`pick_lowest_objective`); different starts reach different local optima,
+        so one fixed rule decides for every design."""
         cpu = 0.0
         if prev is not None:
             sol = self.ocp.solve(W, x0, prev, warm=True)
             cpu += sol.cpu_s
             if sol.success:
                 return sol, "warm"
-        candidates = []
-        glide = self._cold_start(W, x0, None)
-        cpu += glide.cpu_s
-        candidates.append((glide, "glide"))
-        fp = self._flat_plate_solution(x0)
-        if fp.success:
-            cont = self._cold_start(W, x0, fp.primal)
-            cpu += cont.cpu_s
-            candidates.append((cont, "continuation"))
-        good = [c for c in candidates if c[0].success]
-        sol, path = min(good, key=lambda c: c[0].terminal_cost) if good else candidates[-1]
+        candidates = self.cold_candidates(W, x0)
+        cpu += sum(c.cpu_s for c, _ in candidates)
+        sol, path = pick_lowest_objective(candidates)
         sol.cpu_s = cpu
         return sol, ("warm>" if prev is not None else "") + path
 
-    def _verify_state(self, W: np.ndarray, x0: np.ndarray,
-                      prev: OCPSolution | None) -> tuple[OCPSolution, str, float]:
-        """The cold path's best solve and, from `prev`, a warm re-solve: the lower converged
-        terminal cost wins. Returns (solution, path, the cold path's terminal cost)."""
-        cold, path = self._solve_state(W, x0, None)
-        cold_cost = cold.terminal_cost if cold.success else np.nan
-        if prev is None:
-            return cold, path, cold_cost
-        own = self.ocp.solve(W, x0, prev, warm=True)
-        cpu = cold.cpu_s + own.cpu_s
-        if own.success and (not cold.success or own.terminal_cost < cold.terminal_cost):
-            own.cpu_s = cpu
-            return own, "own", cold_cost
-        cold.cpu_s = cpu
-        return cold, path, cold_cost
+    def cold_candidates(self, W: np.ndarray, x0: np.ndarray) -> list[tuple[OCPSolution, str]]:
+        """The two cold starts of one state, solved (mesh-sequenced, `_cold_start`):
+        [(solution, "glide"), (solution, "continuation")]; the second is missing when the
+        flat-plate solution failed. Each solution carries its own CPU seconds."""
+        out = [(self._cold_start(W, x0, None), "glide")]
+        fp = self._flat_plate_solution(x0)
+        if fp.success:
+            out.append((self._cold_start(W, x0, fp.primal), "continuation"))
+        return out
 
     def _cold_start(self, W: np.ndarray, x0: np.ndarray, start: np.ndarray | None) -> OCPSolution:
         """One cold start by mesh sequencing: solved on the coarsest mesh from `start` (a

@@ -68,7 +68,7 @@ def record_from_json(d: dict[str, Any]) -> EvaluationRecord:
                           cost=_float(s["cost"]), objective=_float(s["objective"]),
                           iterations=int(s["iterations"]), cpu_s=_float(s["cpu_s"]), path=s["path"],
                           duration=_float(s["duration"]),
-                          cold_cost=None if "cold_cost" not in s or (s["cold_cost"] is None and d.get("mode") != "verify")
+                          cold_cost=None if "cold_cost" not in s or (s["cold_cost"] is None and d.get("mode") not in ("verify", "score"))
                           else _float(s["cold_cost"]))
               for s in d["states"]]
     return EvaluationRecord(

@@ -47,6 +47,7 @@ import psutil
 from . import __version__, geometry, journal
 from . import strategies as strat
 from .evaluator import EvaluationRecord, Evaluator
+from .scoring import Scorer
 from .verify import Verifier
 
 TRACE_COLUMNS = ["strategy", "task", "seed", "eval", "cpu_s", "phi", "best_phi", "feasible", "ok",
@@ -208,7 +209,7 @@ def _discard(out: Path) -> None:
 def run(strategy: str, task: str | Any, budget_cpu_s: float, seed: int, out: str | Path,
         evaluator: Evaluator | None = None, workers: int = 1, executor: str = "process",
         scheduler: str | None = None, fresh: bool = False,
-        log: Callable[[str], None] | None = None, **options: Any) -> RunResult:
+        log: Callable[[str], None] | None = None, audit_final: bool = True, **options: Any) -> RunResult:
     """Run one strategy on one task under a CPU budget, or continue / return a saved run.
 
     `out` holds one cell. If it has a finished run with the same strategy, task fingerprint,
@@ -220,7 +221,9 @@ def run(strategy: str, task: str | Any, budget_cpu_s: float, seed: int, out: str
     `workers` > 1 evaluates batches of more than one request in that many worker processes
     (started before the clock); `executor="dask"` sends every request to the Dask cluster at
     `scheduler` instead (its workers' CPU is reported by the executor and added to the clock).
-    `log` receives one progress line per evaluation."""
+    `log` receives one progress line per evaluation. `audit_final=False` leaves out the
+    final score's audit (`result.json["verify"]` is then null): the bench audits its pooled
+    score instead (`codesign.rescore`)."""
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -245,12 +248,13 @@ def run(strategy: str, task: str | Any, budget_cpu_s: float, seed: int, out: str
         if (out / RESULT).is_file():  # (a result without its run.json was discarded above)
             return RunResult.load(out, resumed="done")
         journal.write_atomic(out / META, json.dumps(meta, indent=1))
-        return _run(strategy, ev, budget_cpu_s, seed, out, workers, executor, scheduler, log, options)
+        return _run(strategy, ev, budget_cpu_s, seed, out, workers, executor, scheduler, log, options,
+                    audit_final)
 
 
 def _run(strategy: str, ev: Evaluator, budget_cpu_s: float, seed: int, out: Path, workers: int,
          executor: str, scheduler: str | None, log: Callable[[str], None] | None,
-         options: dict[str, Any]) -> RunResult:
+         options: dict[str, Any], audit_final: bool = True) -> RunResult:
     from .executor import ProcessExecutor, SerialExecutor
 
     # ---- what a previous (killed) attempt left: repair tails, rebuild the trace from the journal
@@ -337,47 +341,65 @@ def _run(strategy: str, ev: Evaluator, budget_cpu_s: float, seed: int, out: Path
     best = s.best()
     own = s.best_record if best is not None and s.best_record is not None and \
         np.array_equal(np.asarray(s.best_record.design), np.asarray(best)) else None
-    final, final_cpu, verified = _final(ev, best, own, out, strategy, seed)
+    final, final_cpu, scored, verified = _final(ev, best, own, out, strategy, seed, audit_final)
     result = RunResult(strategy, ev.task.name, seed, budget_cpu_s, used, n, reason, final, final_cpu, out,
                        resumed="resumed" if entries else "new")
     payload = {**result.summary(), "machine": machine_info(), "task_fingerprint": ev.task.fingerprint(),
                "compile_cpu_s": ev.compile_cpu_s, "workers": workers, "executor": executor,
                "replayed_evaluations": len(entries),
                "final_record": None if final is None else final.to_dict(trajectories=True),
-               "verify": verified}
+               "score": scored, "verify": verified}
     journal.write_atomic(out / RESULT, json.dumps(payload, indent=1))
     return result
 
 
 def _final(ev: Evaluator, best: np.ndarray | None, own: EvaluationRecord | None, out: Path,
-           strategy: str, seed: int) -> tuple[EvaluationRecord | None, float, dict[str, Any] | None]:
-    """The runner's re-score of a strategy's best design, the same procedure for everyone:
-    every OCP solved from the cold starts and re-solved from the strategy's own solution for
-    that design (if it kept one); per state the lower converged terminal cost counts
-    (`Evaluator.evaluate(verify=True)`; the cold-only Phi is kept beside it). Its solutions
-    are saved (`final_solutions.npz`) and audited by `codesign.verify`; returns the record,
-    the re-score's CPU seconds and the audit (a dict, None without a design)."""
+           strategy: str, seed: int, audit_final: bool = True
+           ) -> tuple[EvaluationRecord | None, float, dict[str, Any] | None, dict[str, Any] | None]:
+    """The runner's score of a strategy's best design, by the one rule for everyone
+    (`codesign.scoring`): cold starts, the design homotopy from NACA 4412 and the strategy's
+    own solution for the design (if it kept one), the lowest objective among the verified
+    converged solutions counting. Its solutions are saved (`final_solutions.npz`, the bench's
+    pool) and, if `audit_final`, audited by `codesign.verify` with refinement. Returns the
+    score's record, its CPU seconds, the score's dict and the audit (None without a design
+    or without the audit)."""
     if best is None:
-        return None, 0.0, None
+        return None, 0.0, None, None
     t0 = time.process_time()
-    final = ev.evaluate(best, start=own, verify=True)
+    score = scorer_for(ev).score(best, own=None if own is None else own.solutions)
     cpu = time.process_time() - t0
+    final = score.record()
     journal.save_solutions(out / FINAL_SOLUTIONS, final.solutions)
     geometry.save_design(out / BEST, best, task=ev.task.name, strategy=strategy,
                          seed=seed, phi=final.cost if final.ok else None)
-    return final, cpu, audit(ev, final)
+    return final, cpu, score.to_dict(), audit(ev, final) if audit_final else None
+
+
+_SCORERS: dict[int, Scorer] = {}
+
+
+def scorer_for(ev: Evaluator) -> Scorer:
+    """One Scorer (with its Verifier and NACA 4412's cold solutions) per Evaluator of this process."""
+    sc = _SCORERS.get(id(ev))
+    if sc is None or sc.ev is not ev:
+        sc = _SCORERS[id(ev)] = Scorer(ev, verifier_for(ev))
+    return sc
 
 
 _VERIFIERS: dict[int, Verifier] = {}
 
 
-def audit(ev: Evaluator, rec: EvaluationRecord) -> dict[str, Any]:
-    """`codesign.verify`'s report on a record's solutions (JSON-ready dict). One Verifier
-    (with its refined OCP) is kept per Evaluator of this process."""
+def verifier_for(ev: Evaluator) -> Verifier:
+    """One Verifier (with its refined OCP) per Evaluator of this process."""
     v = _VERIFIERS.get(id(ev))
     if v is None or v.ocp is not ev.ocp:
         v = _VERIFIERS[id(ev)] = Verifier(ev.task, ev.ocp)
-    return v.audit(rec.design, rec.W, rec.solutions).to_dict()
+    return v
+
+
+def audit(ev: Evaluator, rec: EvaluationRecord) -> dict[str, Any]:
+    """`codesign.verify`'s report on a record's solutions (JSON-ready dict)."""
+    return verifier_for(ev).audit(rec.design, rec.W, rec.solutions).to_dict()
 
 
 def final_solutions(out: str | Path) -> tuple[np.ndarray, list[Any], str, str]:
@@ -395,36 +417,6 @@ def final_solutions(out: str | Path) -> tuple[np.ndarray, list[Any], str, str]:
         raise ValueError(f"{out / RESULT}: the run has no final design (no feasible design was found)")
     return (np.asarray(fr["design"], dtype=float), journal.load_solutions(out / FINAL_SOLUTIONS), d["task"],
             d["task_fingerprint"])
-
-
-def rescore(out: str | Path, evaluator: Evaluator | None = None) -> RunResult:
-    """Redo the final re-score of a finished run from its saved data (the journal and its OCP
-    solutions), e.g. after the re-score procedure changed; result.json is rewritten with the
-    new final record and everything else as it was. The best design is the lowest Phi among
-    the journal's converged, feasible records (what `Strategy.observe` keeps)."""
-    out = Path(out)
-    with _cell_lock(out):
-        d = json.loads((out / RESULT).read_text())
-        ev = evaluator if evaluator is not None and evaluator.task.fingerprint() == d["task_fingerprint"] \
-            else Evaluator(json.loads((out / META).read_text())["task"])
-        if ev.task.fingerprint() != d["task_fingerprint"]:
-            raise ResumeError(f"{out}: the task file changed since this run; it cannot be re-scored")
-        entries = journal.read_json_lines(out / JOURNAL)
-        records = [journal.record_from_json(e["record"]) for e in entries]
-        own = strat.best_of(records)
-        if own is not None:
-            n = next(int(e["eval"]) for e, r in zip(entries, records) if r is own)
-            own.solutions = journal.load_solutions(_solutions_path(out, n))
-        best = None if own is None else np.asarray(own.design)
-        res = RunResult.load(out)
-        res.final, res.final_cpu_s, verified = _final(ev, best, own, out, d["strategy"], d["seed"])
-        s = res.summary()
-        d.update({k: s[k] for k in ("phi", "phi_cold", "feasible", "final_cpu_s")},
-                 final_record=None if res.final is None else res.final.to_dict(trajectories=True),
-                 verify=verified,
-                 rescored=time.strftime("%Y-%m-%d %H:%M:%S %Z"))
-        journal.write_atomic(out / RESULT, json.dumps(d, indent=1))
-    return RunResult.load(out)
 
 
 def _solutions_path(out: Path, n: int) -> Path:

@@ -100,6 +100,32 @@ class VerifySpec:
         return cls(**values)
 
 
+@dataclass(frozen=True)
+class ScoreSpec:
+    """The scoring rule's two numbers (the task file's `[score]` section; `codesign.scoring`).
+
+    homotopy_steps: K, warm steps on the straight line in psi from NACA 4412 to the design
+    (0: no homotopy start); verify_candidates: how many of a state's converged candidates,
+    lowest objective first, are audited before the lowest objective counts unverified."""
+
+    homotopy_steps: int = 8
+    verify_candidates: int = 3
+
+    @classmethod
+    def from_mapping(cls, d: Mapping[str, Any], where: str) -> "ScoreSpec":
+        """Every key is required (the rule is decided in the task file, before any result)."""
+        unknown = sorted(set(d) - set(cls.__dataclass_fields__))
+        if unknown:
+            raise TaskError(f"{where} [score]: unknown key(s) {unknown}")
+        values = {}
+        for key, least in (("homotopy_steps", 0), ("verify_candidates", 1)):
+            v = _number(d, key, f"{where} [score]")
+            if v != int(v) or v < least:
+                raise TaskError(f"{where} [score]: '{key}' must be an integer >= {least}, got {d[key]!r}")
+            values[key] = int(v)
+        return cls(**values)
+
+
 #: The task file's section and keys of the design box, by design-vector index.
 DESIGN_SECTION = "design"
 DESIGN_KEYS: dict[int, tuple[str, str]] = {geometry.TE_INDEX: ("te_thickness_min", "te_thickness_max")}
@@ -135,6 +161,7 @@ class Task:
     design: DesignSpec
     paper: Mapping[str, float] = field(default_factory=dict)
     verify: VerifySpec = field(default_factory=VerifySpec)
+    score: ScoreSpec = field(default_factory=ScoreSpec)
 
     @property
     def n_states(self) -> int:
@@ -163,6 +190,7 @@ class Task:
         d.pop("path")
         d.pop("paper")
         d.pop("verify")  # audit thresholds change no cost
+        d.pop("score")   # the final scoring rule changes no evaluation (result.json records it)
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
     def with_overrides(self, **ocp_or_surrogate: Any) -> "Task":
@@ -301,7 +329,8 @@ def load_task(name_or_path: str | Path) -> Task:
     return Task(name=str(raw.get("name", path.stem)), path=str(path), glider=glider, envelope=envelope,
                 surrogate=surrogate, ocp=ocp, constraints=constraints, design=design,
                 paper=dict(raw.get("paper", {})),
-                verify=VerifySpec.from_mapping(_need(raw, "verify", where), where))
+                verify=VerifySpec.from_mapping(_need(raw, "verify", where), where),
+                score=ScoreSpec.from_mapping(_need(raw, "score", where), where))
 
 
 def _check(o: OCPSpec, c: ConstraintSpec, where: str) -> None:

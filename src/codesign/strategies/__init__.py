@@ -67,6 +67,9 @@ class Strategy(ABC):
     requested design must lie inside it (the Evaluator refuses anything outside)."""
 
     name: ClassVar[str] = ""
+    #: True when the seed changes nothing (the bench then runs one seed; stochastic
+    #: strategies, and plug-ins that do not say, run on every bench seed).
+    deterministic: ClassVar[bool] = False
 
     def __init__(self, task: Task, seed: int = 0, **options: Any):
         self.task = task

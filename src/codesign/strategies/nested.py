@@ -30,6 +30,8 @@ from . import Request, Strategy
 class NestedStrategy(Strategy):
     """Adam on the augmented Lagrangian with implicit gradients through the OCPs."""
 
+    deterministic = True
+
     def __init__(self, *args: Any, lr: float = 0.01, decay: float = 0.99, mu: float = 10.0,
                  iterations: int = 80, **kwargs: Any):
         super().__init__(*args, **kwargs)

@@ -1,0 +1,248 @@
+"""The scoring rule: a design's cost is the best verified trajectory found for it.
+
+One rule for every strategy's final design, fixed before any result (README "Scoring rule",
+the task file's `[score]` section). For each initial state the candidate solutions of the
+state's OCP come from fixed kinds of start, every one solved here, at the design:
+
+* ``glide``, ``continuation`` - the Evaluator's two cold starts (mesh-sequenced);
+* ``homotopy`` - K warm steps on the straight line in psi from NACA 4412 (started from NACA
+  4412's cold solution, K = `[score] homotopy_steps`);
+* ``own`` - the strategy's own solution for the design, re-solved warm;
+* ``run`` / ``pool:<cell>`` - in the bench's pooled score (`codesign.rescore`): the run's
+  scored solution, and every final solution of every other cell of the same task, re-solved
+  warm at this design.
+
+Among the converged candidates, lowest OCP objective first (what the planner minimises and
+would fly, not the terminal cost), the first `[score] verify_candidates` are audited in turn
+by `codesign.verify` without refinement (local error, open-loop replay, surrogate along the
+path); the first that passes wins. If none of them passes, the lowest objective wins and the
+state is marked unverified. The winner's terminal cost counts; Phi is their mean (NaN unless
+every state has a converged candidate). Beside it, by the same ranking over a subset of the
+candidates (no audit): the cold-only value, the standalone value (cold + homotopy: what
+`codesign evaluate` reports) and the own-start value.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+
+from . import geometry
+from .evaluator import EvaluationRecord, Evaluator, StateResult
+from .ocp import OCPSolution
+from .verify import Verifier
+
+#: Candidate sources of each subset value reported beside Phi.
+COLD = ("glide", "continuation")
+STANDALONE = COLD + ("homotopy",)
+OWN = ("own",)
+
+RULE = ("per state: candidates from the cold starts, a K-step design homotopy from NACA 4412, the strategy's "
+        "own solution and (bench) every other cell's final solution, all re-solved at the design; among the "
+        "converged, lowest OCP objective first, the first verify_candidates are audited (local error, replay, "
+        "surrogate) and the first that passes wins, else the lowest objective counts unverified; Phi = mean "
+        "terminal cost of the winners")
+
+
+@dataclass
+class Candidate:
+    """One solved start of one state: where it came from, the solution and (if audited) its checks."""
+
+    source: str
+    solution: OCPSolution
+    audited: bool = False
+    passed: bool | None = None
+    checks: dict[str, bool] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        s = self.solution
+        return {"source": self.source, "status": s.status, "converged": bool(s.success),
+                "objective": _num(s.objective) if s.success else None,
+                "terminal_cost": _num(s.terminal_cost) if s.success else None,
+                "iterations": int(s.iterations), "cpu_s": round(float(s.cpu_s), 4),
+                "audited": self.audited, "passed": self.passed, "checks": self.checks}
+
+
+@dataclass
+class StateScore:
+    """The candidates of one initial state and the winner (an index into them, None if none converged)."""
+
+    index: int
+    candidates: list[Candidate]
+    winner: int | None
+    verified: bool
+
+    @property
+    def solution(self) -> OCPSolution | None:
+        return None if self.winner is None else self.candidates[self.winner].solution
+
+    def best_of(self, sources: Sequence[str]) -> Candidate | None:
+        """The converged candidate of those sources with the lowest objective (no audit)."""
+        good = [c for c in self.candidates if c.source in sources and c.solution.success]
+        return min(good, key=lambda c: c.solution.objective) if good else None
+
+    def to_dict(self) -> dict[str, Any]:
+        w = None if self.winner is None else self.candidates[self.winner]
+        return {"index": self.index, "source": None if w is None else w.source, "verified": self.verified,
+                "objective": None if w is None else _num(w.solution.objective),
+                "terminal_cost": None if w is None else _num(w.solution.terminal_cost),
+                "candidates": [c.to_dict() for c in self.candidates]}
+
+
+@dataclass
+class Score:
+    """A design's score: its states' candidates and winners, the design maps, CPU seconds."""
+
+    task: str
+    fingerprint: str
+    design: np.ndarray
+    W: np.ndarray
+    g: np.ndarray
+    constraints: dict[str, float]
+    states: list[StateScore]
+    cpu_s: float
+    homotopy_steps: int
+    verify_candidates: int
+
+    @property
+    def feasible(self) -> bool:
+        return bool(np.all(self.g <= 0.0))
+
+    @property
+    def phi(self) -> float:
+        """Mean terminal cost of the winners (NaN unless every state has one)."""
+        return _mean([None if s.solution is None else s.solution.terminal_cost for s in self.states])
+
+    def phi_of(self, sources: Sequence[str]) -> float:
+        """Phi by the lowest objective among `sources`' converged candidates only (NaN if a
+        state has none)."""
+        best = [s.best_of(sources) for s in self.states]
+        return _mean([None if c is None else c.solution.terminal_cost for c in best])
+
+    @property
+    def solutions(self) -> list[OCPSolution | None]:
+        return [s.solution for s in self.states]
+
+    def record(self) -> EvaluationRecord:
+        """The score as an EvaluationRecord (mode "score"; each state's path is its winner's
+        source and cold_cost the cold-only terminal cost), for the report and the journal."""
+        states = []
+        for s in self.states:
+            sol, cold = s.solution, s.best_of(COLD)
+            ok = sol is not None and sol.success
+            states.append(StateResult(
+                s.index, "no candidate" if sol is None else sol.status, ok,
+                sol.terminal_cost if ok else np.nan, sol.objective if ok else np.nan,
+                0 if sol is None else sol.iterations, sum(c.solution.cpu_s for c in s.candidates),
+                "none" if s.winner is None else s.candidates[s.winner].source,
+                sol.duration if ok else np.nan,
+                np.nan if cold is None else cold.solution.terminal_cost))
+        return EvaluationRecord(self.task, self.fingerprint, self.design.tolist(), self.phi, states,
+                                self.constraints, self.g.tolist(), self.feasible, self.cpu_s, 0.0, "score",
+                                solutions=self.solutions, W=self.W)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"rule": RULE, "homotopy_steps": self.homotopy_steps, "verify_candidates": self.verify_candidates,
+                "phi": _num(self.phi), "phi_cold": _num(self.phi_of(COLD)),
+                "phi_standalone": _num(self.phi_of(STANDALONE)), "phi_own": _num(self.phi_of(OWN)),
+                "verified": all(s.verified for s in self.states), "feasible": self.feasible,
+                "cpu_s": round(self.cpu_s, 3), "states": [s.to_dict() for s in self.states]}
+
+
+def _num(x: float) -> float | None:
+    return float(x) if x is not None and np.isfinite(x) else None
+
+
+def _mean(costs: list[float | None]) -> float:
+    return float(np.mean(costs)) if costs and all(c is not None and np.isfinite(c) for c in costs) else float("nan")
+
+
+def homotopy_designs(start: np.ndarray, design: np.ndarray, steps: int) -> list[np.ndarray]:
+    """The K designs start + (k/K)(design - start), k = 1..K (the last is `design` exactly)."""
+    start, design = np.asarray(start, float), np.asarray(design, float)
+    return [start + (k / steps) * (design - start) for k in range(1, steps)] + [design.copy()] if steps else []
+
+
+class Scorer:
+    """Applies the scoring rule with one Evaluator's OCPs (and one Verifier for the audits).
+    NACA 4412's cold solutions, the homotopy's start, are computed once and kept."""
+
+    def __init__(self, evaluator: Evaluator, verifier: Verifier | None = None):
+        self.ev = evaluator
+        self.task = evaluator.task
+        self.verifier = verifier if verifier is not None else Verifier(self.task, evaluator.ocp)
+        self._naca: list[OCPSolution] | None = None
+
+    # -------------------------------------------------------------- starts
+    def naca_solutions(self) -> list[OCPSolution]:
+        """NACA 4412's solution per state by the cold rule (lowest objective of the two cold starts)."""
+        if self._naca is None:
+            W, _, _ = self.ev.design_maps(geometry.NACA4412)
+            self._naca = [self.ev.cold_candidates(W, np.asarray(x0, float)) for x0 in self.task.ocp.initial_states]
+            self._naca = [min([c for c, _ in cands if c.success], key=lambda c: c.objective, default=cands[-1][0])
+                          for cands in self._naca]
+        return self._naca
+
+    def homotopy(self, design: np.ndarray) -> list[OCPSolution | None]:
+        """Per state, the last of K warm solves along the line from NACA 4412 to `design` (a
+        failed step leaves the previous converged solution as the next step's start); None
+        where the last step failed or NACA 4412's own solve did."""
+        steps = self.task.score.homotopy_steps
+        prev: list[OCPSolution | None] = [s if s.success else None for s in self.naca_solutions()]
+        last: list[OCPSolution | None] = list(prev)
+        for psi in homotopy_designs(geometry.NACA4412, design, steps):
+            W, _, _ = self.ev.design_maps(psi)
+            for i, x0 in enumerate(self.task.ocp.initial_states):
+                if prev[i] is None:
+                    continue
+                sol = self.ev.ocp.solve(W, np.asarray(x0, float), prev[i], warm=True)
+                last[i] = sol if sol.success else None
+                if sol.success:
+                    prev[i] = sol
+        return last
+
+    # -------------------------------------------------------------- the rule
+    def score(self, design: Any, own: Sequence[OCPSolution | None] | None = None,
+              cold: bool = True, homotopy: bool = True,
+              given: Sequence[tuple[str, Sequence[OCPSolution | None]]] = (),
+              pool: Sequence[tuple[str, Sequence[OCPSolution | None]]] = ()) -> Score:
+        """Score one design (18,). `own`: the strategy's solutions for it (re-solved warm);
+        `given`: (source, solutions) already solved at this design, taken as they are (the
+        pooled score's "run"); `pool`: (source, solutions) of other designs, re-solved warm.
+        `cold` / `homotopy` switch those starts off (the pooled score reuses the run's).
+        Raises geometry.DesignError for a design outside the task's box, before any solve."""
+        t0 = time.process_time()
+        psi = self.task.check_design(design)
+        W, g, report = self.ev.design_maps(psi)
+        starts = self.homotopy(psi) if homotopy and self.task.score.homotopy_steps else None
+        states = []
+        for i, x0 in enumerate(self.task.ocp.initial_states):
+            x0 = np.asarray(x0, float)
+            cands: list[Candidate] = []
+            if cold:
+                cands += [Candidate(path, sol) for sol, path in self.ev.cold_candidates(W, x0)]
+            if starts is not None and starts[i] is not None:
+                cands.append(Candidate("homotopy", starts[i]))  # the line's last step is this design
+            for source, sols in given:
+                if i < len(sols) and sols[i] is not None:
+                    cands.append(Candidate(source, sols[i]))
+            for source, sols in ([("own", own)] if own is not None else []) + list(pool):
+                if i < len(sols) and sols[i] is not None and sols[i].success:
+                    cands.append(Candidate(source, self.ev.ocp.solve(W, x0, sols[i], warm=True)))
+            states.append(self._pick(i, psi, W, cands))
+        return Score(self.task.name, self.task.fingerprint(), psi, W, np.asarray(g), report, states,
+                     time.process_time() - t0, self.task.score.homotopy_steps, self.task.score.verify_candidates)
+
+    def _pick(self, index: int, psi: np.ndarray, W: np.ndarray, cands: list[Candidate]) -> StateScore:
+        """The rule's choice among one state's candidates (see the module docstring)."""
+        order = sorted((k for k, c in enumerate(cands) if c.solution.success),
+                       key=lambda k: cands[k].solution.objective)
+        for k in order[: self.task.score.verify_candidates]:
+            a = self.verifier.audit_state(index, psi, W, cands[k].solution, refine=False)
+            cands[k].audited, cands[k].passed, cands[k].checks = True, bool(a.passed), dict(a.checks)
+            if a.passed:
+                return StateScore(index, cands, k, True)
+        return StateScore(index, cands, order[0] if order else None, False)
