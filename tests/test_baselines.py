@@ -1,8 +1,7 @@
-"""The baseline strategies (sequential, evolutionary, CMA-ES) and the penalty they share.
+"""The baseline strategies (evolutionary, CMA-ES; sequential's registration) and the penalty
+they share. The sequential baseline's own tests are in test_sequential.py.
 
-Everything runs on the short perching task (N = 12, two states) with tiny populations; the
-sequential proxy optimisation, which needs no OCP, runs on an 8 x 8 envelope grid (the full
-32 x 32 one, ~80 CPU s, is the slow test and the conformance suite's job)."""
+Everything runs on the short perching task (N = 12, two states) with tiny populations."""
 
 from __future__ import annotations
 
@@ -108,70 +107,6 @@ def test_population_requests_stay_in_the_task_box(naca_record, name, opts):
             te.append(r.design[17])
         s.tell(reqs, [fake(naca_record, r.design, 20.0 - 100.0 * r.design[17]) for r in reqs])
     assert max(te) > 0.0075                        # the bound was pressed on, and held
-
-
-# ------------------------------------------------------------------------ sequential
-def _numpy_envelope(design, task):
-    """Independent check: the real `neuralfoil` package (numpy) on the envelope's nodes."""
-    import neuralfoil as nf
-
-    alpha, re = task.envelope.node_grid()
-    a = nf.get_aero_from_kulfan_parameters(geometry.to_kulfan_dict(design), alpha.ravel(), re.ravel(),
-                                           model_size=task.surrogate.model_size)
-    return {"ld": float(np.mean(a["CL"] / a["CD"])), "cd": float(np.mean(a["CD"])),
-            "conf": float(np.mean(a["analysis_confidence"]))}
-
-
-@pytest.mark.parametrize("name", ["perching", "landing"])
-def test_sequential_proxy_improves_and_is_feasible(name):
-    from baselines.sequential import PROXY_BY_TASK, optimise_proxy
-
-    task = load_task(name).with_overrides(n_alpha=8, n_re=8)
-    res = optimise_proxy(task)
-    x = res.design
-    geometry.validate_design(x)
-    ref, ref0 = _numpy_envelope(x, task), _numpy_envelope(geometry.NACA4412, task)
-    key = {"lift_to_drag": "ld", "drag": "cd"}[PROXY_BY_TASK[name]]
-    assert res.proxy == PROXY_BY_TASK[name]
-    assert ref[key] == pytest.approx(res.value, rel=1e-8)       # JAX port agrees with numpy
-    assert ref0[key] == pytest.approx(res.start_value, rel=1e-8)
-    assert ref[key] > 1.05 * ref0[key]                           # the proxy improved
-    c = task.constraints
-    assert ref["conf"] >= c.confidence_min
-    assert ref["ld"] >= c.lift_to_drag_min
-    assert np.all(x[:8] - x[8:16] >= c.thickness_min - 1e-12)
-    assert x[17] >= 0.0
-    task.check_design(x)                                         # inside the task's design box
-    assert res.feasible and np.all(res.g <= 0)
-
-
-def test_sequential_protocol(naca_record):
-    task = short_perching(n_alpha=8, n_re=8)
-    s = strat.create("sequential", task, seed=0)
-    reqs = s.ask()
-    assert len(reqs) == 1 and reqs[0].start is None
-    task.check_design(reqs[0].design)
-    assert s.proxy_result is not None and s.proxy_result.value > s.proxy_result.start_value
-    np.testing.assert_array_equal(reqs[0].design, s.proxy_result.design)
-    rec = fake(naca_record, reqs[0].design, 1.0)
-    s.tell(reqs, [rec])
-    assert s.ask() is None
-    np.testing.assert_array_equal(s.best(), reqs[0].design)
-    # deterministic: another instance (another seed) proposes the same airfoil
-    again = strat.create("sequential", task, seed=7).ask()
-    np.testing.assert_array_equal(again[0].design, reqs[0].design)
-
-
-@pytest.mark.slow
-def test_sequential_full_envelope_run(tmp_path, short_evaluator):
-    """The real thing on the full 32 x 32 envelope (~80 CPU s of proxy), then the short OCPs."""
-    res = runner.run("sequential", "perching", 1e4, 0, tmp_path, evaluator=short_evaluator)
-    rows = rows_of(tmp_path)
-    assert len(rows) == 1 and res.stop_reason == "finished"
-    d = np.array(json.loads(rows[0]["design"]))
-    ref, ref0 = _numpy_envelope(d, short_evaluator.task), _numpy_envelope(geometry.NACA4412, short_evaluator.task)
-    assert ref["ld"] > ref0["ld"] and ref["conf"] >= 0.6
-    assert float(rows[0]["cpu_s"]) > 10.0      # the proxy stage is inside the run's clock
 
 
 # ---------------------------------------------------------------------- evolutionary

@@ -14,7 +14,7 @@ distributed = pytest.importorskip("distributed")
 
 from codesign import geometry  # noqa: E402
 from codesign.dask_executor import DaskExecutor, _env_problems  # noqa: E402
-from codesign.executor import WORKER_ENV, SerialExecutor, WorkerError, _environ, worker_env  # noqa: E402
+from codesign.executor import WORKER_ENV, SerialExecutor, WorkerError, environ_set, worker_env  # noqa: E402
 from codesign.geometry import DesignError  # noqa: E402
 from codesign.strategies import Request  # noqa: E402
 
@@ -38,7 +38,7 @@ def _compile_cpu_s(fp: str) -> float | None:
 
 @pytest.fixture(scope="module")
 def cluster():
-    with _environ(worker_env()):
+    with environ_set(worker_env()):
         cl = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                       host="127.0.0.1", dashboard_address=None)
     yield cl
@@ -141,8 +141,12 @@ def test_remote_error_propagates(dex):
 
 
 def test_second_executor_reuses_and_close(cluster, short_task, dex):
+    d = designs(4, 1)[0]
+    first = dex.map([Request(d)])[0]
     with DaskExecutor(short_task, cluster.scheduler_address) as ex2:
-        assert all(i["reused"] and i["setup_cpu_s"] == 0.0 for i in ex2.info)
+        assert all(i["reused"] and i["setup_cpu_s"] == 0.0 and i["cache_cleared"] for i in ex2.info)
+        again = ex2.map([Request(d)])[0]                  # a new run: solved again, not the cached record
+        assert again.ok and again.cpu_s != first.cpu_s and again.cost == pytest.approx(first.cost, rel=1e-9)
     with pytest.raises(WorkerError, match="closed"):
         ex2.map([Request(geometry.NACA4412)])
     assert dex.map([Request(designs(3, 1)[0])])[0].ok    # the cluster outlives the client

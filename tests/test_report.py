@@ -1,6 +1,7 @@
-"""The report from saved data alone: synthetic run directories (hand-written result.json and
-trace.csv), the awkward cases (incomplete runs, no feasible design, torn trace lines), and the
-real runs under reports/runs."""
+"""The report from saved data alone: synthetic run directories (hand-written result.json,
+score.json and trace.csv), the awkward cases (incomplete runs, no feasible design, torn trace
+lines, a missing score.json), the aggregation over seeds, the anytime view, the agreement
+with `codesign evaluate`, and the real runs under reports/runs."""
 
 from __future__ import annotations
 
@@ -84,49 +85,93 @@ def verify_dict(task: str, d: list[float], phi: float, states: list[dict] | None
             "trajectory", "thresholds": THRESHOLDS, "mesh": MESH, "states": states}
 
 
-def trace_row(strategy, task, k, cpu, phi, best, feasible=True, d=None) -> dict:
-    return {"strategy": strategy, "task": task, "seed": 0, "eval": k, "cpu_s": f"{cpu:.4f}",
+RULE = "per state: cold, homotopy, own and pool candidates; lowest verified objective wins (test rule)"
+
+
+def real_runs_scored() -> bool:
+    """Whether the committed runs carry the bench's pooled scores yet (score.json)."""
+    return any(REAL_RUNS.glob("*/*/seed*/score.json"))
+
+
+def trace_row(strategy, task, k, cpu, phi, best, feasible=True, d=None, seed=0) -> dict:
+    return {"strategy": strategy, "task": task, "seed": seed, "eval": k, "cpu_s": f"{cpu:.4f}",
             "phi": "" if phi is None else f"{phi:.10g}", "best_phi": "" if best is None else f"{best:.10g}",
             "feasible": int(feasible), "ok": int(phi is not None), "status": "ok" if feasible else "infeasible",
             "error": "", "max_violation": "0", "n_converged": 4, "eval_cpu_s": "5.0", "mode": "warm",
             "design": json.dumps(d if d is not None else design(k))}
 
 
+def score_dict(phi: float | None, sources: list[str], run_sources: list[str] | None = None) -> dict | None:
+    """A score dict (`Score.to_dict`) whose states won from `sources`, every cost `phi`."""
+    if phi is None:
+        return None
+    return {"rule": RULE, "homotopy_steps": 8, "verify_candidates": 3, "phi": phi, "verified": True,
+            "feasible": True, "cpu_s": 12.0,
+            "states": [{"index": i, "source": src, "verified": True, "objective": phi + 1.0, "terminal_cost": phi,
+                        "candidates": []} for i, src in enumerate(sources)]}
+
+
 def make_run(root: Path, task: str, strategy: str, *, budget=600.0, used=100.0, stop="finished",
-             phis=(17.4, 16.0, 16.5, 15.0), final=True, result=True, seed=0, verify="pass") -> Path:
-    """A run directory: trace with the given search Phis (all feasible), and result.json with
+             phis=(17.4, 16.0, 16.5, 15.0), final=True, result=True, seed=0, verify="pass",
+             pooled=None, phi_run=None, standalone=None, sources=None, score=True) -> Path:
+    """A run directory: trace with the given search Phis (all feasible, at CPU s used*(k+1)/n),
+    result.json (the run's own score `phi_run`, "verify" null as in bench cells) and, with
+    `score`, score.json: the pooled Phi `pooled` (default min(phis) + 0.1), `standalone`
+    (default the pooled Phi), the winning `sources` (default "run" for each state) and
     `verify`: "pass" (a passing audit of the final design, null without one), a verify dict,
-    or None (no "verify" key, as in runs made before `codesign verify`)."""
+    or None (no "verify" key)."""
     d = root / "runs" / task / strategy / f"seed{seed}"
     d.mkdir(parents=True)
     rows, best = [], np.inf
     for k, phi in enumerate(phis):
         best = min(best, phi)
         rows.append(trace_row(strategy, task, k + 1, used * (k + 1) / len(phis), phi, best,
-                              d=design(0) if k == 0 else design(k)))
+                              d=design(0) if k == 0 else design(k), seed=seed))
     with open(d / "trace.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, TRACE_COLUMNS)
         w.writeheader()
         w.writerows(rows)
-    if result:
-        k_best = int(np.argmin(phis)) if phis else 0
-        phi = float(min(phis)) + 0.1 if final and phis else None
-        fr = None if phi is None else {
-            "task": task, "design": design(k_best), "cost": phi, "costs": [phi] * 4, "ok": True,
-            "feasible": True, "statuses": ["Solve_Succeeded"] * 4,
-            "constraints": {"confidence_mean": 0.75, "lift_to_drag_mean": 2.9, "thickness_margin_min": 0.2,
-                            "te_thickness": 0.00257, "max_violation": 0.0},
-            "trajectories": trajectories(task)}
-        payload = {"strategy": strategy, "task": task, "seed": seed, "budget_cpu_s": budget,
-                   "cpu_used_s": used, "overshoot_s": max(0.0, used - budget), "n_evaluations": len(phis),
-                   "stop_reason": stop, "phi": phi, "feasible": None if fr is None else True,
-                   "final_cpu_s": 30.0, "machine": MACHINE, "final_record": fr}
-        if verify == "pass":
-            payload["verify"] = None if fr is None else verify_dict(task, fr["design"], phi)
-        elif verify is not None:
-            payload["verify"] = verify
-        (d / "result.json").write_text(json.dumps(payload))
+    if not result:
+        return d
+    k_best = int(np.argmin(phis)) if phis else 0
+    phi = (pooled if pooled is not None else float(min(phis)) + 0.1) if final and phis else None
+    run_phi = phi_run if phi_run is not None else phi
+    fr = None if phi is None else {
+        "task": task, "design": design(k_best), "cost": phi, "costs": [phi] * 4, "ok": True,
+        "feasible": True, "statuses": ["Solve_Succeeded"] * 4,
+        "constraints": {"confidence_mean": 0.75, "lift_to_drag_mean": 2.9, "thickness_margin_min": 0.2,
+                        "te_thickness": 0.00257, "max_violation": 0.0},
+        "trajectories": trajectories(task)}
+    payload = {"strategy": strategy, "task": task, "seed": seed, "budget_cpu_s": budget,
+               "cpu_used_s": used, "overshoot_s": max(0.0, used - budget), "n_evaluations": len(phis),
+               "stop_reason": stop, "phi": run_phi, "feasible": None if fr is None else True,
+               "final_cpu_s": 30.0, "machine": MACHINE, "final_record": fr, "verify": None,
+               "score": score_dict(run_phi, ["glide", "homotopy", "own", "continuation"])}
+    (d / "result.json").write_text(json.dumps(payload))
+    if score:
+        write_score(d, payload, phi, standalone, sources, verify)
     return d
+
+
+def write_score(d: Path, res: dict, phi: float | None, standalone: float | None, sources: list[str] | None,
+                verify) -> None:
+    """score.json as `codesign rescore` writes it (the no-final-design form when `phi` is None)."""
+    cell = f"{res['task']}/{res['strategy']}/seed{res['seed']}"
+    base = {"cell": cell, "task": res["task"], "strategy": res["strategy"], "seed": res["seed"],
+            "scored": "2026-12-16 08:00:00 UTC", "command": "codesign rescore", "phi_run": res["phi"]}
+    if phi is None:
+        out = {**base, "phi": None, "score": None, "verify": None, "final_record": None, "pool": [],
+               "note": "the run has no final design (no feasible design was found)"}
+    else:
+        out = {**base, "phi": phi, "phi_cold": phi + 0.5, "phi_standalone": standalone if standalone is not None
+               else phi, "phi_own": phi + 0.2, "feasible": True, "cpu_s": 40.0,
+               "pool": [f"pool:{res['task']}/fixed/seed0"], "score": score_dict(phi, sources or ["run"] * 4),
+               "final_record": res["final_record"]}
+        if verify == "pass":
+            out["verify"] = verify_dict(res["task"], res["final_record"]["design"], phi)
+        elif verify is not None:
+            out["verify"] = verify
+    (d / "score.json").write_text(json.dumps(out))
 
 
 def table_row(md: str, first: str) -> list[str]:
@@ -160,7 +205,7 @@ def test_files_exist(synthetic):
     root, md = synthetic
     assert md == root / "results.md"
     for name in ["results.md", "results.csv", "evaluations.csv"] + [
-            f"{kind}_{t}.png" for kind in ("convergence", "airfoil_evolution", "trajectories", "airfoils")
+            f"{kind}_{t}.png" for kind in ("convergence", "anytime", "airfoil_evolution", "trajectories", "airfoils")
             for t in ("perching", "landing")]:
         assert (root / name).stat().st_size > 0, name
 
@@ -228,24 +273,24 @@ def test_improvements_follow_the_best_so_far():
     assert [(c, p) for c, p, _ in rundata.improvements(rows)] == [(1.0, 17.0), (4.0, 16.0)]
 
 
+@pytest.mark.skipif(not real_runs_scored(), reason="reports/runs has no score.json yet: the bench that "
+                    "writes the pooled scores has not finished (runs again once it has)")
 def test_real_runs(tmp_path):
-    if not REAL_RUNS.is_dir():
-        pytest.skip("no reports/runs")
     shutil.copytree(REAL_RUNS, tmp_path / "runs")
     text = report.make_report(tmp_path).read_text()
     for s in ("fixed", "sequential", "evolutionary", "cmaes", "nested"):
         assert f"| {s} |" in text
     assert "## Budget accuracy" in text
     for t in ("perching", "landing"):
-        for kind in ("convergence", "airfoil_evolution", "trajectories", "airfoils"):
+        for kind in ("convergence", "anytime", "airfoil_evolution", "trajectories", "airfoils"):
             assert (tmp_path / f"{kind}_{t}.png").stat().st_size > 0
 
 
 def test_null_phi_corrupt_result_and_missing_trajectories(tmp_path):
     d = make_run(tmp_path, "perching", "cmaes", budget=300.0, used=310.0, stop="budget")
-    r = json.loads((d / "result.json").read_text())
+    r = json.loads((d / "score.json").read_text())
     r["final_record"]["trajectories"] = [None, None, None, None]
-    (d / "result.json").write_text(json.dumps({**r, "phi": None, "feasible": False}))
+    (d / "score.json").write_text(json.dumps({**r, "phi": None, "feasible": False}))
     d = make_run(tmp_path, "perching", "nested")
     (d / "result.json").write_text((d / "result.json").read_text()[:200])  # killed while writing
     (tmp_path / "bench.json").write_text("{not json")
@@ -268,9 +313,9 @@ def test_failed_and_missing_verification(tmp_path):
     text = report.make_report(tmp_path).read_text()
     runs = text.split("## Runs")[1].split("\n## ")[0]
     nested = table_row(runs, "perching | nested")
-    assert nested[12:17] == ["FAILED (local_error, replay)", "4.0e-03", "-0.20%", "8.00%", "ok"]
-    assert table_row(runs, "perching | fixed")[12] == "not verified"
-    assert table_row(runs, "landing | fixed")[12:15] == ["passed", "2.0e-05", "-0.20%"]
+    assert nested[15:20] == ["FAILED (local_error, replay)", "4.0e-03", "-0.20%", "8.00%", "ok"]
+    assert table_row(runs, "perching | fixed")[15] == "not verified"
+    assert table_row(runs, "landing | fixed")[15:18] == ["passed", "2.0e-05", "-0.20%"]
     cost = text.split("## Runs")[0]
     assert table_row(cost, "nested")[1] == "15.10 (verify FAILED)"
     assert table_row(cost, "fixed")[1] == "17.50 (not verified)" and table_row(cost, "fixed")[3] == "18.80"
@@ -284,7 +329,7 @@ def test_failed_and_missing_verification(tmp_path):
     assert first[11:16] == ["0.0080", "0.0210", "0.0017", "0.710", "12.00%"]
     assert first[16] == "FAILED (local_error, replay)" and table_row(rows[1], "perching | nested")[16] == "yes"
     assert "| landing | fixed | 0 | 1 |" in section and "| perching | fixed |" not in section.split("Not verified")[0]
-    assert "Not verified (final design but no audit in result.json): perching/fixed/seed0" in section
+    assert "Not verified (final design but no audit in score.json): perching/fixed/seed0" in section
     assert "local error <= 0.001" in section and "|replay change| <= 5%" in section and "<= 1%" in section
     assert "max(1, max_t |x_i(t)|)" in section
     assert "Mesh (perching, landing: 50 free steps x 1 Hermite-Simpson segments = 50 intervals" in section
@@ -305,7 +350,7 @@ def test_refinement_failure_is_named(tmp_path):
     assert not v["passed"]
     make_run(tmp_path, "perching", "nested", verify=v)
     text = report.make_report(tmp_path).read_text()
-    assert table_row(text, "perching | nested")[12:15] == ["FAILED (refinement)", "2.0e-05", "-3.00%"]
+    assert table_row(text, "perching | nested")[15:18] == ["FAILED (refinement)", "2.0e-05", "-3.00%"]
 
 
 def test_unconverged_state_and_no_final_design(tmp_path):
@@ -322,8 +367,8 @@ def test_unconverged_state_and_no_final_design(tmp_path):
     make_run(tmp_path, "perching", "nested", verify=v)
     make_run(tmp_path, "perching", "cmaes", final=False, phis=())
     text = report.make_report(tmp_path).read_text()
-    assert table_row(text, "perching | nested")[12:14] == ["FAILED (converged)", "2.0e-05"]
-    assert table_row(text, "perching | cmaes")[12] == "n/a (no final design)"
+    assert table_row(text, "perching | nested")[15:17] == ["FAILED (converged)", "2.0e-05"]
+    assert table_row(text, "perching | cmaes")[15] == "n/a (no final design)"
     section = text.split("## Verification")[1]
     row = next(ln for ln in section.splitlines() if ln.startswith("| perching | nested | 0 | 3 |"))
     cells = table_row(row, "perching | nested")
@@ -331,18 +376,22 @@ def test_unconverged_state_and_no_final_design(tmp_path):
     assert cells[16] == "FAILED (converged): the OCP did not converge"
 
 
+@pytest.mark.skipif(not real_runs_scored(), reason="reports/runs has no score.json yet: the bench that "
+                    "writes the pooled scores has not finished (runs again once it has)")
 def test_committed_runs_carry_their_verification():
-    """Every committed run with a final design carries the audit of that design (result.json's
-    "verify", from `codesign verify`), with every field the report reads."""
+    """Every committed run has its pooled score (score.json) and every one with a final design
+    carries the audit of that design (score.json's "verify", from `codesign verify`), with
+    every field the report reads."""
     results = sorted(REAL_RUNS.glob("*/*/seed*/result.json"))
-    if not results:
-        pytest.skip("no reports/runs")
     problems = []
     for path in results:
-        res = json.loads(path.read_text())
+        where = path.parent.relative_to(REAL_RUNS)
+        if not (path.parent / "score.json").is_file():
+            problems.append(f"{where}: no score.json")
+            continue
+        res = json.loads((path.parent / "score.json").read_text())
         if res.get("final_record") is None:
             continue
-        where = path.parent.relative_to(REAL_RUNS)
         v = res.get("verify")
         if not isinstance(v, dict):
             problems.append(f"{where}: no verify record of its final design")
@@ -354,3 +403,114 @@ def test_committed_runs_carry_their_verification():
         problems += [f"{where} state {s.get('index')}: lacks {sorted(STATE_KEYS - set(s))}"
                      for s in v["states"] if STATE_KEYS - set(s)]
     assert not problems, "\n".join(problems)
+
+
+# ------------------------------------------------------------------ pooled scores, seeds, anytime
+def test_refuses_without_score_json(tmp_path):
+    """A complete run without its pooled score is an error naming the file, never a fallback
+    to the run's own score; an incomplete run needs none."""
+    make_run(tmp_path, "perching", "fixed", used=40.0, phis=(17.4,))
+    make_run(tmp_path, "perching", "cmaes", result=False)
+    make_run(tmp_path, "perching", "nested", score=False)
+    missing = tmp_path / "runs" / "perching" / "nested" / "seed0" / "score.json"
+    with pytest.raises(FileNotFoundError) as err:
+        report.make_report(tmp_path)
+    assert str(missing) in str(err.value)
+    assert f"codesign rescore --out {tmp_path.as_posix()}" in str(err.value)
+    assert not (tmp_path / "results.md").exists()
+
+
+@pytest.fixture(scope="module")
+def seeds(tmp_path_factory):
+    """Fixed (pooled 20.0), nested, and CMA-ES with 3 seeds (pooled 15, 16, 14; standalone
+    +0 %, +3 %, +1 %): search traces at CPU s 25, 50, 75, 100 (budget 100)."""
+    root = tmp_path_factory.mktemp("seeds")
+    make_run(root, "perching", "fixed", used=40.0, phis=(20.5,), pooled=20.0)
+    for seed, (phi, alone) in enumerate([(15.0, None), (16.0, 16.48), (14.0, 14.14)]):
+        make_run(root, "perching", "cmaes", seed=seed, budget=100.0, used=100.0, stop="budget",
+                 phis=(21.0, 18.5 + seed, 17.5, 15.0 + seed), pooled=phi, phi_run=phi + 0.3, standalone=alone,
+                 sources=["run", "pool:perching/nested/seed0", "run", "run"])
+    make_run(root, "perching", "nested", used=60.0, phis=(19.0, 16.0), pooled=15.5, phi_run=15.9)
+    return root, report.make_report(root).read_text()
+
+
+def section(md: str, title: str) -> str:
+    return md.split(f"## {title}")[1].split("\n## ")[0]
+
+
+def test_median_and_range_over_seeds(seeds):
+    root, md = seeds
+    assert table_row(md, "cmaes")[1] == "15.00 [14.00–16.00] (3 seeds)"
+    assert table_row(md, "fixed")[1] == "20.00" and table_row(md, "nested")[1] == "15.50"
+    stats = rundata.seed_stats(rundata.runs_frame(rundata.load_runs(root)))
+    assert stats.loc[("perching", "cmaes")].tolist() == [15.0, 14.0, 16.0, 3]
+    runs = section(md, "Runs")
+    assert table_row(runs, "perching | cmaes | 1")[4:7] == ["16.00", "16.30", "16.48"]
+    assert table_row(runs, "perching | cmaes | 1")[-1] == "run,pool:nested/seed0,run,run"
+    rows = {(r["strategy"], r["seed"]): r for r in csv.DictReader(open(root / "results.csv"))}
+    assert float(rows["cmaes", "1"]["standalone_gap"]) == pytest.approx(0.03)
+    assert float(rows["cmaes", "1"]["phi_run"]) == pytest.approx(16.3)
+    assert rows["cmaes", "1"]["sources"] == "run,pool:nested/seed0,run,run"
+    assert {"phi_standalone", "phi_own"} <= set(rows["cmaes", "1"])
+
+
+def test_rule_text_and_command(seeds):
+    root, md = seeds
+    head = md.split("| Method |")[0]
+    assert RULE in head and "K = 8 homotopy steps, verify_candidates = 3" in head
+    assert "Every strategy's final design is scored by this same rule" in head
+    assert f"`codesign report --out {root.as_posix()}`" in md.splitlines()[2]
+    assert "median-Phi seed" in section(md, "Provenance")
+
+
+def test_agreement_flags_three_percent_not_one(seeds):
+    text = section(seeds[1], "Agreement with `codesign evaluate`")
+    flagged = [ln for ln in text.splitlines() if ln.startswith("- **")]
+    assert len(flagged) == 1 and flagged[0].startswith("- **perching/cmaes/seed1**")  # +3 %; seed2 is +1 %
+    assert "+3.00%" in flagged[0] and "state 2: pool:nested/seed0" in flagged[0]
+    assert "4 of 5 rows are within 2 %" in text
+
+
+def test_determinism_line_and_link(seeds, tmp_path):
+    assert "Fixed, sequential and nested are deterministic" in section(seeds[1], "Determinism")
+    assert "determinism.md" not in section(seeds[1], "Determinism")
+    make_run(tmp_path, "perching", "fixed", used=40.0, phis=(17.4,))
+    (tmp_path / "determinism.md").write_text("# same\n")
+    assert "[determinism.md](determinism.md)" in report.make_report(tmp_path).read_text()
+
+
+def test_time_to_target_on_a_known_trace(seeds):
+    """Targets 19, 18, 16 (5/10/20 % below Fixed's 20.0). CMA-ES seeds' best so far:
+    seed0 21, 18.5, 17.5, 15; seed1 21, 19.5, 17.5, 16; seed2 21, 20.5, 17.5, 17 at CPU s
+    25, 50, 75, 100."""
+    root, md = seeds
+    runs = rundata.load_runs(root)
+    targets = rundata.fixed_targets(rundata.runs_frame(runs))
+    assert targets["perching"] == pytest.approx({0.05: 19.0, 0.10: 18.0, 0.20: 16.0})
+    reach = rundata.time_to_target(runs, targets)
+    assert reach.loc[("perching", "cmaes", 0.05)].tolist() == [3, 3, 75.0]  # 50, 75, 75
+    assert reach.loc[("perching", "cmaes", 0.20)].tolist() == [3, 2, 100.0]  # seed2 never
+    assert np.isnan(reach.loc[("perching", "fixed", 0.05), "cpu_s"])
+    table = section(md, "Anytime view")
+    assert "not the pooled score" in table and "fewer than half the seeds" in table
+    cmaes = table_row(table, "cmaes")
+    assert cmaes[1:4] == ["75.0 s (3/3)", "75.0 s (3/3)", "100.0 s (2/3)"]
+    assert cmaes[4:7] == ["21.00", "19.50", "16.00"]  # best so far at 25, 50, 100 % of the budget
+    assert table_row(table, "fixed")[1] == "not reached (0/1)"
+    assert (root / "anytime_perching.png").stat().st_size > 0
+
+
+def test_not_reached_when_fewer_than_half_the_seeds_do(tmp_path):
+    """Targets 19 and 16 below Fixed's 20.0: two of three seeds reach 19 (at CPU s 100), one
+    reaches 16 (not reached: fewer than half)."""
+    make_run(tmp_path, "landing", "fixed", used=40.0, phis=(20.5,), pooled=20.0)
+    for seed, last in enumerate([15.0, 18.9, 19.8]):
+        make_run(tmp_path, "landing", "evolutionary", seed=seed, budget=100.0, used=100.0, stop="budget",
+                 phis=(21.0, last))
+    runs = rundata.load_runs(tmp_path)
+    reach = rundata.time_to_target(runs, rundata.fixed_targets(rundata.runs_frame(runs)))
+    assert reach.loc[("landing", "evolutionary", 0.05)].tolist() == [3, 2, 100.0]
+    row = reach.loc[("landing", "evolutionary", 0.20)]
+    assert (row["n"], row["reached"]) == (3, 1) and np.isnan(row["cpu_s"])
+    table = section(report.make_report(tmp_path).read_text(), "Anytime view")
+    assert table_row(table, "evolutionary")[1:4] == ["100.0 s (2/3)", "not reached (1/3)", "not reached (1/3)"]

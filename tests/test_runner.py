@@ -226,27 +226,54 @@ def test_resume_refuses_saved_rows_the_strategy_no_longer_asks_for(tmp_path, sho
     assert len(journal.read_json_lines(out / runner.JOURNAL)) == 2
 
 
-def test_verify_keeps_the_better_of_cold_and_own_per_state(short_evaluator, perturbed_design, naca_record):
-    """The runner's re-score: cold starts and a re-solve from the strategy's own solution."""
-    own = short_evaluator.evaluate(perturbed_design, start=naca_record)  # a warm chain's record
-    cold = short_evaluator.evaluate(perturbed_design)
-    v = short_evaluator.evaluate(perturbed_design, start=own, verify=True)
-    assert v.mode == "verify" and v.ok
-    for sv, sc, so in zip(v.states, cold.states, own.states):
-        assert sv.cold_cost == pytest.approx(sc.cost, rel=1e-9)
-        assert sv.cost <= min(sc.cost, so.cost) * (1 + 1e-6) + 1e-9
-    assert v.cold_cost == pytest.approx(cold.cost, rel=1e-9) and v.cost <= v.cold_cost
-    alone = short_evaluator.evaluate(perturbed_design, verify=True)  # nothing of its own: cold
-    assert alone.cost == pytest.approx(cold.cost, rel=1e-9)
+def test_overshoot_is_bounded_by_the_last_started_request(complete_run):
+    """The budget is checked before each request: a run overshoots by at most the one request
+    it started inside the budget (plus the strategy's bookkeeping after it)."""
+    src, res = complete_run
+    rows = trace_rows(src)
+    assert res.stop_reason == "budget" and res.cpu_used_s >= res.budget_cpu_s
+    started_inside = [r for r in rows if float(r["cpu_s"]) - float(r["eval_cpu_s"]) < res.budget_cpu_s]
+    assert started_inside == rows  # nothing was started after the budget was spent
+    assert res.overshoot_s <= float(rows[-1]["eval_cpu_s"]) + 0.5, (res.overshoot_s, rows[-1]["eval_cpu_s"])
 
 
-def test_rescore_of_a_finished_run_from_its_saved_data(complete_run, short_evaluator, tmp_path):
-    src, full = complete_run
-    dst = tmp_path / "copy"
-    shutil.copytree(src, dst)
-    before = json.loads((dst / runner.RESULT).read_text())
-    res = runner.rescore(dst, short_evaluator)
-    after = json.loads((dst / runner.RESULT).read_text())
-    assert after["phi"] == pytest.approx(before["phi"], rel=1e-9)  # same procedure, same answer
-    assert after["final_record"]["design"] == before["final_record"]["design"] and "rescored" in after
-    assert after["n_evaluations"] == before["n_evaluations"] and res.summary()["phi_cold"] is not None
+def test_resume_charges_the_work_after_the_last_row(tmp_path, complete_run, short_evaluator):
+    """A heartbeat newer than the journal's last row is charged on resume, and said so."""
+    src, _ = complete_run
+    dst = tmp_path / "killed"
+    _killed_copy(src, dst, 3)
+    last = float(journal.read_json_lines(dst / runner.JOURNAL)[-1]["cpu_s"])
+    (dst / runner.HEARTBEAT).write_text(json.dumps({"cpu_s": last + 1.5}))
+    runner.run("cmaes", "perching", 12.0, 1, dst, evaluator=short_evaluator, **CMAES)
+    result = json.loads((dst / runner.RESULT).read_text())
+    assert result["charged_after_last_row_s"] == pytest.approx(1.5, abs=1e-6)
+    rows = trace_rows(dst)
+    assert float(rows[3]["cpu_s"]) >= last + 1.5  # the first new row is charged from the heartbeat on
+    assert runner.last_heartbeat(dst / runner.HEARTBEAT) >= result["cpu_used_s"] - 1e-6
+
+
+def test_heartbeat_writes_the_clock_while_running(tmp_path):
+    clock = runner.CpuClock(offset=7.0)
+    beat = runner.Heartbeat(tmp_path / "clock.json", clock, period_s=0.05)
+    beat.start()
+    t0 = time.time()
+    while time.time() - t0 < 0.3:
+        sum(i * i for i in range(10000))  # burn some CPU
+    assert runner.last_heartbeat(tmp_path / "clock.json") >= 7.0
+    beat.stop()
+    assert runner.last_heartbeat(tmp_path / "clock.json") == pytest.approx(clock.elapsed(), abs=0.05)
+    assert runner.last_heartbeat(tmp_path / "missing.json") == 0.0
+
+
+def test_gradient_machinery_is_built_before_the_clock(tmp_path, short_task):
+    """The nested method's one-off gradient build (like the solvers' build) is not charged to its budget."""
+    from codesign.evaluator import Evaluator
+
+    ev = Evaluator(short_task)  # fresh: nothing built yet
+    runner.run("nested", short_task, 6.0, 0, tmp_path / "nested", evaluator=ev, audit_final=False, iterations=2)
+    result = json.loads((tmp_path / "nested" / runner.RESULT).read_text())
+    first = trace_rows(tmp_path / "nested")[0]
+    assert result["gradient_setup_cpu_s"] > 0.0
+    assert float(first["cpu_s"]) <= float(first["eval_cpu_s"]) + 0.5  # the build is not in the clock
+    again = runner.run("nested", short_task, 6.0, 1, tmp_path / "again", evaluator=ev, audit_final=False, iterations=2)
+    assert json.loads((again.out / runner.RESULT).read_text())["gradient_setup_cpu_s"] == 0.0  # built once

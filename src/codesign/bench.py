@@ -24,14 +24,13 @@ from __future__ import annotations
 import json
 import multiprocessing as mp
 import os
-import signal
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any, Callable
 
-from . import journal, rundata, runner
+from . import journal, rescore, rundata, runner
 from . import strategies as strat
 
 #: The smoke version (`--quick`): a short horizon and a small budget, a few minutes in all.
@@ -59,17 +58,6 @@ def plan(tasks: list[str], strategies: list[str], seeds: list[int]) -> list[tupl
 
 # ------------------------------------------------------------------------------ worker side
 _EVALUATORS: dict[str, Any] = {}
-
-
-def _init_worker() -> None:
-    """Die with the bench: ask Linux for SIGKILL when the parent goes (no-op elsewhere)."""
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):  # pragma: no cover - not Linux
-        pass
 
 
 def run_cell(task_name: str, strategy: str, overrides: dict[str, Any], budget_cpu_s: float,
@@ -129,8 +117,6 @@ def bench(out: str | Path, budget_cpu_s: float = 300.0, seed: int = 0, seeds: in
 
     Returns the bench summary (also written to `<out>/bench.json`)."""
     from . import report
-    from .executor import _environ, worker_env
-    from .task import load_task
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -139,6 +125,45 @@ def bench(out: str | Path, budget_cpu_s: float = 300.0, seed: int = 0, seeds: in
         if log:
             log(line)
         journal.append_line(out / "bench.log", f"{time.strftime('%H:%M:%S')} {line}")
+    tasks, names = _checked(tasks, strategies)
+    budget = min(budget_cpu_s, QUICK_BUDGET_CPU_S) if quick else float(budget_cpu_s)
+    overrides = dict(QUICK_OVERRIDES) if quick else {}
+    seed_list = list(range(seed, seed + max(1, int(seeds))))
+    cells = plan(tasks, names, seed_list)
+    jobs = max(1, min(jobs or os.cpu_count() or 1, len(cells)))
+    started, t_wall, clock = time.strftime("%Y-%m-%d %H:%M:%S %Z"), time.time(), runner.CpuClock()
+    say(f"[bench] {len(cells)} runs ({', '.join(tasks)} x {', '.join(names)}, seeds {seed_list} for "
+        f"stochastic strategies), {budget:g} CPU s each, "
+        f"{jobs} at a time{', quick' if quick else ''} -> {out}")
+    results = _run_cells(out, cells, overrides, budget, jobs, workers, executor, scheduler, fresh,
+                         progress_s, say, t_wall)
+    say("[bench] pooled score of every final design (codesign rescore)")
+    scores = rescore.rescore_bench(out, jobs=jobs, log=say, fresh=fresh, overrides=overrides)
+    summary = {
+        "budget_cpu_s": budget, "seed": seed, "seeds": seed_list, "quick": quick, "overrides": overrides,
+        "jobs": jobs, "workers": workers, "executor": executor, "tasks": tasks, "strategies": names,
+        "started": started, "finished": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+        "wall_s": round(time.time() - t_wall, 1), "cpu_s": round(clock.elapsed(), 1),
+        "machine": runner.machine_info(), "command": "codesign bench " + _argline(budget, seed, seeds, quick, jobs),
+        "cells": [_with_score(results[c], scores) for c in cells],
+    }
+    summary.update(_totals(out / "bench.json", summary))
+    journal.write_atomic(out / "bench.json", json.dumps(journal.json_safe(summary), indent=1))
+    try:
+        path = report.make_report(out)
+        say(f"[bench] wrote {path}")
+    except FileNotFoundError as exc:
+        say(f"[bench] no report: {exc}")
+    say(f"[bench] {_hms(summary['wall_s'])} wall, {summary['cpu_s']:.0f} CPU s in all "
+        f"({summary['total_wall_s']:.0f} s wall over {summary['invocations']} invocation(s))")
+    return summary
+
+
+def _checked(tasks: list[str] | None, strategies: list[str] | None) -> tuple[list[str], list[str]]:
+    """The bench's tasks and strategy names, checked before anything starts (an unknown
+    strategy is a KeyError, a malformed task file a TaskError)."""
+    from .task import load_task
+
     tasks = list(tasks or ["perching", "landing"])
     registered = strat.available()
     names = list(strategies or registered)
@@ -146,20 +171,33 @@ def bench(out: str | Path, budget_cpu_s: float = 300.0, seed: int = 0, seeds: in
     if unknown:
         raise KeyError(f"unknown strategy {unknown}; registered: {', '.join(registered)}")
     for t in tasks:
-        load_task(t)  # a malformed task file fails here, before anything starts
-    budget = min(budget_cpu_s, QUICK_BUDGET_CPU_S) if quick else float(budget_cpu_s)
-    overrides = dict(QUICK_OVERRIDES) if quick else {}
-    seed_list = list(range(seed, seed + max(1, int(seeds))))
-    cells = plan(tasks, names, seed_list)
-    jobs = max(1, min(jobs or os.cpu_count() or 1, len(cells)))
-    out.mkdir(parents=True, exist_ok=True)
-    started, t_wall, clock = time.strftime("%Y-%m-%d %H:%M:%S %Z"), time.time(), runner.CpuClock()
-    say(f"[bench] {len(cells)} runs ({', '.join(tasks)} x {', '.join(names)}, seeds {seed_list} for "
-        f"stochastic strategies), {budget:g} CPU s each, "
-        f"{jobs} at a time{', quick' if quick else ''} -> {out}")
+        load_task(t)
+    return tasks, names
+
+
+def _argline(budget: float, seed: int, seeds: int, quick: bool, jobs: int) -> str:
+    return f"--budget-cpu {budget:g} --seed {seed} --seeds {seeds} --jobs {jobs}" + (" --quick" if quick else "")
+
+
+def _with_score(cell: dict[str, Any], scores: list[dict[str, Any]]) -> dict[str, Any]:
+    """A cell's summary with its pooled score (`phi`) and the run's own (`phi_run`)."""
+    label = f"{cell['task']}/{cell['strategy']}/seed{cell['seed']}"
+    s = next((x for x in scores if x["cell"] == label), None)
+    if s is None:
+        return {**cell, "phi_run": cell.get("phi"), "phi": None, "score_error": "not scored"}
+    return {**cell, "phi_run": cell.get("phi"), "phi": s["phi"], "score_error": s["error"]}
+
+
+def _run_cells(out: Path, cells: list[tuple[str, str, int]], overrides: dict[str, Any], budget: float,
+               jobs: int, workers: int, executor: str, scheduler: str | None, fresh: bool,
+               progress_s: float, say: Log, t_wall: float) -> dict[tuple[str, str, int], dict[str, Any]]:
+    """Every cell in `jobs` spawned worker processes; one summary dict per cell (a failure
+    is a summary with its error), with a progress line every `progress_s` seconds."""
+    from .executor import die_with_parent, environ_set, worker_env
+
     results: dict[tuple[str, str, int], dict[str, Any]] = {}
     ctx = mp.get_context("spawn")
-    with _environ(worker_env()), ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker) as pool:
+    with environ_set(worker_env()), ProcessPoolExecutor(jobs, mp_context=ctx, initializer=die_with_parent) as pool:
         futures = {pool.submit(run_cell, t, s, overrides, budget, k, str(cell_dir(out, t, s, k)),
                                workers, executor, scheduler, fresh): (t, s, k) for t, s, k in cells}
         pending = set(futures)
@@ -177,28 +215,7 @@ def bench(out: str | Path, budget_cpu_s: float = 300.0, seed: int = 0, seeds: in
             if pending and not done:
                 say(f"[bench {_hms(time.time() - t_wall)}] {len(results)}/{len(cells)} done | "
                     + _progress_line(out, cells, budget))
-    summary = {
-        "budget_cpu_s": budget, "seed": seed, "seeds": seed_list, "quick": quick, "overrides": overrides, "jobs": jobs,
-        "workers": workers, "executor": executor, "tasks": tasks, "strategies": names,
-        "started": started, "finished": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
-        "wall_s": round(time.time() - t_wall, 1), "cpu_s": round(clock.elapsed(), 1),
-        "machine": runner.machine_info(),
-        "cells": [results[c] for c in cells],
-    }
-    summary.update(_totals(out / "bench.json", summary))
-    if all(c["status"] == "skipped" for c in summary["cells"]) and (out / "bench.json").is_file():
-        say("[bench] every run had finished already: bench.json kept, report redrawn")
-        summary = {**json.loads((out / "bench.json").read_text()), "cells": summary["cells"]}
-    else:
-        journal.write_atomic(out / "bench.json", json.dumps(journal.json_safe(summary), indent=1))
-    try:
-        path = report.make_report(out)
-        say(f"[bench] wrote {path}")
-    except FileNotFoundError as exc:
-        say(f"[bench] no report: {exc}")
-    say(f"[bench] {_hms(summary['wall_s'])} wall, {summary['cpu_s']:.0f} CPU s in all "
-        f"({summary['total_wall_s']:.0f} s wall over {summary['invocations']} invocation(s))")
-    return summary
+    return results
 
 
 def _totals(previous: Path, now: dict[str, Any]) -> dict[str, Any]:

@@ -20,32 +20,48 @@ def _evaluate(a: argparse.Namespace) -> int:
         design = geometry.load_design(a.design) if a.design else geometry.NACA4412
         t0 = time.process_time()
         ev = Evaluator(a.task)
+        ev.task.check_design(design)
         setup = time.process_time() - t0
     except (geometry.DesignError, TaskError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    try:
-        rec = ev.evaluate(design)
-    except geometry.DesignError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    if a.cold_only:
+        rec, score = ev.evaluate(design), None
+    else:
+        from .scoring import Scorer
+        score = Scorer(ev).score(design)
+        rec = score.record()
     d = rec.to_dict(trajectories=a.trajectories)
     d["setup_cpu_s"] = setup
+    if score is not None:
+        d["score"] = score.to_dict()
     if a.json:
         print(json.dumps(d))
     else:
-        print(f"task {rec.task}  design {'NACA 4412' if not a.design else a.design}")
-        for s in rec.states:
-            print(f"  state {s.index + 1}: cost {s.cost:9.4f}  {s.status:<28} iters {s.iterations:4d}  "
-                  f"cpu {s.cpu_s:6.2f} s  T {s.duration:5.2f} s  ({s.path})")
-        print(f"  Phi (mean terminal cost) = {rec.cost:.4f}   all converged: {rec.ok}")
-        c = rec.constraints
-        print(f"  constraints: mean confidence {c['confidence_mean']:.3f} (>= {ev.task.constraints.confidence_min}), "
-              f"mean L/D {c['lift_to_drag_mean']:.3f} (>= {ev.task.constraints.lift_to_drag_min}), "
-              f"thickness margin {c['thickness_margin_min']:.4f} (>= 0), TE {c['te_thickness']:.5f} -> "
-              f"{'feasible' if rec.feasible else 'INFEASIBLE'}")
-        print(f"  cpu {rec.cpu_s:.2f} s (fit {rec.cpu_fit_s:.2f} s), setup {setup:.2f} s")
+        print(_evaluate_text(rec, score, ev, "NACA 4412" if not a.design else a.design, setup))
     return 0 if rec.ok else 1
+
+
+def _evaluate_text(rec, score, ev, label: str, setup: float) -> str:
+    """`codesign evaluate`'s human-readable lines."""
+    rule = "cold starts only (--cold-only)" if score is None else \
+        f"scoring rule: cold starts + {score.homotopy_steps}-step homotopy from NACA 4412, lowest objective among audited"
+    lines = [f"task {rec.task}  design {label}  ({rule})"]
+    for s in rec.states:
+        verified = "" if score is None else ("  verified" if score.states[s.index].verified else "  NOT VERIFIED")
+        lines.append(f"  state {s.index + 1}: cost {s.cost:9.4f}  {s.status:<28} iters {s.iterations:4d}  "
+                     f"cpu {s.cpu_s:6.2f} s  T {s.duration:5.2f} s  ({s.path}){verified}")
+    lines.append(f"  Phi (mean terminal cost) = {rec.cost:.4f}   all converged: {rec.ok}")
+    if score is not None:
+        cold = score.phi_of(("glide", "continuation"))
+        lines.append(f"  cold starts alone: Phi = {cold:.4f}")
+    c = rec.constraints
+    lines.append(f"  constraints: mean confidence {c['confidence_mean']:.3f} (>= {ev.task.constraints.confidence_min}), "
+                 f"mean L/D {c['lift_to_drag_mean']:.3f} (>= {ev.task.constraints.lift_to_drag_min}), "
+                 f"thickness margin {c['thickness_margin_min']:.4f} (>= 0), TE {c['te_thickness']:.5f} -> "
+                 f"{'feasible' if rec.feasible else 'INFEASIBLE'}")
+    lines.append(f"  cpu {rec.cpu_s:.2f} s (fit {rec.cpu_fit_s:.2f} s), setup {setup:.2f} s")
+    return "\n".join(lines)
 
 
 def _verify(a: argparse.Namespace) -> int:
@@ -57,23 +73,29 @@ def _verify(a: argparse.Namespace) -> int:
 
     try:
         if a.run:
-            # the run's saved solutions: only the fit (W) is recomputed, no OCP is solved
-            design, solutions, task_name, fingerprint = runner.final_solutions(a.run)
+            # the run's saved solutions: only the fit (W) is recomputed, no OCP is solved. A bench
+            # cell's pooled score (score.json) is what the table reports: audited when present.
+            from . import rescore
+            pooled = (Path(a.run) / rescore.SCORE).is_file()
+            design, solutions, task_name, fingerprint = (rescore.scored_solutions if pooled
+                                                         else runner.final_solutions)(a.run)
             task = load_task(a.task or task_name)
             if task.fingerprint() != fingerprint:
                 raise TaskError(f"{a.run} was run on another definition of task '{task_name}' than "
                                 f"{task.path} (fingerprints {fingerprint} and {task.fingerprint()}): "
                                 f"pass that run's task file with --task")
             W, ocp = cons.design_maps(task.check_design(design), task)[0], None
-            label = f"{a.run} (the run's final design)"
+            label = f"{a.run} (the final design; " + (f"the bench's pooled score, {rescore.SCORED_SOLUTIONS})"
+                                                      if pooled else f"the run's own score, {runner.FINAL_SOLUTIONS})")
         else:
             if not a.task:
                 raise TaskError("--task is needed unless --run names a run")
             design = geometry.load_design(a.design) if a.design else geometry.NACA4412
+            from .scoring import Scorer
             ev = Evaluator(a.task)
-            rec = ev.evaluate(design)
+            rec = Scorer(ev).score(design).record()  # what `codesign evaluate` reports
             task, W, solutions, ocp = ev.task, rec.W, rec.solutions, ev.ocp
-            label = a.design or "NACA 4412"
+            label = (a.design or "NACA 4412") + " (scored by the scoring rule)"
     except (geometry.DesignError, TaskError, FileNotFoundError, ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -190,28 +212,20 @@ def _report(a: argparse.Namespace) -> int:
 
 
 def _rescore(a: argparse.Namespace) -> int:
-    from . import report, runner
-    from .evaluator import Evaluator
+    from . import report, rescore, runner
 
-    cells = sorted(p.parent for p in Path(a.out, "runs").glob("*/*/seed*/result.json"))
-    if not cells:
-        print(f"error: no finished runs under {Path(a.out) / 'runs'}", file=sys.stderr)
+    try:
+        lines = rescore.rescore_bench(a.out, jobs=a.jobs or 1, log=_log, fresh=a.fresh)
+    except (runner.RunLocked, runner.ResumeError, OSError, ValueError, KeyError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
-    evaluators: dict[str, Evaluator] = {}
-    for d in cells:
-        task = d.parent.parent.name
-        if task not in evaluators:
-            evaluators[task] = Evaluator(task)
-        try:
-            res = runner.rescore(d, evaluators[task])
-        except (runner.RunLocked, runner.ResumeError, OSError, ValueError, KeyError) as exc:
-            print(f"error: {d}: {exc}", file=sys.stderr)
-            return 2
-        s = res.summary()
-        _log(f"[rescore] {task}/{res.strategy}: Phi {s['phi']} (cold starts alone {s['phi_cold']}), "
-             f"{s['final_cpu_s']:.1f} CPU s")
-    print(report.make_report(a.out))
-    return 0
+    failed = [r for r in lines if r["error"]]
+    try:
+        print(report.make_report(a.out))
+    except FileNotFoundError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 1 if failed else 0
 
 
 def _strategies(a: argparse.Namespace) -> int:
@@ -234,11 +248,14 @@ def _executor_args(p: argparse.ArgumentParser) -> None:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="codesign", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
-    e = sub.add_parser("evaluate", help="evaluate one design on one task (4 OCPs)")
+    e = sub.add_parser("evaluate", help="score one design on one task by the scoring rule (README): cold starts "
+                                        "and the design homotopy from NACA 4412, 4 OCPs")
     e.add_argument("--task", required=True, help="task name (tasks/<name>.toml) or path")
     e.add_argument("--design", help="JSON file: 18 numbers, a Kulfan dict, or {'design': ...}")
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.add_argument("--trajectories", action="store_true", help="include trajectories in --json")
+    e.add_argument("--cold-only", action="store_true",
+                   help="the Evaluator's plain cold evaluation (what a strategy's first request gets), no homotopy or audit")
     e.set_defaults(func=_evaluate)
     v = sub.add_parser("verify", help="audit a design's OCP solutions against an adaptive integrator, "
                                       "a refined mesh and NeuralFoil")
@@ -289,8 +306,11 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser("report", help="redraw tables and figures from saved data")
     rp.add_argument("--out", default="reports")
     rp.set_defaults(func=_report)
-    rs = sub.add_parser("rescore", help="redo the runner's final re-score of every finished run, then the report")
+    rs = sub.add_parser("rescore", help="the bench's pooled score of every finished run's final design "
+                                        "(codesign.rescore, from committed data), then the report")
     rs.add_argument("--out", default="reports")
+    rs.add_argument("--jobs", type=int, default=None, help="worker processes (default 1)")
+    rs.add_argument("--fresh", action="store_true", help="re-score cells whose score.json is up to date too")
     rs.set_defaults(func=_rescore)
     s = sub.add_parser("strategies", help="list registered strategies")
     s.set_defaults(func=_strategies)

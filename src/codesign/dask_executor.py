@@ -115,8 +115,12 @@ def _env_problems(env: dict[str, str | None]) -> list[str]:
 
 
 def _setup(task: "Task", fp: str) -> dict[str, Any]:
-    """Build (or reuse) this worker process's Evaluator for `task`; report how it went."""
-    ev, _, cpu, built = _get_evaluator(task, fp)
+    """Build (or reuse) this worker process's Evaluator for `task`, its record cache
+    emptied (each DaskExecutor is one run: no run gets an earlier run's cold evaluations
+    for free); report how it went."""
+    ev, lock, cpu, built = _get_evaluator(task, fp)
+    with lock:
+        ev.clear_cache()
     try:
         from distributed import get_worker
         nthreads = int(get_worker().state.nthreads)
@@ -124,7 +128,7 @@ def _setup(task: "Task", fp: str) -> dict[str, Any]:
         nthreads = 1
     return {"address": _worker_address(), "host": socket.gethostname(), "pid": os.getpid(),
             "nthreads": nthreads, "setup_cpu_s": cpu, "compile_cpu_s": ev.compile_cpu_s,
-            "reused": not built, "env": _start_env()}
+            "reused": not built, "cache_cleared": True, "env": _start_env()}
 
 
 def _remote_evaluate(task: "Task", fp: str, req: "Request") -> tuple[str, Any, float]:

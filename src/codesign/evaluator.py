@@ -157,6 +157,19 @@ class Evaluator:
             self._flat_plate_solution(np.asarray(x0, dtype=float))
         return time.process_time() - t0
 
+    def prepare_gradient(self) -> float:
+        """Build the implicit-differentiation machinery (`sensitivity.OCPSensitivity`: the
+        symbolic KKT derivatives of the task's NLP) once, like the solvers in `_warmup`, so
+        that a gradient strategy's budget pays per design, not for a one-off build that no
+        other strategy needs either (the runner calls it before its clock starts). Returns
+        the CPU seconds spent (0 when already built)."""
+        if self._sensitivity is not None:
+            return 0.0
+        t0 = time.process_time()
+        from .sensitivity import OCPSensitivity
+        self._sensitivity = OCPSensitivity(self.ocp)
+        return time.process_time() - t0
+
     def clear_cache(self) -> None:
         """Forget every cached record (the runner does this before each run it shares an
         Evaluator with, so no strategy is handed another's evaluations for free)."""
@@ -224,10 +237,8 @@ class Evaluator:
         return self._store(key, rec, use_cache)
 
     def _attach_gradient(self, rec: EvaluationRecord, psi: np.ndarray) -> None:
+        self.prepare_gradient()  # outside a run's clock the runner has built it already
         t0 = time.process_time()
-        if self._sensitivity is None:
-            from .sensitivity import OCPSensitivity
-            self._sensitivity = OCPSensitivity(self.ocp)
         used, grads = [], []
         for i, s in enumerate(rec.solutions):
             if s is None or not s.success:

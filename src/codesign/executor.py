@@ -33,6 +33,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import pickle
+import signal
 import time
 from collections import deque
 from contextlib import contextmanager
@@ -104,6 +105,17 @@ class SerialExecutor(Executor):
 
 
 # ------------------------------------------------------------------------------ workers
+def die_with_parent() -> None:
+    """Die with the bench: ask Linux for SIGKILL when the parent goes (no-op elsewhere)."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        pass
+
+
 def worker_env(base: dict[str, str] | None = None) -> dict[str, str]:
     """The environment variables a worker is started with (XLA flags added to any present)."""
     env = dict(WORKER_ENV)
@@ -115,7 +127,7 @@ def worker_env(base: dict[str, str] | None = None) -> dict[str, str]:
 
 
 @contextmanager
-def _environ(values: dict[str, str]) -> Iterator[None]:
+def environ_set(values: dict[str, str]) -> Iterator[None]:
     """Temporarily set environment variables (a spawned child inherits them at start)."""
     saved = {k: os.environ.get(k) for k in values}
     os.environ.update(values)
@@ -176,7 +188,7 @@ class ProcessExecutor(Executor):
         self._conns: list[Connection] = []
         ctx = mp.get_context("spawn")
         try:
-            with _environ(worker_env()):
+            with environ_set(worker_env()):
                 for k in range(workers):
                     parent, child = ctx.Pipe(duplex=True)
                     p = ctx.Process(target=_worker_main, args=(child, task), daemon=True,

@@ -1,8 +1,11 @@
-"""The bench's figures, from saved run data alone (`rundata.load_runs`): PNGs per task.
+"""The bench's figures, from saved run data alone (`rundata.load_runs`): PNGs per task,
+written by ``codesign report --out <out>`` (results.md lists them under Provenance).
 
-``convergence_<task>`` (best-so-far feasible Phi vs CPU s), ``airfoil_evolution_<task>``,
-``trajectories_<task>`` (Fixed vs the best design, 4 initial states, dots at the collocation
-nodes), ``airfoils_<task>``.
+``convergence_<task>`` (best-so-far feasible Phi vs CPU s, every seed), ``anytime_<task>``
+(median best-so-far over seeds with a min-max band, and the targets below Fixed's Phi),
+``airfoil_evolution_<task>``, ``trajectories_<task>`` (Fixed vs the best strategy's design,
+4 initial states, dots at the collocation nodes), ``airfoils_<task>``. Where a figure shows
+one design per strategy, it is the strategy's median-Phi seed (`rundata.representative`).
 Times are CPU seconds; lengths in metres (trajectories) or chords (airfoils).
 """
 
@@ -14,12 +17,12 @@ from typing import Any
 import numpy as np
 
 from . import geometry
-from .rundata import (final_phi, fmt, improvements, representative, run_label, strategies_in, task_file,
-                      tasks_in, to_float)
+from .rundata import (anytime_curves, final_phi, fixed_targets, fmt, improvements, representative,
+                      run_label, runs_frame, strategies_in, task_file, tasks_in, to_float)
 
 COLORS = {"fixed": "tab:green", "sequential": "tab:purple", "evolutionary": "tab:orange",
           "cmaes": "tab:blue", "nested": "tab:red"}
-FIGURES = ("convergence_", "airfoil_evolution_", "trajectories_", "airfoils_")
+FIGURES = ("convergence_", "anytime_", "airfoil_evolution_", "trajectories_", "airfoils_")
 #: how `plot_trajectories` marks the collocation nodes on a path or a speed curve
 NODE_MARKER = {"marker": ".", "ms": 3.5}
 
@@ -53,8 +56,8 @@ def _save(fig: Any, path: Path) -> Path:
 
 
 def plot_convergence(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
-    """Best-so-far feasible Phi against CPU s, one figure per task; a diamond at
-    (used CPU s, final Phi) marks the runner's re-score; incomplete runs dashed."""
+    """Best-so-far feasible Phi against CPU s, one figure per task, every seed; a diamond at
+    (used CPU s, final Phi) marks the pooled score; incomplete runs dashed."""
     plt = _pyplot()
     from matplotlib.lines import Line2D
     from matplotlib.ticker import NullFormatter
@@ -106,9 +109,65 @@ def plot_convergence(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
         ax.grid(alpha=0.3, which="both")
         handles, labels = ax.get_legend_handles_labels()
         handles.append(Line2D([], [], ls="", marker="D", color="0.7", mec="k", ms=7))
-        labels.append("runner's final re-score (at used CPU s)")
+        labels.append("pooled score of the final design (score.json), at used CPU s")
         ax.legend(handles, labels, fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
         paths.append(_save(fig, out / f"convergence_{t}.png"))
+    return paths
+
+
+
+def representative_label(r: dict[str, Any], runs: list[dict[str, Any]]) -> str:
+    """A legend label for a strategy's representative run: "nested", or "cmaes seed 1 (median-Phi
+    seed of 3)" when the strategy has several seeds on the task."""
+    n = sum(q["task"] == r["task"] and q["strategy"] == r["strategy"] and final_phi(q) is not None for q in runs)
+    base = run_label(r, runs)
+    return base + (f" (median-Phi seed of {n})" if n > 1 and final_phi(r) is not None else "")
+
+
+def _draw_anytime(ax: Any, curves: Any, strategy: str) -> list[float]:
+    """One strategy's median best-so-far step curve and its min-max band; returns the finite values drawn."""
+    c = curves[curves["strategy"] == strategy]
+    x = c["cpu_s"].to_numpy()
+    med, lo, hi = (np.where(np.isinf(c[k].to_numpy()), np.nan, c[k].to_numpy()) for k in ("median", "min", "max"))
+    n = int(c["n"].max()) if len(c) else 0
+    ax.fill_between(x, lo, hi, step="post", color=_color(strategy), alpha=0.18, lw=0)
+    ax.plot(x, med, drawstyle="steps-post", color=_color(strategy), lw=1.8,
+            label=f"{strategy} ({n} seed{'s' if n != 1 else ''})")
+    return [v for v in np.concatenate([lo, hi]) if np.isfinite(v)]
+
+
+def _draw_targets(ax: Any, targets: dict[float, float]) -> None:
+    """Dashed horizontal lines at the targets below Fixed's pooled Phi."""
+    for lv, y in targets.items():
+        ax.axhline(y, color="0.35", ls="--", lw=0.9)
+        ax.annotate(f"-{100 * lv:g} % of Fixed ({y:.2f})", (1, y), xycoords=("axes fraction", "data"),
+                    ha="right", va="bottom", fontsize=7, color="0.3")
+
+
+def plot_anytime(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
+    """Per task: each strategy's best-so-far feasible Phi (the search's own, trace.csv) against
+    CPU s, median over its complete seeds with a min-max band, and dashed lines at the
+    `rundata.TARGET_LEVELS` below Fixed's pooled Phi."""
+    plt = _pyplot()
+    targets = fixed_targets(runs_frame(runs))
+    paths = []
+    for t in tasks_in(runs):
+        curves = anytime_curves(runs, t)
+        if curves.empty:
+            continue
+        fig, ax = plt.subplots(figsize=(7.5, 4.5))
+        ys = [v for s in strategies_in(runs) if (curves["strategy"] == s).any() for v in _draw_anytime(ax, curves, s)]
+        if not ys:
+            plt.close(fig)
+            continue
+        _draw_targets(ax, targets.get(t, {}))
+        ax.set_xlim(left=0)
+        ax.set_xlabel("CPU time (s)")
+        ax.set_ylabel("best feasible Phi so far (search's own)")
+        ax.set_title(f"{t}: best so far, median over seeds (line) and min–max (band)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
+        paths.append(_save(fig, out / f"anytime_{t}.png"))
     return paths
 
 
@@ -158,7 +217,7 @@ def plot_airfoil_evolution(out: Path, runs: list[dict[str, Any]], max_intermedia
                 ax.plot(final[:, 0], final[:, 1], "k-", lw=2.2)
             what = ("no feasible design" if final is None else
                     f"final Phi {fmt(r.get('phi'))}" if r["status"] == "complete" else "best so far")
-            ax.set_title(f"{run_label(r, runs)}: {what}; {n_imp} earlier best designs"
+            ax.set_title(f"{representative_label(r, runs)}: {what}; {n_imp} earlier best designs"
                          + (f", {len(inter)} shown" if n_imp > len(inter) else ""), fontsize=9)
             ax.set_aspect("equal")
             ax.set_xlim(-0.03, 1.05)
@@ -170,7 +229,8 @@ def plot_airfoil_evolution(out: Path, runs: list[dict[str, Any]], max_intermedia
             ax.set_xlabel("x / c")
         for ax in axes[:, 0]:
             ax.set_ylabel("y / c")
-        fig.suptitle(f"{t}: how each strategy's best feasible airfoil changed over the run")
+        fig.suptitle(f"{t}: how each strategy's best feasible airfoil changed over the run "
+                     "(several seeds: the median-Phi seed)")
         fig.colorbar(mpl.cm.ScalarMappable(norm=norm, cmap=cmap), ax=axes, shrink=0.9, aspect=30,
                      label="CPU time when found (s)")
         fig.legend(handles=[Line2D([], [], color="k", ls="--", lw=1, label="NACA 4412 (start)"),
@@ -182,9 +242,16 @@ def plot_airfoil_evolution(out: Path, runs: list[dict[str, Any]], max_intermedia
 
 
 
+def _best_representative(have: list[dict[str, Any]]) -> dict[str, Any]:
+    """The median-Phi seed of the strategy whose median-Phi seed is lowest."""
+    reps = [representative([r for r in have if r["strategy"] == s]) for s in strategies_in(have)]
+    return min((r for r in reps if r is not None), key=final_phi)
+
+
 def plot_trajectories(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
     """Per task: x-z paths (m) and speed (m/s) vs time (s) of the 4 initial states for the
-    Fixed design (dashed) and the best run's final design (solid), on the same axes. A small
+    Fixed design (dashed) and the final design (solid) of the strategy with the lowest median
+    Phi (its median-Phi seed), on the same axes. A small
     dot marks every collocation node (one row of the saved trajectory's "X"), so that one can
     see whether a manoeuvre is resolved by the mesh; a ring marks the final state."""
     plt = _pyplot()
@@ -195,10 +262,10 @@ def plot_trajectories(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
                 and (r.get("final_record") or {}).get("trajectories")]
         if not have:
             continue
-        best = min(have, key=final_phi)
+        best = _best_representative(have)
         fixed = representative([r for r in have if r["strategy"] == "fixed"])
         shown = [(fixed, "--", "Fixed (NACA 4412)")] if fixed is not None and fixed is not best else []
-        shown.append((best, "-", f"best: {run_label(best, runs)}"))
+        shown.append((best, "-", f"best: {representative_label(best, runs)}"))
         ocp = task_file(t).get("ocp", {})
         target = (ocp.get("x_target") or [0.0, 0.0])[:2]
         fig, (axp, axv) = plt.subplots(1, 2, figsize=(13, 4.6), gridspec_kw={"width_ratios": [1.6, 1]})
@@ -246,11 +313,13 @@ def plot_trajectories(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
 
 
 def plot_airfoils(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
-    """Final airfoil (chords) of every complete run with a final design, beside NACA 4412."""
+    """Final airfoil (chords) of every strategy with a final design (its median-Phi seed when
+    it has several), beside NACA 4412."""
     plt = _pyplot()
     paths = []
     for t in tasks_in(runs):
-        rs = [r for r in runs if r["task"] == t and (r.get("final_record") or {}).get("design") is not None]
+        have = [r for r in runs if r["task"] == t and (r.get("final_record") or {}).get("design") is not None]
+        rs = [r for s in strategies_in(have) if (r := representative([q for q in have if q["strategy"] == s]))]
         if not rs:
             continue
         fig, ax = plt.subplots(figsize=(8, 2.8))
@@ -260,7 +329,7 @@ def plot_airfoils(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
             c = _coords(r["final_record"]["design"])
             if c is not None:
                 ax.plot(c[:, 0], c[:, 1], color=_color(r["strategy"]), lw=1.4,
-                        label=f"{run_label(r, runs)} (Phi {fmt(r.get('phi'))})")
+                        label=f"{representative_label(r, runs)} (Phi {fmt(r.get('phi'))})")
         ax.set_aspect("equal")
         ax.grid(alpha=0.3)
         ax.set_xlabel("x / c")

@@ -1,12 +1,16 @@
 """The bench's tables, from saved run data alone (never from the evaluator).
 
-Output in ``<out>``: ``results.md`` (the cost table beside the paper's, the runs with the
-verification of their final designs, the per-state audits, budget accuracy, constraints,
-provenance), ``results.csv`` (one row per run; ``phi_refined_change`` and
-``replay_change_max`` are relative changes as fractions), ``evaluations.csv`` (every
-evaluation of every run); `make_report` also redraws every figure (`figures`).
-The audits are the ``"verify"`` dicts `codesign verify` saved in each result.json (read by
-`rundata.verify_summary`); nothing here re-runs them. Times are CPU seconds unless said otherwise.
+Output in ``<out>``, all made by ``codesign report --out <out>`` (results.md says so first and
+names the others): ``results.md`` (the scoring rule, the cost table beside the paper's, the
+runs with their scores and the verification of their final designs, the agreement with
+``codesign evaluate``, determinism, the anytime view, the per-state audits, budget accuracy,
+constraints, provenance), ``results.csv`` (one row per run; ``phi_refined_change``,
+``replay_change_max`` and ``standalone_gap`` are relative changes as fractions),
+``evaluations.csv`` (every evaluation of every run); `make_report` also redraws every figure
+(`figures`). The reported Phi of a run is its pooled score (score.json, `codesign rescore`);
+the audits are the ``"verify"`` dicts saved there (read by `rundata.verify_summary`); nothing
+here re-runs them. Seeds are aggregated with pandas (`rundata.runs_frame`, `seed_stats`).
+Times are CPU seconds unless said otherwise.
 """
 
 from __future__ import annotations
@@ -17,30 +21,35 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 
 from . import figures
-from .rundata import (TASKS, final_phi, fmt, load_bench, load_runs, paper_numbers, strategies_in, tasks_in,
-                      to_float, verify_states, verify_summary, worst_local_error)
+from .rundata import (BUDGET_FRACTIONS, DETERMINISTIC, TARGET_LEVELS, TASKS, best_at_fractions, final_phi,
+                      fixed_targets, fmt, load_bench, load_runs, paper_numbers, run_winning_sources, runs_frame,
+                      seed_stats, standalone_gap, strategies_in, tasks_in, time_to_target, to_float, verify_states,
+                      verify_summary, winning_sources, worst_local_error)
 
 #: used/budget a run stopped by the budget may reach (the overshoot is one started request).
 RATIO_TARGET = 1.05
 #: package versions the runs should record; read at report time if they did not
 VERSION_KEYS = ["codesign", "python", "casadi", "jax", "neuralfoil", "numpy", "scipy", "deap", "cma"]
 #: results.csv's columns, one row per run
-RESULT_COLUMNS = ["task", "strategy", "seed", "status", "phi", "feasible", "search_best_phi", "budget_cpu_s",
-                  "cpu_used_s", "cpu_ratio", "overshoot_s", "n_evaluations", "stop_reason", "paper_phi",
-                  "verified", "local_error_max", "phi_refined_change", "replay_change_max"]
+RESULT_COLUMNS = ["task", "strategy", "seed", "status", "phi", "phi_run", "phi_standalone", "phi_cold", "phi_own",
+                  "standalone_gap", "sources", "feasible", "search_best_phi", "budget_cpu_s", "cpu_used_s",
+                  "cpu_ratio", "overshoot_s", "n_evaluations", "stop_reason", "paper_phi", "verified",
+                  "local_error_max", "phi_refined_change", "replay_change_max"]
+#: |phi_standalone / phi - 1| above which a row disagrees with `codesign evaluate`
+AGREEMENT_TOL = 0.02
 #: how a final design that failed `codesign verify`, or has no saved audit, is marked
 MARK_FAILED, MARK_UNVERIFIED = "FAILED", "not verified"
 #: what the cost table's 'ours' numbers are (printed under it)
 COST_TABLE_NOTE = [
-    "Every number in 'ours' is the runner's own re-score of the strategy's best feasible design,",
-    "the same procedure for every strategy: each OCP is solved from the two cold starts (glide,",
-    "flat-plate continuation) and re-solved from the strategy's own trajectory for that design, and",
-    "the lower converged terminal cost counts, every solve made by the runner. 'cold only' below is",
-    "the cold starts alone; 'search best' is the strategy's own value, often warm-started. Cold",
-    "starts can miss the basin a design's optimised trajectories sit in, most for designs far from",
-    "NACA 4412; see NOTES.md.", ""]
+    "Every number in 'ours' is the pooled score (score.json) of the strategy's final feasible design,",
+    "by the scoring rule above: the run's own scored solutions and every other cell's final solutions",
+    "of the task, re-solved at the design, the winner per state chosen by the rule. With several seeds",
+    "the cell is the median [min–max] over the seeds with a feasible final design (n seeds). The Runs",
+    "table puts the run's own score, the standalone value (`codesign evaluate`), the cold-only value",
+    "and the search's own best beside it; see NOTES.md.", ""]
 #: footnotes to the paper's column of a task (caveats of the reference numbers themselves)
 PAPER_NOTES = {
     "landing": "the paper's landing numbers are not reproducible from its public code (cvlab-epfl/AEROCOD "
@@ -119,22 +128,29 @@ def _verify_note(rs: list[dict[str, Any]]) -> str:
     return "".join(f" ({n})" for n in notes)
 
 
-def _cost_cell(rs: list[dict[str, Any]]) -> str:
-    """The 'ours' cell: mean final Phi over the seeds with a feasible final design, marked
-    when one of those final designs failed verification or was not verified."""
+def _seed_range(stats: pd.Series) -> str:
+    """'m' for one seed, else 'median [min–max] (n seeds)' of a `seed_stats` row."""
+    n = int(stats["n"])
+    if n == 1:
+        return fmt(stats["median"])
+    return f"{fmt(stats['median'])} [{fmt(stats['min'])}–{fmt(stats['max'])}] ({n} seeds)"
+
+
+def _cost_cell(rs: list[dict[str, Any]], stats: pd.DataFrame) -> str:
+    """The 'ours' cell of one (task, strategy): the seed statistics of the pooled final Phi
+    (`seed_stats`), marked when one of those final designs failed verification or was not
+    verified, and counting the seeds without a feasible design or incomplete."""
     if not rs:
         return "not run"
     done = [r for r in rs if r["status"] == "complete"]
     if not done:
         return "incomplete"
     counted = [r for r in done if final_phi(r) is not None]
-    phis = [final_phi(r) for r in counted]
-    cell = fmt(float(np.mean(phis))) if phis else "n/a"
-    if len(phis) > 1:
-        cell += f" (mean of {len(phis)} seeds)"
+    key = (rs[0]["task"], rs[0]["strategy"])
+    cell = _seed_range(stats.loc[key]) if key in stats.index else "n/a"
     cell += _verify_note(counted)
-    if len(done) > len(phis):
-        cell += f" ({len(done) - len(phis)} without feasible design)" if phis else " (no feasible design)"
+    if len(done) > len(counted):
+        cell += f" ({len(done) - len(counted)} without feasible design)" if counted else " (no feasible design)"
     if len(rs) > len(done):
         cell += f" (+{len(rs) - len(done)} incomplete)"
     return cell
@@ -234,6 +250,12 @@ def _verify_csv(r: dict[str, Any]) -> dict[str, Any]:
             "phi_refined_change": s["phi_change"], "replay_change_max": s["replay_change_max"]}
 
 
+def _score_csv(r: dict[str, Any]) -> dict[str, Any]:
+    """The score columns of results.csv: the standalone gap (fraction) and the winning sources."""
+    gap = standalone_gap(r)
+    return {"standalone_gap": "" if gap is None else f"{gap:.6f}", "sources": ",".join(winning_sources(r))}
+
+
 def _write_results_csv(out: Path, runs: list[dict[str, Any]], paper: dict[str, dict[str, float]]) -> None:
     """results.csv: one row per run."""
     with open(out / "results.csv", "w", newline="") as fh:
@@ -241,7 +263,8 @@ def _write_results_csv(out: Path, runs: list[dict[str, Any]], paper: dict[str, d
         w.writeheader()
         for r in runs:
             w.writerow({**r, "cpu_ratio": "" if r["cpu_ratio"] is None else f"{r['cpu_ratio']:.4f}",
-                        "paper_phi": paper.get(r["task"], {}).get(r["strategy"]), **_verify_csv(r)})
+                        "paper_phi": paper.get(r["task"], {}).get(r["strategy"]), **_score_csv(r),
+                        **_verify_csv(r)})
 
 
 def _write_evaluations_csv(out: Path, runs: list[dict[str, Any]]) -> None:
@@ -255,12 +278,47 @@ def _write_evaluations_csv(out: Path, runs: list[dict[str, Any]]) -> None:
 
 
 # ------------------------------------------------------------------ results.md, section by section
-def _header_lines(runs: list[dict[str, Any]], bench: dict[str, Any] | None) -> list[str]:
-    """Title, budget and machine lines."""
+def _command(out: Path) -> str:
+    """The command that writes every file of the report."""
+    return f"codesign report --out {out.as_posix()}"
+
+
+def _header_lines(out: Path, runs: list[dict[str, Any]], bench: dict[str, Any] | None) -> list[str]:
+    """Title, the command that made the report, the scoring rule, budget and machine lines."""
     L = ["# Results: mean terminal cost Phi over the 4 initial states (lower is better)", "",
-         _budget_line(runs) + (f" The bench's budget: {fmt(bench.get('budget_cpu_s'), 0)} CPU s per run."
-                               if bench else ""), ""]
+         f"Made by `{_command(out)}` from the saved runs alone (no solve); it also wrote results.csv, "
+         "evaluations.csv and the figures listed under Provenance.", ""]
+    L += _rule_lines(runs)
+    L += [_budget_line(runs) + (f" The bench's budget: {fmt(bench.get('budget_cpu_s'), 0)} CPU s per run."
+                                if bench else ""), ""]
     return L + [ln + "  " for ln in _machine_lines(runs, bench)] + [""]
+
+
+def _rule_of(r: dict[str, Any]) -> tuple[str, Any, Any] | None:
+    """(rule text, K homotopy steps, verify_candidates) of a run's pooled score, or None."""
+    sc = r.get("score")
+    if not isinstance(sc, dict) or not sc.get("rule"):
+        return None
+    return str(sc["rule"]), sc.get("homotopy_steps"), sc.get("verify_candidates")
+
+
+def _rule_lines(runs: list[dict[str, Any]]) -> list[str]:
+    """The scoring rule (from score.json), K and verify_candidates; loud when runs differ."""
+    rules: dict[tuple[str, Any, Any], list[str]] = {}
+    for r in runs:
+        rule = _rule_of(r)
+        if rule is not None:
+            rules.setdefault(rule, []).append(_run_name(r))
+    if not rules:
+        return ["Scoring rule: n/a (no run has a pooled score with a final design).", ""]
+    L = []
+    for (text, k, cands), names in rules.items():
+        where = "" if len(rules) == 1 else f" ({', '.join(names)})"
+        L.append(f"**Scoring rule**{where}: {text}. K = {k} homotopy steps, verify_candidates = {cands}.")
+    if len(rules) > 1:
+        L.append("**The runs were scored by different rules: their costs are not comparable.**")
+    return L + ["", "Every strategy's final design is scored by this same rule (`codesign rescore`, score.json), "
+                "whatever the strategy did during its search.", ""]
 
 
 def _paper_header(task: str, notes: list[str]) -> str:
@@ -273,7 +331,9 @@ def _paper_header(task: str, notes: list[str]) -> str:
 
 
 def _cost_table_lines(out: Path, runs: list[dict[str, Any]], paper: dict[str, dict[str, float]]) -> list[str]:
-    """The main table: Method x task, ours beside the paper's, with its footnotes."""
+    """The main table: Method x task, ours (seed statistics of the pooled Phi) beside the
+    paper's, with its footnotes."""
+    stats = seed_stats(runs_frame(runs))
     cost_tasks = TASKS + [t for t in tasks_in(runs) if t not in TASKS]
     notes: list[str] = []
     heads = [f"{t.capitalize()} (ours) | {_paper_header(t, notes)}" for t in cost_tasks]
@@ -282,7 +342,7 @@ def _cost_table_lines(out: Path, runs: list[dict[str, Any]], paper: dict[str, di
     for s in strategies_in(runs):
         cells = []
         for t in cost_tasks:
-            cell = _cost_cell([r for r in runs if r["task"] == t and r["strategy"] == s])
+            cell = _cost_cell([r for r in runs if r["task"] == t and r["strategy"] == s], stats)
             marks |= {m for m in (MARK_FAILED, MARK_UNVERIFIED) if m in cell}
             cells += [cell, fmt(paper.get(t, {}).get(s))]
         L.append(f"| {s} | " + " | ".join(cells) + " |")
@@ -302,31 +362,92 @@ def _marker_lines(marks: set[str]) -> list[str]:
         L.append(f"'(verify {MARK_FAILED})': the cell's final design failed `codesign verify`; the Runs table "
                  "names the failed checks, the Verification section gives the numbers.")
     if MARK_UNVERIFIED in marks:
-        L.append(f"'({MARK_UNVERIFIED})': the cell's result.json carries no audit of its final design (a run "
-                 "made before `codesign verify`; `make bench` regenerates it).")
+        L.append(f"'({MARK_UNVERIFIED})': the cell's score.json carries no audit of its final design "
+                 "(`codesign rescore` regenerates it).")
     L.append("A marked cost is the NLP's value; it is not shown to solve the continuous problem.")
     return [ln + "  " for ln in L] + [""] + COST_TABLE_NOTE
 
 
+def _sources_cell(r: dict[str, Any]) -> str:
+    """The winning source of every state, compact ("run,run,pool:nested/seed0,run"), or n/a."""
+    return ",".join(winning_sources(r)) or "n/a"
+
+
+def _run_cells(r: dict[str, Any]) -> list[str]:
+    """The Runs table's cells of one run before its verification cells."""
+    fr = r.get("final_record") or {}
+    costs = ", ".join(fmt(c) for c in fr.get("costs") or []) or "n/a"
+    note = " (no final design)" if r["status"] == "complete" and not fr else ""
+    return [r["task"], r["strategy"], str(r["seed"]), f"{r['status']}{note}", fmt(r.get("phi")),
+            fmt(r.get("phi_run")), fmt(r.get("phi_standalone")), fmt(r.get("phi_cold")), fmt(r.get("phi_own")),
+            fmt(r["search_best_phi"]), str(r.get("feasible") if r.get("feasible") is not None else "n/a"), costs,
+            str(r.get("n_evaluations", "n/a")), fmt(r.get("cpu_used_s"), 1), str(r.get("stop_reason", "n/a"))]
+
+
 def _runs_lines(runs: list[dict[str, Any]]) -> list[str]:
-    """One row per run: final and search costs, solver statuses, and its verification."""
-    L = ["## Runs", "", "| task | strategy | seed | status | Phi (final) | cold only | search best | feasible | "
-         "per-state costs | solver statuses | evaluations | stop | verified | local error max | "
-         "Phi change (2x mesh) | max abs replay change | surrogate |",
-         "| --- | --- | ---: | --- | ---: | ---: | ---: | --- | --- | --- | ---: | --- "
-         "| --- | ---: | ---: | ---: | --- |"]
-    for r in runs:
-        fr = r.get("final_record") or {}
-        costs = ", ".join(fmt(c) for c in fr.get("costs") or []) or "n/a"
-        st = ", ".join(sorted({str(s) for s in fr.get("statuses") or []})) or "n/a"
-        note = " (no final design)" if r["status"] == "complete" and not fr else ""
-        cells = [r["task"], r["strategy"], str(r["seed"]), f"{r['status']}{note}", fmt(r.get("phi")),
-                 fmt(r.get("phi_cold")), fmt(r["search_best_phi"]),
-                 str(r.get("feasible") if r.get("feasible") is not None else "n/a"), costs, st,
-                 str(r.get("n_evaluations", "n/a")), str(r.get("stop_reason", "n/a")), *_verify_row_cells(r)]
-        L.append("| " + " | ".join(cells) + " |")
-    return L + ["", "Verification columns: the runner's final design audited by `codesign verify` (see "
-                "Verification below); local error is scaled, refinement and replay changes are relative."]
+    """One row per run (every seed): the pooled Phi and the values beside it, the search,
+    its verification and the winning sources."""
+    L = ["## Runs", "", "| task | strategy | seed | status | Phi (pooled) | run's own score | standalone | "
+         "cold only | own start | search best | feasible | per-state costs | evaluations | CPU s | stop | "
+         "verified | local error max | Phi change (2x mesh) | max abs replay change | surrogate | winning sources |",
+         "| --- | --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- | ---: | ---: | --- "
+         "| --- | ---: | ---: | ---: | --- | --- |"]
+    L += ["| " + " | ".join(_run_cells(r) + _verify_row_cells(r) + [_sources_cell(r)]) + " |" for r in runs]
+    return L + ["", "Phi (pooled): score.json's Phi, what the cost table reports. Run's own score: the run's "
+                "result.json (its own starts only). Standalone: cold starts + design homotopy, what `codesign "
+                "evaluate --design best_design.json` gives. Cold only: the cold starts alone. Own start: the "
+                "strategy's own trajectories. Search best: the search's own best-so-far (trace.csv), often "
+                "warm-started. Verification columns: the pooled winners audited by `codesign verify` (see "
+                "Verification below); local error is scaled, refinement and replay changes are relative. Winning "
+                "sources: per state, whose trajectory won ('run': the run's own scored solution; "
+                "'pool:<strategy>/seed<k>': another cell's final solution re-solved at this design)."]
+
+
+def _gap_reason(r: dict[str, Any]) -> str:
+    """Why a run's pooled Phi differs from its standalone value: the states whose winner
+    is not a cold or homotopy start (with the run's own source behind a 'run' winner)."""
+    pooled, own = winning_sources(r), run_winning_sources(r)
+    standalone = {"glide", "continuation", "homotopy"}
+    odd = []
+    for i, src in enumerate(pooled):
+        behind = own[i] if src == "run" and i < len(own) else None
+        if src != "run" or behind not in standalone:
+            odd.append(f"state {i + 1}: {src}" + (f" ({behind})" if behind else ""))
+    if not odd:
+        return ("every state's winner is a cold or homotopy start: the gap comes from the audit (a "
+                "lower-objective standalone candidate failed verification) or the objective ranking")
+    return "won by other trajectories with a lower verified objective: " + "; ".join(odd)
+
+
+def _agreement_lines(runs: list[dict[str, Any]]) -> list[str]:
+    """Which rows' standalone value (`codesign evaluate`) is more than `AGREEMENT_TOL` from Phi, and why."""
+    rows = [(r, standalone_gap(r)) for r in runs if final_phi(r) is not None]
+    off = [(r, g) for r, g in rows if g is not None and abs(g) > AGREEMENT_TOL]
+    missing = [_run_name(r) for r, g in rows if g is None]
+    tol = f"{100 * AGREEMENT_TOL:g} %"
+    L = ["## Agreement with `codesign evaluate`", "",
+         f"Check: |standalone / Phi - 1| <= {tol} for every row with a feasible final design (standalone = cold "
+         "starts + design homotopy, what `codesign evaluate --design best_design.json` gives; Phi = the pooled "
+         "score)."]
+    if not rows:
+        return L + ["", "No row has a feasible final design.", ""]
+    L.append(f"{len(rows) - len(off) - len(missing)} of {len(rows)} rows are within {tol}." if off or missing
+             else f"All {len(rows)} rows are within {tol}.")
+    L += [""] + [f"- **{_run_name(r)}**: standalone {fmt(r.get('phi_standalone'))} vs Phi {fmt(r.get('phi'))} "
+                 f"({_pct(g)}); {_gap_reason(r)}." for r, g in off]
+    if missing:
+        L.append(f"- no standalone value: {', '.join(missing)}")
+    return L + [""]
+
+
+def _determinism_lines(out: Path) -> list[str]:
+    """One line: which strategies are deterministic, and the determinism check if there is one."""
+    names = ", ".join(DETERMINISTIC[:-1]) + f" and {DETERMINISTIC[-1]}"
+    check = out / "determinism.md"
+    link = f" The check that repeated runs agree: [{check.name}]({check.name})." if check.is_file() else ""
+    return ["## Determinism", "",
+            f"{names.capitalize()} are deterministic (the seed is unused): each runs once, seed 0; the stochastic "
+            f"strategies run several seeds.{link}", ""]
 
 
 def _state_row(r: dict[str, Any], state: dict[str, Any]) -> str:
@@ -405,10 +526,67 @@ def _verification_lines(out: Path, runs: list[dict[str, Any]]) -> list[str]:
     missing = [_run_name(r) for r in runs
                if verify_summary(r) is None and r.get("final_record")]
     if missing:
-        L += [f"Not verified (final design but no audit in result.json): {', '.join(missing)}.", ""]
+        L += [f"Not verified (final design but no audit in score.json): {', '.join(missing)}.", ""]
     if not audited:
         return L + ["No run carries an audit of its final design.", ""]
     return L + _verify_paragraph(out, audited)
+
+
+# ------------------------------------------------------------------ anytime view
+ANYTIME_RULE = (
+    "These use the search's own best-so-far feasible Phi (trace.csv's best_phi), not the pooled score. "
+    "Targets: {levels} below Fixed's pooled Phi on the task. Time to a target: the first CPU s at which "
+    "best_phi <= target; the median over the seeds that reach it, 'not reached' when fewer than half the "
+    "seeds reach it; (k/n): seeds that reached it of the strategy's complete runs. Best so far at {fracs} of "
+    "each run's budget: the median over seeds ('none' when the median seed had no feasible design yet). "
+    "Figures: anytime_<task>.png.")
+
+
+def _reach_cell(row: pd.Series) -> str:
+    """'123.4 s (2/3)' or 'not reached (1/3)' of a `time_to_target` row."""
+    k, n = int(row["reached"]), int(row["n"])
+    v = to_float(row["cpu_s"])
+    return (f"{v:.1f} s" if v is not None else "not reached") + f" ({k}/{n})"
+
+
+def _best_cell(value: Any) -> str:
+    """A median best-so-far Phi, 'none' when it is +inf (no feasible design yet)."""
+    v = float(value)
+    return "none" if np.isinf(v) else fmt(v)
+
+
+def _anytime_table(task: str, strategies: list[str], reach: pd.DataFrame, best: pd.DataFrame,
+                   targets: dict[float, float]) -> list[str]:
+    """One task's anytime table: time to each target and best so far at each budget fraction."""
+    heads = [f"-{100 * lv:g} % ({fmt(t)})" for lv, t in targets.items()] + \
+        [f"best at {100 * f:g} %" for f in BUDGET_FRACTIONS]
+    L = ["| strategy | " + " | ".join(heads) + " |", "| --- |" + " ---: |" * len(heads)]
+    for s in strategies:
+        cells = [_reach_cell(reach.loc[(task, s, lv)]) if (task, s, lv) in reach.index else "n/a"
+                 for lv in targets]
+        cells += [_best_cell(best.loc[(task, s, f), "best_phi"]) if (task, s, f) in best.index else "n/a"
+                  for f in BUDGET_FRACTIONS]
+        L.append(f"| {s} | " + " | ".join(cells) + " |")
+    return L + [""]
+
+
+def _anytime_lines(runs: list[dict[str, Any]]) -> list[str]:
+    """Per task: CPU s to reach 5/10/20 % below Fixed's pooled Phi, and the best so far at
+    25/50/100 % of the budget, over seeds (from trace.csv)."""
+    levels = ", ".join(f"{100 * lv:g} %" for lv in TARGET_LEVELS)
+    fracs = ", ".join(f"{100 * f:g} %" for f in BUDGET_FRACTIONS)
+    L = ["## Anytime view", "", ANYTIME_RULE.format(levels=levels, fracs=fracs), ""]
+    targets = fixed_targets(runs_frame(runs))
+    reach, best = time_to_target(runs, targets), best_at_fractions(runs)
+    for t in tasks_in(runs):
+        strategies = [s for s in strategies_in(runs) if any(r["task"] == t and r["strategy"] == s for r in runs)]
+        if t not in targets:
+            L += [f"### {t}", "", "No Fixed run with a feasible final design: no targets.", ""]
+            continue
+        fixed = targets[t][TARGET_LEVELS[0]] / (1.0 - TARGET_LEVELS[0])
+        L += [f"### {t} (Fixed's pooled Phi {fmt(fixed)})", ""]
+        L += _anytime_table(t, strategies, reach, best, targets[t])
+    return L
 
 
 def _budget_accuracy_lines(runs: list[dict[str, Any]]) -> list[str]:
@@ -454,11 +632,15 @@ def _provenance_lines(out: Path, runs: list[dict[str, Any]], bench: dict[str, An
          f"({sum(r['status'] == 'incomplete' for r in runs)} incomplete)",
          "- budgets (CPU s per run): " + (", ".join(f"{b:g}" for b in sorted(
              {to_float(r.get('budget_cpu_s')) for r in runs} - {None})) or "n/a"),
-         "- figures: " + ", ".join(sorted(p.name for p in out.glob("*.png") if p.name.startswith(figures.FIGURES)))]
-    rescored = sorted({str(r["rescored"]) for r in runs if r.get("rescored")})
-    if rescored:
-        L.append(f"- final re-scores redone from the saved runs by `codesign rescore` "
-                 f"({sum(bool(r.get('rescored')) for r in runs)} runs, {rescored[0]} to {rescored[-1]})")
+         "- figures: " + ", ".join(sorted(p.name for p in out.glob("*.png") if p.name.startswith(figures.FIGURES))),
+         "- figures showing one design per strategy (airfoil evolution, final airfoils, trajectories) show its "
+         "median-Phi seed; convergence shows every seed; anytime shows the median over seeds with a min–max band"]
+    scored = sorted({str(r["scored"]) for r in runs if r.get("scored")})
+    if scored:
+        L.append(f"- pooled scores (score.json) by `codesign rescore`: "
+                 f"{sum(bool(r.get('scored')) for r in runs)} runs, scored {scored[0]} to {scored[-1]}")
+    L.append(f"- every file of this report (results.md, results.csv, evaluations.csv and the figures) is "
+             f"written by `{_command(out)}` from the files above")
     notes = out / "NOTES.md"
     if notes.is_file():
         L += ["", f"See [{notes.name}]({notes.name}) for how our numbers relate to the paper's."]
@@ -471,7 +653,8 @@ def write_tables(out: Path, runs: list[dict[str, Any]], bench: dict[str, Any] | 
     paper = paper_numbers()
     _write_results_csv(out, runs, paper)
     _write_evaluations_csv(out, runs)
-    L = _header_lines(runs, bench) + _cost_table_lines(out, runs, paper) + _runs_lines(runs) + [""]
+    L = _header_lines(out, runs, bench) + _cost_table_lines(out, runs, paper) + _runs_lines(runs) + [""]
+    L += _agreement_lines(runs) + _determinism_lines(out) + _anytime_lines(runs)
     L += _verification_lines(out, runs) + _budget_accuracy_lines(runs) + _constraint_lines(runs)
     if bench:
         L += _bench_lines(bench, runs)
@@ -482,12 +665,15 @@ def write_tables(out: Path, runs: list[dict[str, Any]], bench: dict[str, Any] | 
 
 
 def make_report(out: str | Path) -> Path:
-    """Redraw the tables and every figure from the saved data in `out`; returns results.md."""
+    """Redraw the tables and every figure from the saved data in `out`; returns results.md.
+    Raises FileNotFoundError when there is no run, or (naming the file, `rundata.MissingScoreError`)
+    when a complete run has no score.json: run `codesign rescore --out <out>` first."""
     out = Path(out)
     runs = load_runs(out)
     if not runs:
         raise FileNotFoundError(f"no runs under {out / 'runs'}: run `codesign bench` first")
     figures.plot_convergence(out, runs)
+    figures.plot_anytime(out, runs)
     figures.plot_airfoil_evolution(out, runs)
     figures.plot_trajectories(out, runs)
     figures.plot_airfoils(out, runs)

@@ -20,6 +20,7 @@ the result does not depend on the order in which cells are scored.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import multiprocessing as mp
 import time
@@ -61,27 +62,62 @@ def task_pool(cells: list[Path]) -> dict[str, list[tuple[str, list[OCPSolution |
     return pools
 
 
+def pool_key(cells: list[Path], task: str) -> str:
+    """A hash of what a task's pooled scores depend on: the task file's text and every
+    finished cell's result.json and final_solutions.npz bytes. A score.json with the same key
+    is up to date."""
+    h = hashlib.sha256()
+    from .task import load_task  # noqa: PLC0415
+    h.update(Path(load_task(task).path).read_bytes())
+    for cell in cells:
+        if json.loads((cell / runner.RESULT).read_text())["task"] != task:
+            continue
+        h.update(cell_label(cell).encode())
+        for name in (runner.RESULT, runner.FINAL_SOLUTIONS):
+            if (cell / name).is_file():
+                h.update(hashlib.sha256((cell / name).read_bytes()).digest())
+    return h.hexdigest()[:16]
+
+
 _EVALUATORS: dict[str, Evaluator] = {}
 
 
-def score_cell(cell: str | Path, pool: list[tuple[str, list[OCPSolution | None]]]) -> dict[str, Any]:
+def evaluator_for(task: str, overrides: dict[str, Any]) -> Evaluator:
+    """One Evaluator per (task, overrides) in this process (the quick bench overrides the horizon)."""
+    from .task import load_task  # noqa: PLC0415
+
+    key = json.dumps([task, overrides], sort_keys=True)
+    if key not in _EVALUATORS:
+        t = load_task(task)
+        _EVALUATORS[key] = Evaluator(t.with_overrides(**overrides) if overrides else t)
+    return _EVALUATORS[key]
+
+
+def bench_overrides(out: str | Path) -> dict[str, Any]:
+    """The task overrides the bench in `out` ran with (bench.json's "overrides"; {} without one)."""
+    try:
+        return dict(json.loads((Path(out) / "bench.json").read_text()).get("overrides") or {})
+    except (OSError, ValueError):
+        return {}
+
+
+def score_cell(cell: str | Path, pool: list[tuple[str, list[OCPSolution | None]]], key: str = "",
+               overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """The pooled score of one cell's final design (score.json's contents, also written).
-    Raises runner.ResumeError if the task file changed since the run, FileNotFoundError for
-    a missing file."""
+    `overrides`: the task overrides the cell ran with. Raises runner.ResumeError if the task
+    file changed since the run, FileNotFoundError for a missing file."""
     cell = Path(cell)
     res = json.loads((cell / runner.RESULT).read_text())
     base = {"cell": cell_label(cell), "task": res["task"], "strategy": res["strategy"], "seed": res["seed"],
             "scored": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "command": "codesign rescore",
-            "phi_run": res.get("phi"), "run_score": res.get("score")}
+            "phi_run": res.get("phi"), "run_score": res.get("score"), "pool_key": key}
     if res.get("final_record") is None:
         d = {**base, "phi": None, "score": None, "verify": None, "final_record": None,
              "pool": [], "note": "the run has no final design (no feasible design was found)"}
         journal.write_atomic(cell / SCORE, json.dumps(d, indent=1))
         return d
     design, own, task, fingerprint = runner.final_solutions(cell)
-    ev = _EVALUATORS.get(task)
-    if ev is None:
-        ev = _EVALUATORS[task] = Evaluator(task)
+    ev = evaluator_for(task, overrides or {})
     if ev.task.fingerprint() != fingerprint:
         raise runner.ResumeError(f"{cell / runner.RESULT}: the task file {ev.task.path} changed since this run "
                                  f"(fingerprint {fingerprint} != {ev.task.fingerprint()}); it cannot be re-scored")
@@ -101,37 +137,78 @@ def score_cell(cell: str | Path, pool: list[tuple[str, list[OCPSolution | None]]
     return d
 
 
-def _score_in_worker(cell: str, pool: list[tuple[str, list[OCPSolution | None]]]) -> dict[str, Any]:
+def scored_solutions(out: str | Path) -> tuple[np.ndarray, list[OCPSolution | None], str, str]:
+    """(design (18,), the pooled score's solutions, task name, task fingerprint) of a scored
+    cell, like `runner.final_solutions`. Raises FileNotFoundError naming a missing file,
+    ValueError if the cell has no final design."""
+    out = Path(out)
+    for name in (SCORE, SCORED_SOLUTIONS, runner.RESULT):
+        if not (out / name).is_file():
+            raise FileNotFoundError(f"{out / name} is missing: run `codesign rescore --out <bench dir>` first")
+    d = json.loads((out / SCORE).read_text())
+    if d.get("final_record") is None:
+        raise ValueError(f"{out / SCORE}: the run has no final design")
+    res = json.loads((out / runner.RESULT).read_text())
+    return (np.asarray(d["final_record"]["design"], dtype=float), journal.load_solutions(out / SCORED_SOLUTIONS),
+            res["task"], res["task_fingerprint"])
+
+
+def _score_in_worker(cell: str, pool: list[tuple[str, list[OCPSolution | None]]], key: str,
+                     overrides: dict[str, Any]) -> dict[str, Any]:
     try:
-        d = score_cell(cell, pool)
+        d = score_cell(cell, pool, key, overrides)
         return {"cell": d["cell"], "phi": d["phi"], "phi_run": d["phi_run"], "error": None}
     except Exception as exc:  # noqa: BLE001 - recorded, the other cells go on
         return {"cell": cell_label(Path(cell)), "phi": None, "phi_run": None, "error": f"{type(exc).__name__}: {exc}"}
 
 
-def rescore_bench(out: str | Path, jobs: int = 1, log: Log | None = print) -> list[dict[str, Any]]:
+def up_to_date(cell: Path, key: str) -> dict[str, Any] | None:
+    """The cell's score line if its score.json was made from the same pool (`pool_key`)."""
+    try:
+        d = json.loads((cell / SCORE).read_text())
+    except (OSError, ValueError):
+        return None
+    if d.get("pool_key") != key or (d.get("final_record") is not None and not (cell / SCORED_SOLUTIONS).is_file()):
+        return None
+    return {"cell": d["cell"], "phi": d.get("phi"), "phi_run": d.get("phi_run"), "error": None, "kept": True}
+
+
+def rescore_bench(out: str | Path, jobs: int = 1, log: Log | None = print, fresh: bool = False,
+                  overrides: dict[str, Any] | None = None) -> list[dict[str, Any]]:
     """Pooled score of every finished cell under `out` (`jobs` worker processes, landing's
-    heavier cells first). Returns one line per cell: cell, phi, phi_run, error. Raises
+    heavier cells first); a cell whose score.json was made from the same data (`pool_key`) is
+    kept unless `fresh`. `overrides`: the task overrides the cells ran with (default: the
+    bench.json's in `out`). Returns one line per cell: cell, phi, phi_run, error. Raises
     FileNotFoundError (naming the file) before any solve when a cell's data is missing."""
     cells = finished_cells(out)
     if not cells:
         raise FileNotFoundError(f"{Path(out) / 'runs'}: no finished run (result.json) to score")
+    overrides = bench_overrides(out) if overrides is None else dict(overrides)
     pools = task_pool(cells)
-    todo = [(str(c), pools.get(json.loads((c / runner.RESULT).read_text())["task"], [])) for c in cells]
+    keys = {t: pool_key(cells, t) for t in pools}
+    lines, todo = [], []
+    for c in cells:
+        task = json.loads((c / runner.RESULT).read_text())["task"]
+        key = keys.get(task, "")
+        kept = None if fresh else up_to_date(c, key)
+        if kept is not None:
+            lines.append(kept)
+        else:
+            todo.append((str(c), pools.get(task, []), key, overrides))
+    if log and lines:
+        log(f"[rescore] {len(lines)} cell(s) scored from the same data already: kept")
     todo.sort(key=lambda t: -len(t[1]) * (3 if "/landing/" in t[0] else 1))
-    lines = []
-    if jobs <= 1:
-        results = (_score_in_worker(c, p) for c, p in todo)
-        for r in results:
+    if jobs <= 1 or len(todo) <= 1:
+        for c, p, k, o in todo:
+            r = _score_in_worker(c, p, k, o)
             lines.append(r)
             if log:
                 log(_line(r))
         return lines
-    from .bench import _init_worker  # noqa: PLC0415 - the same parent-death rule as the bench's workers
-    from .executor import _environ, worker_env
-    with _environ(worker_env()), ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn"),
-                                                     initializer=_init_worker) as ex:
-        for r in ex.map(_score_in_worker, [c for c, _ in todo], [p for _, p in todo]):
+    from .executor import die_with_parent, environ_set, worker_env
+    with environ_set(worker_env()), ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn"),
+                                                        initializer=die_with_parent) as ex:
+        for r in ex.map(_score_in_worker, *zip(*todo)):
             lines.append(r)
             if log:
                 log(_line(r))

@@ -1,10 +1,16 @@
 """Saved run data, read back: what `report` and `figures` draw from (never the evaluator).
 
-Input: ``<out>/runs/<task>/<strategy>/seed<k>/{result.json, trace.csv}`` as the runner
-writes them, and ``<out>/bench.json`` if the bench wrote one. A run directory with a
-trace but no (readable) result.json is a run in progress or killed: "incomplete".
-A result.json's ``"verify"`` is the audit of its final design by ``codesign verify``
-(`verify.VerifyReport.to_dict`, read here as plain data: `verify_summary`).
+Input: ``<out>/runs/<task>/<strategy>/seed<k>/{result.json, score.json, trace.csv}`` as the
+runner and ``codesign rescore`` write them, and ``<out>/bench.json`` if the bench wrote one.
+A run directory with a trace but no (readable) result.json is a run in progress or killed:
+"incomplete". A complete run's reported values come from its score.json (the bench's pooled
+score): ``phi``, the subset values beside it, the winning sources, the final record and
+``"verify"``, the audit of the winners by ``codesign verify`` (`verify.VerifyReport.to_dict`,
+read here as plain data: `verify_summary`). A complete run without score.json is an error
+(`MissingScoreError`), never a silent fallback to the run's own score.
+
+The aggregations over seeds are pandas groupbys over tidy frames (`runs_frame`,
+`seed_stats`, `time_to_target`, `best_at_fractions`, `anytime_curves`).
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 
 from . import geometry
 
@@ -24,6 +31,17 @@ TASKS = ["perching", "landing"]
 #: the checks of ``codesign verify`` in the order the report names them; "refinement" is the
 #: design-level one (Phi moves by at most ``refinement_change_max`` under 2x mesh refinement)
 VERIFY_CHECKS = ("converged", "local_error", "replay", "surrogate", "refined_converged", "refinement")
+#: the pooled score of a run, written by ``codesign rescore`` (or the bench after all cells)
+SCORE = "score.json"
+#: what a complete run takes from its score.json (the values the report shows)
+SCORE_KEYS = ("phi", "phi_run", "phi_cold", "phi_standalone", "phi_own", "feasible", "pool", "score", "verify",
+              "final_record", "scored", "note")
+#: the strategies whose result does not depend on the seed (each is run once, seed 0)
+DETERMINISTIC = ("fixed", "sequential", "nested")
+#: the anytime targets: fractions below Fixed's pooled Phi
+TARGET_LEVELS = (0.05, 0.10, 0.20)
+#: the fractions of the budget at which the anytime view reads the best-so-far Phi
+BUDGET_FRACTIONS = (0.25, 0.50, 1.00)
 
 
 def to_float(x: Any) -> float | None:
@@ -62,35 +80,70 @@ def read_trace(path: Path) -> list[dict[str, str]]:
 
 
 
-def load_runs(out: Path) -> list[dict[str, Any]]:
-    """Every run under out/runs: its result.json (if any) with derived fields attached.
+class MissingScoreError(FileNotFoundError):
+    """A complete run (result.json) has no pooled score (score.json) beside it."""
 
-    Added keys: ``status`` ("complete" with a result.json, else "incomplete"), ``trace``
-    (list of row dicts), ``dir``, ``cpu_ratio`` (used / budget CPU s), ``search_best_phi``
-    (the trace's last best-so-far feasible Phi, from the search's own evaluations)."""
+    def __init__(self, path: Path, out: Path):
+        super().__init__(f"{path}: missing: the run is complete but has no pooled score; "
+                         f"run `codesign rescore --out {Path(out).as_posix()}` first")
+        self.path = path
+
+
+def _base_run(d: Path, res: dict[str, Any] | None, trace: list[dict[str, str]]) -> dict[str, Any]:
+    """A run's dict before its score: result.json's keys over defaults, status, trace, dir."""
+    seed = d.name[4:]
+    r: dict[str, Any] = {
+        "task": d.parent.parent.name, "strategy": d.parent.name,
+        "seed": int(seed) if seed.isdigit() else seed, "phi": None, "feasible": None,
+        "budget_cpu_s": None, "cpu_used_s": to_float(trace[-1]["cpu_s"]) if trace else None,
+        "overshoot_s": None, "n_evaluations": len(trace), "stop_reason": "incomplete",
+        "final_record": None, "machine": {}, **(res or {})}
+    r["run_score"] = (res or {}).get("score")
+    r["status"] = "complete" if res is not None else "incomplete"
+    r["trace"], r["dir"] = trace, str(d)
+    r["machine"] = r.get("machine") or {}
+    return r
+
+
+def _apply_score(r: dict[str, Any], d: Path, out: Path) -> None:
+    """Make a complete run's score.json its reported values (`SCORE_KEYS`); raises
+    `MissingScoreError` without one, ValueError when it is unreadable."""
+    path = d / SCORE
+    if not path.is_file():
+        raise MissingScoreError(path, out)
+    score = _read_json(path)
+    if score is None:
+        raise ValueError(f"{path}: unreadable (not a JSON object); rerun `codesign rescore --out {out}`")
+    for k in SCORE_KEYS:
+        r[k] = score.get(k)
+
+
+def _derived(r: dict[str, Any]) -> None:
+    """cpu_ratio (used / budget CPU s) and search_best_phi (the trace's last best-so-far)."""
+    used, budget = to_float(r.get("cpu_used_s")), to_float(r.get("budget_cpu_s"))
+    r["cpu_ratio"] = used / budget if used is not None and budget else None
+    best = [b for b in (to_float(row.get("best_phi")) for row in r["trace"]) if b is not None]
+    r["search_best_phi"] = best[-1] if best else None
+
+
+def load_runs(out: Path) -> list[dict[str, Any]]:
+    """Every run under out/runs: result.json (if any), its score.json's reported values
+    (`SCORE_KEYS`; ``phi`` is the pooled score, ``phi_run`` the run's own, ``run_score``
+    result.json's score dict) and derived fields: ``status`` ("complete" with a result.json,
+    else "incomplete"), ``trace`` (list of row dicts), ``dir``, ``cpu_ratio`` (used / budget
+    CPU s), ``search_best_phi`` (the trace's last best-so-far feasible Phi, from the search's
+    own evaluations). Raises `MissingScoreError` (a FileNotFoundError naming the file) for a
+    complete run without score.json."""
     runs = []
     for d in sorted(p for p in Path(out, "runs").glob("*/*/seed*") if p.is_dir()):
         res = _read_json(d / "result.json")
         trace = read_trace(d / "trace.csv")
         if res is None and not trace:
             continue
-        seed = d.name[4:]
-        r: dict[str, Any] = {
-            "task": d.parent.parent.name, "strategy": d.parent.name,
-            "seed": int(seed) if seed.isdigit() else seed, "phi": None, "feasible": None,
-            "budget_cpu_s": None, "cpu_used_s": to_float(trace[-1]["cpu_s"]) if trace else None,
-            "overshoot_s": None, "n_evaluations": len(trace), "stop_reason": "incomplete",
-            "final_record": None, "machine": {}, **(res or {})}
-        r["status"] = "complete" if res is not None else "incomplete"
-        r["trace"], r["dir"] = trace, str(d)
-        used, budget = to_float(r.get("cpu_used_s")), to_float(r.get("budget_cpu_s"))
-        r["cpu_ratio"] = used / budget if used is not None and budget else None
-        best = [to_float(row.get("best_phi")) for row in trace]
-        best = [b for b in best if b is not None]
-        r["search_best_phi"] = best[-1] if best else None
-        r["machine"] = r.get("machine") or {}
-        if r.get("phi_cold") is None:  # older result.json: the final record carries it
-            r["phi_cold"] = (r.get("final_record") or {}).get("cold_cost")
+        r = _base_run(d, res, trace)
+        if res is not None:
+            _apply_score(r, d, Path(out))
+        _derived(r)
         runs.append(r)
     order = {n: i for i, n in enumerate(TASKS + PAPER_ORDER)}
     return sorted(runs, key=lambda r: (order.get(r["task"], 99), r["task"], order.get(r["strategy"], 99),
@@ -159,11 +212,12 @@ def run_label(r: dict[str, Any], runs: list[dict[str, Any]]) -> str:
 
 
 def representative(rs: list[dict[str, Any]]) -> dict[str, Any] | None:
-    """Of one strategy's runs on one task: the lowest final feasible Phi, else the longest trace."""
+    """Of one strategy's runs on one task: the median-Phi seed (the lower middle one for an
+    even count) of those with a final feasible Phi, else the longest trace."""
     if not rs:
         return None
-    scored = [r for r in rs if final_phi(r) is not None]
-    return min(scored, key=final_phi) if scored else max(rs, key=lambda r: len(r["trace"]))
+    scored = sorted((r for r in rs if final_phi(r) is not None), key=lambda r: (final_phi(r), str(r["seed"])))
+    return scored[(len(scored) - 1) // 2] if scored else max(rs, key=lambda r: len(r["trace"]))
 
 
 
@@ -230,3 +284,144 @@ def verify_summary(r: dict[str, Any]) -> dict[str, Any] | None:
     return {"passed": bool(v.get("passed")), "failed_checks": failed_checks(v),
             "local_error_max": max(errs, default=None), "phi_change": to_float(v.get("phi_change")),
             "replay_change_max": max(replays, default=None), "surrogate_ok": all(sur) if sur else None}
+
+
+
+# ------------------------------------------------------------------ the score's winners
+def score_states(score: dict[str, Any] | None) -> list[dict[str, Any]]:
+    """The per-state entries of a score dict (score.json's or result.json's "score")."""
+    return [s for s in (score or {}).get("states") or [] if isinstance(s, dict)]
+
+
+def compact_source(source: Any, task: str) -> str:
+    """A winning source, short: "pool:perching/nested/seed0" -> "pool:nested/seed0" on its
+    own task; None -> "none"."""
+    if source is None:
+        return "none"
+    text = str(source)
+    return text.replace(f"pool:{task}/", "pool:", 1) if text.startswith(f"pool:{task}/") else text
+
+
+def winning_sources(r: dict[str, Any]) -> list[str]:
+    """Where each state's winning trajectory came from in the pooled score, compact."""
+    return [compact_source(s.get("source"), r["task"]) for s in score_states(r.get("score"))]
+
+
+def run_winning_sources(r: dict[str, Any]) -> list[str]:
+    """Where each state's winner came from in the run's own score (glide, continuation,
+    homotopy, own)."""
+    return [compact_source(s.get("source"), r["task"]) for s in score_states(r.get("run_score"))]
+
+
+def standalone_gap(r: dict[str, Any]) -> float | None:
+    """phi_standalone / phi - 1 (signed fraction) of a run with a final feasible Phi."""
+    phi, alone = final_phi(r), to_float(r.get("phi_standalone"))
+    return None if phi is None or alone is None or phi == 0 else alone / phi - 1.0
+
+
+# ------------------------------------------------------------------ tidy frames and seed statistics
+#: the numeric columns of `runs_frame`
+RUN_VALUES = ("phi", "phi_run", "phi_standalone", "phi_cold", "phi_own", "search_best_phi", "n_evaluations",
+              "cpu_used_s", "budget_cpu_s")
+
+
+def runs_frame(runs: list[dict[str, Any]]) -> pd.DataFrame:
+    """The tidy table of runs: one row per (task, strategy, seed), its status and
+    `RUN_VALUES` (``phi`` is the pooled Phi of a complete run's feasible final design, else NaN)."""
+    rows = [{"task": r["task"], "strategy": r["strategy"], "seed": r["seed"], "status": r["status"],
+             **{k: to_float(r.get(k)) for k in RUN_VALUES}, "phi": final_phi(r)} for r in runs]
+    frame = pd.DataFrame(rows, columns=["task", "strategy", "seed", "status", *RUN_VALUES])
+    return frame.astype({k: float for k in RUN_VALUES})
+
+
+def seed_stats(frame: pd.DataFrame, column: str = "phi") -> pd.DataFrame:
+    """Per (task, strategy): median, min, max and n (seeds with a value) of `column`."""
+    have = frame.dropna(subset=[column])
+    return have.groupby(["task", "strategy"])[column].agg(median="median", min="min", max="max", n="count")
+
+
+def fixed_targets(frame: pd.DataFrame, levels: tuple[float, ...] = TARGET_LEVELS) -> dict[str, dict[float, float]]:
+    """Per task with a Fixed Phi: {level: (1 - level) x Fixed's median pooled Phi}."""
+    fixed = seed_stats(frame[frame["strategy"] == "fixed"])
+    return {task: {lv: (1.0 - lv) * float(row["median"]) for lv in levels}
+            for (task, _), row in fixed.iterrows()}
+
+
+# ------------------------------------------------------------------ anytime: the search's best-so-far
+def best_curve(trace: list[dict[str, str]]) -> tuple[np.ndarray, np.ndarray]:
+    """(CPU s, best-so-far feasible Phi) of a trace's rows that have a best-so-far value."""
+    pts = [(to_float(row.get("cpu_s")), to_float(row.get("best_phi"))) for row in trace]
+    pts = [(c, b) for c, b in pts if c is not None and b is not None]
+    return np.array([c for c, _ in pts], dtype=float), np.array([b for _, b in pts], dtype=float)
+
+
+def best_at(cpu: np.ndarray, best: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """The best-so-far value at each CPU s of `at` (the last row at or before it); +inf
+    before the first feasible design."""
+    i = np.searchsorted(cpu, np.asarray(at, dtype=float), side="right") - 1
+    return np.where(i >= 0, best[np.clip(i, 0, None)] if len(best) else np.inf, np.inf)
+
+
+def first_reach(cpu: np.ndarray, best: np.ndarray, target: float) -> float:
+    """The first CPU s at which the best-so-far is <= `target` (NaN if never)."""
+    hit = np.flatnonzero(best <= target)
+    return float(cpu[hit[0]]) if len(hit) else float("nan")
+
+
+def _complete(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [r for r in runs if r["status"] == "complete"]
+
+
+def time_to_target(runs: list[dict[str, Any]], targets: dict[str, dict[float, float]]) -> pd.DataFrame:
+    """Per (task, strategy, level) over the complete runs: ``n`` seeds, ``reached`` (seeds
+    whose trace reaches the target), ``cpu_s`` (median over the seeds that reach it; NaN,
+    "not reached", when fewer than half the seeds do)."""
+    rows = [{"task": r["task"], "strategy": r["strategy"], "seed": r["seed"], "level": lv,
+             "cpu_s": first_reach(*best_curve(r["trace"]), target)}
+            for r in _complete(runs) for lv, target in targets.get(r["task"], {}).items()]
+    frame = pd.DataFrame(rows, columns=["task", "strategy", "seed", "level", "cpu_s"]).astype({"cpu_s": float})
+    g = frame.groupby(["task", "strategy", "level"])["cpu_s"]
+    out = g.agg(n="size", reached="count", cpu_s="median")
+    out.loc[2 * out["reached"] < out["n"], "cpu_s"] = np.nan
+    return out
+
+
+def _budget(r: dict[str, Any]) -> float | None:
+    return to_float(r.get("budget_cpu_s")) or to_float(r.get("cpu_used_s"))
+
+
+def best_at_fractions(runs: list[dict[str, Any]], fractions: tuple[float, ...] = BUDGET_FRACTIONS) -> pd.DataFrame:
+    """Per (task, strategy, fraction) over the complete runs: ``n`` seeds and ``best_phi``,
+    the median over seeds of the best-so-far Phi at that fraction of each run's budget
+    (+inf, none yet, for a seed without a feasible design by then)."""
+    rows = []
+    for r in _complete(runs):
+        budget = _budget(r)
+        if budget is None:
+            continue
+        values = best_at(*best_curve(r["trace"]), np.array(fractions) * budget)
+        rows += [{"task": r["task"], "strategy": r["strategy"], "fraction": f, "best_phi": float(v)}
+                 for f, v in zip(fractions, values)]
+    frame = pd.DataFrame(rows, columns=["task", "strategy", "fraction", "best_phi"]).astype({"best_phi": float})
+    return frame.groupby(["task", "strategy", "fraction"])["best_phi"].agg(n="size", best_phi="median")
+
+
+def _horizon(r: dict[str, Any]) -> float:
+    """The CPU s up to which a run's best-so-far is drawn: its budget, or its use if longer."""
+    return max(_budget(r) or 0.0, to_float(r.get("cpu_used_s")) or 0.0)
+
+
+def anytime_curves(runs: list[dict[str, Any]], task: str, points: int = 300) -> pd.DataFrame:
+    """Per strategy on `task`, over its complete runs: the best-so-far Phi on a common CPU s
+    grid (`points` steps from 0 to the longest run's budget, plus every trace row's CPU s;
+    each run up to its own budget), its median, min and max over
+    seeds and the seed count there (+inf where no seed has a feasible design yet)."""
+    rs = [r for r in _complete(runs) if r["task"] == task and _budget(r) is not None]
+    if not rs:
+        return pd.DataFrame(columns=["strategy", "cpu_s", "median", "min", "max", "n"])
+    grid = np.linspace(0.0, max(_horizon(r) for r in rs), points)
+    grid = np.union1d(grid, np.concatenate([best_curve(r["trace"])[0] for r in rs] + [[_horizon(r) for r in rs]]))
+    rows = [{"strategy": r["strategy"], "seed": r["seed"], "cpu_s": x, "best_phi": float(v)}
+            for r in rs for x, v in zip(grid, best_at(*best_curve(r["trace"]), grid)) if x <= _horizon(r)]
+    g = pd.DataFrame(rows).groupby(["strategy", "cpu_s"])["best_phi"]
+    return g.agg(median="median", min="min", max="max", n="size").reset_index()

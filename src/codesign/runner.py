@@ -34,6 +34,7 @@ import os
 import platform
 import resource
 import shutil
+import threading
 import time
 from collections import deque
 from contextlib import contextmanager
@@ -162,6 +163,10 @@ class ResumeError(RuntimeError):
 #: The files of one run (one cell: strategy x task x seed), all inside its output directory.
 JOURNAL, TRACE, LOG, META, RESULT, BEST, LOCK = ("evaluations.jsonl", "trace.csv", "strategy_log.jsonl",
                                                   "run.json", "result.json", "best_design.json", ".lock")
+HEARTBEAT = "clock.json"  # the search's CPU clock reading, rewritten every HEARTBEAT_S s of wall time
+#: wall seconds between heartbeats: a killed run leaves at most this much wall time of work
+#: uncharged (at most HEARTBEAT_S x the CPUs it used, in CPU s), stated in result.json
+HEARTBEAT_S = 2.0
 SOLUTIONS = "solutions"  # one .npz of OCP solutions per evaluation (warm starts after a resume)
 FINAL_SOLUTIONS = "final_solutions.npz"  # the final re-score's OCP solutions (what verify audits)
 
@@ -200,8 +205,44 @@ def is_running(out: str | Path) -> bool:
     return False
 
 
+class Heartbeat:
+    """Writes `clock.elapsed()` to `path` (JSON, atomically) every `period_s` wall seconds
+    from a daemon thread between `start()` and `stop()`, and once at the stop, so a run
+    killed between two journal rows is charged, on resume, for the work after its last row
+    (work that is lost and done again: the run is never charged less than it used)."""
+
+    def __init__(self, path: Path, clock: CpuClock, period_s: float = HEARTBEAT_S):
+        self.path, self.clock, self.period_s = path, clock, period_s
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._beat, daemon=True)
+
+    def write(self) -> None:
+        journal.write_atomic(self.path, json.dumps({"cpu_s": self.clock.elapsed(), "pid": os.getpid(),
+                                                    "time": time.time()}))
+
+    def _beat(self) -> None:
+        while not self._stop.wait(self.period_s):
+            self.write()
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.write()
+
+
+def last_heartbeat(path: Path) -> float:
+    """The CPU seconds a heartbeat file last recorded (0 when missing or unreadable)."""
+    try:
+        return float(json.loads(path.read_text())["cpu_s"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return 0.0
+
+
 def _discard(out: Path) -> None:
-    for name in (JOURNAL, TRACE, LOG, META, RESULT, BEST):
+    for name in (JOURNAL, TRACE, LOG, META, RESULT, BEST, HEARTBEAT):
         (out / name).unlink(missing_ok=True)
     shutil.rmtree(out / SOLUTIONS, ignore_errors=True)
 
@@ -265,11 +306,15 @@ def _run(strategy: str, ev: Evaluator, budget_cpu_s: float, seed: int, out: Path
     rows = [e["row"] for e in entries]
     journal.write_atomic(out / TRACE, _csv_text(rows, header=True))
     logged = len(journal.read_json_lines(out / LOG))
-    offset = float(entries[-1]["cpu_s"]) if entries else 0.0
+    last_row = float(entries[-1]["cpu_s"]) if entries else 0.0
+    offset = max(last_row, last_heartbeat(out / HEARTBEAT)) if entries else 0.0
     if entries and log:
-        log(f"{out}: resuming after {len(entries)} evaluations at {offset:.1f} CPU s")
+        log(f"{out}: resuming after {len(entries)} evaluations at {offset:.1f} CPU s "
+            f"({offset - last_row:.1f} s of it after the last saved row)")
 
     s = strat.create(strategy, ev.task, seed=seed, **options)
+    # one-off builds stay off the clock for every strategy alike (the solvers: Evaluator._warmup)
+    gradient_setup = ev.prepare_gradient() if type(s).uses_gradient else 0.0
     serial = SerialExecutor(ev)
     remote = None
     if executor == "dask":
@@ -300,7 +345,9 @@ def _run(strategy: str, ev: Evaluator, budget_cpu_s: float, seed: int, out: Path
             log(f"[{label}] eval {n:4d}  cpu {cpu:7.1f}/{budget_cpu_s:g} s  phi {row['phi'] or 'n/a':>12}  "
                 f"best {row['best_phi'] or 'n/a':>12}  {row['status']}")
 
+    beat = Heartbeat(out / HEARTBEAT, clock)
     try:
+        beat.start()
         while True:
             if not replay and clock.elapsed() >= budget_cpu_s:
                 reason = "budget"
@@ -335,6 +382,7 @@ def _run(strategy: str, ev: Evaluator, budget_cpu_s: float, seed: int, out: Path
                               f"evaluations not replayed. The saved rows are kept; rerun with --fresh.")
         used = clock.elapsed()
     finally:
+        beat.stop()
         for ex in (pool, remote):
             if ex is not None:
                 ex.close()
@@ -345,8 +393,11 @@ def _run(strategy: str, ev: Evaluator, budget_cpu_s: float, seed: int, out: Path
     result = RunResult(strategy, ev.task.name, seed, budget_cpu_s, used, n, reason, final, final_cpu, out,
                        resumed="resumed" if entries else "new")
     payload = {**result.summary(), "machine": machine_info(), "task_fingerprint": ev.task.fingerprint(),
-               "compile_cpu_s": ev.compile_cpu_s, "workers": workers, "executor": executor,
-               "replayed_evaluations": len(entries),
+               "compile_cpu_s": ev.compile_cpu_s, "gradient_setup_cpu_s": round(gradient_setup, 3),
+               "workers": workers, "executor": executor,
+               "replayed_evaluations": len(entries), "charged_after_last_row_s": round(offset - last_row, 3),
+               "uncharged_bound": f"a kill loses at most {HEARTBEAT_S:g} s of wall time of work (the heartbeat "
+                                  f"period) times the CPUs in use, in CPU s",
                "final_record": None if final is None else final.to_dict(trajectories=True),
                "score": scored, "verify": verified}
     journal.write_atomic(out / RESULT, json.dumps(payload, indent=1))

@@ -70,6 +70,9 @@ class Strategy(ABC):
     #: True when the seed changes nothing (the bench then runs one seed; stochastic
     #: strategies, and plug-ins that do not say, run on every bench seed).
     deterministic: ClassVar[bool] = False
+    #: True when the strategy asks for gradients: the runner then builds the Evaluator's
+    #: one-off gradient machinery before its clock starts (`Evaluator.prepare_gradient`).
+    uses_gradient: ClassVar[bool] = False
 
     def __init__(self, task: Task, seed: int = 0, **options: Any):
         self.task = task

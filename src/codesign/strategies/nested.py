@@ -31,6 +31,7 @@ class NestedStrategy(Strategy):
     """Adam on the augmented Lagrangian with implicit gradients through the OCPs."""
 
     deterministic = True
+    uses_gradient = True
 
     def __init__(self, *args: Any, lr: float = 0.01, decay: float = 0.99, mu: float = 10.0,
                  iterations: int = 80, **kwargs: Any):

@@ -1,0 +1,144 @@
+"""The scoring rule (codesign.scoring) and the bench's pooled score (codesign.rescore), on the short task."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+from conftest import SHORT, short_perching
+
+from codesign import geometry, journal, rescore, runner
+from codesign.scoring import COLD, STANDALONE, Scorer, homotopy_designs
+
+
+@pytest.fixture(scope="module")
+def scorer(short_evaluator):
+    return Scorer(short_evaluator)
+
+
+@pytest.fixture(scope="module")
+def far_design():
+    """A design well away from NACA 4412 (inside the box), so cold and homotopy starts differ."""
+    d = geometry.NACA4412.copy()
+    d[:8] *= 1.25
+    d[8:16] *= 0.8
+    return geometry.validate_design(d)
+
+
+def test_homotopy_designs_walk_the_straight_line():
+    a, b = geometry.NACA4412, geometry.NACA4412 + 0.01
+    path = homotopy_designs(a, b, 4)
+    assert len(path) == 4 and np.array_equal(path[-1], b)
+    np.testing.assert_allclose(path[1], a + 0.5 * (b - a), rtol=0, atol=1e-15)
+    assert homotopy_designs(a, b, 0) == []
+
+
+def _check_rule(state, verify_candidates):
+    """The rule's invariants on one state's candidates."""
+    good = sorted((c for c in state.candidates if c.solution.success), key=lambda c: c.solution.objective)
+    audited = [c for c in good if c.audited]
+    assert audited == good[: len(audited)] and len(audited) <= verify_candidates  # lowest objective first
+    w = state.candidates[state.winner]
+    if state.verified:
+        assert w.passed and all(not c.passed for c in audited if c is not w)
+        assert audited[-1] is w  # auditing stopped at the first pass
+    else:
+        assert w is good[0] and all(c.passed is False for c in audited)
+        assert len(audited) == min(verify_candidates, len(good))
+
+
+def test_score_follows_the_rule(scorer, far_design, short_evaluator):
+    sc = scorer.score(far_design)
+    k = short_evaluator.task.score.verify_candidates
+    assert [c.source for c in sc.states[0].candidates][:2] == list(COLD)
+    assert any(c.source == "homotopy" for c in sc.states[0].candidates)
+    for s in sc.states:
+        _check_rule(s, k)
+    assert sc.phi == pytest.approx(np.mean([s.solution.terminal_cost for s in sc.states]), rel=1e-12)
+    # the cold-only value is the Evaluator's own cold evaluation (same starts, same pick)
+    cold = short_evaluator.evaluate(far_design, use_cache=False)
+    assert sc.phi_of(COLD) == pytest.approx(cold.cost, rel=1e-9)
+    d = sc.to_dict()
+    assert d["phi_standalone"] == pytest.approx(sc.phi_of(STANDALONE)) and d["phi_own"] is None
+    rec = sc.record()
+    assert rec.mode == "score" and rec.cost == sc.phi and [s.path for s in rec.states] == \
+        [s.candidates[s.winner].source for s in sc.states]
+    assert journal.record_from_json(journal.record_to_json(rec)).cold_cost == pytest.approx(sc.phi_of(COLD))
+
+
+def test_the_homotopy_reaches_the_design_from_naca(scorer, far_design):
+    starts = scorer.homotopy(far_design)
+    W, _, _ = scorer.ev.design_maps(far_design)
+    for s in starts:
+        assert s is not None and s.success
+        again = scorer.ev.ocp.solve(W, s.x0, s, warm=True)  # already a solution at the design
+        assert again.success and again.objective == pytest.approx(s.objective, rel=1e-6)
+
+
+def test_own_and_pool_candidates_are_resolved_at_the_design(scorer, far_design, naca_record):
+    sc = scorer.score(far_design, own=naca_record.solutions, cold=False, homotopy=False,
+                      pool=[("pool:x", naca_record.solutions)])
+    for s in sc.states:
+        assert [c.source for c in s.candidates] == ["own", "pool:x"]
+        for c in s.candidates:  # warm from NACA 4412's solution, re-solved for this design
+            assert c.solution.success and c.solution.objective != pytest.approx(
+                naca_record.states[s.index].objective, rel=1e-6)
+
+
+def test_a_design_outside_the_box_is_refused_before_any_solve(scorer):
+    d = geometry.NACA4412.copy()
+    d[geometry.TE_INDEX] = 0.02
+    with pytest.raises(geometry.DesignError, match="te_thickness_max"):
+        scorer.score(d)
+
+
+@pytest.fixture(scope="module")
+def tiny_bench(tmp_path_factory, short_evaluator):
+    """Two finished cells of a short-task bench: fixed and a 6-evaluation CMA-ES."""
+    out = tmp_path_factory.mktemp("bench")
+    for name, budget, opts in (("fixed", 5.0, {}), ("cmaes", 10.0, dict(popsize=4, sigma0=0.05))):
+        runner.run(name, "perching", budget, 0, out / "runs" / "perching" / name / "seed0",
+                   evaluator=short_evaluator, audit_final=False, **opts)
+    return out
+
+
+def test_pooled_score_tries_every_other_cell(tiny_bench, tmp_path):
+    out = tmp_path / "b"
+    shutil.copytree(tiny_bench, out)
+    lines = rescore.rescore_bench(out, overrides=SHORT, log=None)
+    assert [r["error"] for r in lines] == [None, None]
+    for name, other in (("fixed", "cmaes"), ("cmaes", "fixed")):
+        d = json.loads((out / "runs" / "perching" / name / "seed0" / rescore.SCORE).read_text())
+        res = json.loads((out / "runs" / "perching" / name / "seed0" / runner.RESULT).read_text())
+        assert d["pool"] == [f"pool:perching/{other}/seed0"]
+        assert d["phi_run"] == res["phi"] and d["phi_standalone"] == res["score"]["phi_standalone"]
+        for s in d["score"]["states"]:
+            assert [c["source"] for c in s["candidates"]] == ["run", f"pool:perching/{other}/seed0"]
+        assert d["verify"]["mesh"]["intervals"] == 12 and d["final_record"]["trajectories"]
+        design, sols, _, _ = rescore.scored_solutions(out / "runs" / "perching" / name / "seed0")
+        assert [s.terminal_cost for s in sols] == pytest.approx(d["final_record"]["costs"], rel=1e-12)
+    again = rescore.rescore_bench(out, overrides=SHORT, log=None)  # same data: kept, not re-solved
+    assert all(r.get("kept") for r in again)
+
+
+def test_pooled_score_refuses_missing_data(tiny_bench, tmp_path):
+    out = tmp_path / "b"
+    shutil.copytree(tiny_bench, out)
+    (out / "runs" / "perching" / "cmaes" / "seed0" / runner.FINAL_SOLUTIONS).unlink()
+    with pytest.raises(FileNotFoundError, match="final_solutions.npz"):
+        rescore.rescore_bench(out, overrides=SHORT, log=None)
+    assert not list(out.glob("runs/*/*/*/score.json"))  # refused before anything was written
+    empty = tmp_path / "empty"
+    (empty / "runs").mkdir(parents=True)
+    with pytest.raises(FileNotFoundError, match="no finished run"):
+        rescore.rescore_bench(empty, log=None)
+
+
+def test_pooled_score_refuses_a_changed_task(tiny_bench, tmp_path):
+    out = tmp_path / "b"
+    shutil.copytree(tiny_bench, out)
+    lines = rescore.rescore_bench(out, overrides={**SHORT, "horizon": 5, "duration_guess": 0.3}, log=None)
+    assert all("changed since this run" in (r["error"] or "") for r in lines)
+    assert short_perching().fingerprint() != short_perching(horizon=5, duration_guess=0.3).fingerprint()
