@@ -65,7 +65,10 @@ def test_evaluate_json(task_file, naca_record):
     assert len(d["costs"]) == len(d["converged"]) == len(PERCHING_STATES)
     assert d["converged"] == [True] * len(PERCHING_STATES) and d["ok"] is True
     assert d["cost"] == pytest.approx(float(np.mean(d["costs"])), rel=1e-12)
-    assert d["cost"] == pytest.approx(naca_record.cost, rel=1e-9)  # same problem in-process
+    # scored by the rule; its cold-only value is the in-process cold evaluation of the same problem
+    assert d["score"]["phi_cold"] == pytest.approx(naca_record.cost, rel=1e-9)
+    assert d["cost"] == pytest.approx(naca_record.cost, rel=1e-6) and d["mode"] == "score"
+    assert {s["source"] for s in d["score"]["states"]} <= {"glide", "continuation", "homotopy"}
     assert d["constraints"]["confidence_mean"] == pytest.approx(naca_record.constraints["confidence_mean"])
     assert d["cpu_s"] > 0
 

@@ -422,13 +422,14 @@ def test_refuses_without_score_json(tmp_path):
 
 @pytest.fixture(scope="module")
 def seeds(tmp_path_factory):
-    """Fixed (pooled 20.0), nested, and CMA-ES with 3 seeds (pooled 15, 16, 14; standalone
-    +0 %, +3 %, +1 %): search traces at CPU s 25, 50, 75, 100 (budget 100)."""
+    """Fixed (pooled 20.0), nested, and CMA-ES with 3 seeds (pooled 15, 16, 13: median and
+    mean differ; standalone +0 %, +3 %, +1 %): search traces at CPU s 25, 50, 75, 100 (budget 100)."""
     root = tmp_path_factory.mktemp("seeds")
     make_run(root, "perching", "fixed", used=40.0, phis=(20.5,), pooled=20.0)
-    for seed, (phi, alone) in enumerate([(15.0, None), (16.0, 16.48), (14.0, 14.14)]):
+    traces = [(21.0, 18.5, 17.5, 15.0), (21.0, 19.5, 17.5, 16.0), (21.0, 20.9, 17.5, 17.2)]
+    for seed, (phi, alone) in enumerate([(15.0, None), (16.0, 16.48), (13.0, 13.13)]):
         make_run(root, "perching", "cmaes", seed=seed, budget=100.0, used=100.0, stop="budget",
-                 phis=(21.0, 18.5 + seed, 17.5, 15.0 + seed), pooled=phi, phi_run=phi + 0.3, standalone=alone,
+                 phis=traces[seed], pooled=phi, phi_run=phi + 0.3, standalone=alone,
                  sources=["run", "pool:perching/nested/seed0", "run", "run"])
     make_run(root, "perching", "nested", used=60.0, phis=(19.0, 16.0), pooled=15.5, phi_run=15.9)
     return root, report.make_report(root).read_text()
@@ -440,10 +441,10 @@ def section(md: str, title: str) -> str:
 
 def test_median_and_range_over_seeds(seeds):
     root, md = seeds
-    assert table_row(md, "cmaes")[1] == "15.00 [14.00–16.00] (3 seeds)"
+    assert table_row(md, "cmaes")[1] == "15.00 [13.00–16.00] (3 seeds)"
     assert table_row(md, "fixed")[1] == "20.00" and table_row(md, "nested")[1] == "15.50"
     stats = rundata.seed_stats(rundata.runs_frame(rundata.load_runs(root)))
-    assert stats.loc[("perching", "cmaes")].tolist() == [15.0, 14.0, 16.0, 3]
+    assert stats.loc[("perching", "cmaes")].tolist() == [15.0, 13.0, 16.0, 3]
     runs = section(md, "Runs")
     assert table_row(runs, "perching | cmaes | 1")[4:7] == ["16.00", "16.30", "16.48"]
     assert table_row(runs, "perching | cmaes | 1")[-1] == "run,pool:nested/seed0,run,run"
@@ -481,7 +482,7 @@ def test_determinism_line_and_link(seeds, tmp_path):
 
 def test_time_to_target_on_a_known_trace(seeds):
     """Targets 19, 18, 16 (5/10/20 % below Fixed's 20.0). CMA-ES seeds' best so far:
-    seed0 21, 18.5, 17.5, 15; seed1 21, 19.5, 17.5, 16; seed2 21, 20.5, 17.5, 17 at CPU s
+    seed0 21, 18.5, 17.5, 15; seed1 21, 19.5, 17.5, 16; seed2 21, 20.9, 17.5, 17.2 at CPU s
     25, 50, 75, 100."""
     root, md = seeds
     runs = rundata.load_runs(root)
@@ -495,7 +496,7 @@ def test_time_to_target_on_a_known_trace(seeds):
     assert "not the pooled score" in table and "fewer than half the seeds" in table
     cmaes = table_row(table, "cmaes")
     assert cmaes[1:4] == ["75.0 s (3/3)", "75.0 s (3/3)", "100.0 s (2/3)"]
-    assert cmaes[4:7] == ["21.00", "19.50", "16.00"]  # best so far at 25, 50, 100 % of the budget
+    assert cmaes[4:7] == ["21.00", "19.50", "16.00"]  # best so far at 25, 50, 100 % of the budget (medians)
     assert table_row(table, "fixed")[1] == "not reached (0/1)"
     assert (root / "anytime_perching.png").stat().st_size > 0
 

@@ -173,18 +173,19 @@ def test_run_completes_and_writes_result_json(run_output, short_evaluator, short
     if best is None:
         assert payload["phi"] is None and payload["final_record"] is None
         return
-    # the runner's own re-score of the strategy's best design: cold starts, plus a re-solve
-    # from the strategy's own record of it, the lower converged cost per state
+    # the runner's score of the strategy's best design by the scoring rule (cold starts,
+    # homotopy from NACA 4412, a re-solve from the strategy's own record), made again here
+    from codesign.scoring import COLD, Scorer
     cold = short_evaluator.evaluate(best)
     own = run_output.strategy.best_record
-    again = short_evaluator.evaluate(best, start=own, verify=True)
+    again = Scorer(short_evaluator).score(best, own=None if own is None else own.solutions)
     assert res.final is not None and res.final.design == best.tolist()
-    assert payload["phi"] == pytest.approx(again.cost, rel=1e-9)
+    assert payload["phi"] == pytest.approx(again.phi, rel=1e-9)
     assert payload["phi"] == pytest.approx(res.final.cost, rel=1e-12)
-    assert payload["phi_cold"] == pytest.approx(cold.cost, rel=1e-9)
-    assert payload["phi"] <= payload["phi_cold"] * (1 + 1e-9)
+    assert payload["phi_cold"] == pytest.approx(cold.cost, rel=1e-9) == again.phi_of(COLD)
+    assert payload["score"]["phi_standalone"] == pytest.approx(again.to_dict()["phi_standalone"], rel=1e-9)
     assert payload["final_record"]["design"] == best.tolist()
-    assert payload["final_record"]["mode"] == "verify"
+    assert payload["final_record"]["mode"] == "score"
 
 
 def test_trace_csv(run_output):

@@ -238,7 +238,7 @@ def _cell_line(r: dict[str, Any], budget: float) -> str:
     if r["status"] == "failed":
         return f"{head} FAILED: {r['error']}"
     phi = "n/a" if r.get("phi") is None else f"{r['phi']:.4f}"
-    return (f"{head} {r['status']:<8} Phi {phi}  feasible {r['feasible']}  "
+    return (f"{head} {r['status']:<8} run's own score Phi {phi}  feasible {r['feasible']}  "
             f"{r['n_evaluations']} evals  {r['cpu_used_s']:.1f}/{budget:g} CPU s ({r['stop_reason']})  "
             f"{r['wall_s']:.0f} s wall")
 

@@ -4,7 +4,8 @@
                --(4 OCPs, one per initial state)--> terminal costs --> Phi = mean
 
 Cold evaluation is deterministic: each OCP is solved from two starts, a simulated open-loop
-glide and the flat-plate solution (continuation), the lower terminal cost counting. Each
+glide and the flat-plate solution (continuation), the converged one with the lower OCP
+objective counting (what the planner minimises). Each
 cold start is mesh-sequenced (the task's `cold_levels`): solved on a mesh with
 2^(levels-1) times fewer segments per step, then refined level by level to the task's
 mesh, each level started from the one before (`ocp.refine_primal`). Warm

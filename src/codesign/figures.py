@@ -55,57 +55,69 @@ def _save(fig: Any, path: Path) -> Path:
 
 
 
+def _draw_convergence(ax: Any, r: dict[str, Any], runs: list[dict[str, Any]]) -> tuple[list[float], float]:
+    """One run's best-so-far step curve (dashed if incomplete) and its pooled-score diamond;
+    returns (the Phi values drawn, the run's last CPU s)."""
+    pts = [(float(row["cpu_s"]), to_float(row["best_phi"])) for row in r["trace"]]
+    pts = [p for p in pts if p[1] is not None]
+    end = to_float(r.get("cpu_used_s")) or (pts[-1][0] if pts else 0.0)
+    final, c, ys = final_phi(r), _color(r["strategy"]), []
+    if pts:
+        x, y = map(list, zip(*pts))
+        if end > x[-1]:
+            x, y = x + [end], y + [y[-1]]
+        ax.step(x, y, where="post", color=c, lw=1.6, ls="--" if r["status"] == "incomplete" else "-",
+                label=run_label(r, runs))
+        ax.plot(x[0], y[0], "o", color=c, ms=4)
+        ys += y
+    if final is not None:
+        ax.plot(end, final, "D", color=c, mec="k", ms=7, zorder=5, label=None if pts else run_label(r, runs))
+        ys.append(final)
+    return ys, end if ys else 0.0
+
+
+def _log_scale_if_spread(ax: Any, ys: list[float]) -> None:
+    """Log y scale with plain-number ticks when one value is far above the rest (max/min > 2.5)."""
+    from matplotlib.ticker import NullFormatter
+    lo, hi = min(ys), max(ys)
+    if lo > 0 and hi / lo > 2.5:
+        ax.set_yscale("log")
+        nice = [m * 10.0**k for k in range(int(np.floor(np.log10(lo))), int(np.ceil(np.log10(hi))) + 1)
+                for m in (1, 1.2, 1.5, 2, 2.5, 3, 4, 5, 6, 8)]
+        ax.set_yticks([v for v in nice if lo / 1.1 <= v <= hi * 1.1])
+        ax.yaxis.set_major_formatter("{x:g}")
+        ax.yaxis.set_minor_formatter(NullFormatter())
+
+
+def _draw_budgets(ax: Any, rs: list[dict[str, Any]], xmax: float) -> None:
+    """A dotted vertical line at every budget of `rs` within the drawn CPU range."""
+    for b in sorted({to_float(r.get("budget_cpu_s")) for r in rs} - {None}):
+        if b <= 1.05 * xmax:
+            ax.axvline(b, color="0.5", ls=":", lw=1)
+            ax.annotate(f"budget {b:g} s", (b, 1), xycoords=("data", "axes fraction"), rotation=90,
+                        va="top", ha="right", fontsize=7, color="0.4")
+
+
 def plot_convergence(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
     """Best-so-far feasible Phi against CPU s, one figure per task, every seed; a diamond at
     (used CPU s, final Phi) marks the pooled score; incomplete runs dashed."""
     plt = _pyplot()
     from matplotlib.lines import Line2D
-    from matplotlib.ticker import NullFormatter
     paths = []
     for t in tasks_in(runs):
         rs = [r for r in runs if r["task"] == t]
         fig, ax = plt.subplots(figsize=(7.5, 4.5))
-        ys, xmax = [], 0.0
-        for r in rs:
-            pts = [(float(row["cpu_s"]), to_float(row["best_phi"])) for row in r["trace"]]
-            pts = [p for p in pts if p[1] is not None]
-            end = to_float(r.get("cpu_used_s")) or (pts[-1][0] if pts else 0.0)
-            final = final_phi(r)
-            if not pts and final is None:
-                continue
-            c, xmax = _color(r["strategy"]), max(xmax, end)
-            if pts:
-                x, y = map(list, zip(*pts))
-                if end > x[-1]:
-                    x, y = x + [end], y + [y[-1]]
-                ax.step(x, y, where="post", color=c, lw=1.6, ls="--" if r["status"] == "incomplete" else "-",
-                        label=run_label(r, runs))
-                ax.plot(x[0], y[0], "o", color=c, ms=4)
-                ys += y
-            if final is not None:
-                ax.plot(end, final, "D", color=c, mec="k", ms=7, zorder=5,
-                        label=None if pts else run_label(r, runs))
-                ys.append(final)
+        drawn = [_draw_convergence(ax, r, runs) for r in rs]
+        ys = [y for v, _ in drawn for y in v]
         if not ys:
             plt.close(fig)
             continue
-        for b in sorted({to_float(r.get("budget_cpu_s")) for r in rs} - {None}):
-            if b <= 1.05 * xmax:
-                ax.axvline(b, color="0.5", ls=":", lw=1)
-                ax.annotate(f"budget {b:g} s", (b, 1), xycoords=("data", "axes fraction"), rotation=90,
-                            va="top", ha="right", fontsize=7, color="0.4")
-        lo, hi = min(ys), max(ys)
-        if lo > 0 and hi / lo > 2.5:  # one run far above the rest: log scale, plain-number ticks
-            ax.set_yscale("log")
-            nice = [m * 10.0**k for k in range(int(np.floor(np.log10(lo))), int(np.ceil(np.log10(hi))) + 1)
-                    for m in (1, 1.2, 1.5, 2, 2.5, 3, 4, 5, 6, 8)]
-            ax.set_yticks([v for v in nice if lo / 1.1 <= v <= hi * 1.1])
-            ax.yaxis.set_major_formatter("{x:g}")
-            ax.yaxis.set_minor_formatter(NullFormatter())
+        _draw_budgets(ax, rs, max(end for _, end in drawn))
+        _log_scale_if_spread(ax, ys)
         ax.set_xlim(left=0)
         ax.set_xlabel("CPU time (s)")
         ax.set_ylabel("best feasible Phi so far" + (" (log scale)" if ax.get_yscale() == "log" else ""))
-        ax.set_title(f"{t}: best feasible Phi vs CPU time")
+        ax.set_title(f"{t}: best feasible Phi vs CPU time (every seed)")
         ax.grid(alpha=0.3, which="both")
         handles, labels = ax.get_legend_handles_labels()
         handles.append(Line2D([], [], ls="", marker="D", color="0.7", mec="k", ms=7))
@@ -172,6 +184,19 @@ def plot_anytime(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
 
 
 
+def _evolution_panel(r: dict[str, Any], max_intermediate: int) -> tuple[dict[str, Any], list, Any, int]:
+    """(run, up to `max_intermediate` earlier best-so-far (CPU s, Phi, design), final design's
+    coordinates or None, how many earlier best designs there were) of one panel."""
+    imp = improvements(r["trace"])
+    fr = r.get("final_record") or {}
+    final = fr.get("design") if fr.get("design") is not None else (imp[-1][2] if imp else None)
+    # earlier best-so-far designs: not the final one, not the start (drawn dashed anyway)
+    imp = [i for i in imp if not np.allclose(i[2], geometry.NACA4412, atol=1e-8)
+           and (final is None or not np.allclose(i[2], final, atol=1e-8))]
+    keep = np.unique(np.linspace(0, len(imp) - 1, min(len(imp), max_intermediate)).round().astype(int))
+    return r, [imp[i] for i in keep] if imp else [], _coords(final) if final is not None else None, len(imp)
+
+
 def plot_airfoil_evolution(out: Path, runs: list[dict[str, Any]], max_intermediate: int = 6) -> list[Path]:
     """Per task, one panel per strategy: NACA 4412 (dashed black), up to `max_intermediate`
     earlier best-so-far feasible designs coloured by the CPU s at which they were found, and
@@ -182,20 +207,9 @@ def plot_airfoil_evolution(out: Path, runs: list[dict[str, Any]], max_intermedia
     paths = []
     naca = geometry.coordinates(geometry.NACA4412)
     for t in tasks_in(runs):
-        panels = []
-        for s in strategies_in(runs):
-            r = representative([r for r in runs if r["task"] == t and r["strategy"] == s])
-            if r is None:
-                continue
-            imp = improvements(r["trace"])
-            fr = r.get("final_record") or {}
-            final = fr.get("design") if fr.get("design") is not None else (imp[-1][2] if imp else None)
-            # earlier best-so-far designs: not the final one, not the start (drawn dashed anyway)
-            imp = [i for i in imp if not np.allclose(i[2], geometry.NACA4412, atol=1e-8)
-                   and (final is None or not np.allclose(i[2], final, atol=1e-8))]
-            keep = np.unique(np.linspace(0, len(imp) - 1, min(len(imp), max_intermediate)).round().astype(int))
-            panels.append((r, [imp[i] for i in keep] if imp else [], _coords(final) if final is not None else None,
-                           len(imp)))
+        reps = [representative([r for r in runs if r["task"] == t and r["strategy"] == s])
+                for s in strategies_in(runs)]
+        panels = [_evolution_panel(r, max_intermediate) for r in reps if r is not None]
         if not panels:
             continue
         tmax = max([to_float(p[0].get("cpu_used_s")) or 0.0 for p in panels] + [1.0])

@@ -175,7 +175,9 @@ def _bench_lines(bench: dict[str, Any], runs: list[dict[str, Any]]) -> list[str]
         counts[str(c.get("status"))] = counts.get(str(c.get("status")), 0) + 1
     b = to_float(bench.get("budget_cpu_s"))
     lines = ["## Bench", "",
-             f"- budget per run: {fmt(b, 0)} CPU s; seed {bench.get('seed', 'n/a')}; jobs {bench.get('jobs', 'n/a')}",
+             f"- budget per run: {fmt(b, 0)} CPU s; " + (f"seeds {bench['seeds']} (stochastic strategies; "
+             "deterministic ones the first only)" if bench.get("seeds") else f"seed {bench.get('seed', 'n/a')}")
+             + f"; jobs {bench.get('jobs', 'n/a')}" + (f"; `{bench['command']}`" if bench.get("command") else ""),
              f"- whole bench: {fmt(bench.get('wall_s'), 0)} s wall, {fmt(bench.get('cpu_s'), 0)} CPU s "
              f"(all cells, setup included); started {bench.get('started', 'n/a')}, finished {bench.get('finished', 'n/a')}"
              + ("" if int(bench.get("invocations") or 1) <= 1 else

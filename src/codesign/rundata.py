@@ -369,6 +369,7 @@ def first_reach(cpu: np.ndarray, best: np.ndarray, target: float) -> float:
 
 
 def _complete(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The runs with a result.json (the anytime view leaves runs in progress out)."""
     return [r for r in runs if r["status"] == "complete"]
 
 
@@ -387,6 +388,7 @@ def time_to_target(runs: list[dict[str, Any]], targets: dict[str, dict[float, fl
 
 
 def _budget(r: dict[str, Any]) -> float | None:
+    """A run's CPU budget (s), or its used CPU s when it recorded none."""
     return to_float(r.get("budget_cpu_s")) or to_float(r.get("cpu_used_s"))
 
 

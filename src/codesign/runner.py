@@ -1,4 +1,4 @@
-"""The runner: owns the clock and the budget, records every evaluation, re-scores the best.
+"""The runner: owns the clock and the budget, records every evaluation, scores the best.
 
 CPU time is this process's (all threads, `time.process_time`) plus its child processes'
 (live ones through psutil, finished ones through `resource.getrusage`), plus, with the Dask
@@ -15,11 +15,14 @@ A run lives in one directory (a *cell*: strategy x task x seed) and is resumable
 * `solutions/<eval>.npz` - each evaluation's OCP solutions (written before its journal
   line), so a replayed record warm-starts later requests exactly as the original did.
 * `strategy_log.jsonl` - the strategy's per-iteration entries (if it keeps `trace_info`).
-* `run.json` - the configuration; `result.json` and `best_design.json` - written at the end.
+* `clock.json` - the CPU clock's reading, rewritten every HEARTBEAT_S wall seconds.
+* `run.json` - the configuration; `result.json` (the best design's score by the scoring
+  rule, `codesign.scoring`), `best_design.json` and `final_solutions.npz` - written at the end.
 
 A run killed at any point (even SIGKILL) and started again replays the journal into a fresh
 strategy with the same seed (asks are checked against the saved designs, so nothing is
-evaluated twice), then continues with the clock at the last saved row. A cell with a
+evaluated twice), then continues with the clock at the later of the last saved row and the
+last heartbeat (so the work after the last row is charged). A cell with a
 `result.json` for the same configuration is returned as it is. One process at a time holds a
 cell (an flock, released by the kernel when its holder dies).
 """
@@ -168,7 +171,7 @@ HEARTBEAT = "clock.json"  # the search's CPU clock reading, rewritten every HEAR
 #: uncharged (at most HEARTBEAT_S x the CPUs it used, in CPU s), stated in result.json
 HEARTBEAT_S = 2.0
 SOLUTIONS = "solutions"  # one .npz of OCP solutions per evaluation (warm starts after a resume)
-FINAL_SOLUTIONS = "final_solutions.npz"  # the final re-score's OCP solutions (what verify audits)
+FINAL_SOLUTIONS = "final_solutions.npz"  # the final score's winning OCP solutions (the bench's pool)
 
 
 @contextmanager
