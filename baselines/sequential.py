@@ -6,16 +6,20 @@ airfoil, the same Request), whose 4 optimal trajectories say where the wing actu
 Stage 1, no OCP: optimise the airfoil for an aerodynamic proxy measured at those points,
 
     perching ("mission_lift_to_drag"):  maximise  sum_j w_j CL/CD(alpha_j, Re_j)
-                                        subject to g(psi) <= 0
+                                        subject to g(psi) <= 0  and  sum_j w_j conf_j >= 0.6
     landing  ("mission_drag"):          maximise  sum_j w_j CD(alpha_j, Re_j)  over the flare
-                                        subject to g(psi) <= 0  and
+                                        subject to g(psi) <= 0,  sum_j w_j conf_j >= 0.6  and
                                         L/D_cruise(psi) = mean_s CL/CD(alpha_s, Re_s) >= 2.5
 
-where g is the same 11-vector every strategy is held to (mean NeuralFoil confidence >= 0.6 and
+where conf_j is NeuralFoil's analysis confidence at the point (the upper level's threshold,
+`[constraints] confidence_min`, read at the points the proxy is measured at: without it SLSQP
+drives the time-weighted confidence at the mission points to 0.37 (perching) and 0.05
+(landing), where NeuralFoil's L/D of 36 and CD are not to be trusted; a designer trusts a
+model only where it is confident), and g is the same 11-vector every strategy is held to (mean NeuralFoil confidence >= 0.6 and
 mean L/D >= 2.5 over the envelope's 32 x 32 nodes, upper_i - lower_i >= 0.05, TE thickness
 >= 0), inside the task's design box (the geometry sanity box with TE thickness in the task
 file's [design] bounds, [0, 0.01]; SLSQP's `bounds`). Stage 2: one cold Request for the found
-airfoil; the runner then re-scores it cold like every strategy's best design.
+airfoil; the runner then scores it by the scoring rule like every strategy's best design.
 
 Why (the source): the project's issue, item 6 -- the former proxy, the mean L/D over the whole
 envelope (alpha -20..20 deg, negative angles included, Re 1e3..1e5), produced for perching a
@@ -23,9 +27,10 @@ thick slab with a blunt trailing edge that scores worse than NACA 4412; "an engi
 for the mission would maximise L/D at the conditions the glider actually flies". That is the
 standard practice of airfoil design for a reference mission: optimise at the operating points
 (flight conditions weighted by the time spent there) of a reference vehicle's mission, then
-fly the new airfoil (multi-point design, e.g. Drela's XFOIL/MSES weighted multi-point
-optimisation; mission-weighted design points in aircraft design). The reference vehicle here
-is the glider with NACA 4412 and its mission is its own optimal trajectories.
+fly the new airfoil (weighted multi-point airfoil design, e.g. M. Drela, "Pros and cons of
+airfoil optimization", 1998). The reference vehicle here is the glider with NACA 4412 and its
+mission is its own optimal trajectories (on the real perching task 80-85 % of each one's time
+is inside the envelope).
 
 Operating points (`collocation_points`, `mission_points`): the wing's (alpha, Re)
 (`codesign.verify.wing_inputs`: alpha in rad from the pitch angle and the wing's velocity, Re
@@ -41,10 +46,11 @@ The flare (landing's objective points, `flare_mask`): every collocation point fr
 instant of the trajectory's maximum centre-of-mass speed |(xdot, zdot)| to touchdown. NACA
 4412's landings nose down to a (near) vertical dive that gains speed, then pull up and shed
 it before touchdown; the drag that matters for a short, soft landing is the drag of that
-deceleration, while the dive before it wants speed (height lost fast), not drag. The maximum
-speed marks the change unambiguously (in NACA 4412's landings it lies 0.05-0.3 s before
-touchdown; a state that only accelerates contributes its last point); the pitch angle, the
-other candidate, sits on its |theta| <= pi/2 bound through the dive, so its extremum does not.
+deceleration, while the dive before it is where height is lost, not where the glider brakes. The maximum
+speed marks the change unambiguously (in NACA 4412's four landings it lies 0.05, 0.18, 1.33
+and 0.11 s before touchdown, and the flare's in-envelope points carry 9-14 % of each landing's
+time; a state that only accelerates contributes its last point); the pitch angle, the other
+candidate, sits on its |theta| <= pi/2 bound through the dive, so its extremum does not.
 The cruise (landing's L/D >= 2.5 point): the task's initial states, the steady glide the
 landing begins from (level, theta = 0, 6 m/s: alpha 0, Re 4.9e4 on the landing task), each
 state weighted equally, those outside the envelope dropped; the constraint is on the mean of
@@ -94,9 +100,8 @@ from scipy.optimize import minimize
 
 from codesign import constraints as cons
 from codesign import geometry, neuralfoil_jax
-from codesign.evaluator import EvaluationRecord
+from codesign.evaluator import EvaluationRecord, OCPSolution  # a solution's type, read only
 from codesign.glider import GliderParams
-from codesign.ocp import OCPSolution
 from codesign.strategies import Request, Strategy
 from codesign.strategies.penalty import repair
 from codesign.surrogate import Envelope
@@ -279,7 +284,9 @@ def _mission_arrays(mission: Mission | None) -> tuple[jnp.ndarray, ...]:
 @dataclass
 class ProxyResult:
     """What stage 1 produced: the design, its proxy value, the start's, and SLSQP's report.
-    `g` is the task's 11-vector, plus for "mission_drag" a 12th row LD_min - L/D_cruise."""
+    `g` is the task's 11-vector, plus for the mission proxies a 12th row conf_min - (time-weighted
+    mean NeuralFoil confidence at the mission points) and for "mission_drag" a 13th row
+    LD_min - L/D_cruise."""
 
     proxy: str
     design: np.ndarray
@@ -323,13 +330,15 @@ def _proxy_functions(proxy: str, env: Any, c: Any, model_size: str):
         else:
             a = mission_aero(model, d, m[0], m[1])
             p = weighted_mean(a["CL"] / a["CD"] if proxy == "mission_lift_to_drag" else a["CD"], m[2])
+            # trusted where it is used: the upper level's confidence threshold at the mission points
+            extra = [c.confidence_min - weighted_mean(a["analysis_confidence"], m[2])]
             if proxy == "mission_drag":
                 cr = mission_aero(model, d, m[3], m[4])
-                extra = [c.lift_to_drag_min - weighted_mean(cr["CL"] / cr["CD"], m[5])]
+                extra.append(c.lift_to_drag_min - weighted_mean(cr["CL"] / cr["CD"], m[5]))
         g = cons.constraint_vector(s, d, c)
         return jnp.concatenate([p[None], g, jnp.stack(extra) if extra else jnp.zeros(0)]), s
 
-    network_rows = (0, 1, 2) + ((12,) if proxy == "mission_drag" else ())
+    network_rows = (0, 1, 2) + ((12,) if proxy in MISSION_PROXIES else ()) + ((13,) if proxy == "mission_drag" else ())
 
     def values(d, m):
         out, _ = parts(d, m)
@@ -368,6 +377,16 @@ def proxy_and_constraints(design: Any, task: Task, proxy: str | None = None,
     values, _ = _proxy_functions(proxy, task.envelope, task.constraints, task.surrogate.model_size)
     v, g = values(jnp.asarray(design, jnp.float64), _mission_arrays(mission))
     return float(v), np.asarray(g)
+
+
+def proxy_gradients(design: Any, task: Task, proxy: str | None = None,
+                    mission: Mission | None = None) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    """(proxy, g, dproxy/dpsi (18,), dg/dpsi (len(g), 18)) at a design: what SLSQP is given."""
+    proxy = proxy or proxy_for(task)
+    _check_mission(proxy, mission)
+    _, jacobians = _proxy_functions(proxy, task.envelope, task.constraints, task.surrogate.model_size)
+    v, g, dv, dg = jacobians(jnp.asarray(design, jnp.float64), _mission_arrays(mission))
+    return float(v), np.asarray(g), np.asarray(dv), np.asarray(dg)
 
 
 def proxy_value(design: Any, task: Task, proxy: str | None = None, mission: Mission | None = None) -> float:
@@ -457,6 +476,8 @@ class SequentialStrategy(Strategy):
     start of stage 1 kept for the one evaluation: SLSQP stops when only that much remains;
     default 0.25). `proxy_used` is the proxy stage 1 optimised (the requested one, or its
     envelope fallback); `trace_info` records both stages."""
+
+    deterministic = True
 
     def __init__(self, task: Task, seed: int = 0, proxy: str | None = None, maxiter: int = 200,
                  reserve: float = 0.25, **options: Any):

@@ -72,7 +72,6 @@ def summarise(task: str, strategy: str, out: Path, payload: dict, wall: float | 
     n = len(rows)
     ok = [r for r in rows if r["ok"] == "1"]
     feas = [r for r in ok if r["feasible"] == "1"]
-    first = rows[0] if rows else None
     d = {
         "task": task, "strategy": strategy, "seed": payload["seed"], "workers": payload.get("workers", 1),
         "budget": payload["budget_cpu_s"], "n": n, "n_ok": len(ok), "n_feasible": len(feas),
@@ -85,10 +84,12 @@ def summarise(task: str, strategy: str, out: Path, payload: dict, wall: float | 
         "modes": {m: sum(r["mode"] == m for r in rows) for m in ("cold", "warm")},
         "constraints": (payload.get("final_record") or {}).get("constraints"),
     }
-    if strategy == "sequential" and first is not None:
-        # the proxy stage runs inside ask(), before the one evaluation: its CPU is the rest
-        d["proxy_cpu"] = float(first["cpu_s"]) - float(first["eval_cpu_s"])
-        d["design"] = json.loads(first["design"])
+    designed = rows[-1] if strategy == "sequential" and rows else None  # after NACA 4412's reference row
+    if designed is not None:
+        # the proxy stage runs inside ask(), between the reference evaluation and the designed one
+        before = float(rows[-2]["cpu_s"]) if len(rows) > 1 else 0.0
+        d["proxy_cpu"] = float(designed["cpu_s"]) - float(designed["eval_cpu_s"]) - before
+        d["design"] = json.loads(designed["design"])
     return d
 
 

@@ -185,8 +185,10 @@ def test_mission_proxies_equal_neuralfoil_weighted_means(naca_record, landing_ta
         assert v == pytest.approx(ref, rel=1e-6)
         nfc = neuralfoil_at(d, landing.cruise, size)
         ld_cruise = float(np.sum(landing.cruise.weight * nfc["CL"] / nfc["CD"]))
-        assert g.shape == (12,)
-        assert landing_task.constraints.lift_to_drag_min - g[11] == pytest.approx(ld_cruise, rel=1e-6)
+        conf = float(np.sum(landing.points.weight * nf["analysis_confidence"]))
+        assert g.shape == (13,)
+        assert landing_task.constraints.confidence_min - g[11] == pytest.approx(conf, rel=1e-6)
+        assert landing_task.constraints.lift_to_drag_min - g[12] == pytest.approx(ld_cruise, rel=1e-6)
         # the first 11 rows are the task's own g
         model = neuralfoil_jax.load_model(size)
         g_task = cons.constraint_vector(cons.envelope_aero(d, landing_task.envelope, model), d,
@@ -198,21 +200,18 @@ def test_mission_proxies_equal_neuralfoil_weighted_means(naca_record, landing_ta
 
 def test_mission_proxy_gradient_matches_finite_differences(landing_task, landing_solutions):
     """The Jacobians SLSQP is given (network rows by VJP, geometric rows with samples fixed)."""
-    import jax.numpy as jnp
-
     mission = seq.mission_points(landing_task, landing_solutions, "mission_drag")
-    values, jacobians = seq._proxy_functions("mission_drag", landing_task.envelope, landing_task.constraints,
-                                             landing_task.surrogate.model_size)
-    m = seq._mission_arrays(mission)
-    d = jnp.asarray(geometry.NACA4412)
-    _, _, dv, dg = jacobians(d, m)
+    d = geometry.NACA4412
+    v, g, dv, dg = seq.proxy_gradients(d, landing_task, "mission_drag", mission)
+    assert dv.shape == (18,) and dg.shape == (13, 18)
     eps = 1e-6
     for i in (0, 7, 12, 16, 17):
-        e = jnp.zeros(18).at[i].set(eps)
-        vp, gp = values(d + e, m)
-        vm, gm = values(d - e, m)
-        assert float(dv[i]) == pytest.approx(float(vp - vm) / (2 * eps), rel=1e-5, abs=1e-8)
-        np.testing.assert_allclose(np.asarray(dg[:, i]), np.asarray(gp - gm) / (2 * eps), rtol=1e-5, atol=1e-7)
+        e = np.zeros(18)
+        e[i] = eps
+        vp, gp = seq.proxy_and_constraints(d + e, landing_task, "mission_drag", mission)
+        vm, gm = seq.proxy_and_constraints(d - e, landing_task, "mission_drag", mission)
+        assert dv[i] == pytest.approx((vp - vm) / (2 * eps), rel=1e-5, abs=1e-8)
+        np.testing.assert_allclose(dg[:, i], (gp - gm) / (2 * eps), rtol=1e-5, atol=1e-7)
 
 
 # ------------------------------------------------------------------ stage 1
@@ -223,6 +222,8 @@ def test_mission_lift_to_drag_improves_and_is_feasible(naca_record):
     x = res.design
     assert res.proxy == "mission_lift_to_drag" and res.feasible and np.all(res.g <= 0)
     nf, nf0 = neuralfoil_at(x, mission.points, "xxxlarge"), neuralfoil_at(geometry.NACA4412, mission.points, "xxxlarge")
+    # trusted where it is used: NeuralFoil's confidence at the mission points (independent check)
+    assert float(np.sum(mission.points.weight * nf["analysis_confidence"])) >= task.constraints.confidence_min - 1e-6
     value = float(np.sum(mission.points.weight * nf["CL"] / nf["CD"]))
     assert value == pytest.approx(res.value, rel=1e-6)
     assert float(np.sum(mission.points.weight * nf0["CL"] / nf0["CD"])) == pytest.approx(res.start_value, rel=1e-6)
@@ -234,8 +235,9 @@ def test_mission_drag_improves_and_holds_cruise_lift_to_drag(landing_task, landi
     mission = seq.mission_points(landing_task, landing_solutions, "mission_drag")
     res = seq.optimise_proxy(landing_task, proxy="mission_drag", mission=mission)
     x = res.design
-    assert res.feasible and res.g.shape == (12,)
+    assert res.feasible and res.g.shape == (13,)
     nf = neuralfoil_at(x, mission.points, "xxxlarge")
+    assert float(np.sum(mission.points.weight * nf["analysis_confidence"])) >= landing_task.constraints.confidence_min - 1e-6
     assert float(np.sum(mission.points.weight * nf["CD"])) == pytest.approx(res.value, rel=1e-6)
     assert res.value > 1.05 * res.start_value
     nfc = neuralfoil_at(x, mission.cruise, "xxxlarge")

@@ -296,25 +296,111 @@ def run(strategy: str, task: str | Any, budget_cpu_s: float, seed: int, out: str
                     audit_final)
 
 
-def _run(strategy: str, ev: Evaluator, budget_cpu_s: float, seed: int, out: Path, workers: int,
-         executor: str, scheduler: str | None, log: Callable[[str], None] | None,
-         options: dict[str, Any], audit_final: bool = True) -> RunResult:
-    from .executor import ProcessExecutor, SerialExecutor
+@dataclass
+class Restored:
+    """What a previous (killed) attempt of a cell left: journal entries, their trace rows,
+    how many strategy-log lines were written, and the clock at the last row / heartbeat."""
 
-    # ---- what a previous (killed) attempt left: repair tails, rebuild the trace from the journal
+    entries: list[dict[str, Any]]
+    rows: list[dict[str, Any]]
+    logged: int
+    last_row: float
+    offset: float
+
+
+def restore(out: Path) -> Restored:
+    """Repair torn journal tails, rebuild trace.csv from the journal and read where the clock
+    stood (the later of the last row and the last heartbeat; 0 for a new cell)."""
     for name in (JOURNAL, LOG):
         journal.repair(out / name)
     (out / SOLUTIONS).mkdir(exist_ok=True)
     entries = journal.read_json_lines(out / JOURNAL)
     rows = [e["row"] for e in entries]
     journal.write_atomic(out / TRACE, _csv_text(rows, header=True))
-    logged = len(journal.read_json_lines(out / LOG))
     last_row = float(entries[-1]["cpu_s"]) if entries else 0.0
     offset = max(last_row, last_heartbeat(out / HEARTBEAT)) if entries else 0.0
-    if entries and log:
-        log(f"{out}: resuming after {len(entries)} evaluations at {offset:.1f} CPU s "
-            f"({offset - last_row:.1f} s of it after the last saved row)")
+    return Restored(entries, rows, len(journal.read_json_lines(out / LOG)), last_row, offset)
 
+
+class Search:
+    """One cell's ask / evaluate / tell loop: replays the saved evaluations, then evaluates
+    live ones (the budget checked before each is started), appending each to the journal
+    and the trace as it is done."""
+
+    def __init__(self, s: strat.Strategy, ev: Evaluator, out: Path, strategy: str, seed: int,
+                 budget_cpu_s: float, clock: CpuClock, saved: Restored,
+                 log: Callable[[str], None] | None):
+        self.s, self.ev, self.out, self.strategy, self.seed = s, ev, out, strategy, seed
+        self.budget, self.clock, self.log = budget_cpu_s, clock, log
+        self.n, self.logged = len(saved.entries), saved.logged
+        self.best_phi = min([float(r["best_phi"]) for r in saved.rows if r["best_phi"]] or [np.inf])
+        self.replay = deque(saved.entries)
+        self.label = f"{ev.task.name}/{strategy}"
+
+    def spent(self) -> bool:
+        return self.clock.elapsed() >= self.budget
+
+    def emit(self, rec: EvaluationRecord, req: strat.Request) -> None:
+        """One journal line (the source of truth), then one trace row, as soon as it is done."""
+        self.n += 1
+        if rec.ok and rec.feasible:
+            self.best_phi = min(self.best_phi, rec.cost)
+        cpu = self.clock.elapsed()
+        row = _row(self.strategy, self.ev.task.name, self.seed, self.n, cpu, rec, self.best_phi)
+        journal.save_solutions(_solutions_path(self.out, self.n), rec.solutions)  # before its journal line
+        journal.append_json(self.out / JOURNAL, {"eval": self.n, "cpu_s": cpu, "gradient": bool(req.gradient),
+                                                 "row": row, "record": journal.record_to_json(rec)})
+        journal.append_line(self.out / TRACE, _csv_text([row], header=False))
+        if self.log:
+            self.log(f"[{self.label}] eval {self.n:4d}  cpu {cpu:7.1f}/{self.budget:g} s  "
+                     f"phi {row['phi'] or 'n/a':>12}  best {row['best_phi'] or 'n/a':>12}  {row['status']}")
+
+    def batch(self, requests: list[strat.Request], live_executor: Callable[[int], Any]) -> tuple[list, bool]:
+        """Records answering `requests`: saved ones first, then live ones; True when the
+        budget stopped the batch."""
+        records: list[EvaluationRecord] = []
+        while self.replay and len(records) < len(requests):
+            records.append(_replayed(self.replay.popleft(), requests[len(records)], self.out))
+        if len(records) == len(requests):
+            return records, False
+        live = requests[len(records):]
+        if records and self.spent():
+            return records, True  # the saved attempt stopped inside this batch
+        done = live_executor(len(live)).map(live, should_stop=self.spent,
+                                            on_record=lambda i, rec: self.emit(rec, live[i]))
+        return records + done, len(done) < len(live)
+
+    def loop(self, live_executor: Callable[[int], Any]) -> str:
+        """Ask, evaluate, tell until the strategy stops ("finished") or the budget does
+        ("budget"). `live_executor(k)` is the executor for a batch of k live requests."""
+        while True:
+            if not self.replay and self.spent():
+                return "budget"
+            requests = self.s.ask()
+            if not requests:
+                break
+            if not self.replay and self.spent():
+                return "budget"  # spent inside ask (a strategy's own work): start nothing
+            records, stopped = self.batch(requests, live_executor)
+            self.s.tell(requests[: len(records)], records)
+            self.logged = _append_strategy_log(self.out / LOG, self.s, self.logged, self.clock.elapsed())
+            if stopped:
+                return "budget"
+        if self.replay:
+            raise ResumeError(f"{self.out}: cannot resume: the strategy stopped asking with {len(self.replay)} "
+                              f"saved evaluations not replayed. The saved rows are kept; rerun with --fresh.")
+        return "finished"
+
+
+def _run(strategy: str, ev: Evaluator, budget_cpu_s: float, seed: int, out: Path, workers: int,
+         executor: str, scheduler: str | None, log: Callable[[str], None] | None,
+         options: dict[str, Any], audit_final: bool = True) -> RunResult:
+    from .executor import ProcessExecutor, SerialExecutor
+
+    saved = restore(out)
+    if saved.entries and log:
+        log(f"{out}: resuming after {len(saved.entries)} evaluations at {saved.offset:.1f} CPU s "
+            f"({saved.offset - saved.last_row:.1f} s of it after the last saved row)")
     s = strat.create(strategy, ev.task, seed=seed, **options)
     # one-off builds stay off the clock for every strategy alike (the solvers: Evaluator._warmup)
     gradient_setup = ev.prepare_gradient() if type(s).uses_gradient else 0.0
@@ -324,65 +410,14 @@ def _run(strategy: str, ev: Evaluator, budget_cpu_s: float, seed: int, out: Path
         from .dask_executor import DaskExecutor
         remote = DaskExecutor(ev.task, scheduler)
     pool = ProcessExecutor(ev.task, workers) if workers > 1 and remote is None else None
-    clock = CpuClock(offset=offset, children=remote is None,
+    clock = CpuClock(offset=saved.offset, children=remote is None,
                      extra=(lambda: remote.remote_cpu_s) if remote is not None else None)
     s.budget_left = lambda: budget_cpu_s - clock.elapsed()
-    n, reason = len(entries), "finished"
-    best_phi = min([float(r["best_phi"]) for r in rows if r["best_phi"]] or [np.inf])
-    replay = deque(entries)
-    label = f"{ev.task.name}/{strategy}"
-
-    def emit(rec: EvaluationRecord, req: strat.Request) -> None:
-        # one journal line (the source of truth), then one trace row, as soon as it is done
-        nonlocal n, best_phi
-        n += 1
-        if rec.ok and rec.feasible:
-            best_phi = min(best_phi, rec.cost)
-        cpu = clock.elapsed()
-        row = _row(strategy, ev.task.name, seed, n, cpu, rec, best_phi)
-        journal.save_solutions(_solutions_path(out, n), rec.solutions)  # before its journal line
-        journal.append_json(out / JOURNAL, {"eval": n, "cpu_s": cpu, "gradient": bool(req.gradient),
-                                            "row": row, "record": journal.record_to_json(rec)})
-        journal.append_line(out / TRACE, _csv_text([row], header=False))
-        if log:
-            log(f"[{label}] eval {n:4d}  cpu {cpu:7.1f}/{budget_cpu_s:g} s  phi {row['phi'] or 'n/a':>12}  "
-                f"best {row['best_phi'] or 'n/a':>12}  {row['status']}")
-
+    search = Search(s, ev, out, strategy, seed, budget_cpu_s, clock, saved, log)
     beat = Heartbeat(out / HEARTBEAT, clock)
     try:
         beat.start()
-        while True:
-            if not replay and clock.elapsed() >= budget_cpu_s:
-                reason = "budget"
-                break
-            requests = s.ask()
-            if not requests:
-                break
-            if not replay and clock.elapsed() >= budget_cpu_s:
-                reason = "budget"  # spent inside ask (a strategy's own work): start nothing
-                break
-            records: list[EvaluationRecord] = []
-            while replay and len(records) < len(requests):
-                records.append(_replayed(replay.popleft(), requests[len(records)], out))
-            if len(records) < len(requests):
-                live = requests[len(records):]
-                if records and clock.elapsed() >= budget_cpu_s:
-                    reason = "budget"  # the saved attempt stopped inside this batch
-                else:
-                    # the budget is checked before each request is started; started ones finish
-                    ex = remote or (pool if pool is not None and len(live) > 1 else serial)
-                    done = ex.map(live, should_stop=lambda: clock.elapsed() >= budget_cpu_s,
-                                  on_record=lambda i, rec: emit(rec, live[i]))
-                    records += done
-                    if len(done) < len(live):
-                        reason = "budget"
-            s.tell(requests[: len(records)], records)
-            logged = _append_strategy_log(out / LOG, s, logged, clock.elapsed())
-            if reason == "budget":
-                break
-        if replay:
-            raise ResumeError(f"{out}: cannot resume: the strategy stopped asking with {len(replay)} saved "
-                              f"evaluations not replayed. The saved rows are kept; rerun with --fresh.")
+        reason = search.loop(lambda k: remote or (pool if pool is not None and k > 1 else serial))
         used = clock.elapsed()
     finally:
         beat.stop()
@@ -393,12 +428,12 @@ def _run(strategy: str, ev: Evaluator, budget_cpu_s: float, seed: int, out: Path
     own = s.best_record if best is not None and s.best_record is not None and \
         np.array_equal(np.asarray(s.best_record.design), np.asarray(best)) else None
     final, final_cpu, scored, verified = _final(ev, best, own, out, strategy, seed, audit_final)
-    result = RunResult(strategy, ev.task.name, seed, budget_cpu_s, used, n, reason, final, final_cpu, out,
-                       resumed="resumed" if entries else "new")
+    result = RunResult(strategy, ev.task.name, seed, budget_cpu_s, used, search.n, reason, final, final_cpu, out,
+                       resumed="resumed" if saved.entries else "new")
     payload = {**result.summary(), "machine": machine_info(), "task_fingerprint": ev.task.fingerprint(),
                "compile_cpu_s": ev.compile_cpu_s, "gradient_setup_cpu_s": round(gradient_setup, 3),
-               "workers": workers, "executor": executor,
-               "replayed_evaluations": len(entries), "charged_after_last_row_s": round(offset - last_row, 3),
+               "workers": workers, "executor": executor, "replayed_evaluations": len(saved.entries),
+               "charged_after_last_row_s": round(saved.offset - saved.last_row, 3),
                "uncharged_bound": f"a kill loses at most {HEARTBEAT_S:g} s of wall time of work (the heartbeat "
                                   f"period) times the CPUs in use, in CPU s",
                "final_record": None if final is None else final.to_dict(trajectories=True),
