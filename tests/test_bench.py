@@ -10,10 +10,12 @@ from codesign import bench, runner
 
 
 def test_plan_starts_whole_budget_strategies_first():
-    cells = bench.plan(["perching", "landing"], ["fixed", "nested", "sequential", "cmaes"])
-    assert len(cells) == 8 and len(set(cells)) == 8
-    assert [s for _, s in cells[:4]] == ["nested", "nested", "cmaes", "cmaes"]
-    assert {s for _, s in cells[4:]} == {"fixed", "sequential"}
+    """Deterministic strategies run on the first seed only, stochastic ones on every seed."""
+    cells = bench.plan(["perching", "landing"], ["fixed", "nested", "sequential", "cmaes"], [4, 5, 6])
+    assert len(cells) == 2 * (1 + 1 + 1 + 3) and len(set(cells)) == len(cells)
+    assert [(s, k) for _, s, k in cells[:8]] == [("nested", 4)] * 2 + [("cmaes", 4)] * 2 + [("cmaes", 5)] * 2 \
+        + [("cmaes", 6)] * 2
+    assert {(s, k) for _, s, k in cells[8:]} == {("fixed", 4), ("sequential", 4)}
 
 
 def test_unknown_strategy_fails_before_anything_runs(tmp_path):
@@ -25,16 +27,18 @@ def test_unknown_strategy_fails_before_anything_runs(tmp_path):
 def test_quick_bench_two_cells_then_rerun_skips(tmp_path):
     lines: list[str] = []
     s = bench.bench(tmp_path, budget_cpu_s=8.0, tasks=["perching"], strategies=["fixed", "cmaes"],
-                    quick=True, jobs=2, progress_s=5.0, log=lines.append)
+                    quick=True, jobs=2, progress_s=5.0, seeds=1, log=lines.append)
     assert [c["status"] for c in s["cells"]] == ["done", "done"], s["cells"]
     assert s["budget_cpu_s"] == 8.0 and s["overrides"] == bench.QUICK_OVERRIDES and s["jobs"] == 2
     assert s["cpu_s"] > 0 and s["wall_s"] > 0
     saved = json.loads((tmp_path / "bench.json").read_text())
     assert saved["cells"][0]["strategy"] == "cmaes" and saved["invocations"] == 1
-    for strategy in ("fixed", "cmaes"):
+    for strategy, cell in zip(("cmaes", "fixed"), s["cells"]):
         d = bench.cell_dir(tmp_path, "perching", strategy, 0)
         r = json.loads((d / "result.json").read_text())
-        assert r["budget_cpu_s"] == 8.0 and r["phi"] is not None
+        assert r["budget_cpu_s"] == 8.0 and r["phi"] is not None and r["verify"] is None  # audited pooled
+        pooled = json.loads((d / "score.json").read_text())
+        assert pooled["phi_run"] == r["phi"] and pooled["verify"]["states"] and cell["phi"] == pooled["phi"]
     cma = json.loads((bench.cell_dir(tmp_path, "perching", "cmaes", 0) / "result.json").read_text())
     assert cma["stop_reason"] == "budget" and cma["cpu_used_s"] >= 8.0
     md = (tmp_path / "results.md").read_text()
@@ -42,10 +46,13 @@ def test_quick_bench_two_cells_then_rerun_skips(tmp_path):
     assert any("cmaes" in m and "done" in m for m in lines)
     # started again: both cells are finished, nothing is recomputed
     before = (bench.cell_dir(tmp_path, "perching", "cmaes", 0) / runner.JOURNAL).read_bytes()
+    scored = (bench.cell_dir(tmp_path, "perching", "cmaes", 0) / "score.json").read_bytes()
     again = bench.bench(tmp_path, budget_cpu_s=8.0, tasks=["perching"], strategies=["fixed", "cmaes"],
-                        quick=True, jobs=2, log=None)
+                        quick=True, jobs=2, seeds=1, log=lines.append)
     assert [c["status"] for c in again["cells"]] == ["skipped", "skipped"]
-    assert json.loads((tmp_path / "bench.json").read_text()) == saved  # it still describes the bench that ran
+    assert [c["phi"] for c in again["cells"]] == [c["phi"] for c in saved["cells"]]
+    assert again["invocations"] == 2 and any("kept" in m for m in lines)  # the pooled scores too
+    assert (bench.cell_dir(tmp_path, "perching", "cmaes", 0) / "score.json").read_bytes() == scored
     assert (bench.cell_dir(tmp_path, "perching", "cmaes", 0) / runner.JOURNAL).read_bytes() == before
 
 
@@ -58,7 +65,7 @@ def test_a_failing_cell_is_recorded_and_the_others_finish(tmp_path):
     with open(d / runner.LOCK, "a") as fh:
         fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         s = bench.bench(tmp_path, budget_cpu_s=5.0, tasks=["perching"], strategies=["fixed", "cmaes"],
-                        quick=True, jobs=1, log=None)
+                        quick=True, jobs=1, seeds=1, log=None)
     status = {c["strategy"]: c for c in s["cells"]}
     assert status["cmaes"]["status"] == "failed" and "RunLocked" in status["cmaes"]["error"]
     assert status["fixed"]["status"] == "done"

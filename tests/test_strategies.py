@@ -260,6 +260,19 @@ def test_same_seed_same_trace(run_output, short_task, tmp_path):
     assert type(again.error) is type(run_output.error)
 
 
+def test_a_deterministic_strategy_ignores_its_seed(run_output, short_task, tmp_path):
+    """A strategy marked `deterministic` (the bench then runs it on one seed only) gives the
+    same designs and costs on another seed (common prefix, as above)."""
+    if not type(run_output.strategy).deterministic:
+        pytest.skip(f"{run_output.name} is stochastic: one run per seed")
+    if run_output.name == "sequential" and getattr(run_output.strategy.proxy_result, "stopped_by_budget", True):
+        pytest.skip("sequential's stage 1 was cut by the 20-s budget: its last iterate depends on CPU time")
+    other = run_strategy(run_output.name, tmp_path, Evaluator(short_task), seed=SEED + 17)
+    n = min(len(other.rows), len(run_output.rows))
+    assert n >= 1
+    assert [(r["phi"], r["design"]) for r in other.rows[:n]] == [(r["phi"], r["design"]) for r in run_output.rows[:n]]
+
+
 def test_a_killed_run_resumes_from_its_journal(run_output, short_evaluator, tmp_path):
     """Every strategy must ask for the same designs when its journal is replayed (seeded,
     deterministic given the records it is told): a run killed after a few evaluations and
