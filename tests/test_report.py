@@ -515,3 +515,17 @@ def test_not_reached_when_fewer_than_half_the_seeds_do(tmp_path):
     assert (row["n"], row["reached"]) == (3, 1) and np.isnan(row["cpu_s"])
     table = section(report.make_report(tmp_path).read_text(), "Anytime view")
     assert table_row(table, "evolutionary")[1:4] == ["100.0 s (2/3)", "not reached (1/3)", "not reached (1/3)"]
+
+
+def test_an_audit_without_refinement_is_not_a_pass():
+    """A verify dict made without the 2x-mesh re-solve names that check as not run."""
+    from codesign.rundata import failed_checks, verify_summary
+
+    state = {"checks": {"converged": True, "local_error": True, "replay": True, "surrogate": True}}
+    v = {"states": [state], "passed": True, "phi_refined": None, "phi_change": None,
+         "thresholds": {"refinement_change_max": 0.01}}
+    assert failed_checks(v) == ["refinement not run"]
+    assert verify_summary({"verify": v})["passed"] is False
+    refined = {**v, "states": [{"checks": {**state["checks"], "refined_converged": True}}],
+               "phi_refined": 1.0, "phi_change": 0.001}
+    assert failed_checks(refined) == [] and verify_summary({"verify": refined})["passed"] is True

@@ -215,7 +215,7 @@ def _rescore(a: argparse.Namespace) -> int:
     from . import report, rescore, runner
 
     try:
-        lines = rescore.rescore_bench(a.out, jobs=a.jobs or 1, log=_log, fresh=a.fresh)
+        lines = rescore.rescore_bench(a.out, jobs=a.jobs or 1, log=_log, fresh=a.fresh, refine=not a.no_refine)
     except (runner.RunLocked, runner.ResumeError, OSError, ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -311,6 +311,8 @@ def build_parser() -> argparse.ArgumentParser:
     rs.add_argument("--out", default="reports")
     rs.add_argument("--jobs", type=int, default=None, help="worker processes (default 1)")
     rs.add_argument("--fresh", action="store_true", help="re-score cells whose score.json is up to date too")
+    rs.add_argument("--no-refine", action="store_true",
+                    help="audit the winners without the 2x-mesh re-solve (the report names that check as not run)")
     rs.set_defaults(func=_rescore)
     s = sub.add_parser("strategies", help="list registered strategies")
     s.set_defaults(func=_strategies)

@@ -62,11 +62,11 @@ def task_pool(cells: list[Path]) -> dict[str, list[tuple[str, list[OCPSolution |
     return pools
 
 
-def pool_key(cells: list[Path], task: str) -> str:
+def pool_key(cells: list[Path], task: str, refine: bool = True) -> str:
     """A hash of what a task's pooled scores depend on: the task file's text and every
     finished cell's result.json and final_solutions.npz bytes. A score.json with the same key
     is up to date."""
-    h = hashlib.sha256()
+    h = hashlib.sha256(b"refined" if refine else b"not refined")
     from .task import load_task  # noqa: PLC0415
     h.update(Path(load_task(task).path).read_bytes())
     for cell in cells:
@@ -102,15 +102,17 @@ def bench_overrides(out: str | Path) -> dict[str, Any]:
 
 
 def score_cell(cell: str | Path, pool: list[tuple[str, list[OCPSolution | None]]], key: str = "",
-               overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+               overrides: dict[str, Any] | None = None, refine: bool = True) -> dict[str, Any]:
     """The pooled score of one cell's final design (score.json's contents, also written).
-    `overrides`: the task overrides the cell ran with. Raises runner.ResumeError if the task
+    `overrides`: the task overrides the cell ran with; `refine=False` audits the winners
+    without the 2x-mesh re-solve (score.json says so: "refined": false). Raises runner.ResumeError if the task
     file changed since the run, FileNotFoundError for a missing file."""
     cell = Path(cell)
     res = json.loads((cell / runner.RESULT).read_text())
     base = {"cell": cell_label(cell), "task": res["task"], "strategy": res["strategy"], "seed": res["seed"],
-            "scored": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "command": "codesign rescore",
-            "phi_run": res.get("phi"), "run_score": res.get("score"), "pool_key": key}
+            "scored": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+            "command": "codesign rescore" + ("" if refine else " --no-refine"),
+            "phi_run": res.get("phi"), "run_score": res.get("score"), "pool_key": key, "refined": refine}
     if res.get("final_record") is None:
         d = {**base, "phi": None, "score": None, "verify": None, "final_record": None,
              "pool": [], "note": "the run has no final design (no feasible design was found)"}
@@ -125,7 +127,7 @@ def score_cell(cell: str | Path, pool: list[tuple[str, list[OCPSolution | None]]
     t0 = time.process_time()
     score = runner.scorer_for(ev).score(design, cold=False, homotopy=False, given=[("run", own)], pool=others)
     rec = score.record()
-    verified = runner.audit(ev, rec)
+    verified = runner.audit(ev, rec, refine=refine)
     journal.save_solutions(cell / SCORED_SOLUTIONS, rec.solutions)
     run_score = res.get("score") or {}
     d = {**base, "phi": score.to_dict()["phi"], "phi_cold": run_score.get("phi_cold"),
@@ -154,9 +156,9 @@ def scored_solutions(out: str | Path) -> tuple[np.ndarray, list[OCPSolution | No
 
 
 def _score_in_worker(cell: str, pool: list[tuple[str, list[OCPSolution | None]]], key: str,
-                     overrides: dict[str, Any]) -> dict[str, Any]:
+                     overrides: dict[str, Any], refine: bool) -> dict[str, Any]:
     try:
-        d = score_cell(cell, pool, key, overrides)
+        d = score_cell(cell, pool, key, overrides, refine)
         return {"cell": d["cell"], "phi": d["phi"], "phi_run": d["phi_run"], "error": None}
     except Exception as exc:  # noqa: BLE001 - recorded, the other cells go on
         return {"cell": cell_label(Path(cell)), "phi": None, "phi_run": None, "error": f"{type(exc).__name__}: {exc}"}
@@ -174,18 +176,18 @@ def up_to_date(cell: Path, key: str) -> dict[str, Any] | None:
 
 
 def rescore_bench(out: str | Path, jobs: int = 1, log: Log | None = print, fresh: bool = False,
-                  overrides: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+                  overrides: dict[str, Any] | None = None, refine: bool = True) -> list[dict[str, Any]]:
     """Pooled score of every finished cell under `out` (`jobs` worker processes, landing's
     heavier cells first); a cell whose score.json was made from the same data (`pool_key`) is
     kept unless `fresh`. `overrides`: the task overrides the cells ran with (default: the
-    bench.json's in `out`). Returns one line per cell: cell, phi, phi_run, error. Raises
+    bench.json's in `out`); `refine=False`: audits without the 2x-mesh re-solve. Returns one line per cell: cell, phi, phi_run, error. Raises
     FileNotFoundError (naming the file) before any solve when a cell's data is missing."""
     cells = finished_cells(out)
     if not cells:
         raise FileNotFoundError(f"{Path(out) / 'runs'}: no finished run (result.json) to score")
     overrides = bench_overrides(out) if overrides is None else dict(overrides)
     pools = task_pool(cells)
-    keys = {t: pool_key(cells, t) for t in pools}
+    keys = {t: pool_key(cells, t, refine) for t in pools}
     lines, todo = [], []
     for c in cells:
         task = json.loads((c / runner.RESULT).read_text())["task"]
@@ -194,13 +196,13 @@ def rescore_bench(out: str | Path, jobs: int = 1, log: Log | None = print, fresh
         if kept is not None:
             lines.append(kept)
         else:
-            todo.append((str(c), pools.get(task, []), key, overrides))
+            todo.append((str(c), pools.get(task, []), key, overrides, refine))
     if log and lines:
         log(f"[rescore] {len(lines)} cell(s) scored from the same data already: kept")
     todo.sort(key=lambda t: -len(t[1]) * (3 if "/landing/" in t[0] else 1))
     if jobs <= 1 or len(todo) <= 1:
-        for c, p, k, o in todo:
-            r = _score_in_worker(c, p, k, o)
+        for c, p, k, o, f in todo:
+            r = _score_in_worker(c, p, k, o, f)
             lines.append(r)
             if log:
                 log(_line(r))

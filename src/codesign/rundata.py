@@ -257,6 +257,8 @@ def failed_checks(v: dict[str, Any]) -> list[str]:
     moved = change is not None and limit is not None and abs(change) > limit
     if refined and (moved or (change is None and not failed)):
         failed.add("refinement")
+    if states and not refined:
+        failed.add("refinement not run")  # a check that was not made is not a pass
     return [k for k in VERIFY_CHECKS if k in failed] + sorted(failed - set(VERIFY_CHECKS))
 
 
@@ -281,7 +283,8 @@ def verify_summary(r: dict[str, Any]) -> dict[str, Any] | None:
     errs = [e for e in (to_float(s.get("local_error_max")) for s in states) if e is not None]
     replays = [abs(c) for c in (to_float(s.get("replay_change")) for s in states) if c is not None]
     sur = [s["checks"]["surrogate"] for s in states if "surrogate" in (s.get("checks") or {})]
-    return {"passed": bool(v.get("passed")), "failed_checks": failed_checks(v),
+    failed = failed_checks(v)
+    return {"passed": bool(v.get("passed")) and not failed, "failed_checks": failed,
             "local_error_max": max(errs, default=None), "phi_change": to_float(v.get("phi_change")),
             "replay_change_max": max(replays, default=None), "surrogate_ok": all(sur) if sur else None}
 

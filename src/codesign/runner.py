@@ -486,9 +486,10 @@ def verifier_for(ev: Evaluator) -> Verifier:
     return v
 
 
-def audit(ev: Evaluator, rec: EvaluationRecord) -> dict[str, Any]:
-    """`codesign.verify`'s report on a record's solutions (JSON-ready dict)."""
-    return verifier_for(ev).audit(rec.design, rec.W, rec.solutions).to_dict()
+def audit(ev: Evaluator, rec: EvaluationRecord, refine: bool = True) -> dict[str, Any]:
+    """`codesign.verify`'s report on a record's solutions (JSON-ready dict); `refine=False`
+    leaves out the 2x-mesh re-solve (the report then names that check as not run)."""
+    return verifier_for(ev).audit(rec.design, rec.W, rec.solutions, refine=refine).to_dict()
 
 
 def final_solutions(out: str | Path) -> tuple[np.ndarray, list[Any], str, str]:
