@@ -110,10 +110,11 @@ def bench(out: str | Path, budget_cpu_s: float = 300.0, seed: int = 0, seeds: in
           tasks: list[str] | None = None, strategies: list[str] | None = None, quick: bool = False,
           jobs: int | None = None, workers: int = 1, executor: str = "process",
           scheduler: str | None = None, fresh: bool = False, progress_s: float = 30.0,
-          log: Log | None = print) -> dict[str, Any]:
+          log: Log | None = print, refine: bool = True) -> dict[str, Any]:
     """Run every (task, strategy, seed) cell under `budget_cpu_s` CPU seconds each (seeds
     `seed` .. `seed + seeds - 1` for stochastic strategies, `seed` for deterministic ones),
-    then the pooled score of every final design (`codesign.rescore`), then the report.
+    then the pooled score of every final design (`codesign.rescore`; `refine=False` audits
+    the winners without the 2x-mesh re-solve), then the report.
 
     Returns the bench summary (also written to `<out>/bench.json`)."""
     from . import report
@@ -138,13 +139,14 @@ def bench(out: str | Path, budget_cpu_s: float = 300.0, seed: int = 0, seeds: in
     results = _run_cells(out, cells, overrides, budget, jobs, workers, executor, scheduler, fresh,
                          progress_s, say, t_wall)
     say("[bench] pooled score of every final design (codesign rescore)")
-    scores = rescore.rescore_bench(out, jobs=jobs, log=say, fresh=fresh, overrides=overrides)
+    scores = rescore.rescore_bench(out, jobs=jobs, log=say, fresh=fresh, overrides=overrides, refine=refine)
     summary = {
         "budget_cpu_s": budget, "seed": seed, "seeds": seed_list, "quick": quick, "overrides": overrides,
         "jobs": jobs, "workers": workers, "executor": executor, "tasks": tasks, "strategies": names,
         "started": started, "finished": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
         "wall_s": round(time.time() - t_wall, 1), "cpu_s": round(clock.elapsed(), 1),
-        "machine": runner.machine_info(), "command": "codesign bench " + _argline(budget, seed, seeds, quick, jobs),
+        "machine": runner.machine_info(), "refined_audits": refine,
+        "command": "codesign bench " + _argline(budget, seed, seeds, quick, jobs) + ("" if refine else " --no-refine"),
         "cells": [_with_score(results[c], scores) for c in cells],
     }
     summary.update(_totals(out / "bench.json", summary))

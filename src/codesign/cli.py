@@ -170,7 +170,7 @@ def _bench(a: argparse.Namespace) -> int:
         summary = bench.bench(a.out, budget_cpu_s=a.budget_cpu, seed=a.seed, seeds=a.seeds, tasks=a.tasks,
                               strategies=a.strategies, quick=a.quick, jobs=a.jobs, workers=a.workers,
                               executor=a.executor, scheduler=a.scheduler, fresh=a.fresh,
-                              progress_s=a.progress_s, log=_log)
+                              progress_s=a.progress_s, log=_log, refine=not a.no_refine)
     except (KeyError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -295,6 +295,8 @@ def build_parser() -> argparse.ArgumentParser:
     _executor_args(b)
     b.add_argument("--fresh", action="store_true", help="recompute finished runs too")
     b.add_argument("--progress-s", type=float, default=30.0, help="seconds between progress lines")
+    b.add_argument("--no-refine", action="store_true",
+                   help="audit the pooled winners without the 2x-mesh re-solve (about 40 %% of the scoring's CPU)")
     b.set_defaults(func=_bench)
     gc = sub.add_parser("gradcheck", help="implicit gradient vs central finite differences")
     gc.add_argument("--task", required=True)
