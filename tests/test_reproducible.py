@@ -47,5 +47,6 @@ def test_results_md_is_rebuilt_exactly_from_committed_data(tmp_path):
     committed_csv = (clone / "results.csv").read_text()
     (clone / "results.md").unlink()
     report.make_report(clone)
-    assert without_dates((clone / "results.md").read_text()) == without_dates(committed_md)
+    rebuilt = (clone / "results.md").read_text().replace(clone.as_posix(), "reports")  # the --out path it names
+    assert without_dates(rebuilt) == without_dates(committed_md)
     assert (clone / "results.csv").read_text() == committed_csv
