@@ -31,7 +31,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from . import geometry
-from .evaluator import EvaluationRecord, Evaluator, StateResult
+from .evaluator import EvaluationRecord, Evaluator, StateResult, pick_lowest_objective
 from .ocp import OCPSolution
 from .verify import Verifier
 
@@ -181,9 +181,8 @@ class Scorer:
         """NACA 4412's solution per state by the cold rule (lowest objective of the two cold starts)."""
         if self._naca is None:
             W, _, _ = self.ev.design_maps(geometry.NACA4412)
-            self._naca = [self.ev.cold_candidates(W, np.asarray(x0, float)) for x0 in self.task.ocp.initial_states]
-            self._naca = [min([c for c, _ in cands if c.success], key=lambda c: c.objective, default=cands[-1][0])
-                          for cands in self._naca]
+            self._naca = [pick_lowest_objective(self.ev.cold_candidates(W, np.asarray(x0, float)))[0]
+                          for x0 in self.task.ocp.initial_states]
         return self._naca
 
     def homotopy(self, design: np.ndarray) -> list[OCPSolution | None]:
