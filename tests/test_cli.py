@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from codesign import geometry, runner
+from codesign import geometry, rescore, runner
 from codesign.task import load_task
 
-from conftest import PERCHING_STATES, write_short_task_file
+from conftest import PERCHING_STATES, SHORT, write_short_task_file
 
 _SCRIPT = Path(sys.executable).parent / "codesign"
 CODESIGN = [str(_SCRIPT)] if _SCRIPT.is_file() else [sys.executable, "-m", "codesign.cli"]
@@ -142,6 +142,9 @@ def test_report_from_runner_output(tmp_path, short_evaluator, naca_record):
     res = runner.run("fixed", "perching", 20.0, 0, run_dir, evaluator=short_evaluator)
     # the re-score re-solves from the run's own (cold) solution too: the same optimum
     assert res.final is not None and res.final.cost == pytest.approx(naca_record.cost, rel=1e-6)
+    refused = codesign("report", "--out", tmp_path)  # a complete run without its pooled score
+    assert_clean_error(refused, "score.json", "codesign rescore --out")
+    rescore.rescore_bench(tmp_path, overrides=SHORT, log=None, refine=False)
     p = codesign("report", "--out", tmp_path)
     assert p.returncode == 0, p.stderr[-3000:]
     md = tmp_path / "results.md"

@@ -256,8 +256,8 @@ def test_heartbeat_writes_the_clock_while_running(tmp_path):
     clock = runner.CpuClock(offset=7.0)
     beat = runner.Heartbeat(tmp_path / "clock.json", clock, period_s=0.05)
     beat.start()
-    t0 = time.time()
-    while time.time() - t0 < 0.3:
+    t0 = time.time()  # a loaded machine may hold the beating thread back: wait up to 30 s for a beat
+    while runner.last_heartbeat(tmp_path / "clock.json") == 0.0 and time.time() - t0 < 30.0:
         sum(i * i for i in range(10000))  # burn some CPU
     assert runner.last_heartbeat(tmp_path / "clock.json") >= 7.0
     beat.stop()
