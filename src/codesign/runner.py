@@ -61,22 +61,30 @@ TRACE_COLUMNS = ["strategy", "task", "seed", "eval", "cpu_s", "phi", "best_phi",
 class CpuClock:
     """CPU seconds used since construction by this process (and, if `children`, its child
     processes), plus `offset` (CPU already spent by a resumed run) and `extra()` (CPU that
-    remote workers report, read at each call)."""
+    remote workers report, read at each call).
+
+    Finding the live children scans every process on the machine (`psutil`), one file read
+    each; a thread doing that while the main thread computes in Python waits for the GIL at
+    every read (seconds in all). `elapsed(scan=False)` (the heartbeat's reading) therefore
+    reads only the children found by the last scan, which every plain `elapsed()` repeats."""
 
     def __init__(self, offset: float = 0.0, children: bool = True,
                  extra: Callable[[], float] | None = None) -> None:
         self.children = children
         self.offset = float(offset)
         self.extra = extra
-        self._t0 = self._now()
+        self._known: list[psutil.Process] = []
+        self._t0 = self._now(scan=True)
 
-    def _now(self) -> float:
+    def _now(self, scan: bool) -> float:
         own = time.process_time()
         if not self.children:
             return own
         dead = resource.getrusage(resource.RUSAGE_CHILDREN)
+        if scan:
+            self._known = psutil.Process().children(recursive=True)
         live = 0.0
-        for child in psutil.Process().children(recursive=True):
+        for child in list(self._known):
             try:
                 t = child.cpu_times()
                 live += t.user + t.system
@@ -84,8 +92,9 @@ class CpuClock:
                 pass
         return own + dead.ru_utime + dead.ru_stime + live
 
-    def elapsed(self) -> float:
-        return self._now() - self._t0 + self.offset + (self.extra() if self.extra else 0.0)
+    def elapsed(self, scan: bool = True) -> float:
+        """CPU seconds so far; `scan=False` counts only the live children the last scan found."""
+        return self._now(scan) - self._t0 + self.offset + (self.extra() if self.extra else 0.0)
 
 
 def machine_info() -> dict[str, Any]:
@@ -220,7 +229,7 @@ class Heartbeat:
         self._thread = threading.Thread(target=self._beat, daemon=True)
 
     def write(self) -> None:
-        journal.write_atomic(self.path, json.dumps({"cpu_s": self.clock.elapsed(), "pid": os.getpid(),
+        journal.write_atomic(self.path, json.dumps({"cpu_s": self.clock.elapsed(scan=False), "pid": os.getpid(),
                                                     "time": time.time()}))
 
     def _beat(self) -> None:
