@@ -71,7 +71,8 @@ class EvaluationRecord:
     g_jac: np.ndarray | None = field(default=None, repr=False)
     grad_states: list[int] = field(default_factory=list)
     grad_errors: list[str] = field(default_factory=list)
-    cpu_grad_s: float = 0.0
+    cpu_grad_s: float = 0.0  # the gradient's CPU s: the adjoints plus the chain rule through the fit
+    cpu_adjoint_s: float = 0.0  # of which the OCPs' adjoint solves
 
     @property
     def ok(self) -> bool:
@@ -106,7 +107,7 @@ class EvaluationRecord:
             d["cold_cost"] = _num(self.cold_cost)
         if self.grad is not None:
             d.update(grad=self.grad.tolist(), grad_states=self.grad_states, cpu_grad_s=self.cpu_grad_s,
-                     grad_errors=self.grad_errors)
+                     cpu_adjoint_s=self.cpu_adjoint_s, grad_errors=self.grad_errors)
         if trajectories:
             d["trajectories"] = [None if s is None or not s.success else {
                 "t": s.times().tolist(), "X": s.X.tolist(), "U": s.U.tolist(), "h": s.h.tolist()}
@@ -159,11 +160,12 @@ class Evaluator:
         return time.process_time() - t0
 
     def prepare_gradient(self) -> float:
-        """Build the implicit-differentiation machinery (`sensitivity.OCPSensitivity`: the
-        symbolic KKT derivatives of the task's NLP) once, like the solvers in `_warmup`, so
-        that a gradient strategy's budget pays per design, not for a one-off build that no
-        other strategy needs either (the runner calls it before its clock starts). Returns
-        the CPU seconds spent (0 when already built)."""
+        """Build the implicit-differentiation machinery (`sensitivity.OCPSensitivity`: it
+        reuses the warm solver's Hessian and Jacobian and builds the terminal gradient and
+        one vector-Jacobian product, about 5 CPU s at 200 intervals) once, like the solvers
+        in `_warmup`, so that a gradient strategy's budget pays per design, not for a
+        one-off build that no other strategy needs either (the runner calls it before its
+        clock starts). Returns the CPU seconds spent (0 when already built)."""
         if self._sensitivity is not None:
             return 0.0
         t0 = time.process_time()
@@ -254,6 +256,7 @@ class Evaluator:
                 grads.append(g)
             else:
                 rec.grad_errors.append(f"state {i + 1}: non-finite gradient")
+        rec.cpu_adjoint_s = time.process_time() - t0
         if used:
             dphi_dw = np.mean(grads, axis=0)
             grad, _, g_jac = cons.design_gradients(psi, self.task, dphi_dw)

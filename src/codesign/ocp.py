@@ -213,6 +213,12 @@ class GliderOCP:
         if warm:
             self._solver(True)
 
+    def nlp_function(self, name: str) -> ca.Function:
+        """One of IPOPT's derivative functions of this NLP, as the warm solver built them
+        (e.g. "nlp_hess_l": (v, p, lam_f, lam_g) -> triu(Hessian of the Lagrangian),
+        "nlp_jac_g": (v, p) -> (g, dg/dv)): the implicit gradient reuses them."""
+        return self._solver(True).get_function(name)
+
     def _solver(self, warm: bool, tol: float | None = None) -> Any:
         key = (warm, tol)
         if key not in self._solvers:

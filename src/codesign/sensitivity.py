@@ -12,14 +12,18 @@ the inverse; a weakly active bound in between keeps the barrier's curvature lam/
 (`barrier_weights`), i.e. we differentiate the interior-point solution IPOPT returns.
 Three linear solvers for the same K:
 
-- ``banded`` (the method): K permuted by reverse Cuthill-McKee, which recovers the stage-wise
-  chain of the horizon, is banded with a bandwidth set by one collocation interval,
-  independent of N; LAPACK's banded LU then costs O(N b^2): linear in the horizon, the same
-  complexity as the structure-exploiting recursion of Xu et al. 2023 (IDOC);
-- ``sparse``: a general sparse LU (SuperLU) of K, the second path to compare with;
+- ``sparse`` (the default): a general sparse LU (SuperLU, COLAMD ordering) of K;
+- ``banded``: K permuted by reverse Cuthill-McKee, which recovers the stage-wise chain of the
+  horizon, is banded with a bandwidth set by one collocation interval, independent of N;
+  LAPACK's banded LU then costs O(N b^2): linear in the horizon, the same complexity as the
+  structure-exploiting recursion of Xu et al. 2023 (IDOC);
 - ``dense``: a dense LU, the O(N^3) baseline.
 
-Only the lifting constraints c = A(z; w) depend on w, so dF/dw is cheap and sparse.
+At the task files' 200 intervals (K of 10,150 rows, bandwidth 194 after the permutation)
+the sparse LU takes 0.07 CPU s per state against the banded LU's 0.22 s (measured side by
+side on perching, NACA 4412), so it is the default; both agree to 1e-10.
+
+Only the lifting constraints c = A(z; w) depend on w; s^T dF/dw is one reverse-mode product.
 """
 
 from __future__ import annotations
@@ -65,32 +69,29 @@ def barrier_weights(lam: np.ndarray, value: np.ndarray, lo: np.ndarray, hi: np.n
     return np.where((ratio <= CLEAR_RATIO) & (ratio >= 1.0 / CLEAR_RATIO), ratio, 0.0)
 
 
-class _SparseOutputs:
-    """A CasADi Function returning sparse matrices as one dense vector of their nonzeros,
-    with each matrix's (row, col) pattern computed once: converting CasADi's sparse outputs
-    entry by entry costs more than evaluating them."""
+class SparseFunction:
+    """A CasADi Function evaluated on numpy arrays into scipy sparse matrices, each output's
+    (row, col) pattern computed once: converting CasADi's sparse outputs entry by entry
+    costs more than evaluating them."""
 
-    def __init__(self, name: str, inputs: list, outputs: list):
+    def __init__(self, fn: ca.Function):
+        self.fn = fn
         self.patterns = []
-        nzs = []
-        for m in outputs:
-            rows, cols = m.sparsity().get_triplet()
-            self.patterns.append((np.asarray(rows), np.asarray(cols), m.shape))
-            nzs.append(ca.vertcat(*m.nonzeros()) if m.nnz() else ca.SX(0, 1))
-        self.sizes = np.cumsum([0] + [int(n.numel()) for n in nzs])
-        self.fn = ca.Function(name, inputs, [ca.vertcat(*nzs)])
-        self._buf, self._eval = self.fn.buffer()  # zero-copy evaluation on numpy arrays
-        self._out = np.zeros(int(self.sizes[-1]))
-        self._buf.set_res(0, memoryview(self._out))
+        for i in range(fn.n_out()):
+            sp_i = fn.sparsity_out(i)
+            rows, cols = sp_i.get_triplet()
+            self.patterns.append((np.asarray(rows), np.asarray(cols), sp_i.shape))
+        self._buf, self._eval = fn.buffer()  # zero-copy evaluation on numpy arrays
+        self._out = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        for i, o in enumerate(self._out):
+            self._buf.set_res(i, memoryview(o))
 
-    def __call__(self, *args: np.ndarray) -> list[sp.csc_matrix]:
-        keep = [np.ascontiguousarray(a, dtype=float) for a in args]
+    def __call__(self, *args: np.ndarray | float) -> list[sp.csc_matrix]:
+        keep = [np.ascontiguousarray(np.atleast_1d(a), dtype=float) for a in args]
         for i, a in enumerate(keep):
             self._buf.set_arg(i, memoryview(a))
         self._eval()
-        vals = self._out.copy()
-        return [sp.csc_matrix((vals[a:b], (r, c)), shape=shape)
-                for (r, c, shape), a, b in zip(self.patterns, self.sizes[:-1], self.sizes[1:])]
+        return [sp.csc_matrix((o.copy(), (r, c)), shape=shape) for (r, c, shape), o in zip(self.patterns, self._out)]
 
 
 @dataclass
@@ -105,29 +106,35 @@ class Sensitivity:
 
 
 class OCPSensitivity:
-    """Builds, once per GliderOCP, the CasADi functions the KKT system needs."""
+    """The functions the KKT system needs, once per GliderOCP: IPOPT's own Hessian of the
+    Lagrangian and constraint Jacobian (already built with the warm solver), the terminal
+    cost's gradient, and one vector-Jacobian product for the w-derivative of the KKT
+    residual, s^T dF/dw = d/dw (a^T grad_v L + b^T g) with (a, b) the adjoint's blocks. The
+    full Jacobian dF/dw (n_v x n_w, 0.6 M nonzeros on the task meshes) is never built: that
+    build alone cost 193 CPU s and 6 GB at 200 intervals, and its evaluation 0.2 s per state."""
 
     def __init__(self, ocp: GliderOCP):
         self.ocp = ocp
         v, p, f, g = ocp.nlp["x"], ocp.nlp["p"], ocp.nlp["f"], ocp.nlp["g"]
+        self._hess = SparseFunction(ocp.nlp_function("nlp_hess_l"))  # (v, p, lam_f, lam_g) -> triu(H)
+        self._jac_g = SparseFunction(ocp.nlp_function("nlp_jac_g"))  # (v, p) -> (g, dg/dv)
+        self._terminal_grad = ca.Function("terminal_grad", [v, p], [ca.densify(ca.gradient(ocp.terminal, v))])
         lam = ca.SX.sym("lam", g.shape[0])
-        w = p[: ocp.n_w]
-        lag = f + ca.dot(lam, g)
-        grad_l = ca.gradient(lag, v)
-        H = ca.hessian(lag, v)[0]
-        J = ca.jacobian(g, v)
-        self._kkt = _SparseOutputs("kkt", [v, p, lam], [H, J, ca.densify(ca.gradient(ocp.terminal, v))])
-        self._cross = _SparseOutputs("cross", [v, p, lam], [ca.jacobian(grad_l, w), ca.jacobian(g, w)])
+        a, b = ca.SX.sym("a", v.shape[0]), ca.SX.sym("b", g.shape[0])
+        residual = ca.dot(a, ca.gradient(f + ca.dot(lam, g), v)) + ca.dot(b, g)
+        self._residual_vjp = ca.Function("residual_vjp", [v, p, lam, a, b],
+                                         [ca.densify(ca.gradient(residual, p[: ocp.n_w]))])
 
     # ------------------------------------------------------------------ system
-    def _system(self, sol: OCPSolution, w: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray, sp.csc_matrix, np.ndarray]:
-        """K, the adjoint right-hand side, dF/dw and the active bounds at a solution."""
+    def _system(self, sol: OCPSolution, p: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray]:
+        """K, the adjoint right-hand side and the active constraint rows at a solution."""
         o = self.ocp
-        p = np.concatenate([w, o.target(sol.x0)])
-        H, J, gphi = self._kkt(sol.primal, p, sol.lam_g)
-        gphi = gphi.toarray()
+        triu = self._hess(sol.primal, p, 1.0, sol.lam_g)[0]
+        H = triu + sp.triu(triu, k=1).T
+        g_val, J = self._jac_g(sol.primal, p)
+        g_val = g_val.toarray().ravel()
+        gphi = np.asarray(self._terminal_grad(sol.primal, p)).ravel()
         eq = np.isclose(o.lbg, o.ubg)
-        g_val = np.asarray(o.constraint_fn(sol.primal, p)).ravel()
         active_g = eq | strictly_active(sol.lam_g, g_val, o.lbg, o.ubg)
         lb, ub = o.bounds(sol.x0)
         fixed = np.isclose(lb, ub)
@@ -148,18 +155,18 @@ class OCPSensitivity:
         # changes a well-posed gradient only at the 1e-10 level.
         reg = -DUAL_REGULARISATION * sp.identity(A.shape[0], format="csc")
         K = sp.bmat([[H, A.T], [A, reg]]).tocsc()
-        rhs = np.concatenate([np.asarray(gphi).ravel(), np.zeros(A.shape[0])])
-        dgl_dw, dg_dw = self._cross(sol.primal, p, sol.lam_g)
-        dF = sp.vstack([dgl_dw, dg_dw[rows_g], sp.csc_matrix((rows_x.size, o.n_w))]).tocsc()
-        return K, rhs, dF, rows_x
+        rhs = np.concatenate([gphi, np.zeros(A.shape[0])])
+        return K, rhs, rows_g
 
     # ------------------------------------------------------------------- solve
-    def gradient(self, sol: OCPSolution, w: np.ndarray, method: str = "banded") -> Sensitivity:
+    def gradient(self, sol: OCPSolution, w: np.ndarray, method: str = "sparse") -> Sensitivity:
         """dPhi/dw (n_w,) of the terminal cost at the solution `sol` for coefficients w."""
         if not sol.success:
             raise ValueError(f"no sensitivity of a failed solve ({sol.status})")
         t0 = time.process_time()
-        K, rhs, dF, rows_x = self._system(sol, np.asarray(w, dtype=float).ravel())
+        o = self.ocp
+        p = np.concatenate([np.asarray(w, dtype=float).ravel(), o.target(sol.x0)])
+        K, rhs, rows_g = self._system(sol, p)
         if method == "dense":
             s = scipy.linalg.solve(K.toarray(), rhs, assume_a="sym")
         elif method == "sparse":
@@ -168,10 +175,13 @@ class OCPSensitivity:
             s = banded_solve(K, rhs)
         else:
             raise ValueError(f"unknown method {method!r}: banded, sparse or dense")
-        grad = -(dF.T @ s)
-        return Sensitivity(np.asarray(grad).ravel(), time.process_time() - t0, int(rows_x.size),
+        # dF/dw = [d(grad_v L)/dw; dg_A/dw; 0] (bounds do not depend on w): -s^T dF/dw is one
+        # vector-Jacobian product with s's primal block and its active-constraint block
+        b = np.zeros(o.lbg.size)
+        b[rows_g] = s[o.n_x:o.n_x + rows_g.size]
+        grad = -np.asarray(self._residual_vjp(sol.primal, p, sol.lam_g, s[:o.n_x], b)).ravel()
+        return Sensitivity(grad, time.process_time() - t0, int(K.shape[0] - o.n_x - rows_g.size),
                            int(K.shape[0]), method)
-
 
 
 def banded_solve(K: sp.csc_matrix, rhs: np.ndarray) -> np.ndarray:
