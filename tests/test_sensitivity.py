@@ -102,3 +102,20 @@ def test_banded_solve_matches_dense_on_a_random_chain():
     K = K[p][:, p].tocsc()
     x = rng.standard_normal(n)
     np.testing.assert_allclose(banded_solve(K, K @ x), x, rtol=1e-9, atol=1e-9)
+
+
+def test_chain_rule_in_float32_matches_float64_and_finite_differences():
+    """The chain rule's float32 network passes against float64 (1e-4 relative) and dg/dpsi
+    against central differences of the float64 constraint map."""
+    task = load_task("perching")
+    psi = geometry.NACA4412.copy()
+    cot = np.random.default_rng(0).standard_normal((3,) + task.surrogate.shape)
+    g32, _, j32 = (np.asarray(x) for x in cons.design_gradients(psi, task, cot, "float32"))
+    g64, _, j64 = (np.asarray(x) for x in cons.design_gradients(psi, task, cot, "float64"))
+    assert np.max(np.abs(g32 - g64)) <= 1e-4 * np.max(np.abs(g64))
+    assert np.max(np.abs(j32 - j64)) <= 1e-4 * np.max(np.abs(j64))
+    for i in (0, 9, 16):  # an upper weight, a lower weight, the LE weight
+        e = np.zeros(18)
+        e[i] = 1e-5
+        fd = (np.asarray(cons.design_maps(psi + e, task)[1]) - np.asarray(cons.design_maps(psi - e, task)[1])) / 2e-5
+        assert np.allclose(j32[:, i], fd, rtol=1e-3, atol=1e-6), (i, j32[:, i], fd)

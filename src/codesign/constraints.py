@@ -108,12 +108,22 @@ def _design_pullback(design: jnp.ndarray, cot_W: jnp.ndarray, model: neuralfoil_
     return rows[0], g, g_jac
 
 
-def design_gradients(design: Any, task: Task, dphi_dW: Any) -> tuple[jnp.ndarray, jnp.ndarray, jnp.ndarray]:
-    """Chain rule through the fit: (dPhi/dpsi (18,), g (11,), dg/dpsi (11, 18)).
+#: Arithmetic of the chain rule's network passes. float32 costs about 0.7x the CPU of float64
+#: (0.74 against 1.08 s per design, side by side on the 32 x 32 envelope, on a loaded machine)
+#: and moves dPhi/dpsi and dg/dpsi by 4e-6 to 8e-6 relative (tests/test_sensitivity.py bounds
+#: it at 1e-4; the 18-parameter finite-difference check still passes at 1e-3). W and g, what
+#: the OCPs and the constraints use, stay float64 (`design_maps`).
+PULLBACK_PRECISION = "float32"
+
+
+def design_gradients(design: Any, task: Task, dphi_dW: Any,
+                     precision: str = PULLBACK_PRECISION) -> tuple[jnp.ndarray, jnp.ndarray, jnp.ndarray]:
+    """Chain rule through the fit: (dPhi/dpsi (18,), g (11,), dg/dpsi (11, 18)), the network
+    run in `precision` ("float32" or "float64"; g is then that precision's value too).
 
     `dphi_dW` is dPhi/dW, shape (3, ka+1, kr+1) (or flat); one forward pass of NeuralFoil over
     the envelope serves the objective's vector-Jacobian product and the 11 constraint rows."""
-    model = neuralfoil_jax.load_model(task.surrogate.model_size)
+    model = neuralfoil_jax.load_model(task.surrogate.model_size, precision)
     cot = jnp.asarray(dphi_dW, dtype=jnp.float64).reshape((3,) + task.surrogate.shape)
     return _design_pullback(jnp.asarray(design, dtype=jnp.float64), cot, model, task.envelope,
                             task.surrogate, task.constraints)

@@ -49,7 +49,7 @@ _UNFLIP_SIGN: np.ndarray = np.array([1.0, -1.0, 1.0, -1.0])
 
 
 class NeuralFoilModel(NamedTuple):
-    """NeuralFoil network as a pytree of float64 arrays.
+    """NeuralFoil network as a pytree of float64 (or float32: ``load_model``) arrays.
 
     weights[k]: (n_out_k, n_in_k); biases[k]: (n_out_k,); the last layer is cut to 4
     outputs. mean_inputs: (25,) and inv_cov_inputs: (25, 25) describe the training
@@ -71,8 +71,12 @@ def _weights_dir() -> Path:
 
 
 @functools.lru_cache(maxsize=None)
-def load_model(model_size: str = "xxxlarge") -> NeuralFoilModel:
-    """Load (and cache) one NeuralFoil network size as a ``NeuralFoilModel``."""
+def load_model(model_size: str = "xxxlarge", precision: str = "float64") -> NeuralFoilModel:
+    """Load (and cache) one NeuralFoil network size as a ``NeuralFoilModel`` whose arrays
+    are float64 (the default, NeuralFoil's own arithmetic) or `precision` = "float32":
+    ``aero`` then runs the network in float32 (about twice as fast on a CPU)."""
+    if precision not in ("float64", "float32"):
+        raise ValueError(f"precision must be 'float64' or 'float32', got {precision!r}")
     if model_size not in MODEL_SIZES:
         raise ValueError(f"Unknown model_size {model_size!r}; valid sizes: {list(MODEL_SIZES)}")
     folder = _weights_dir()
@@ -85,11 +89,12 @@ def load_model(model_size: str = "xxxlarge") -> NeuralFoilModel:
     weights = [np.asarray(params[f"net.{i}.weight"], np.float64) for i in layers]
     biases = [np.asarray(params[f"net.{i}.bias"], np.float64) for i in layers]
     weights[-1], biases[-1] = weights[-1][: len(OUTPUT_KEYS)], biases[-1][: len(OUTPUT_KEYS)]
+    dtype = jnp.dtype(precision)
     return NeuralFoilModel(
-        weights=tuple(jnp.asarray(w) for w in weights),
-        biases=tuple(jnp.asarray(b) for b in biases),
-        mean_inputs=jnp.asarray(mean, jnp.float64),
-        inv_cov_inputs=jnp.asarray(inv_cov, jnp.float64),
+        weights=tuple(jnp.asarray(w, dtype) for w in weights),
+        biases=tuple(jnp.asarray(b, dtype) for b in biases),
+        mean_inputs=jnp.asarray(mean, dtype),
+        inv_cov_inputs=jnp.asarray(inv_cov, dtype),
     )
 
 
@@ -160,7 +165,8 @@ def aero(
     broadcast together; every output has the broadcast shape. Pure and
     jit/vmap/grad-compatible.
     """
-    x = scaled_inputs(design, alpha_deg, Re, n_crit, xtr_upper, xtr_lower)
+    # the network runs in the model's precision (float64 unless loaded as float32)
+    x = scaled_inputs(design, alpha_deg, Re, n_crit, xtr_upper, xtr_lower).astype(model.weights[0].dtype)
     y = _net_with_confidence_penalty(model, x)
     y_flipped = _net_with_confidence_penalty(model, x[..., _FLIP_PERM] * _FLIP_SIGN)
     y_fused = (y + y_flipped * _UNFLIP_SIGN) / 2
