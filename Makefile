@@ -34,6 +34,7 @@ report:
 	$(BIN)/codesign report --out reports
 
 benchmark:
+	$(BIN)/python -P benchmarks/iteration_profile.py --out reports
 	$(BIN)/python benchmarks/ocp_timing.py --paper --out reports
 	$(BIN)/python benchmarks/surrogate_fit.py --out reports
 	$(BIN)/python benchmarks/paper_gap.py --out reports
