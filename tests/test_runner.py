@@ -277,3 +277,13 @@ def test_gradient_machinery_is_built_before_the_clock(tmp_path, short_task):
     assert float(first["cpu_s"]) <= float(first["eval_cpu_s"]) + 0.5  # the build is not in the clock
     again = runner.run("nested", short_task, 6.0, 1, tmp_path / "again", evaluator=ev, audit_final=False, iterations=2)
     assert json.loads((again.out / runner.RESULT).read_text())["gradient_setup_cpu_s"] == 0.0  # built once
+
+
+def test_result_records_peak_memory(tmp_path, short_evaluator):
+    """Every result.json carries the peak RSS so far (MB), the process's at least this run's own arrays."""
+    import resource
+
+    runner.run("fixed", short_evaluator.task, 5.0, 0, tmp_path / "fixed", evaluator=short_evaluator, audit_final=False)
+    peak = json.loads((tmp_path / "fixed" / runner.RESULT).read_text())["peak_rss_mb"]
+    assert set(peak) == {"process", "children"}
+    assert 50.0 < peak["process"] <= resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0 + 1e-6

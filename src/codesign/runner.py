@@ -97,6 +97,13 @@ class CpuClock:
         return self._now(scan) - self._t0 + self.offset + (self.extra() if self.extra else 0.0)
 
 
+def peak_rss_mb() -> dict[str, float]:
+    """Peak resident memory so far (MB): of this process (which, in a bench worker, may have
+    run other cells before) and of its largest finished child process."""
+    return {"process": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
+            "children": round(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0, 1)}
+
+
 def machine_info() -> dict[str, Any]:
     """Where a result was produced: kept with every result."""
     import importlib.metadata as md
@@ -445,6 +452,7 @@ def _run(strategy: str, ev: Evaluator, budget_cpu_s: float, seed: int, out: Path
                "charged_after_last_row_s": round(saved.offset - saved.last_row, 3),
                "uncharged_bound": f"a kill loses at most {HEARTBEAT_S:g} s of wall time of work (the heartbeat "
                                   f"period) times the CPUs in use, in CPU s",
+               "peak_rss_mb": peak_rss_mb(),
                "final_record": None if final is None else final.to_dict(trajectories=True),
                "score": scored, "verify": verified}
     journal.write_atomic(out / RESULT, json.dumps(payload, indent=1))
