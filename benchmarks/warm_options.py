@@ -38,6 +38,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "pivot_amd": {"mumps_pivot_order": 0},
     "pivot_metis": {"mumps_pivot_order": 5},
     "fill": {},  # no option: the lifted z, c are recomputed for the new design first
+    "primal": {},  # no option: the previous primal only, solved with the cold options (no multipliers)
 }
 LINEAR_SOLVER = ("pivot_amd", "pivot_metis")
 
@@ -65,7 +66,7 @@ def replay(task_name: str, variant: str, steps: int) -> None:
         counts = []
         for k in range(1, steps + 1):
             start = dataclasses.replace(sol, primal=ocp.fill_lifted(sol.primal, Ws[k])) if variant == "fill" else sol
-            new = ocp.solve(Ws[k], x0, start, warm=True)
+            new = ocp.solve(Ws[k], x0, start, warm=variant != "primal")
             counts.append(new.iterations if new.success else f"{new.iterations} failed")
             iterations += new.iterations
             cpu += new.cpu_s
