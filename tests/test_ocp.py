@@ -268,3 +268,33 @@ def test_control_effort_is_penalised_everywhere(hs_task, hs_solutions, W_naca):
         assert sol.success and hs_solutions[i].success
         assert control_effort(sol) <= 0.1 * control_effort(hs_solutions[i]), (
             control_effort(sol), control_effort(hs_solutions[i]), np.abs(sol.Um).max())
+
+
+@pytest.mark.skipif(__import__("shutil").which("gcc") is None, reason="no C compiler: the interpreted graph is used")
+def test_compiled_surrogate_gives_the_interpreted_numbers(monkeypatch):
+    """The NLP IPOPT solves with the surrogate as compiled call nodes against the inlined SX
+    graph: the same constraints (1e-10) at random points and the same solve."""
+    import casadi as ca
+
+    from codesign.ocp import COMPILE_ENV
+
+    task = short_perching()
+    monkeypatch.setenv(COMPILE_ENV, "1")
+    compiled = GliderOCP(task)
+    monkeypatch.setenv(COMPILE_ENV, "0")
+    plain = GliderOCP(task)
+    assert compiled.compiled_surrogate and not plain.compiled_surrogate
+    g_compiled = ca.Function("g", [compiled.nlp["x"], compiled.nlp["p"]], [compiled.nlp["g"]])
+    rng = np.random.default_rng(4)
+    for _ in range(3):
+        v = 0.3 * rng.standard_normal(plain.n_x)
+        p = np.concatenate([0.05 * rng.standard_normal(plain.n_w), rng.standard_normal(7)])
+        a, b = np.asarray(g_compiled(v, p)).ravel(), np.asarray(plain.constraint_fn(v, p)).ravel()
+        assert np.max(np.abs(a - b)) <= 1e-10 * max(1.0, np.max(np.abs(b)))
+    W = np.asarray(cons.design_maps(geometry.NACA4412, task)[0]).ravel()
+    x0 = np.array(PERCHING_STATES[0])
+    s1, s0 = compiled.solve(W, x0), plain.solve(W, x0)
+    assert s1.success and s0.success
+    assert s1.iterations == s0.iterations
+    assert s1.objective == pytest.approx(s0.objective, rel=1e-10)
+    assert np.max(np.abs(s1.primal - s0.primal)) <= 1e-8

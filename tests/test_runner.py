@@ -286,4 +286,4 @@ def test_result_records_peak_memory(tmp_path, short_evaluator):
     runner.run("fixed", short_evaluator.task, 5.0, 0, tmp_path / "fixed", evaluator=short_evaluator, audit_final=False)
     peak = json.loads((tmp_path / "fixed" / runner.RESULT).read_text())["peak_rss_mb"]
     assert set(peak) == {"process", "children"}
-    assert 50.0 < peak["process"] <= resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0 + 1e-6
+    assert 50.0 < peak["process"] <= resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0 + 0.05  # rounded to 0.1 MB

@@ -26,9 +26,11 @@ changes p. Nothing here knows about designs, NeuralFoil or the clock.
 
 from __future__ import annotations
 
+import os
+import shutil
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import casadi as ca
 import numpy as np
@@ -52,6 +54,33 @@ IPOPT_WARM = {
     "mu_strategy": "adaptive",
 }
 SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+#: Environment switch: CODESIGN_COMPILE=0 solves with the interpreted SX graph only.
+COMPILE_ENV = "CODESIGN_COMPILE"
+
+
+def compiled_point_aero(fn: ca.Function) -> ca.Function | None:
+    """The point surrogate `fn` (z, W) -> (3,) as a call node compiled to C (CasADi `jit`,
+    gcc -O2, its derivatives too), not differentiated in W (a parameter for IPOPT), or None
+    when no C compiler is found, `CODESIGN_COMPILE=0`, or the compilation fails.
+
+    Inlined, the 21 x 13 Chebyshev surrogate's second derivatives at every collocation point
+    are most of IPOPT's Hessian (3.7 M SX instructions at 200 intervals); as one compiled
+    function called per point the same solve takes 0.65x the CPU: perching state 2, NACA
+    4412, cold, 1.40 against 2.15 CPU s with the same 44 iterations and the same primal
+    solution to 0.0 (measured side by side in one process). The implicit gradient, which
+    needs d/dW, keeps the inlined graph (`GliderOCP.nlp_inline`)."""
+    compiler = shutil.which("gcc")
+    if os.environ.get(COMPILE_ENV, "1") == "0" or compiler is None:
+        return None
+    jit = {"jit": True, "compiler": "shell", "jit_options": {"compiler": compiler, "flags": ["-O2"]}}
+    z, W = ca.SX.sym("z", 2), ca.SX.sym("w", fn.size1_in(1))
+    try:
+        return ca.Function("aero_point", [z, W], [fn(z, W)],
+                           {"never_inline": True, "is_diff_in": [True, False], **jit, "der_options": jit})
+    except RuntimeError:  # no usable compiler after all: the interpreted graph gives the same numbers
+        return None
 
 
 @dataclass
@@ -128,22 +157,43 @@ class GliderOCP:
 
     # ------------------------------------------------------------------ build
     def _build(self) -> None:
-        t, p, o = self.task, self.task.glider, self.task.ocp
-        env, spec = t.envelope, self.spec
         self._index()
-        N = self.N
         V = ca.SX.sym("v", self.n_x)
         W = ca.SX.sym("w", self.n_w)
         xt = ca.SX.sym("x_target", gl.N_STATES)
+        self.aero_fn = self._point_aero()
+        # the NLP with the surrogate inlined: what the implicit gradient differentiates (also in W)
+        f, g, self.lbg, self.ubg, self.terminal = self._graph(V, W, xt, lambda zv: self.aero_fn(zv, W))
+        self.nlp_inline = {"x": V, "p": ca.vertcat(W, xt), "f": f, "g": g}
+        compiled = compiled_point_aero(self.aero_fn)
+        if compiled is None:
+            self.nlp = self.nlp_inline
+        else:  # the same NLP with the surrogate as compiled call nodes: what IPOPT solves
+            fc, gc, *_ = self._graph(V, W, xt, lambda zv: compiled(zv, W))
+            self.nlp = {"x": V, "p": ca.vertcat(W, xt), "f": fc, "g": gc}
+        self.compiled_surrogate = compiled is not None
+        self.terminal_fn = ca.Function("terminal", [V, xt], [self.terminal])
+        self.constraint_fn = ca.Function("g", [V, self.nlp_inline["p"]], [self.nlp_inline["g"]])
+
+    def _point_aero(self) -> ca.Function:
+        """The surrogate at one collocation point: (z = (alpha rad, log10 Re), W (n_w,)) -> (CL, CD, CM)."""
+        env, spec = self.task.envelope, self.spec
+        z = ca.SX.sym("z", 2)
+        W = ca.SX.sym("w", self.n_w)
         ka, kr = spec.shape
         Wm = [ca.reshape(W[i * ka * kr:(i + 1) * ka * kr], kr, ka).T for i in range(3)]
+        sa, sr = sg.scaled_inputs(z[0], z[1], env, CASADI)
+        ta = ca.vertcat(*sg.alpha_basis(sa, spec.degree_alpha, CASADI))
+        tr = ca.vertcat(*sg.chebyshev_vector(sr, spec.degree_re))
+        poly = tuple(ca.mtimes(ta.T, ca.mtimes(Wk, tr)) for Wk in Wm)
+        return ca.Function("aero", [z, W], [ca.vertcat(*sg.blend(poly, z[0], env, spec, CASADI))])
 
-        def aero(zv: Any) -> list[Any]:
-            sa, sr = sg.scaled_inputs(zv[0], zv[1], env, CASADI)
-            ta = ca.vertcat(*sg.alpha_basis(sa, spec.degree_alpha, CASADI))
-            tr = ca.vertcat(*sg.chebyshev_vector(sr, spec.degree_re))
-            poly = tuple(ca.mtimes(ta.T, ca.mtimes(Wk, tr)) for Wk in Wm)
-            return list(sg.blend(poly, zv[0], env, spec, CASADI))
+    def _graph(self, V: Any, W: Any, xt: Any,
+               aero: Callable[[Any], Any]) -> tuple[Any, Any, np.ndarray, np.ndarray, Any]:
+        """The transcription's expressions in the variables V, coefficients W and target xt,
+        `aero(z)` giving the surrogate (3,) at a point: (objective, g, lbg, ubg, terminal cost)."""
+        p, o = self.task.glider, self.task.ocp
+        N = self.N
 
         def point(i0: int) -> tuple[Any, Any, Any, Any]:
             return V[i0:i0 + 7], V[i0 + 7], V[i0 + 8:i0 + 10], V[i0 + 10:i0 + 13]
@@ -162,7 +212,7 @@ class GliderOCP:
             w = gl.wing_flow(p, x, CASADI)
             log_re = ca.log10(gl.reynolds(p, w.speed, p.c_w))
             add("lift_z", zv - ca.vertcat(w.alpha, log_re), 0.0, 0.0)
-            add("lift_c", c - ca.vertcat(*aero(zv)), 0.0, 0.0)
+            add("lift_c", c - aero(zv), 0.0, 0.0)
             f_at[i0] = ca.vertcat(*gl.dynamics(p, x, u, (c[0], c[1], c[2]), CASADI))
             if o.ground:
                 tail = x[1] - p.arm_hinge * ca.sin(x[2])
@@ -194,18 +244,9 @@ class GliderOCP:
             hs = V[self.h_idx]
             add("uniform_steps", hs[1:] - hs[:-1], 0.0, 0.0)
         eN = V[int(self.node0[-1]):int(self.node0[-1]) + 7] - xt
-        self.terminal = ca.bilin(Qd, eN, eN)
-        J += self.terminal
-        self.nlp = {"x": V, "p": ca.vertcat(W, xt), "f": J, "g": ca.vertcat(*g)}
-        self.lbg, self.ubg = np.array(lbg), np.array(ubg)
-        self.terminal_fn = ca.Function("terminal", [V, xt], [self.terminal])
-        self.constraint_fn = ca.Function("g", [V, self.nlp["p"]], [self.nlp["g"]])
-        self.aero_fn = self._aero_function(aero)
-
-    def _aero_function(self, aero: Any) -> ca.Function:
-        z = ca.SX.sym("z", 2)
-        W = self.nlp["p"][: self.n_w]
-        return ca.Function("aero", [z, W], [ca.vertcat(*aero(z))])
+        terminal = ca.bilin(Qd, eN, eN)
+        J += terminal
+        return J, ca.vertcat(*g), np.array(lbg), np.array(ubg), terminal
 
     def prepare(self, warm: bool = True) -> None:
         """Build the cold (and warm) IPOPT instances now (each generates its derivatives)."""

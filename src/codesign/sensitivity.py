@@ -115,7 +115,8 @@ class OCPSensitivity:
 
     def __init__(self, ocp: GliderOCP):
         self.ocp = ocp
-        v, p, f, g = ocp.nlp["x"], ocp.nlp["p"], ocp.nlp["f"], ocp.nlp["g"]
+        nlp = ocp.nlp_inline  # the surrogate inlined: IPOPT's graph does not differentiate in W
+        v, p, f, g = nlp["x"], nlp["p"], nlp["f"], nlp["g"]
         self._hess = SparseFunction(ocp.nlp_function("nlp_hess_l"))  # (v, p, lam_f, lam_g) -> triu(H)
         self._jac_g = SparseFunction(ocp.nlp_function("nlp_jac_g"))  # (v, p) -> (g, dg/dv)
         self._terminal_grad = ca.Function("terminal_grad", [v, p], [ca.densify(ca.gradient(ocp.terminal, v))])
