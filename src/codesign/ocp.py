@@ -28,8 +28,10 @@ from __future__ import annotations
 
 import os
 import shutil
+import tempfile
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable
 
 import casadi as ca
@@ -74,7 +76,11 @@ def compiled_point_aero(fn: ca.Function) -> ca.Function | None:
     compiler = shutil.which("gcc")
     if os.environ.get(COMPILE_ENV, "1") == "0" or compiler is None:
         return None
-    jit = {"jit": True, "compiler": "shell", "jit_options": {"compiler": compiler, "flags": ["-O2"]}}
+    # the generated C and the objects go to a temporary directory, never the working directory
+    tmp = Path(tempfile.gettempdir()) / "codesign_jit"
+    tmp.mkdir(exist_ok=True)
+    jit = {"jit": True, "compiler": "shell", "jit_name": "aero_point", "jit_temp_suffix": True,
+           "jit_options": {"compiler": compiler, "flags": ["-O2"], "directory": f"{tmp}{os.sep}"}}
     z, W = ca.SX.sym("z", 2), ca.SX.sym("w", fn.size1_in(1))
     try:
         return ca.Function("aero_point", [z, W], [fn(z, W)],
