@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -113,7 +114,7 @@ def score_dict(phi: float | None, sources: list[str], run_sources: list[str] | N
 
 def make_run(root: Path, task: str, strategy: str, *, budget=600.0, used=100.0, stop="finished",
              phis=(17.4, 16.0, 16.5, 15.0), final=True, result=True, seed=0, verify="pass",
-             pooled=None, phi_run=None, standalone=None, sources=None, score=True) -> Path:
+             pooled=None, phi_run=None, standalone=None, sources=None, score=True, peak_rss=1400.0) -> Path:
     """A run directory: trace with the given search Phis (all feasible, at CPU s used*(k+1)/n),
     result.json (the run's own score `phi_run`, "verify" null as in bench cells) and, with
     `score`, score.json: the pooled Phi `pooled` (default min(phis) + 0.1), `standalone`
@@ -145,7 +146,7 @@ def make_run(root: Path, task: str, strategy: str, *, budget=600.0, used=100.0, 
     payload = {"strategy": strategy, "task": task, "seed": seed, "budget_cpu_s": budget,
                "cpu_used_s": used, "overshoot_s": max(0.0, used - budget), "n_evaluations": len(phis),
                "stop_reason": stop, "phi": run_phi, "feasible": None if fr is None else True,
-               "final_cpu_s": 30.0, "machine": MACHINE, "final_record": fr, "verify": None,
+               "final_cpu_s": 30.0, "machine": MACHINE, "final_record": fr, "verify": None, "peak_rss_mb": peak_rss,
                "score": score_dict(run_phi, ["glide", "homotopy", "own", "continuation"])}
     (d / "result.json").write_text(json.dumps(payload))
     if score:
@@ -224,7 +225,8 @@ def test_budget_accuracy_and_unequal_budgets(synthetic):
     assert "budgets differ between runs: this is not an equal-budget table" in text.lower()
     section = text.split("## Budget accuracy")[1].split("\n## ")[0]
     nested = next(ln for ln in section.splitlines() if ln.startswith("| perching | nested |"))
-    assert "| 600 | 630.0 | 1.050 | 30.0 | budget | within target |" in nested
+    assert "| 600 | 630.0 | 1.050 | 30.0 | budget | within target | 1400 |" in nested
+    assert re.search(r"Peak resident memory per run .*: 1400-1400 MB over \d+ of \d+ runs", section)
     cmaes = next(ln for ln in section.splitlines() if ln.startswith("| landing | cmaes |"))
     assert "| 1.017 |" in cmaes
     assert "finished early" in next(ln for ln in section.splitlines() if ln.startswith("| perching | fixed |"))

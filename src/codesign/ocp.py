@@ -26,6 +26,7 @@ changes p. Nothing here knows about designs, NeuralFoil or the clock.
 
 from __future__ import annotations
 
+import functools
 import os
 import shutil
 import tempfile
@@ -163,23 +164,32 @@ class GliderOCP:
 
     # ------------------------------------------------------------------ build
     def _build(self) -> None:
+        """The symbols and the NLP IPOPT solves: the surrogate as compiled call nodes when a C
+        compiler is there (`compiled_point_aero`), else inlined (then `nlp` is `nlp_inline`)."""
         self._index()
-        V = ca.SX.sym("v", self.n_x)
-        W = ca.SX.sym("w", self.n_w)
-        xt = ca.SX.sym("x_target", gl.N_STATES)
+        self._V = ca.SX.sym("v", self.n_x)
+        self._W = ca.SX.sym("w", self.n_w)
+        self._xt = ca.SX.sym("x_target", gl.N_STATES)
+        V, W, xt = self._V, self._W, self._xt
         self.aero_fn = self._point_aero()
-        # the NLP with the surrogate inlined: what the implicit gradient differentiates (also in W)
-        f, g, self.lbg, self.ubg, self.terminal = self._graph(V, W, xt, lambda zv: self.aero_fn(zv, W))
-        self.nlp_inline = {"x": V, "p": ca.vertcat(W, xt), "f": f, "g": g}
         compiled = compiled_point_aero(self.aero_fn)
-        if compiled is None:
-            self.nlp = self.nlp_inline
-        else:  # the same NLP with the surrogate as compiled call nodes: what IPOPT solves
-            fc, gc, *_ = self._graph(V, W, xt, lambda zv: compiled(zv, W))
-            self.nlp = {"x": V, "p": ca.vertcat(W, xt), "f": fc, "g": gc}
         self.compiled_surrogate = compiled is not None
+        point = (lambda zv: compiled(zv, W)) if compiled is not None else (lambda zv: self.aero_fn(zv, W))
+        f, g, self.lbg, self.ubg, self.terminal = self._graph(V, W, xt, point)
+        self.nlp = {"x": V, "p": ca.vertcat(W, xt), "f": f, "g": g}
+        if compiled is None:
+            self.__dict__["nlp_inline"] = self.nlp
         self.terminal_fn = ca.Function("terminal", [V, xt], [self.terminal])
-        self.constraint_fn = ca.Function("g", [V, self.nlp_inline["p"]], [self.nlp_inline["g"]])
+        self.constraint_fn = ca.Function("g", [V, self.nlp["p"]], [g])
+
+    @functools.cached_property
+    def nlp_inline(self) -> dict[str, Any]:
+        """The same NLP with the surrogate inlined as SX, what the implicit gradient differentiates
+        (also in W, which the compiled call node is not). Built on first use: only
+        `sensitivity.OCPSensitivity` needs it, and it is half of the build."""
+        V, W, xt = self._V, self._W, self._xt
+        f, g, *_ = self._graph(V, W, xt, lambda zv: self.aero_fn(zv, W))
+        return {"x": V, "p": ca.vertcat(W, xt), "f": f, "g": g}
 
     def _point_aero(self) -> ca.Function:
         """The surrogate at one collocation point: (z = (alpha rad, log10 Re), W (n_w,)) -> (CL, CD, CM)."""

@@ -37,7 +37,7 @@ VERSION_KEYS = ["codesign", "python", "casadi", "jax", "neuralfoil", "numpy", "s
 RESULT_COLUMNS = ["task", "strategy", "seed", "status", "phi", "phi_run", "phi_standalone", "phi_cold", "phi_own",
                   "standalone_gap", "sources", "feasible", "search_best_phi", "budget_cpu_s", "cpu_used_s",
                   "cpu_ratio", "overshoot_s", "n_evaluations", "stop_reason", "paper_phi", "verified",
-                  "local_error_max", "phi_refined_change", "replay_change_max"]
+                  "local_error_max", "phi_refined_change", "replay_change_max", "peak_rss_mb"]
 #: |phi_standalone / phi - 1| above which a row disagrees with `codesign evaluate`
 AGREEMENT_TOL = 0.02
 #: how a final design that failed `codesign verify`, or has no saved audit, is marked
@@ -602,14 +602,26 @@ def _budget_accuracy_lines(runs: list[dict[str, Any]]) -> list[str]:
          "max_cpu_time). Runs that finished early (fixed, sequential, nested after its iteration count) are",
          "listed as 'finished early': a ratio below 1 is expected there.",
          f"{len(ok)} of {len(stopped)} budget-stopped runs are within target"
-         + (f"; the largest ratio is {worst:.3f}." if worst is not None else "."), "",
-         "| task | strategy | seed | budget CPU s | used CPU s | used/budget | overshoot s | stop reason | target |",
-         "| --- | --- | ---: | ---: | ---: | ---: | ---: | --- | --- |"]
+         + (f"; the largest ratio is {worst:.3f}." if worst is not None else "."),
+         _memory_line(runs), "",
+         "| task | strategy | seed | budget CPU s | used CPU s | used/budget | overshoot s | stop reason | target "
+         "| peak RSS MB |",
+         "| --- | --- | ---: | ---: | ---: | ---: | ---: | --- | --- | ---: |"]
     for r in runs:
         L.append(f"| {r['task']} | {r['strategy']} | {r['seed']} | {fmt(r.get('budget_cpu_s'), 0)} | "
                  f"{fmt(r.get('cpu_used_s'), 1)} | {fmt(r['cpu_ratio'], 3)} | {fmt(r.get('overshoot_s'), 1)} | "
-                 f"{r.get('stop_reason', 'n/a')} | {_verdict(r)} |")
+                 f"{r.get('stop_reason', 'n/a')} | {_verdict(r)} | {fmt(r.get('peak_rss_mb'), 0)} |")
     return L + [""]
+
+
+def _memory_line(runs: list[dict[str, Any]]) -> str:
+    """The spread of the runs' peak resident memory (result.json's peak_rss_mb: the run's process
+    and its finished children), the flat-memory check across a bench."""
+    peaks = [v for v in (to_float(r.get("peak_rss_mb")) for r in runs) if v is not None]
+    if not peaks:
+        return "Peak resident memory: not recorded by these runs (older runner)."
+    return (f"Peak resident memory per run (the run's process and its finished children): "
+            f"{min(peaks):.0f}-{max(peaks):.0f} MB over {len(peaks)} of {len(runs)} runs.")
 
 
 def _constraint_lines(runs: list[dict[str, Any]]) -> list[str]:
