@@ -114,7 +114,8 @@ def score_dict(phi: float | None, sources: list[str], run_sources: list[str] | N
 
 def make_run(root: Path, task: str, strategy: str, *, budget=600.0, used=100.0, stop="finished",
              phis=(17.4, 16.0, 16.5, 15.0), final=True, result=True, seed=0, verify="pass",
-             pooled=None, phi_run=None, standalone=None, sources=None, score=True, peak_rss=1400.0) -> Path:
+             pooled=None, phi_run=None, standalone=None, sources=None, score=True,
+             peak_rss={"process": 1400.0, "children": 650.0}) -> Path:
     """A run directory: trace with the given search Phis (all feasible, at CPU s used*(k+1)/n),
     result.json (the run's own score `phi_run`, "verify" null as in bench cells) and, with
     `score`, score.json: the pooled Phi `pooled` (default min(phis) + 0.1), `standalone`
@@ -219,14 +220,20 @@ def test_cost_table_has_ours_beside_the_papers(synthetic):
     assert table_row(md, "cmaes")[3].startswith("n/a")  # never found a feasible design
 
 
+def rows_of(root: Path) -> dict:
+    return {(r["task"], r["strategy"]): r for r in csv.DictReader(open(root / "results.csv"))}
+
+
 def test_budget_accuracy_and_unequal_budgets(synthetic):
     root, md = synthetic
     text = md.read_text()
     assert "budgets differ between runs: this is not an equal-budget table" in text.lower()
     section = text.split("## Budget accuracy")[1].split("\n## ")[0]
     nested = next(ln for ln in section.splitlines() if ln.startswith("| perching | nested |"))
-    assert "| 600 | 630.0 | 1.050 | 30.0 | budget | within target | 1400 |" in nested
-    assert re.search(r"Peak resident memory per run .*: 1400-1400 MB over \d+ of \d+ runs", section)
+    assert "| 600 | 630.0 | 1.050 | 30.0 | budget | within target | 1400 / 650 |" in nested
+    assert re.search(r"Peak resident memory \(.*\): 1400-1400 MB over \d+ of \d+ runs; its finished child "
+                     r"processes \(evaluation workers\): up to 650 MB\.", section)
+    assert float(rows_of(root)["perching", "nested"]["peak_rss_process_mb"]) == 1400.0
     cmaes = next(ln for ln in section.splitlines() if ln.startswith("| landing | cmaes |"))
     assert "| 1.017 |" in cmaes
     assert "finished early" in next(ln for ln in section.splitlines() if ln.startswith("| perching | fixed |"))

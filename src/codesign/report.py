@@ -37,7 +37,8 @@ VERSION_KEYS = ["codesign", "python", "casadi", "jax", "neuralfoil", "numpy", "s
 RESULT_COLUMNS = ["task", "strategy", "seed", "status", "phi", "phi_run", "phi_standalone", "phi_cold", "phi_own",
                   "standalone_gap", "sources", "feasible", "search_best_phi", "budget_cpu_s", "cpu_used_s",
                   "cpu_ratio", "overshoot_s", "n_evaluations", "stop_reason", "paper_phi", "verified",
-                  "local_error_max", "phi_refined_change", "replay_change_max", "peak_rss_mb"]
+                  "local_error_max", "phi_refined_change", "replay_change_max", "peak_rss_process_mb",
+                  "peak_rss_children_mb"]
 #: |phi_standalone / phi - 1| above which a row disagrees with `codesign evaluate`
 AGREEMENT_TOL = 0.02
 #: how a final design that failed `codesign verify`, or has no saved audit, is marked
@@ -266,7 +267,7 @@ def _write_results_csv(out: Path, runs: list[dict[str, Any]], paper: dict[str, d
         for r in runs:
             w.writerow({**r, "cpu_ratio": "" if r["cpu_ratio"] is None else f"{r['cpu_ratio']:.4f}",
                         "paper_phi": paper.get(r["task"], {}).get(r["strategy"]), **_score_csv(r),
-                        **_verify_csv(r)})
+                        **_verify_csv(r), **dict(zip(("peak_rss_process_mb", "peak_rss_children_mb"), peak_rss(r)))})
 
 
 def _write_evaluations_csv(out: Path, runs: list[dict[str, Any]]) -> None:
@@ -605,23 +606,37 @@ def _budget_accuracy_lines(runs: list[dict[str, Any]]) -> list[str]:
          + (f"; the largest ratio is {worst:.3f}." if worst is not None else "."),
          _memory_line(runs), "",
          "| task | strategy | seed | budget CPU s | used CPU s | used/budget | overshoot s | stop reason | target "
-         "| peak RSS MB |",
+         "| peak RSS MB (process / children) |",
          "| --- | --- | ---: | ---: | ---: | ---: | ---: | --- | --- | ---: |"]
     for r in runs:
+        proc, kids = peak_rss(r)
         L.append(f"| {r['task']} | {r['strategy']} | {r['seed']} | {fmt(r.get('budget_cpu_s'), 0)} | "
                  f"{fmt(r.get('cpu_used_s'), 1)} | {fmt(r['cpu_ratio'], 3)} | {fmt(r.get('overshoot_s'), 1)} | "
-                 f"{r.get('stop_reason', 'n/a')} | {_verdict(r)} | {fmt(r.get('peak_rss_mb'), 0)} |")
+                 f"{r.get('stop_reason', 'n/a')} | {_verdict(r)} | {fmt(proc, 0)} / {fmt(kids, 0)} |")
     return L + [""]
 
 
+def peak_rss(r: dict[str, Any]) -> tuple[float | None, float | None]:
+    """(process, children) peak resident memory in MB of a run (result.json's peak_rss_mb, as
+    `runner.peak_rss_mb` writes it: the process's own peak so far and its finished children's
+    largest), (None, None) when the run did not record it."""
+    v = r.get("peak_rss_mb")
+    if isinstance(v, dict):
+        return to_float(v.get("process")), to_float(v.get("children"))
+    return to_float(v), None
+
+
 def _memory_line(runs: list[dict[str, Any]]) -> str:
-    """The spread of the runs' peak resident memory (result.json's peak_rss_mb: the run's process
-    and its finished children), the flat-memory check across a bench."""
-    peaks = [v for v in (to_float(r.get("peak_rss_mb")) for r in runs) if v is not None]
-    if not peaks:
+    """The spread of the runs' peak resident memory, the flat-memory check across a bench. A
+    bench worker runs several cells in one process, so its peak so far is a running maximum:
+    memory that grew from cell to cell would show as rising values."""
+    procs = [p for p in (peak_rss(r)[0] for r in runs) if p is not None]
+    if not procs:
         return "Peak resident memory: not recorded by these runs (older runner)."
-    return (f"Peak resident memory per run (the run's process and its finished children): "
-            f"{min(peaks):.0f}-{max(peaks):.0f} MB over {len(peaks)} of {len(runs)} runs.")
+    kids = [k for k in (peak_rss(r)[1] for r in runs) if k is not None]
+    return (f"Peak resident memory (the run's process, a running maximum over the cells its bench worker ran): "
+            f"{min(procs):.0f}-{max(procs):.0f} MB over {len(procs)} of {len(runs)} runs"
+            + (f"; its finished child processes (evaluation workers): up to {max(kids):.0f} MB." if kids else "."))
 
 
 def _constraint_lines(runs: list[dict[str, Any]]) -> list[str]:
