@@ -142,14 +142,54 @@ def test_missing_key(tmp_path: Path, line: str, key: str, section: str) -> None:
     _raises(_write(tmp_path, _edit(line, "")), "missing key", key, section)
 
 
-def test_missing_section(tmp_path: Path) -> None:
-    text = _edit(r"^\[surrogate\]$", "[surrogate_typo]")
-    _raises(_write(tmp_path, text), "missing key 'surrogate'")
+@pytest.mark.parametrize("section", ["surrogate", "design", "verify"])
+def test_misspelt_section(tmp_path: Path, section: str) -> None:
+    text = _edit(rf"^\[{section}\]$", f"[{section}_typo]")
+    _raises(_write(tmp_path, text), f"unknown key '{section}_typo'", f"did you mean '{section}'?")
 
 
-def test_missing_design_section(tmp_path: Path) -> None:
-    text = _edit(r"^\[design\]$", "[design_typo]")
-    _raises(_write(tmp_path, text), "missing section [design]")
+@pytest.mark.parametrize("section", ["surrogate", "design", "score"])
+def test_missing_section(tmp_path: Path, section: str) -> None:
+    text = PERCHING.read_text()
+    start = text.index(f"[{section}]")
+    end = text.find("\n[", start)
+    _raises(_write(tmp_path, text[:start] + (text[end + 1:] if end >= 0 else "")), f"missing section [{section}]")
+
+
+@pytest.mark.parametrize("line, repl, section, fragment", [
+    (r"^max_cpu_time = .*$", "max_cpu_tim = 0.001", "[ocp]", "unknown key 'max_cpu_tim'; did you mean 'max_cpu_time'?"),
+    (r"^n_re = .*$", 'n_re = 32\ncolour = "red"', "[envelope]", "unknown key 'colour'"),
+    (r"^name = .*$", 'name = "perching"\ncolour = "red"', "", "unknown key 'colour'"),
+    (r"^gate_slope = .*$", "gate_slop = 20.0", "[surrogate]", "did you mean 'gate_slope'?"),
+    (r"^aggregate = .*$", 'agregate = "mean"', "[constraints]", "did you mean 'aggregate'?"),
+    (r"^homotopy_steps = .*$", "homotopy_step = 8", "[score]", "did you mean 'homotopy_steps'?"),
+    (r"^rtol = .*$", "rtl = 1e-10", "[verify]", "did you mean 'rtol'?"),
+    (r"^fixed = .*$", "fixd = 19.06", "[paper]", "did you mean 'fixed'?"),
+])
+def test_unknown_key_names_the_closest(tmp_path: Path, line: str, repl: str, section: str, fragment: str) -> None:
+    _raises(_write(tmp_path, _edit(line, repl)), section, fragment)
+
+
+@pytest.mark.parametrize("line, repl, fragment", [
+    (r"^horizon = .*$", "horizon = 16.7", "[ocp]: 'horizon' must be an integer, got 16.7"),
+    (r"^horizon = .*$", 'horizon = "fifty"', "[ocp]: 'horizon' must be an integer, got 'fifty'"),
+    (r"^segments = .*$", "segments = true", "[ocp]: 'segments' must be an integer, got True"),
+    (r"^max_cpu_time = .*$", "max_cpu_time = -1.0", "[ocp]: 'max_cpu_time' must be > 0"),
+    (r"^tol = .*$", "tol = inf", "[ocp]: 'tol' must be a finite number"),
+    (r"^uniform_steps = .*$", "uniform_steps = 1", "[ocp]: 'uniform_steps' must be true or false"),
+    (r"^n_alpha = .*$", "n_alpha = 1", "[envelope]: 'n_alpha' must be >= 2"),
+    (r"^model_size = .*$", 'model_size = "huge"', "[surrogate]: 'model_size' must be one of"),
+    (r"^verify_candidates = .*$", "verify_candidates = 0", "[score]: 'verify_candidates' must be >= 1"),
+    (r"^cm_rms_max = .*$", "cm_rms_max = 0.0", "[verify]: 'cm_rms_max' must be > 0"),
+    (r"^nested = .*$", 'nested = "13.43"', "[paper]: 'nested' must be a number"),
+])
+def test_wrong_kind_names_file_section_and_key(tmp_path: Path, line: str, repl: str, fragment: str) -> None:
+    _raises(_write(tmp_path, _edit(line, repl)), fragment)
+
+
+def test_nan_in_an_initial_state_names_its_entry(tmp_path: Path) -> None:
+    text = _edit(r"^    \[-8\.5, 0\.0, 0\.0, 0\.0, 6\.0, ", "    [-8.5, 0.0, 0.0, 0.0, nan, ")
+    _raises(_write(tmp_path, text), "[ocp]: 'initial_states'[1][4] must be a finite number, got nan")
 
 
 @pytest.mark.parametrize("key", ["te_thickness_min", "te_thickness_max"])
@@ -158,13 +198,14 @@ def test_missing_design_key(tmp_path: Path, key: str) -> None:
 
 
 @pytest.mark.parametrize("line, repl, fragment", [
-    (r"^te_thickness_max = .*$", 'te_thickness_max = "0.01"', "'te_thickness_max' must be a finite number"),
-    (r"^te_thickness_max = .*$", "te_thickness_max = true", "'te_thickness_max' must be a finite number"),
+    (r"^te_thickness_max = .*$", 'te_thickness_max = "0.01"', "'te_thickness_max' must be a number"),
+    (r"^te_thickness_max = .*$", "te_thickness_max = true", "'te_thickness_max' must be a number"),
     (r"^te_thickness_max = .*$", "te_thickness_max = nan", "'te_thickness_max' must be a finite number"),
     (r"^te_thickness_max = .*$", "te_thickness_max = 0.06", "'te_thickness_max' = 0.06 is outside the geometry sanity box"),
     (r"^te_thickness_min = .*$", "te_thickness_min = -0.001", "'te_thickness_min' = -0.001 is outside"),
     (r"^te_thickness_min = .*$", "te_thickness_min = 0.01", "need te_thickness_min < te_thickness_max"),
-    (r"^te_thickness_max = .*$", "te_thickness_max = 0.01\nte_thickness_mx = 0.02", "unknown key(s) ['te_thickness_mx']"),
+    (r"^te_thickness_max = .*$", "te_thickness_max = 0.01\nte_thickness_mx = 0.02",
+     "unknown key 'te_thickness_mx'; did you mean 'te_thickness_max'?"),
 ])
 def test_bad_design_value(tmp_path: Path, line: str, repl: str, fragment: str) -> None:
     _raises(_write(tmp_path, _edit(line, repl)), "[design]", fragment)
@@ -182,23 +223,25 @@ def test_wrong_q(tmp_path: Path, value: str) -> None:
 
 def test_wrong_length_initial_state(tmp_path: Path) -> None:
     text = _edit(r"^    \[-8\.5, 0\.0, .*$", "    [-8.5, 0.0, 0.0],")
-    _raises(_write(tmp_path, text), "initial_states[1]", "7 finite numbers")
+    _raises(_write(tmp_path, text), "[ocp]: 'initial_states'[1] must be a list of 7 numbers")
 
 
-@pytest.mark.parametrize("line, repl", [
-    (r"^R = .*$", "R = -0.001"),
-    (r"^S = .*$", "S = -1.0"),
-    (r"^Q = .*$", "Q = [10.0, 10.0, 5.0, -0.01, 5.0, 5.0, 2.0]"),
+@pytest.mark.parametrize("line, repl, fragment", [
+    (r"^R = .*$", "R = -0.001", "'R' must be >= 0"),
+    (r"^S = .*$", "S = -1.0", "'S' must be >= 0"),
+    (r"^Q = .*$", "Q = [10.0, 10.0, 5.0, -0.01, 5.0, 5.0, 2.0]", "'Q', 'R', 'S' must be >= 0"),
 ])
-def test_negative_weights(tmp_path: Path, line: str, repl: str) -> None:
-    _raises(_write(tmp_path, _edit(line, repl)), "Q, R, S must be >= 0")
+def test_negative_weights(tmp_path: Path, line: str, repl: str, fragment: str) -> None:
+    _raises(_write(tmp_path, _edit(line, repl)), "[ocp]", fragment)
 
 
-@pytest.mark.parametrize("horizon, segments", [(1, 1), (0, 100), (-3, 4), (10, 0)])
-def test_mesh_too_short(tmp_path: Path, horizon: int, segments: int) -> None:
+@pytest.mark.parametrize("horizon, segments, fragment", [
+    (1, 1, "at least 2 intervals"), (0, 100, "'horizon' must be >= 1"), (-3, 4, "'horizon' must be >= 1"),
+    (10, 0, "'segments' must be >= 1")])
+def test_mesh_too_short(tmp_path: Path, horizon: int, segments: int, fragment: str) -> None:
     text = _edit(r"^horizon = .*$", f"horizon = {horizon}")
     text = _edit(r"^segments = .*$", f"segments = {segments}", text)
-    _raises(_write(tmp_path, text), "at least 2 intervals")
+    _raises(_write(tmp_path, text), "[ocp]", fragment)
 
 
 def test_non_numeric_value(tmp_path: Path) -> None:
@@ -207,10 +250,10 @@ def test_non_numeric_value(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("line, repl, fragment", [
     (r"^duration_guess = .*$", "duration_guess = 20.0", "duration_guess"),
-    (r"^u_max = .*$", "u_max = 0.0", "u_max > 0"),
-    (r"^h_min = .*$", "h_min = 0.5", "h_min < h_max"),
-    (r"^phi_max = .*$", "phi_max = -2.0", "phi_min < phi_max"),
-    (r"^aggregate = .*$", 'aggregate = "median"', "aggregate"),
+    (r"^u_max = .*$", "u_max = 0.0", "[ocp]: 'u_max' must be > 0"),
+    (r"^h_min = .*$", "h_min = 0.5", "0 < 'h_min' < 'h_max'"),
+    (r"^phi_max = .*$", "phi_max = -2.0", "need 'phi_min' < 'phi_max'"),
+    (r"^aggregate = .*$", 'aggregate = "median"', "[constraints]: 'aggregate' must be one of"),
     (r"^alpha_min_deg = .*$", "alpha_min_deg = 30.0", "invalid envelope"),
 ])
 def test_inconsistent_values(tmp_path: Path, line: str, repl: str, fragment: str) -> None:
@@ -219,18 +262,24 @@ def test_inconsistent_values(tmp_path: Path, line: str, repl: str, fragment: str
 
 def test_initial_phi_outside_bounds(tmp_path: Path) -> None:
     text = _edit(r"^    \[-10\.0, 0\.0, 0\.0, 0\.0, ", "    [-10.0, 0.0, 0.0, 1.0, ")
-    _raises(_write(tmp_path, text), "initial_states[3]", "phi outside")
+    _raises(_write(tmp_path, text), "[ocp]: 'initial_states'[3] has phi = 1.0 outside")
 
 
 def test_bad_platform_path(tmp_path: Path) -> None:
     text = _edit(r"^platform = .*$", 'platform = "no_such_platform.toml"')
-    _raises(_write(tmp_path, text), "cannot read platform file", "no_such_platform.toml")
+    _raises(_write(tmp_path, text), "'platform' -> names", "no_such_platform.toml", "which is not a file")
 
 
 def test_malformed_platform_file(tmp_path: Path) -> None:
+    platform = tmp_path / "glider.toml"
     broken = PLATFORM.read_text().replace("[area]", "[areas]")
-    _raises(_write(tmp_path, PERCHING.read_text(), platform=broken), "platform table", "area")
-    _raises(_write(tmp_path, PERCHING.read_text(), platform="[mass\n"), "cannot read platform file")
+    _raises(_write(tmp_path, PERCHING.read_text(), platform=broken), "'platform'", str(platform),
+            "unknown key 'areas'; did you mean 'area'?")
+    _raises(_write(tmp_path, PERCHING.read_text(), platform="[mass\n"), str(platform), "not valid TOML")
+    broken = PLATFORM.read_text().replace("wing = 0.035", "wing = -0.035")
+    _raises(_write(tmp_path, PERCHING.read_text(), platform=broken), f"{platform} [mass]: 'wing' must be > 0")
+    broken = PLATFORM.read_text().replace('inertia = "point_masses"', 'inertia = "measured"')
+    _raises(_write(tmp_path, PERCHING.read_text(), platform=broken), f"{platform} [model]: 'inertia' must be one of")
 
 
 def test_unknown_override() -> None:
@@ -308,9 +357,9 @@ def test_fingerprint_ignores_path_and_paper_but_not_files(tmp_path: Path) -> Non
 
 @pytest.mark.parametrize("line, repl, fragment", [
     (r"^local_error_max = .*$", "", "missing key 'local_error_max'"),
-    (r"^replay_change_max = .*$", "replay_change_max = 0.0", "'replay_change_max' must be a positive number"),
-    (r"^rtol = .*$", 'rtol = "1e-10"', "'rtol' must be a finite number"),
-    (r"^atol = .*$", "atol = 1e-10\nsloppy = 1.0", "unknown key(s) ['sloppy']"),
+    (r"^replay_change_max = .*$", "replay_change_max = 0.0", "'replay_change_max' must be > 0"),
+    (r"^rtol = .*$", 'rtol = "1e-10"', "'rtol' must be a number, got '1e-10'"),
+    (r"^atol = .*$", "atol = 1e-10\nsloppy = 1.0", "unknown key 'sloppy'"),
 ])
 def test_bad_verify_value(tmp_path: Path, line: str, repl: str, fragment: str) -> None:
     _raises(_write(tmp_path, _edit(line, repl)), "[verify]", fragment)

@@ -18,7 +18,7 @@ JAX arrays or CasADi symbols alike.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Mapping, NamedTuple
+from typing import Any, NamedTuple
 
 from .backend import NUMPY, Ops
 
@@ -29,7 +29,7 @@ SPEED_EPS = 1e-8  # m^2/s^2, keeps |v| differentiable at rest (as the paper's co
 
 @dataclass(frozen=True)
 class GliderParams:
-    """Platform parameters (SI units). Built from `tasks/glider.toml` by `from_mapping`."""
+    """Platform parameters (SI units). Read from `tasks/glider.toml` by `codesign.task`."""
 
     m_f: float
     m_w: float
@@ -46,22 +46,6 @@ class GliderParams:
     mu: float = 1.789e-5
     g: float = 9.81
     moment_sign: float = 1.0  # +1: physics (nose-up moment raises theta); -1: the paper code's
-
-    @classmethod
-    def from_mapping(cls, d: Mapping[str, Any]) -> "GliderParams":
-        """Read the nested platform table (`[mass]`, `[length]`, `[area]`, `[chord]`, `[air]`)."""
-        try:
-            return cls(
-                m_f=float(d["mass"]["fuselage"]), m_w=float(d["mass"]["wing"]),
-                m_e=float(d["mass"]["elevator"]),
-                l=float(d["length"]["elevator_hinge"]), l_e=float(d["length"]["elevator_arm"]),
-                l_f=float(d["length"]["fuselage"]), l_w=float(d["length"]["wing"]),
-                S_w=float(d["area"]["wing"]), S_e=float(d["area"]["elevator"]),
-                c_w=float(d["chord"]["wing"]), c_e=float(d["chord"]["elevator"]),
-                rho=float(d["air"]["rho"]), mu=float(d["air"]["mu"]), g=float(d["air"]["g"]),
-            )
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ValueError(f"platform table is missing or has a bad entry: {exc!r}") from exc
 
     @property
     def mass(self) -> float:

@@ -159,13 +159,10 @@ def load_bench(out: Path) -> dict[str, Any] | None:
 
 def task_file(task: str) -> dict[str, Any]:
     """The parsed ``tasks/<task>.toml`` (read as data, not as a `Task`), or {} if unreadable."""
-    import tomllib
-
-    from .task import TASKS_DIR
-    p = TASKS_DIR / f"{task}.toml"
+    from .task import TASKS_DIR, TaskError, read_toml
     try:
-        return tomllib.loads(p.read_text())
-    except (OSError, ValueError):
+        return read_toml(TASKS_DIR / f"{task}.toml")
+    except TaskError:
         return {}
 
 

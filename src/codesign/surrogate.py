@@ -49,11 +49,6 @@ class Envelope:
         if self.n_alpha < 2 or self.n_re < 2:
             raise ValueError(f"envelope needs at least 2 nodes per axis: {self}")
 
-    @classmethod
-    def from_mapping(cls, d: Mapping[str, Any]) -> "Envelope":
-        return cls(float(d["alpha_min_deg"]), float(d["alpha_max_deg"]), float(d["re_min"]),
-                   float(d["re_max"]), int(d.get("n_alpha", 32)), int(d.get("n_re", 32)))
-
     @property
     def alpha_min(self) -> float:
         return float(np.deg2rad(self.alpha_min_deg))
@@ -88,11 +83,6 @@ class SurrogateSpec:
     model_size: str = "xxxlarge"
     gate_slope: float = 20.0
     gate_margin_deg: float = 0.0
-
-    @classmethod
-    def from_mapping(cls, d: Mapping[str, Any]) -> "SurrogateSpec":
-        return cls(int(d["degree_alpha"]), int(d["degree_re"]), str(d.get("model_size", "xxxlarge")),
-                   float(d.get("gate_slope", 20.0)), float(d.get("gate_margin_deg", 0.0)))
 
     @property
     def shape(self) -> tuple[int, int]:

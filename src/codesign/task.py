@@ -20,12 +20,13 @@ import numpy as np
 from . import geometry
 from .glider import N_STATES, GliderParams
 from .surrogate import Envelope, SurrogateSpec
+from .tables import Key, TableError, optional, read_table, unknown_key_message
 
 TASKS_DIR = Path(__file__).resolve().parents[2] / "tasks"
 
 
-class TaskError(ValueError):
-    """A task file is missing, malformed or inconsistent."""
+class TaskError(TableError):
+    """A task file is missing, malformed or inconsistent (the message names file, section and key)."""
 
 
 @dataclass(frozen=True)
@@ -88,16 +89,7 @@ class VerifySpec:
     @classmethod
     def from_mapping(cls, d: Mapping[str, Any], where: str) -> "VerifySpec":
         """Every key is required (thresholds are decided in the task file, before any result)."""
-        values = {}
-        for key in cls.__dataclass_fields__:
-            v = _number(d, key, f"{where} [verify]")
-            if not v > 0:
-                raise TaskError(f"{where} [verify]: '{key}' must be a positive number, got {v!r}")
-            values[key] = v
-        unknown = sorted(set(d) - set(cls.__dataclass_fields__))
-        if unknown:
-            raise TaskError(f"{where} [verify]: unknown key(s) {unknown}")
-        return cls(**values)
+        return cls(**read_table(d, VERIFY_KEYS, f"{where} [verify]"))
 
 
 @dataclass(frozen=True)
@@ -114,16 +106,7 @@ class ScoreSpec:
     @classmethod
     def from_mapping(cls, d: Mapping[str, Any], where: str) -> "ScoreSpec":
         """Every key is required (the rule is decided in the task file, before any result)."""
-        unknown = sorted(set(d) - set(cls.__dataclass_fields__))
-        if unknown:
-            raise TaskError(f"{where} [score]: unknown key(s) {unknown}")
-        values = {}
-        for key, least in (("homotopy_steps", 0), ("verify_candidates", 1)):
-            v = _number(d, key, f"{where} [score]")
-            if v != int(v) or v < least:
-                raise TaskError(f"{where} [score]: '{key}' must be an integer >= {least}, got {d[key]!r}")
-            values[key] = int(v)
-        return cls(**values)
+        return cls(**read_table(d, SCORE_KEYS, f"{where} [score]"))
 
 
 #: The task file's section and keys of the design box, by design-vector index.
@@ -219,51 +202,90 @@ class Task:
         return out
 
 
-def _need(d: Mapping[str, Any], key: str, where: str) -> Any:
-    if key not in d:
-        raise TaskError(f"{where}: missing key '{key}'")
-    return d[key]
+# ------------------------------------------------------------------ the files' schemas
+_NUM, _INT, _POS = Key("number"), Key("int"), Key("number", positive=True)
+
+#: the task file's top level: its two keys and its sections ([paper] is optional)
+TOP_KEYS = {"name": optional("str", None), "platform": Key("str")}
+ENVELOPE_KEYS = {"alpha_min_deg": _NUM, "alpha_max_deg": _NUM, "re_min": _POS, "re_max": _POS,
+                 "n_alpha": optional("int", 32, least=2), "n_re": optional("int", 32, least=2)}
+SURROGATE_KEYS = {"degree_alpha": Key("int", least=0), "degree_re": Key("int", least=0),
+                  "model_size": optional("str", "xxxlarge", choices=("xxsmall", "xsmall", "small", "medium",
+                                                                      "large", "xlarge", "xxlarge", "xxxlarge")),
+                  "gate_slope": optional("number", 20.0, positive=True), "gate_margin_deg": optional("number", 0.0)}
+OCP_KEYS = {
+    "horizon": Key("int", least=1), "segments": Key("int", least=1), "uniform_steps": optional("bool", False),
+    "cold_levels": Key("int", least=1), "R": Key("number", least=0), "S": Key("number", least=0),
+    "Q": Key("vector", length=N_STATES), "x_target": Key("vector", length=N_STATES),
+    "initial_states": Key("states", length=N_STATES),
+    "phi_min": _NUM, "phi_max": _NUM, "u_max": _POS, "h_min": _POS, "h_max": _POS, "duration_guess": _POS,
+    "ground": optional("bool", False), "touchdown": optional("bool", False),
+    "theta_max": optional("number", float("inf"), positive=True), "target_x_is_start": optional("bool", False),
+    "max_iter": optional("int", 1000, least=1), "tol": optional("number", 1e-6, positive=True),
+    "max_cpu_time": optional("number", 60.0, positive=True)}
+CONSTRAINT_KEYS = {"confidence_min": optional("number", 0.6), "lift_to_drag_min": optional("number", 2.5),
+                   "thickness_min": optional("number", 0.05), "aggregate": optional("str", "mean", choices=("mean", "min"))}
+DESIGN_BOX_KEYS = {k: Key("number") for ks in DESIGN_KEYS.values() for k in ks}
+PAPER_KEYS = {k: optional("number", None) for k in ("fixed", "sequential", "evolutionary", "nested")}
+VERIFY_KEYS = {k: _POS for k in VerifySpec.__dataclass_fields__}
+SCORE_KEYS = {"homotopy_steps": Key("int", least=0), "verify_candidates": Key("int", least=1)}
+#: every section of a task file: (schema, required)
+TASK_SECTIONS: dict[str, tuple[dict[str, Key], bool]] = {
+    "envelope": (ENVELOPE_KEYS, True), "surrogate": (SURROGATE_KEYS, True), "ocp": (OCP_KEYS, True),
+    "constraints": (CONSTRAINT_KEYS, False), DESIGN_SECTION: (DESIGN_BOX_KEYS, True),
+    "paper": (PAPER_KEYS, False), "verify": (VERIFY_KEYS, True), "score": (SCORE_KEYS, True)}
+
+#: the platform file's sections: {section: {key: GliderParams field}}, every key required;
+#: [model] names the modelling choices the dynamics implement (only those values are accepted)
+PLATFORM_FIELDS = {"mass": {"fuselage": "m_f", "wing": "m_w", "elevator": "m_e"},
+                   "length": {"elevator_hinge": "l", "elevator_arm": "l_e", "fuselage": "l_f", "wing": "l_w"},
+                   "area": {"wing": "S_w", "elevator": "S_e"}, "chord": {"wing": "c_w", "elevator": "c_e"},
+                   "air": {"rho": "rho", "mu": "mu", "g": "g"}}
+PLATFORM_MODEL_KEYS = {"inertia": optional("str", "point_masses", choices=("point_masses",)),
+                       "elevator_section": optional("str", "flat_plate", choices=("flat_plate",))}
 
 
-def _vector(d: Mapping[str, Any], key: str, where: str, n: int = N_STATES) -> tuple[float, ...]:
-    v = _need(d, key, where)
+def read_toml(path: Path) -> dict[str, Any]:
+    """A TOML file as a dict; TaskError naming the file when it cannot be read or parsed."""
     try:
-        arr = np.asarray(v, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise TaskError(f"{where}: '{key}' must be a list of numbers") from exc
-    if arr.shape != (n,) or not np.all(np.isfinite(arr)):
-        raise TaskError(f"{where}: '{key}' must be {n} finite numbers, got {v!r}")
-    return tuple(float(a) for a in arr)
+        return tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise TaskError(f"{path}: cannot read: {exc}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise TaskError(f"{path}: not valid TOML: {exc}") from exc
 
 
-def _flag(d: Mapping[str, Any], key: str, where: str) -> bool:
-    v = d.get(key, False)
-    if not isinstance(v, bool):
-        raise TaskError(f"{where}: '{key}' must be true or false, got {v!r}")
-    return v
+def _sections(raw: Mapping[str, Any], sections: Mapping[str, tuple[Mapping[str, Key], bool]],
+              top: Mapping[str, Key], where: str) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+    """(top-level values, {section: values}) of a parsed file: unknown top-level keys and
+    sections refused with the closest known name, each section read by its schema."""
+    for key in raw:
+        if key not in top and key not in sections:
+            raise TaskError(unknown_key_message(key, [*top, *sections], where))
+    values = read_table({k: v for k, v in raw.items() if k in top}, top, where)
+    out = {}
+    for name, (schema, required) in sections.items():
+        if name not in raw and required:
+            raise TaskError(f"{where}: missing section [{name}]")
+        out[name] = read_table(raw.get(name, {}), schema, f"{where} [{name}]")
+    return values, out
 
 
-def _number(d: Mapping[str, Any], key: str, where: str) -> float:
-    v = _need(d, key, where)
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
-        raise TaskError(f"{where}: '{key}' must be a finite number, got {v!r}")
-    return float(v)
+def _platform(path: Path, where: str) -> GliderParams:
+    """The platform file named by a task file's `platform` key."""
+    if not path.is_file():
+        raise TaskError(f"names {path}, which is not a file")
+    raw = read_toml(path)
+    schema = {s: ({k: _POS if s != "length" else _NUM for k in keys}, True) for s, keys in PLATFORM_FIELDS.items()}
+    schema["model"] = (PLATFORM_MODEL_KEYS, False)
+    _, sec = _sections(raw, schema, {}, str(path))
+    return GliderParams(**{field: sec[s][k] for s, keys in PLATFORM_FIELDS.items() for k, field in keys.items()})
 
 
-def _design(raw: Mapping[str, Any], where: str) -> DesignSpec:
-    """The [design] section: the TE thickness bounds, inside the sanity box, min < max."""
-    if DESIGN_SECTION not in raw:
-        raise TaskError(f"{where}: missing section [{DESIGN_SECTION}] (the design search's box bound: "
-                        f"te_thickness_min, te_thickness_max, chord units)")
-    d = raw[DESIGN_SECTION]
+def _design(values: Mapping[str, float], where: str) -> DesignSpec:
+    """The [design] section's values: the TE thickness bounds, inside the sanity box, min < max."""
     w = f"{where} [{DESIGN_SECTION}]"
-    if not isinstance(d, Mapping):
-        raise TaskError(f"{w}: must be a table")
-    known = {k for ks in DESIGN_KEYS.values() for k in ks}
-    unknown = sorted(set(d) - known)
-    if unknown:
-        raise TaskError(f"{w}: unknown key(s) {unknown}; known: {sorted(known)}")
-    spec = DesignSpec(_number(d, "te_thickness_min", w), _number(d, "te_thickness_max", w))
+    spec = DesignSpec(values["te_thickness_min"], values["te_thickness_max"])
     i = geometry.TE_INDEX
     lo, hi = float(geometry.LOWER_BOUNDS[i]), float(geometry.UPPER_BOUNDS[i])
     for key, v in (("te_thickness_min", spec.te_thickness_min), ("te_thickness_max", spec.te_thickness_max)):
@@ -275,79 +297,67 @@ def _design(raw: Mapping[str, Any], where: str) -> DesignSpec:
     return spec
 
 
-def load_task(name_or_path: str | Path) -> Task:
-    """Load `tasks/<name>.toml` (a bare name) or a path to a task file."""
+def task_path(name_or_path: str | Path) -> Path:
+    """`tasks/<name>.toml` for a bare name, else the path itself; TaskError if there is no file."""
     path = Path(name_or_path)
     if path.suffix != ".toml":
         path = TASKS_DIR / f"{name_or_path}.toml"
     if not path.is_file():
         known = sorted(p.stem for p in TASKS_DIR.glob("*.toml") if p.stem != "glider")
         raise TaskError(f"no task file {path} (known tasks: {', '.join(known)})")
+    return path
+
+
+def load_task(name_or_path: str | Path) -> Task:
+    """Load `tasks/<name>.toml` (a bare name) or a path to a task file. Every key of the task
+    file and its platform file is checked (kind, range, unknown keys) before any work."""
+    path = task_path(name_or_path)
     where = str(path)
+    raw = read_toml(path)
     try:
-        raw = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise TaskError(f"{where}: not valid TOML: {exc}") from exc
-    try:
-        platform_path = path.parent / str(_need(raw, "platform", where))
-        try:
-            platform = tomllib.loads(platform_path.read_text())
-        except (OSError, tomllib.TOMLDecodeError) as exc:
-            raise TaskError(f"{where}: cannot read platform file {platform_path}: {exc}") from exc
-        glider = GliderParams.from_mapping(platform)
-        envelope = Envelope.from_mapping(_need(raw, "envelope", where))
-        surrogate = SurrogateSpec.from_mapping(_need(raw, "surrogate", where))
-        o = _need(raw, "ocp", where)
-        w = f"{where} [ocp]"
-        states = _need(o, "initial_states", w)
-        if not isinstance(states, list) or not states:
-            raise TaskError(f"{w}: 'initial_states' must be a non-empty list of states")
-        initial = tuple(_vector({"s": s}, "s", f"{w} initial_states[{i}]") for i, s in enumerate(states))
-        ocp = OCPSpec(
-            horizon=int(_need(o, "horizon", w)), segments=int(_need(o, "segments", w)),
-            uniform_steps=_flag(o, "uniform_steps", w), cold_levels=int(_need(o, "cold_levels", w)),
-            Q=_vector(o, "Q", w), R=float(_need(o, "R", w)),
-            S=float(_need(o, "S", w)), x_target=_vector(o, "x_target", w), initial_states=initial,
-            phi_min=float(_need(o, "phi_min", w)), phi_max=float(_need(o, "phi_max", w)),
-            u_max=float(_need(o, "u_max", w)), h_min=float(_need(o, "h_min", w)),
-            h_max=float(_need(o, "h_max", w)), duration_guess=float(_need(o, "duration_guess", w)),
-            ground=_flag(o, "ground", w), touchdown=_flag(o, "touchdown", w),
-            theta_max=float(o.get("theta_max", float("inf"))),
-            target_x_is_start=_flag(o, "target_x_is_start", w),
-            max_iter=int(o.get("max_iter", 1000)), tol=float(o.get("tol", 1e-6)),
-            max_cpu_time=float(o.get("max_cpu_time", 60.0)),
-        )
-        c = raw.get("constraints", {})
-        constraints = ConstraintSpec(float(c.get("confidence_min", 0.6)), float(c.get("lift_to_drag_min", 2.5)),
-                                     float(c.get("thickness_min", 0.05)), str(c.get("aggregate", "mean")))
-        design = _design(raw, where)
+        top, sec = _sections(raw, TASK_SECTIONS, TOP_KEYS, where)
     except TaskError:
         raise
-    except (KeyError, TypeError, ValueError) as exc:
-        raise TaskError(f"{where}: {exc}") from exc
+    except TableError as exc:
+        raise TaskError(str(exc)) from exc
+    try:
+        glider = _platform(path.parent / top["platform"], f"{where}: 'platform'")
+    except TableError as exc:  # the platform file's own error, under the task file that names it
+        raise TaskError(f"{where}: 'platform' -> {exc}") from exc
+    try:
+        envelope, surrogate = Envelope(**sec["envelope"]), SurrogateSpec(**sec["surrogate"])
+    except ValueError as exc:
+        raise TaskError(f"{where} [envelope]: {exc}") from exc
+    ocp = OCPSpec(**sec["ocp"])
+    constraints = ConstraintSpec(**sec["constraints"])
     _check(ocp, constraints, where)
-    return Task(name=str(raw.get("name", path.stem)), path=str(path), glider=glider, envelope=envelope,
-                surrogate=surrogate, ocp=ocp, constraints=constraints, design=design,
-                paper=dict(raw.get("paper", {})),
-                verify=VerifySpec.from_mapping(_need(raw, "verify", where), where),
-                score=ScoreSpec.from_mapping(_need(raw, "score", where), where))
+    return Task(name=top["name"] or path.stem, path=str(path), glider=glider, envelope=envelope,
+                surrogate=surrogate, ocp=ocp, constraints=constraints, design=_design(sec[DESIGN_SECTION], where),
+                paper={k: v for k, v in sec["paper"].items() if v is not None},
+                verify=VerifySpec(**sec["verify"]), score=ScoreSpec(**sec["score"]))
 
 
 def _check(o: OCPSpec, c: ConstraintSpec, where: str) -> None:
+    """The [ocp] and [constraints] values' consistency with each other (each value's own kind
+    and range is checked when it is read)."""
+    w = f"{where} [ocp]"
     if o.horizon < 1 or o.segments < 1 or o.horizon * o.segments < 2:
-        raise TaskError(f"{where} [ocp]: need horizon >= 1, segments >= 1 and at least 2 intervals "
+        raise TaskError(f"{w}: need horizon >= 1, segments >= 1 and at least 2 intervals "
                         f"(horizon x segments), got {o.horizon} x {o.segments}")
     if o.cold_levels < 1 or o.segments % 2 ** (o.cold_levels - 1):
-        raise TaskError(f"{where} [ocp]: cold_levels must be >= 1 and 2^(cold_levels - 1) must divide "
-                        f"segments, got cold_levels {o.cold_levels}, segments {o.segments}")
+        raise TaskError(f"{w}: 'cold_levels' must be >= 1 and 2^(cold_levels - 1) must divide "
+                        f"'segments', got cold_levels {o.cold_levels}, segments {o.segments}")
     if min(o.Q) < 0 or o.R < 0 or o.S < 0:
-        raise TaskError(f"{where}: Q, R, S must be >= 0")
-    if not (o.phi_min < o.phi_max and o.u_max > 0 and 0 < o.h_min < o.h_max):
-        raise TaskError(f"{where}: need phi_min < phi_max, u_max > 0, 0 < h_min < h_max")
+        raise TaskError(f"{w}: 'Q', 'R', 'S' must be >= 0")
+    if not o.phi_min < o.phi_max:
+        raise TaskError(f"{w}: need 'phi_min' < 'phi_max', got {o.phi_min!r} >= {o.phi_max!r}")
+    if not (o.u_max > 0 and 0 < o.h_min < o.h_max):
+        raise TaskError(f"{w}: need 'u_max' > 0 and 0 < 'h_min' < 'h_max'")
     if not (o.h_min * o.horizon <= o.duration_guess <= o.h_max * o.horizon):
-        raise TaskError(f"{where}: duration_guess must lie in [N h_min, N h_max]")
+        raise TaskError(f"{w}: 'duration_guess' must lie in [horizon h_min, horizon h_max] = "
+                        f"[{o.h_min * o.horizon:g}, {o.h_max * o.horizon:g}] s, got {o.duration_guess!r}")
     for i, s in enumerate(o.initial_states):
         if not (o.phi_min <= s[3] <= o.phi_max):
-            raise TaskError(f"{where}: initial_states[{i}] has phi outside [phi_min, phi_max]")
+            raise TaskError(f"{w}: 'initial_states'[{i}] has phi = {s[3]!r} outside ['phi_min', 'phi_max']")
     if c.aggregate not in ("mean", "min"):
-        raise TaskError(f"{where}: constraints.aggregate must be 'mean' or 'min'")
+        raise TaskError(f"{where} [constraints]: 'aggregate' must be 'mean' or 'min'")
