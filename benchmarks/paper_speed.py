@@ -97,6 +97,19 @@ def scaled_max(gaps: np.ndarray, X: np.ndarray) -> float:
     return float(np.max(gaps / state_scale(X)))
 
 
+def paper_breakdown(row: dict[str, Any]) -> dict[str, float]:
+    """CPU s of one paper-code iteration by part: its pool's solves summed over states (the rest
+    of the pool: problem builds, pickling), and its main process's blocks."""
+    parts = {k: sum(p.get(k, 0.0) for p in row["solve_parts"]) for k in ("diff_cpmp", "solve", "aux_sys")}
+    parts["pool_rest"] = row["cpu_children"] - sum(parts.values())
+    b = row["blocks"]
+    parts["neuralfoil"] = b.get("NeuralFoilSampling.forward", 0.0) + b.get("NeuralFoilSampling.backward", 0.0)
+    parts["fit"] = b.get("ReducedModel.forward", 0.0) + b.get("ReducedModel.backward", 0.0)
+    parts["idoc"] = b.get("OCP.backward", 0.0)
+    parts["main_rest"] = row["cpu_self"] - parts["neuralfoil"] - parts["fit"] - parts["idoc"]
+    return parts
+
+
 def paper_config(base: dict[str, Any], checkpoint_dir: str) -> dict[str, Any]:
     """The paper code's conf/test.yaml (its 3D perching) set to the paper's 2D perching.
 
@@ -127,6 +140,68 @@ def _children_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
+def instrument(pdp: Any, blocks: dict[str, Any]) -> dict[str, float]:
+    """Timing-only wrappers (behaviour unchanged): per OCP solve (in the pool worker) the CPU s of
+    COCsys.diffCPMP (its symbolic PMP derivatives), COCsys.ocSolver (NLP build + IPOPT) and
+    COCsys.getAuxSys (the sensitivity blocks), IPOPT's iteration count and status, added to the
+    solve's result dict; per block of the main process, its forward / backward CPU s (returned
+    dict, accumulated)."""
+    last: dict[str, Any] = {}
+    real_nlpsol = pdp.nlpsol
+
+    class Solver:
+        def __init__(self, solver: Any):
+            self.solver = solver
+
+        def __call__(self, **kw: Any) -> Any:
+            out = self.solver(**kw)
+            st = self.solver.stats()
+            last.update(iterations=int(st.get("iter_count", -1)), status=str(st.get("return_status")))
+            return out
+
+        def stats(self) -> Any:
+            return self.solver.stats()
+
+    pdp.nlpsol = lambda *args, **kw: Solver(real_nlpsol(*args, **kw))
+    diff, solve, aux = pdp.COCsys.diffCPMP, pdp.COCsys.ocSolver, pdp.COCsys.getAuxSys
+
+    def diff_cpmp(self: Any, *args: Any, **kw: Any) -> Any:
+        t0 = time.process_time()
+        out = diff(self, *args, **kw)
+        self._cpu_diff = time.process_time() - t0
+        return out
+
+    def oc_solver(self: Any, *args: Any, **kw: Any) -> Any:
+        t0 = time.process_time()
+        res = solve(self, *args, **kw)
+        res["cpu_parts"] = {"diff_cpmp": getattr(self, "_cpu_diff", 0.0), "solve": time.process_time() - t0}
+        res["ipopt"] = dict(last)
+        return res
+
+    def get_aux_sys(self: Any, opt_sol: Any, *args: Any, **kw: Any) -> Any:
+        t0 = time.process_time()
+        try:
+            return aux(self, opt_sol, *args, **kw)
+        finally:
+            opt_sol.setdefault("cpu_parts", {})["aux_sys"] = time.process_time() - t0
+
+    pdp.COCsys.diffCPMP, pdp.COCsys.ocSolver, pdp.COCsys.getAuxSys = diff_cpmp, oc_solver, get_aux_sys
+    spent: dict[str, float] = {}
+
+    def timed(fn: Callable[[Any], Any], key: str) -> Callable[[Any], Any]:
+        def run(data: Any) -> Any:
+            t0 = time.process_time()
+            try:
+                return fn(data)
+            finally:
+                spent[key] = spent.get(key, 0.0) + time.process_time() - t0
+        return run
+
+    for name, b in blocks.items():
+        b.forward, b.backward = timed(b.forward, f"{name}.forward"), timed(b.backward, f"{name}.backward")
+    return spent
+
+
 def child_main(a: argparse.Namespace) -> None:
     """Run the paper code's upper iterations in this (its) python; write child.json, last.npz, dynamics.casadi."""
     sys.path.insert(0, str(Path(a.paper_code).resolve()))
@@ -137,6 +212,7 @@ def child_main(a: argparse.Namespace) -> None:
     from glider_optimization.config import Config
     from glider_optimization.logger import setup_logging
     from glider_optimization.runner import Runner
+    from glider_optimization.utils import go_safe_pdp
     from glider_optimization.utils.glider_jinenv import GliderPerching
 
     out = Path(a.out)
@@ -151,8 +227,10 @@ def child_main(a: argparse.Namespace) -> None:
     runner = Runner(cfg)
     setup = {"cpu": time.process_time() - t0 + _children_cpu() - k0}
     ocp, weights = runner.blocks["OCP"], np.asarray(cfg.ocp.terminal_state_weight[:N_STATES])
+    spent = instrument(go_safe_pdp, runner.blocks)
     rows = []
     for it in range(a.iterations):  # Runner.run's loop body
+        spent.clear()
         t0, k0, w0 = time.process_time(), _children_cpu(), time.perf_counter()
         runner._forward_pass(it)
         trajs = list(ocp.last_trajs)  # this forward's solutions (the backward then moves the airfoil)
@@ -162,7 +240,9 @@ def child_main(a: argparse.Namespace) -> None:
         rows.append({"iteration": it, "cpu": cpu_self + cpu_kids, "cpu_self": cpu_self, "cpu_children": cpu_kids,
                      "wall": time.perf_counter() - w0, "success": [bool(t["success"]) for t in trajs],
                      "objective_mean": float(np.mean([float(t["cost"][0][0]) for t in trajs])),
-                     "terminal_costs": [float(e @ (weights * e)) for e in ends]})
+                     "terminal_costs": [float(e @ (weights * e)) for e in ends],
+                     "ipopt": [t.get("ipopt", {}) for t in trajs], "solve_parts": [t.get("cpu_parts", {}) for t in trajs],
+                     "blocks": dict(spent)})
         print(f"paper code iteration {it}: {rows[-1]['cpu']:.1f} CPU s ({cpu_kids:.1f} in its solver pool), "
               f"success {rows[-1]['success']}", flush=True)
     env = GliderPerching(cfg, wing_reference_geometry=getattr(ocp, "_wing_reference_geometry", None))
@@ -316,6 +396,14 @@ def report(a: argparse.Namespace, command: str, paper: dict[str, Any], ours: dic
         *[f"| {pr['iteration']} | {pr['cpu']:.2f} | {pr['cpu_self']:.2f} | {pr['cpu_children']:.2f} | {pr['wall']:.1f} | "
           f"{sum(pr['success'])}/{len(pr['success'])} | {np.mean(pr['terminal_costs']):.3f} | {orow['cpu']:.2f} | "
           f"{orow['phi']:.3f} |" for pr, orow in zip(paper["rows"], ours["rows"])], "",
+        "Where the paper code's CPU s go: its OCP pool (per solve, summed over the 4 states: COCsys.diffCPMP's "
+        "symbolic PMP derivatives, ocSolver's NLP build + IPOPT, getAuxSys's sensitivity blocks, the rest) and "
+        "its main process (NeuralFoil forward + backward, the Chebyshev fit, the IDOC backward of the OCPs, the rest):", "",
+        "| iteration | IPOPT iterations (status) per state | PMP derivatives | NLP + IPOPT | sensitivity blocks | "
+        "pool rest | NeuralFoil | fit | IDOC | main rest |",
+        "| ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+        *[f"| {pr['iteration']} | " + ", ".join(f"{i.get('iterations', '?')} ({i.get('status', '?')})" for i in pr["ipopt"])
+          + " | " + " | ".join(f"{v:.1f}" for v in paper_breakdown(pr).values()) + " |" for pr in paper["rows"]], "",
         f"The paper code's whole child process (imports, setup, iterations, saving): {paper['cpu_total']:.1f} CPU s.", ""]
 
 

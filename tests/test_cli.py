@@ -126,8 +126,52 @@ def test_evaluate_bad_task(tmp_path, task_file, kind):
         task = tmp_path / "noplatform.toml"
         task.write_text(re.sub(r'(?m)^platform = ".*"$', 'platform = "missing_glider.toml"',
                                task_file.read_text()))
-        fragments = ["cannot read platform file"]
+        fragments = ["'platform' -> names", "missing_glider.toml", "which is not a file"]
     assert_clean_error(codesign("evaluate", "--task", task), *fragments)
+
+
+def test_evaluate_refuses_a_design_breaking_the_thickness_rule_at_once(task_file, tmp_path):
+    """Upper and lower weights swapped (a self-intersecting airfoil): refused before any
+    solve with exit 3, the rule, its task-file key and the stations named; nothing on stdout."""
+    swapped = geometry.NACA4412.copy()
+    swapped[:8], swapped[8:16] = geometry.NACA4412[8:16], geometry.NACA4412[:8]
+    f = tmp_path / "swapped.json"
+    geometry.save_design(f, swapped)
+    p = codesign("evaluate", "--task", task_file, "--design", f)
+    assert p.returncode == 3, (p.returncode, p.stderr)
+    assert p.stdout == "" and "Traceback" not in p.stderr
+    for fragment in ("violates the thickness rule", "[constraints] thickness_min = 0.05", "upper_0 - lower_0",
+                     "--allow-infeasible"):
+        assert fragment in p.stderr, (fragment, p.stderr)
+
+
+@pytest.mark.parametrize("budget", ["0", "-1", "nan", "inf", "ten"])
+@pytest.mark.parametrize("command", ["run", "bench"])
+def test_senseless_budget_is_refused_before_anything_is_written(tmp_path, task_file, command, budget):
+    out = tmp_path / "out"
+    args = ["--strategy", "fixed", "--task", task_file] if command == "run" else ["--tasks", "perching"]
+    p = codesign(command, *args, f"--budget-cpu={budget}", "--out", out)
+    assert p.returncode == 2, (p.returncode, p.stderr)
+    assert "--budget-cpu: must be a finite number of CPU seconds > 0" in p.stderr and p.stdout == ""
+    assert not out.exists()
+
+
+def test_unknown_strategy_is_refused_before_anything_is_built(tmp_path, task_file):
+    out = tmp_path / "out"
+    assert_clean_error(codesign("run", "--strategy", "nestd", "--task", task_file, "--out", out),
+                       "unknown strategy 'nestd'", "registered: ", "nested")
+    assert not out.exists()
+    p = codesign("run", "--help")
+    assert p.returncode == 0 and "a registered strategy: " in p.stdout and "nested" in p.stdout
+
+
+def test_bad_task_file_in_run_is_refused_before_anything_is_written(tmp_path, task_file):
+    bad = tmp_path / "typo.toml"
+    bad.write_text(task_file.read_text().replace("max_cpu_time = ", "max_cpu_tim = "))
+    out = tmp_path / "out"
+    assert_clean_error(codesign("run", "--strategy", "fixed", "--task", bad, "--out", out),
+                       str(bad), "[ocp]", "unknown key 'max_cpu_tim'; did you mean 'max_cpu_time'?")
+    assert not out.exists()
 
 
 def test_strategies_lists_fixed():

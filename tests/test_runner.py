@@ -287,3 +287,21 @@ def test_result_records_peak_memory(tmp_path, short_evaluator):
     peak = json.loads((tmp_path / "fixed" / runner.RESULT).read_text())["peak_rss_mb"]
     assert set(peak) == {"process", "children"}
     assert 50.0 < peak["process"] <= resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0 + 0.05  # rounded to 0.1 MB
+
+
+@pytest.mark.parametrize("budget", [0.0, -1.0, float("nan"), float("inf"), "300"])
+def test_run_refuses_a_senseless_budget_before_writing(tmp_path, budget):
+    """0, negative, NaN, infinite or non-numeric budgets: ValueError, and no file or lock written."""
+    out = tmp_path / "cell"
+    with pytest.raises(ValueError, match="CPU budget must be a finite number of seconds > 0"):
+        runner.run("fixed", "perching", budget, 0, out)
+    assert not out.exists()
+
+
+def test_run_refuses_an_unknown_strategy_before_building(tmp_path):
+    """An unknown name is a KeyError listing the registered strategies, raised before the
+    Evaluator is built or anything is written."""
+    out = tmp_path / "cell"
+    with pytest.raises(KeyError, match=r"unknown strategy 'nestd'; registered: .*nested"):
+        runner.run("nestd", "perching", 10.0, 0, out)
+    assert not out.exists()

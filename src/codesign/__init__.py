@@ -21,3 +21,6 @@ import jax  # noqa: E402
 jax.config.update("jax_enable_x64", True)
 
 __version__ = "0.1.0"
+
+#: the entry-point group strategy plug-ins register under (`codesign.strategies`)
+STRATEGY_ENTRY_POINTS = "codesign.strategies"

@@ -119,6 +119,11 @@ def bench(out: str | Path, budget_cpu_s: float = 300.0, seed: int = 0, seeds: in
     Returns the bench summary (also written to `<out>/bench.json`)."""
     from . import report
 
+    runner.check_budget(budget_cpu_s)
+    for name, v in (("seeds", seeds), ("jobs", 1 if jobs is None else jobs), ("workers", workers)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+    tasks, names = _checked(tasks, strategies)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
 
@@ -126,7 +131,6 @@ def bench(out: str | Path, budget_cpu_s: float = 300.0, seed: int = 0, seeds: in
         if log:
             log(line)
         journal.append_line(out / "bench.log", f"{time.strftime('%H:%M:%S')} {line}")
-    tasks, names = _checked(tasks, strategies)
     budget = min(budget_cpu_s, QUICK_BUDGET_CPU_S) if quick else float(budget_cpu_s)
     overrides = dict(QUICK_OVERRIDES) if quick else {}
     seed_list = list(range(seed, seed + max(1, int(seeds))))

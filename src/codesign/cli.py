@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -12,19 +13,71 @@ from typing import Sequence
 from . import geometry
 
 
+#: exit codes (README "Exit codes"); every command: 2 bad input, refused before any work is
+#: done or any file written; 130 interrupted (Ctrl-C; a run or bench resumes where it stopped)
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INFEASIBLE, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+_EXIT_COMMON = "2 bad input, refused before any work; 130 interrupted (Ctrl-C)"
+EXIT_HELP = {
+    "evaluate": "exit codes: 0 feasible, every OCP converged; 1 an OCP did not converge; 3 the design is "
+                "infeasible (refused at once for the thickness rule, or solved and violating a constraint); "
+                + _EXIT_COMMON,
+    "verify": "exit codes: 0 every check passed; 1 a check failed; " + _EXIT_COMMON,
+    "run": "exit codes: 0 the run finished (result.json written); " + _EXIT_COMMON + ", resumable",
+    "bench": "exit codes: 0 every cell finished; 1 a cell failed; " + _EXIT_COMMON + ", resumable",
+}
+
+
+def cpu_budget(text: str) -> float:
+    """argparse type of --budget-cpu: a finite number of CPU seconds > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a finite number of CPU seconds > 0, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number of CPU seconds > 0, got {text!r}")
+    return value
+
+
+def at_least_one(text: str) -> int:
+    """argparse type of counts (--seeds, --jobs, --workers): an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
+    return value
+
+
+def strategy_names() -> list[str]:
+    """The registered strategies' names as their entry points declare them, nothing imported
+    (cheap enough for --help; `codesign strategies` loads them and says which fail)."""
+    import importlib.metadata
+
+    from . import STRATEGY_ENTRY_POINTS
+    return sorted({ep.name for ep in importlib.metadata.entry_points(group=STRATEGY_ENTRY_POINTS)})
+
+
 def _evaluate(a: argparse.Namespace) -> int:
     from .evaluator import Evaluator
-    from .task import TaskError
+    from .task import TaskError, load_task
 
     try:
         design = geometry.load_design(a.design) if a.design else geometry.NACA4412
-        t0 = time.process_time()
-        ev = Evaluator(a.task)
-        ev.task.check_design(design)
-        setup = time.process_time() - t0
+        task = load_task(a.task)
+        task.check_design(design)
     except (geometry.DesignError, TaskError) as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
+    broken = task.thickness_violations(design)
+    if broken and not a.allow_infeasible:
+        print(f"error: {a.design or 'NACA 4412'} violates the thickness rule ({task.path} [constraints] "
+              f"thickness_min = {task.constraints.thickness_min:g}): {'; '.join(broken)}. It is infeasible "
+              f"whatever its trajectories; --allow-infeasible solves it anyway", file=sys.stderr)
+        return EXIT_INFEASIBLE
+    t0 = time.process_time()
+    ev = Evaluator(task)
+    setup = time.process_time() - t0
     if a.cold_only:
         rec, score = ev.evaluate(design), None
     else:
@@ -39,7 +92,7 @@ def _evaluate(a: argparse.Namespace) -> int:
         print(json.dumps(d))
     else:
         print(_evaluate_text(rec, score, ev, "NACA 4412" if not a.design else a.design, setup))
-    return 0 if rec.ok else 1
+    return EXIT_FAILED if not rec.ok else EXIT_INFEASIBLE if not rec.feasible else EXIT_OK
 
 
 def _evaluate_text(rec, score, ev, label: str, setup: float) -> str:
@@ -248,7 +301,7 @@ def _executor_args(p: argparse.ArgumentParser) -> None:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="codesign", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
-    e = sub.add_parser("evaluate", help="score one design on one task by the scoring rule (README): cold starts "
+    e = sub.add_parser("evaluate", epilog=EXIT_HELP["evaluate"], help="score one design on one task by the scoring rule (README): cold starts "
                                         "and the design homotopy from NACA 4412, 4 OCPs")
     e.add_argument("--task", required=True, help="task name (tasks/<name>.toml) or path")
     e.add_argument("--design", help="JSON file: 18 numbers, a Kulfan dict, or {'design': ...}")
@@ -256,8 +309,10 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--trajectories", action="store_true", help="include trajectories in --json")
     e.add_argument("--cold-only", action="store_true",
                    help="the Evaluator's plain cold evaluation (what a strategy's first request gets), no homotopy or audit")
+    e.add_argument("--allow-infeasible", action="store_true",
+                   help="solve a design that violates the thickness rule (refused at once otherwise, exit 3)")
     e.set_defaults(func=_evaluate)
-    v = sub.add_parser("verify", help="audit a design's OCP solutions against an adaptive integrator, "
+    v = sub.add_parser("verify", epilog=EXIT_HELP["verify"], help="audit a design's OCP solutions against an adaptive integrator, "
                                       "a refined mesh and NeuralFoil")
     v.add_argument("--task", help="task name or path (may be omitted with --run)")
     src = v.add_mutually_exclusive_group()
@@ -266,32 +321,33 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--json", action="store_true", help="print one JSON object")
     v.add_argument("--no-refine", action="store_true", help="skip the 2x mesh-refinement re-solve")
     v.set_defaults(func=_verify)
-    r = sub.add_parser("run", help="run one strategy on one task under a CPU budget")
-    r.add_argument("--strategy", required=True)
+    r = sub.add_parser("run", epilog=EXIT_HELP["run"], help="run one strategy on one task under a CPU budget")
+    r.add_argument("--strategy", required=True, help=f"a registered strategy: {', '.join(strategy_names())} "
+                                                     "(`codesign strategies` lists them)")
     r.add_argument("--task", required=True)
-    r.add_argument("--budget-cpu", type=float, default=900.0, help="CPU seconds (default 900)")
+    r.add_argument("--budget-cpu", type=cpu_budget, default=900.0, help="CPU seconds > 0 (default 900)")
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--out", required=True, help="output directory")
-    r.add_argument("--workers", type=int, default=1,
+    r.add_argument("--workers", type=at_least_one, default=1,
                    help="worker processes for batches of designs (default 1: in-process)")
     _executor_args(r)
     r.add_argument("--fresh", action="store_true",
                    help="discard a saved run in --out and start again (default: resume or reuse it)")
     r.add_argument("--quiet", action="store_true", help="no per-evaluation progress on stderr")
     r.set_defaults(func=_run)
-    b = sub.add_parser("bench", help="run every strategy on every task, then write the report")
-    b.add_argument("--budget-cpu", type=float, default=300.0, help="CPU seconds per run (default 300)")
+    b = sub.add_parser("bench", epilog=EXIT_HELP["bench"], help="run every strategy on every task, then write the report")
+    b.add_argument("--budget-cpu", type=cpu_budget, default=300.0, help="CPU seconds per run > 0 (default 300)")
     b.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
-    b.add_argument("--seeds", type=int, default=3,
+    b.add_argument("--seeds", type=at_least_one, default=3,
                    help="seeds per stochastic strategy, --seed onwards (default 3; deterministic ones run once)")
     b.add_argument("--out", default="reports")
     b.add_argument("--tasks", nargs="+", default=["perching", "landing"])
     b.add_argument("--strategies", nargs="+", help="default: every registered strategy")
     b.add_argument("--quick", action="store_true",
                    help="smoke version: 8 steps (32 intervals), 20 CPU s per run, a few minutes in all")
-    b.add_argument("--jobs", type=int, default=None,
+    b.add_argument("--jobs", type=at_least_one, default=None,
                    help="runs at a time, each in its own process (default: the number of CPUs)")
-    b.add_argument("--workers", type=int, default=1, help="worker processes per run (default 1)")
+    b.add_argument("--workers", type=at_least_one, default=1, help="worker processes per run (default 1)")
     _executor_args(b)
     b.add_argument("--fresh", action="store_true", help="recompute finished runs too")
     b.add_argument("--progress-s", type=float, default=30.0, help="seconds between progress lines")
@@ -311,7 +367,7 @@ def build_parser() -> argparse.ArgumentParser:
     rs = sub.add_parser("rescore", help="the bench's pooled score of every finished run's final design "
                                         "(codesign.rescore, from committed data), then the report")
     rs.add_argument("--out", default="reports")
-    rs.add_argument("--jobs", type=int, default=None, help="worker processes (default 1)")
+    rs.add_argument("--jobs", type=at_least_one, default=None, help="worker processes (default 1)")
     rs.add_argument("--fresh", action="store_true", help="re-score cells whose score.json is up to date too")
     rs.add_argument("--no-refine", action="store_true",
                     help="audit the winners without the 2x-mesh re-solve (the report names that check as not run)")

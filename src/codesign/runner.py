@@ -33,6 +33,7 @@ import csv
 import fcntl
 import io
 import json
+import math
 import os
 import platform
 import resource
@@ -52,6 +53,7 @@ from . import __version__, geometry, journal
 from . import strategies as strat
 from .evaluator import EvaluationRecord, Evaluator
 from .scoring import Scorer
+from .task import load_task
 from .verify import Verifier
 
 TRACE_COLUMNS = ["strategy", "task", "seed", "eval", "cpu_s", "phi", "best_phi", "feasible", "ok",
@@ -285,12 +287,11 @@ def run(strategy: str, task: str | Any, budget_cpu_s: float, seed: int, out: str
     final score's audit (`result.json["verify"]` is then null): the bench audits its pooled
     score instead (`codesign.rescore`)."""
 
+    check_run_arguments(strategy, budget_cpu_s, workers, executor, scheduler)
+    if isinstance(task, str) and evaluator is None:
+        task = load_task(task)  # a bad task file is refused before anything is written
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    if executor not in ("process", "dask"):
-        raise ValueError(f"executor must be 'process' or 'dask', got {executor!r}")
-    if executor == "dask" and not scheduler:
-        raise ValueError("executor 'dask' needs a scheduler address")
     with _cell_lock(out):
         if evaluator is not None and (evaluator.task.name == task if isinstance(task, str)
                                       else evaluator.task.fingerprint() == task.fingerprint()):
@@ -310,6 +311,30 @@ def run(strategy: str, task: str | Any, budget_cpu_s: float, seed: int, out: str
         journal.write_atomic(out / META, json.dumps(meta, indent=1))
         return _run(strategy, ev, budget_cpu_s, seed, out, workers, executor, scheduler, log, options,
                     audit_final)
+
+
+def check_budget(budget_cpu_s: Any) -> float:
+    """A CPU budget as float: ValueError unless it is a finite number > 0 (0, -1, NaN and
+    infinity would run nothing, run forever or write invalid JSON)."""
+    ok = isinstance(budget_cpu_s, (int, float, np.integer, np.floating)) and not isinstance(budget_cpu_s, bool)
+    if not (ok and math.isfinite(budget_cpu_s) and budget_cpu_s > 0):
+        raise ValueError(f"the CPU budget must be a finite number of seconds > 0, got {budget_cpu_s!r}")
+    return float(budget_cpu_s)
+
+
+def check_run_arguments(strategy: str, budget_cpu_s: Any, workers: int = 1, executor: str = "process",
+                        scheduler: str | None = None) -> None:
+    """Refuse a run's arguments before any work or file: the budget (`check_budget`), the
+    strategy's name (`strategies.check_name`: KeyError / ImportError), the workers and the
+    executor (ValueError)."""
+    check_budget(budget_cpu_s)
+    strat.check_name(strategy)
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    if executor not in ("process", "dask"):
+        raise ValueError(f"executor must be 'process' or 'dask', got {executor!r}")
+    if executor == "dask" and not scheduler:
+        raise ValueError("executor 'dask' needs a scheduler address")
 
 
 @dataclass

@@ -167,6 +167,17 @@ class Task:
         psi = geometry.validate_design(design)
         return geometry.check_in_box(psi, *self.design_box(), self.design_bound_sources())
 
+    def thickness_violations(self, design: Any) -> list[str]:
+        """Where a design breaks the thickness rule (`geometry.thickness_margin` with the
+        task's [constraints] thickness_min), one line per CST station, e.g. 'upper_3 - lower_3
+        = -0.02 < 0.05'; empty when it holds. Such a design is infeasible whatever its
+        trajectories (an upper-level constraint), and with upper < lower self-intersecting."""
+        psi = geometry.validate_design(design)
+        margin = np.asarray(geometry.thickness_margin(psi, self.constraints.thickness_min))
+        n = geometry.N_WEIGHTS_PER_SIDE
+        return [f"upper_{i} - lower_{i} = {psi[i] - psi[n + i]:.4g} < {self.constraints.thickness_min:g}"
+                for i in np.flatnonzero(margin < 0)]
+
     def fingerprint(self) -> str:
         """Hash of everything that changes a cost: cache keys and result provenance use it."""
         d = asdict(self)

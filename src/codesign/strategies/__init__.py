@@ -27,11 +27,11 @@ from typing import Any, Callable, ClassVar
 
 import numpy as np
 
-from .. import geometry
+from .. import STRATEGY_ENTRY_POINTS, geometry
 from ..evaluator import EvaluationRecord
 from ..task import Task
 
-ENTRY_POINT_GROUP = "codesign.strategies"
+ENTRY_POINT_GROUP = STRATEGY_ENTRY_POINTS
 
 
 @dataclass
@@ -155,11 +155,18 @@ def load_errors() -> dict[str, str]:
     return dict(_LOAD_ERRORS)
 
 
-def create(name: str, task: Task, seed: int = 0, **options: Any) -> Strategy:
-    """Instantiate a registered strategy."""
+def check_name(name: str) -> type[Strategy]:
+    """The registered strategy `name`; KeyError (unknown: the message lists the registered
+    ones) or ImportError (its plug-in failed to load, and why). Cheap: callers check the
+    name before they build anything."""
     strategies = available()
     if name in _LOAD_ERRORS and name not in strategies:
         raise ImportError(f"strategy {name!r} failed to load: {_LOAD_ERRORS[name]}")
     if name not in strategies:
         raise KeyError(f"unknown strategy {name!r}; registered: {', '.join(strategies)}")
-    return strategies[name](task, seed=seed, **options)
+    return strategies[name]
+
+
+def create(name: str, task: Task, seed: int = 0, **options: Any) -> Strategy:
+    """Instantiate a registered strategy (`check_name`'s errors for an unknown or broken one)."""
+    return check_name(name)(task, seed=seed, **options)
