@@ -30,7 +30,7 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any, Callable
 
-from . import journal, rescore, rundata, runner
+from . import interrupt, journal, rescore, rundata, runner
 from . import strategies as strat
 
 #: The smoke version (`--quick`): a short horizon and a small budget, a few minutes in all.
@@ -70,6 +70,8 @@ def run_cell(task_name: str, strategy: str, overrides: dict[str, Any], budget_cp
 
     t0 = time.time()
     cell = {"task": task_name, "strategy": strategy, "seed": seed, "dir": out}
+    if interrupt.requested():  # queued before the user's Ctrl-C reached this worker: not started
+        return {**cell, "status": "interrupted", "wall_s": 0.0, "error": "interrupted before it started"}
     try:
         task = load_task(task_name)
         if overrides:
@@ -84,6 +86,8 @@ def run_cell(task_name: str, strategy: str, overrides: dict[str, Any], budget_cp
         status = {"new": "done", "resumed": "resumed", "done": "skipped"}[res.resumed]
         return {**cell, **res.summary(), "status": status, "wall_s": round(time.time() - t0, 1),
                 "error": None}
+    except KeyboardInterrupt:  # the journal holds every finished evaluation; the same command resumes
+        return {**cell, "status": "interrupted", "wall_s": round(time.time() - t0, 1), "error": "interrupted"}
     except Exception as exc:  # noqa: BLE001 - recorded, the bench goes on
         return {**cell, "status": "failed", "wall_s": round(time.time() - t0, 1),
                 "error": f"{type(exc).__name__}: {exc}"}
@@ -199,7 +203,7 @@ def _run_cells(out: Path, cells: list[tuple[str, str, int]], overrides: dict[str
                progress_s: float, say: Log, t_wall: float) -> dict[tuple[str, str, int], dict[str, Any]]:
     """Every cell in `jobs` spawned worker processes; one summary dict per cell (a failure
     is a summary with its error), with a progress line every `progress_s` seconds."""
-    from .executor import die_with_parent, environ_set, worker_env
+    from .executor import die_with_parent, environ_set, stop_children, worker_env
 
     results: dict[tuple[str, str, int], dict[str, Any]] = {}
     ctx = mp.get_context("spawn")
@@ -207,21 +211,39 @@ def _run_cells(out: Path, cells: list[tuple[str, str, int]], overrides: dict[str
         futures = {pool.submit(run_cell, t, s, overrides, budget, k, str(cell_dir(out, t, s, k)),
                                workers, executor, scheduler, fresh): (t, s, k) for t, s, k in cells}
         pending = set(futures)
-        while pending:
-            done, pending = wait(pending, timeout=progress_s, return_when=FIRST_COMPLETED)
-            for f in done:
-                t, s, k = futures[f]
-                try:
-                    r = f.result()
-                except BrokenProcessPool as exc:  # a worker was killed: the rest of its cells too
-                    r = {"task": t, "strategy": s, "seed": k, "status": "failed", "wall_s": None,
-                         "error": f"worker process died: {exc}"}
-                results[(t, s, k)] = r
-                say(_cell_line(r, budget))
-            if pending and not done:
-                say(f"[bench {_hms(time.time() - t_wall)}] {len(results)}/{len(cells)} done | "
-                    + _progress_line(out, cells, budget))
+        try:
+            _collect(futures, pending, results, cells, out, budget, progress_s, say, t_wall)
+        except KeyboardInterrupt:
+            say("[bench] interrupted (Ctrl-C): stopping the running cells (every finished evaluation is "
+                "saved; the same command resumes)")
+            for f in pending:
+                f.cancel()
+            stop_children()
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
     return results
+
+
+def _collect(futures: dict[Any, tuple[str, str, int]], pending: set[Any],
+             results: dict[tuple[str, str, int], dict[str, Any]], cells: list[tuple[str, str, int]], out: Path,
+             budget: float, progress_s: float, say: Log, t_wall: float) -> None:
+    """Wait for the cells' futures, one line per finished cell and a progress line every
+    `progress_s` seconds; `pending` is emptied as they finish."""
+    while pending:
+        done, rest = wait(pending, timeout=progress_s, return_when=FIRST_COMPLETED)
+        pending.intersection_update(rest)
+        for f in done:
+            t, s, k = futures[f]
+            try:
+                r = f.result()
+            except BrokenProcessPool as exc:  # a worker was killed: the rest of its cells too
+                r = {"task": t, "strategy": s, "seed": k, "status": "failed", "wall_s": None,
+                     "error": f"worker process died: {exc}"}
+            results[(t, s, k)] = r
+            say(_cell_line(r, budget))
+        if pending and not done:
+            say(f"[bench {_hms(time.time() - t_wall)}] {len(results)}/{len(cells)} done | "
+                + _progress_line(out, cells, budget))
 
 
 def _totals(previous: Path, now: dict[str, Any]) -> dict[str, Any]:
@@ -243,6 +265,8 @@ def _cell_line(r: dict[str, Any], budget: float) -> str:
     head = f"[bench] {r['task']:<9} {r['strategy']:<13} seed{r['seed']}"
     if r["status"] == "failed":
         return f"{head} FAILED: {r['error']}"
+    if r["status"] == "interrupted":
+        return f"{head} interrupted ({r['error']}); resumes with the same command"
     phi = "n/a" if r.get("phi") is None else f"{r['phi']:.4f}"
     return (f"{head} {r['status']:<8} run's own score Phi {phi}  feasible {r['feasible']}  "
             f"{r['n_evaluations']} evals  {r['cpu_used_s']:.1f}/{budget:g} CPU s ({r['stop_reason']})  "

@@ -378,8 +378,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from . import interrupt
+
     a = build_parser().parse_args(argv)
-    return int(a.func(a))
+    interrupt.install()
+    try:
+        return int(a.func(a))
+    except KeyboardInterrupt:
+        resumable = a.command in ("run", "bench", "rescore")
+        print("interrupted (Ctrl-C)" + ("; every finished evaluation is saved and the same command resumes"
+                                        if resumable else ""), file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":  # pragma: no cover

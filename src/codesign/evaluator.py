@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from . import constraints as cons
-from . import geometry
+from . import geometry, interrupt
 from . import surrogate as sg
 from .ocp import GliderOCP, OCPSolution, refine_primal
 from .task import Task, load_task
@@ -131,6 +131,7 @@ class Evaluator:
     """Evaluate designs on one task. Builds the task's NLP once; caches cold records by design."""
 
     def __init__(self, task: Task | str, cache_size: int = 4096):
+        interrupt.install()  # Ctrl-C stops an evaluation instead of failing one solve (codesign.interrupt)
         self.task = load_task(task) if isinstance(task, str) else task
         self.ocp = GliderOCP(self.task)
         o = self.task.ocp

@@ -40,6 +40,8 @@ from contextlib import contextmanager
 from multiprocessing.connection import Connection, wait
 from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence
 
+from . import interrupt
+
 if TYPE_CHECKING:  # imported lazily: a worker must set its environment first
     from .evaluator import EvaluationRecord, Evaluator
     from .strategies import Request
@@ -106,7 +108,10 @@ class SerialExecutor(Executor):
 
 # ------------------------------------------------------------------------------ workers
 def die_with_parent() -> None:
-    """Die with the bench: ask Linux for SIGKILL when the parent goes (no-op elsewhere)."""
+    """A worker's initializer: die with the bench (ask Linux for SIGKILL when the parent goes;
+    no-op elsewhere) and stop on Ctrl-C (`interrupt.install`: a terminal's SIGINT reaches the
+    whole process group, workers included)."""
+    interrupt.install()
     try:
         import ctypes
 
@@ -114,6 +119,26 @@ def die_with_parent() -> None:
         libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):  # pragma: no cover - not Linux
         pass
+
+
+def stop_children(grace_s: float = 20.0) -> None:
+    """SIGINT to this process's children (and theirs) that have not had it, so that each stops
+    as on Ctrl-C (journal consistent, lock released); SIGKILL to any still alive after
+    `grace_s` seconds."""
+    import psutil
+
+    kids = psutil.Process().children(recursive=True)
+    for k in kids:
+        try:
+            k.send_signal(signal.SIGINT)
+        except psutil.Error:
+            pass
+    _, alive = psutil.wait_procs(kids, timeout=grace_s)
+    for k in alive:
+        try:
+            k.kill()
+        except psutil.Error:
+            pass
 
 
 def worker_env(base: dict[str, str] | None = None) -> dict[str, str]:

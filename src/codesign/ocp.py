@@ -39,6 +39,7 @@ import casadi as ca
 import numpy as np
 
 from . import glider as gl
+from . import interrupt
 from . import surrogate as sg
 from .backend import Ops
 from .task import Task
@@ -391,7 +392,9 @@ class GliderOCP:
             stats = solver.stats()
             status = str(stats.get("return_status", "unknown"))
         except RuntimeError as exc:  # CasADi raises on evaluation errors (NaN, etc.)
+            interrupt.check()
             return self._failed(x0, f"exception: {exc}", time.process_time() - t0)
+        interrupt.check()  # Ctrl-C during the solve: CasADi stopped IPOPT and swallowed it; never a recorded failure
         cpu = time.process_time() - t0
         v = np.asarray(res["x"]).ravel()
         if not np.all(np.isfinite(v)):

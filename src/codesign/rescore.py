@@ -30,7 +30,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from . import journal, runner
+from . import interrupt, journal, runner
 from .evaluator import Evaluator
 from .ocp import OCPSolution
 
@@ -157,6 +157,7 @@ def scored_solutions(out: str | Path) -> tuple[np.ndarray, list[OCPSolution | No
 
 def _score_in_worker(cell: str, pool: list[tuple[str, list[OCPSolution | None]]], key: str,
                      overrides: dict[str, Any], refine: bool) -> dict[str, Any]:
+    interrupt.check()  # queued before the user's Ctrl-C reached this worker: not started
     try:
         d = score_cell(cell, pool, key, overrides, refine)
         return {"cell": d["cell"], "phi": d["phi"], "phi_run": d["phi_run"], "error": None}
@@ -207,13 +208,18 @@ def rescore_bench(out: str | Path, jobs: int = 1, log: Log | None = print, fresh
             if log:
                 log(_line(r))
         return lines
-    from .executor import die_with_parent, environ_set, worker_env
+    from .executor import die_with_parent, environ_set, stop_children, worker_env
     with environ_set(worker_env()), ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn"),
                                                         initializer=die_with_parent) as ex:
-        for r in ex.map(_score_in_worker, *zip(*todo)):
-            lines.append(r)
-            if log:
-                log(_line(r))
+        try:
+            for r in ex.map(_score_in_worker, *zip(*todo)):
+                lines.append(r)
+                if log:
+                    log(_line(r))
+        except KeyboardInterrupt:  # every finished cell's score.json is written; the same command resumes
+            stop_children()
+            ex.shutdown(wait=True, cancel_futures=True)
+            raise
     return lines
 
 
