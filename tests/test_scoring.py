@@ -142,3 +142,15 @@ def test_pooled_score_refuses_a_changed_task(tiny_bench, tmp_path):
     lines = rescore.rescore_bench(out, overrides={**SHORT, "horizon": 5, "duration_guess": 0.3}, log=None)
     assert all("changed since this run" in (r["error"] or "") for r in lines)
     assert short_perching().fingerprint() != short_perching(horizon=5, duration_guess=0.3).fingerprint()
+
+
+def test_progress_lines_name_each_state_as_it_is_decided(short_evaluator, far_design):
+    """`Scorer(progress=...)` (what `codesign evaluate` shows on a terminal): one line after
+    the homotopy, then one per state in order with its cost, source and audit."""
+    lines: list[str] = []
+    score = Scorer(short_evaluator, progress=lines.append).score(far_design)
+    n = short_evaluator.task.n_states
+    assert lines[0].startswith("design homotopy from NACA 4412: ") and len(lines) == 1 + n
+    for i, (line, s) in enumerate(zip(lines[1:], score.states)):
+        assert line.startswith(f"state {i + 1}/{n}: terminal cost {s.solution.terminal_cost:.2f}")
+        assert f"from {s.candidates[s.winner].source}" in line

@@ -75,14 +75,20 @@ def _evaluate(a: argparse.Namespace) -> int:
               f"thickness_min = {task.constraints.thickness_min:g}): {'; '.join(broken)}. It is infeasible "
               f"whatever its trajectories; --allow-infeasible solves it anyway", file=sys.stderr)
         return EXIT_INFEASIBLE
+    say = _log if sys.stderr.isatty() else None  # progress on a terminal only; stdout stays the result
+    if say:
+        say(f"task {task.name}: building the Evaluator (solvers, NeuralFoil and fit maps; one-off)")
     t0 = time.process_time()
     ev = Evaluator(task)
     setup = time.process_time() - t0
+    if say:
+        say(f"ready ({setup:.0f} CPU s); solving {task.n_states} initial states "
+            + ("(cold starts only)" if a.cold_only else "by the scoring rule (cold starts, design homotopy, audit)"))
     if a.cold_only:
         rec, score = ev.evaluate(design), None
     else:
         from .scoring import Scorer
-        score = Scorer(ev).score(design)
+        score = Scorer(ev, progress=say).score(design)
         rec = score.record()
     d = rec.to_dict(trajectories=a.trajectories)
     d["setup_cpu_s"] = setup

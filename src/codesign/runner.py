@@ -297,7 +297,12 @@ def run(strategy: str, task: str | Any, budget_cpu_s: float, seed: int, out: str
                                       else evaluator.task.fingerprint() == task.fingerprint()):
             ev = evaluator  # its cache is the caller's business (the bench clears it per cell)
         else:
+            if log:
+                log(f"{out}: building the Evaluator for task {getattr(task, 'name', task)} (solvers, NeuralFoil and fit maps; "
+                    "one-off, off the clock)")
             ev = Evaluator(task)
+            if log:
+                log(f"{out}: Evaluator ready ({ev.compile_cpu_s:.0f} CPU s); starting {strategy}")
         meta = {"strategy": strategy, "task": ev.task.name, "task_fingerprint": ev.task.fingerprint(),
                 "seed": seed, "budget_cpu_s": float(budget_cpu_s), "options": journal.json_safe(options)}
         if fresh or not (out / META).is_file():  # no run.json: nothing resumable here

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -170,10 +170,14 @@ class Scorer:
     """Applies the scoring rule with one Evaluator's OCPs (and one Verifier for the audits).
     NACA 4412's cold solutions, the homotopy's start, are computed once and kept."""
 
-    def __init__(self, evaluator: Evaluator, verifier: Verifier | None = None):
+    def __init__(self, evaluator: Evaluator, verifier: Verifier | None = None,
+                 progress: Callable[[str], None] | None = None):
+        """`progress` receives one line per step of `score` (the homotopy, each state as it
+        is decided): the command line shows them on a terminal."""
         self.ev = evaluator
         self.task = evaluator.task
         self.verifier = verifier if verifier is not None else Verifier(self.task, evaluator.ocp)
+        self.progress = progress
         self._naca: list[OCPSolution] | None = None
 
     # -------------------------------------------------------------- starts
@@ -217,6 +221,9 @@ class Scorer:
         psi = self.task.check_design(design)
         W, g, report = self.ev.design_maps(psi)
         starts = self.homotopy(psi) if homotopy and self.task.score.homotopy_steps else None
+        if starts is not None:
+            self._say(f"design homotopy from NACA 4412: {self.task.score.homotopy_steps} steps per state done "
+                      f"({time.process_time() - t0:.0f} CPU s so far)")
         states = []
         for i, x0 in enumerate(self.task.ocp.initial_states):
             x0 = np.asarray(x0, float)
@@ -232,8 +239,13 @@ class Scorer:
                 if i < len(sols) and sols[i] is not None and sols[i].success:
                     cands.append(Candidate(source, self.ev.ocp.solve(W, x0, sols[i], warm=True)))
             states.append(self._pick(i, psi, W, cands))
+            self._say(_state_line(states[-1], len(self.task.ocp.initial_states), time.process_time() - t0))
         return Score(self.task.name, self.task.fingerprint(), psi, W, np.asarray(g), report, states,
                      time.process_time() - t0, self.task.score.homotopy_steps, self.task.score.verify_candidates)
+
+    def _say(self, line: str) -> None:
+        if self.progress is not None:
+            self.progress(line)
 
     def _pick(self, index: int, psi: np.ndarray, W: np.ndarray, cands: list[Candidate]) -> StateScore:
         """The rule's choice among one state's candidates (see the module docstring)."""
@@ -245,3 +257,13 @@ class Scorer:
             if a.passed:
                 return StateScore(index, cands, k, True)
         return StateScore(index, cands, order[0] if order else None, False)
+
+
+def _state_line(state: StateScore, n: int, cpu_s: float) -> str:
+    """'state 2/4: terminal cost 16.61 (objective 583.5, from glide, verified), 31 CPU s so far'."""
+    head = f"state {state.index + 1}/{n}:"
+    if state.solution is None:
+        return f"{head} no converged candidate ({len(state.candidates)} tried), {cpu_s:.0f} CPU s so far"
+    c = state.candidates[state.winner]
+    return (f"{head} terminal cost {state.solution.terminal_cost:.2f} (objective {state.solution.objective:.1f}, "
+            f"from {c.source}, {'verified' if state.verified else 'NOT verified'}), {cpu_s:.0f} CPU s so far")
