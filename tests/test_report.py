@@ -531,3 +531,20 @@ def test_an_audit_without_refinement_is_not_a_pass():
     refined = {**v, "states": [{"checks": {**state["checks"], "refined_converged": True}}],
                "phi_refined": 1.0, "phi_change": 0.001}
     assert failed_checks(refined) == [] and verify_summary({"verify": refined})["passed"] is True
+
+
+def test_quick_bench_says_what_it_is_and_drops_the_paper(tmp_path):
+    """A quick smoke bench's report: its title says it is one (mesh overrides and budget), the
+    cost table has no paper columns, every figure is drawn (with the same label)."""
+    make_run(tmp_path, "perching", "fixed", used=5.0, phis=(40.0,))
+    make_run(tmp_path, "perching", "cmaes", used=20.0, phis=(41.0, 39.0), stop="budget")
+    (tmp_path / "bench.json").write_text(json.dumps({"quick": True, "budget_cpu_s": 20.0,
+                                                     "overrides": {"horizon": 8, "h_max": 0.4}}))
+    text = report.make_report(tmp_path).read_text()
+    first = text.splitlines()[0]
+    assert first.startswith("# QUICK SMOKE BENCH (horizon = 8, h_max = 0.4; 20 CPU s per run)") and "not the benchmark" in first
+    assert "(paper)" not in text and "| Method | Perching (ours) | Landing (ours) |" in text
+    for name in ("convergence", "anytime", "trajectories", "airfoils"):
+        assert (tmp_path / f"{name}_perching.png").is_file()
+    (tmp_path / "bench.json").write_text(json.dumps({"quick": False, "budget_cpu_s": 20.0}))
+    assert "| Perching (paper) |" in report.make_report(tmp_path).read_text()

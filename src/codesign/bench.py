@@ -34,7 +34,12 @@ from . import interrupt, journal, rescore, rundata, runner
 from . import strategies as strat
 
 #: The smoke version (`--quick`): a short horizon and a small budget, a few minutes in all.
-QUICK_OVERRIDES: dict[str, Any] = {"horizon": 8}  # 8 steps x the task's 4 segments: 32 intervals
+#: The quick smoke bench's mesh: 8 steps x the task's 4 segments (32 intervals), each step up to
+#: 0.4 s, so the manoeuvre fits. With h_max 0.1 s the 0.8 s horizon stopped NACA 4412's perching
+#: 4.3-5.7 m short of the perch (Phi 303) and landing's state 4 at cost 122; with 0.4 s it ends
+#: 0.35-0.56 m from the perch in 1.9-2.3 s (Phi 18.05; 19.6 at the verified mesh) and landing
+#: at Phi 19.56 (one cold evaluation each, throwaway script, issue #12's closing note).
+QUICK_OVERRIDES: dict[str, Any] = {"horizon": 8, "h_max": 0.4, "duration_guess": 2.0}
 QUICK_BUDGET_CPU_S = 20.0
 #: Strategies that stop on their own long before any sensible budget (started last).
 FINISH_EARLY = {"fixed", "sequential"}

@@ -235,12 +235,15 @@ class Evaluator:
         mode = "warm" if warm else "cold"
         rec = EvaluationRecord(cost=phi, states=states, cpu_s=0.0, mode=mode, solutions=sols, W=W, **base)
         if gradient:
-            self._attach_gradient(rec, psi)
+            self.attach_gradient(rec, psi)
         rec.cpu_s = time.process_time() - t0
         self.n_evaluations += 1
         return self._store(key, rec, use_cache)
 
-    def _attach_gradient(self, rec: EvaluationRecord, psi: np.ndarray) -> None:
+    def attach_gradient(self, rec: EvaluationRecord, psi: np.ndarray) -> None:
+        """Set rec.grad (18,) and rec.g_jac from its solutions (the implicit gradient of Phi
+        through each converged state, averaged, then the chain rule through the fit);
+        a state whose adjoint fails is named in rec.grad_errors and left out."""
         self.prepare_gradient()  # outside a run's clock the runner has built it already
         t0 = time.process_time()
         used, grads = [], []

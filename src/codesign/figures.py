@@ -48,7 +48,10 @@ def _pyplot():
 
 
 
-def _save(fig: Any, path: Path) -> Path:
+def _save(fig: Any, path: Path, label: str | None = None) -> Path:
+    """Write the figure; `label` (the quick bench's "not the benchmark" line) goes above it in red."""
+    if label:
+        fig.text(0.5, 1.0, label, ha="center", va="bottom", color="tab:red", fontsize=10, weight="bold", wrap=True)
     fig.savefig(path, dpi=110, bbox_inches="tight")
     _pyplot().close(fig)
     return path
@@ -98,7 +101,7 @@ def _draw_budgets(ax: Any, rs: list[dict[str, Any]], xmax: float) -> None:
                         va="top", ha="right", fontsize=7, color="0.4")
 
 
-def plot_convergence(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
+def plot_convergence(out: Path, runs: list[dict[str, Any]], label: str | None = None) -> list[Path]:
     """Best-so-far feasible Phi against CPU s, one figure per task, every seed; a diamond at
     (used CPU s, final Phi) marks the pooled score; incomplete runs dashed."""
     plt = _pyplot()
@@ -123,7 +126,7 @@ def plot_convergence(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
         handles.append(Line2D([], [], ls="", marker="D", color="0.7", mec="k", ms=7))
         labels.append("pooled score of the final design (score.json), at used CPU s")
         ax.legend(handles, labels, fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
-        paths.append(_save(fig, out / f"convergence_{t}.png"))
+        paths.append(_save(fig, out / f"convergence_{t}.png", label))
     return paths
 
 
@@ -156,7 +159,7 @@ def _draw_targets(ax: Any, targets: dict[float, float]) -> None:
                     ha="right", va="bottom", fontsize=7, color="0.3")
 
 
-def plot_anytime(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
+def plot_anytime(out: Path, runs: list[dict[str, Any]], label: str | None = None) -> list[Path]:
     """Per task: each strategy's best-so-far feasible Phi (the search's own, trace.csv) against
     CPU s, median over its complete seeds with a min-max band, and dashed lines at the
     `rundata.TARGET_LEVELS` below Fixed's pooled Phi."""
@@ -179,7 +182,7 @@ def plot_anytime(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
         ax.set_title(f"{t}: best so far, median over seeds (line) and min–max (band)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
-        paths.append(_save(fig, out / f"anytime_{t}.png"))
+        paths.append(_save(fig, out / f"anytime_{t}.png", label))
     return paths
 
 
@@ -197,7 +200,8 @@ def _evolution_panel(r: dict[str, Any], max_intermediate: int) -> tuple[dict[str
     return r, [imp[i] for i in keep] if imp else [], _coords(final) if final is not None else None, len(imp)
 
 
-def plot_airfoil_evolution(out: Path, runs: list[dict[str, Any]], max_intermediate: int = 6) -> list[Path]:
+def plot_airfoil_evolution(out: Path, runs: list[dict[str, Any]], max_intermediate: int = 6,
+                           label: str | None = None) -> list[Path]:
     """Per task, one panel per strategy: NACA 4412 (dashed black), up to `max_intermediate`
     earlier best-so-far feasible designs coloured by the CPU s at which they were found, and
     the final design (bold black). Coordinates in chords."""
@@ -251,7 +255,7 @@ def plot_airfoil_evolution(out: Path, runs: list[dict[str, Any]], max_intermedia
                             Line2D([], [], color="k", lw=2.2, label="final design"),
                             Line2D([], [], color=cmap(0.5), lw=1, label="earlier best-so-far (colour: CPU s)")],
                    loc="outside lower center", ncols=3, fontsize=8, frameon=False)
-        paths.append(_save(fig, out / f"airfoil_evolution_{t}.png"))
+        paths.append(_save(fig, out / f"airfoil_evolution_{t}.png", label))
     return paths
 
 
@@ -262,7 +266,7 @@ def _best_representative(have: list[dict[str, Any]]) -> dict[str, Any]:
     return min((r for r in reps if r is not None), key=final_phi)
 
 
-def plot_trajectories(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
+def plot_trajectories(out: Path, runs: list[dict[str, Any]], label: str | None = None) -> list[Path]:
     """Per task: x-z paths (m) and speed (m/s) vs time (s) of the 4 initial states for the
     Fixed design (dashed) and the final design (solid) of the strategy with the lowest median
     Phi (its median-Phi seed), on the same axes. A small
@@ -321,12 +325,12 @@ def plot_trajectories(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
         for a in (axp, axv):
             a.grid(alpha=0.3)
         fig.tight_layout()
-        paths.append(_save(fig, out / f"trajectories_{t}.png"))
+        paths.append(_save(fig, out / f"trajectories_{t}.png", label))
     return paths
 
 
 
-def plot_airfoils(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
+def plot_airfoils(out: Path, runs: list[dict[str, Any]], label: str | None = None) -> list[Path]:
     """Final airfoil (chords) of every strategy with a final design (its median-Phi seed when
     it has several), beside NACA 4412."""
     plt = _pyplot()
@@ -350,5 +354,5 @@ def plot_airfoils(out: Path, runs: list[dict[str, Any]]) -> list[Path]:
         ax.set_ylabel("y / c")
         ax.set_title(f"{t}: final airfoils")
         ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
-        paths.append(_save(fig, out / f"airfoils_{t}.png"))
+        paths.append(_save(fig, out / f"airfoils_{t}.png", label))
     return paths

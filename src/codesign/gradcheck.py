@@ -61,7 +61,7 @@ def gradcheck(ev: Evaluator, design: Any = None, rel_step: float = 1e-6) -> dict
         base.append(s)
     rec.solutions = base
     tg = time.process_time()
-    ev._attach_gradient(rec, psi)
+    ev.attach_gradient(rec, psi)
     grad_cpu = time.process_time() - tg
     phi0 = float(np.mean([s.terminal_cost for s in base]))
     steps = fd_steps(psi, rel_step, *ev.task.design_box())

@@ -285,9 +285,12 @@ def _command(out: Path) -> str:
     return f"codesign report --out {out.as_posix()}"
 
 
-def _header_lines(out: Path, runs: list[dict[str, Any]], bench: dict[str, Any] | None) -> list[str]:
-    """Title, the command that made the report, the scoring rule, budget and machine lines."""
-    L = ["# Results: mean terminal cost Phi over the 4 initial states (lower is better)", "",
+def _header_lines(out: Path, runs: list[dict[str, Any]], bench: dict[str, Any] | None,
+                  label: str | None = None) -> list[str]:
+    """Title (a quick bench says so first), the command that made the report, the scoring
+    rule, budget and machine lines."""
+    title = "Results: mean terminal cost Phi over the 4 initial states (lower is better)"
+    L = [f"# {label}" if label else f"# {title}", ""] + ([f"{title}.", ""] if label else []) + [
          f"Made by `{_command(out)}` from the saved runs alone (no solve); it also wrote results.csv, "
          "evaluations.csv and the figures listed under Provenance.", ""]
     L += _rule_lines(runs)
@@ -338,15 +341,17 @@ def _cost_table_lines(out: Path, runs: list[dict[str, Any]], paper: dict[str, di
     stats = seed_stats(runs_frame(runs))
     cost_tasks = TASKS + [t for t in tasks_in(runs) if t not in TASKS]
     notes: list[str] = []
-    heads = [f"{t.capitalize()} (ours) | {_paper_header(t, notes)}" for t in cost_tasks]
-    L = ["| Method | " + " | ".join(heads) + " |", "| --- |" + " ---: | ---: |" * len(cost_tasks)]
+    with_paper = any(paper.values())  # no paper columns beside a quick smoke bench
+    heads = [f"{t.capitalize()} (ours)" + (f" | {_paper_header(t, notes)}" if with_paper else "") for t in cost_tasks]
+    L = ["| Method | " + " | ".join(heads) + " |",
+         "| --- |" + (" ---: | ---: |" if with_paper else " ---: |") * len(cost_tasks)]
     marks: set[str] = set()
     for s in strategies_in(runs):
         cells = []
         for t in cost_tasks:
             cell = _cost_cell([r for r in runs if r["task"] == t and r["strategy"] == s], stats)
             marks |= {m for m in (MARK_FAILED, MARK_UNVERIFIED) if m in cell}
-            cells += [cell, fmt(paper.get(t, {}).get(s))]
+            cells += [cell, fmt(paper.get(t, {}).get(s))] if with_paper else [cell]
         L.append(f"| {s} | " + " | ".join(cells) + " |")
     L.append("")
     gap = "[paper_gap.md](paper_gap.md)" if (out / "paper_gap.md").is_file() else "paper_gap.md"
@@ -664,10 +669,11 @@ def _provenance_lines(out: Path, runs: list[dict[str, Any]], bench: dict[str, An
 def write_tables(out: Path, runs: list[dict[str, Any]], bench: dict[str, Any] | None = None) -> Path:
     """results.csv, evaluations.csv and results.md; returns the path of results.md."""
     out = Path(out)
-    paper = paper_numbers()
+    label = quick_label(bench)
+    paper = {} if label else paper_numbers()  # a smoke run's costs are not set beside the paper's
     _write_results_csv(out, runs, paper)
     _write_evaluations_csv(out, runs)
-    L = _header_lines(out, runs, bench) + _cost_table_lines(out, runs, paper) + _runs_lines(runs) + [""]
+    L = _header_lines(out, runs, bench, label) + _cost_table_lines(out, runs, paper) + _runs_lines(runs) + [""]
     L += _agreement_lines(runs) + _determinism_lines(out) + _anytime_lines(runs)
     L += _verification_lines(out, runs) + _budget_accuracy_lines(runs) + _constraint_lines(runs)
     if bench:
@@ -686,9 +692,20 @@ def make_report(out: str | Path) -> Path:
     runs = load_runs(out)
     if not runs:
         raise FileNotFoundError(f"no runs under {out / 'runs'}: run `codesign bench` first")
-    figures.plot_convergence(out, runs)
-    figures.plot_anytime(out, runs)
-    figures.plot_airfoil_evolution(out, runs)
-    figures.plot_trajectories(out, runs)
-    figures.plot_airfoils(out, runs)
-    return write_tables(out, runs, load_bench(out))
+    bench = load_bench(out)
+    label = quick_label(bench)
+    figures.plot_convergence(out, runs, label=label)
+    figures.plot_anytime(out, runs, label=label)
+    figures.plot_airfoil_evolution(out, runs, label=label)
+    figures.plot_trajectories(out, runs, label=label)
+    figures.plot_airfoils(out, runs, label=label)
+    return write_tables(out, runs, bench)
+
+
+def quick_label(bench: dict[str, Any] | None) -> str | None:
+    """What a quick bench is, for its title and every figure (None for a real bench)."""
+    if not bench or not bench.get("quick"):
+        return None
+    over = ", ".join(f"{k} = {v}" for k, v in (bench.get("overrides") or {}).items())
+    return (f"QUICK SMOKE BENCH ({over}; {fmt(bench.get('budget_cpu_s'), 0)} CPU s per run): a test that the "
+            "pipeline runs, not the benchmark; its costs are not comparable with `make bench` or the paper")
