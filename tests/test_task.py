@@ -370,3 +370,21 @@ def test_verify_thresholds_do_not_change_the_fingerprint() -> None:
     from dataclasses import replace
     assert replace(t, verify=replace(t.verify, local_error_max=0.5)).fingerprint() == t.fingerprint()
     assert t.verify.local_error_max == 1e-3 and t.verify.refinement_change_max == 0.01
+
+
+@pytest.mark.parametrize("override, fragment", [
+    ({"horizon": 16.7}, "[ocp]: 'horizon' must be an integer, got 16.7"),
+    ({"h_max": float("nan")}, "[ocp]: 'h_max' must be a finite number"),
+    ({"model_size": "huge"}, "[surrogate]: 'model_size' must be one of"),
+    ({"initial_states": [[0.0] * 6]}, "'initial_states'[0] must be a list of 7 numbers"),
+    ({"max_cpu_tme": 1.0}, "unknown override 'max_cpu_tme'; did you mean 'max_cpu_time'?"),
+])
+def test_overrides_are_checked_like_the_file(override, fragment) -> None:
+    with pytest.raises(tk.TaskError) as info:
+        tk.load_task("perching").with_overrides(**override)
+    assert fragment in str(info.value) and "(overrides)" in str(info.value)
+
+
+def test_overrides_take_numpy_values() -> None:
+    t = tk.load_task("perching").with_overrides(horizon=np.int64(12), initial_states=np.zeros((2, 7)))
+    assert t.ocp.horizon == 12 and isinstance(t.ocp.horizon, int) and t.ocp.initial_states == ((0.0,) * 7,) * 2

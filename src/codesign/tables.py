@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import numbers
 from dataclasses import dataclass
 from typing import Any, Mapping
 
@@ -97,7 +98,7 @@ def read_value(value: Any, spec: Key, what: str) -> Any:
     if spec.kind == "vector":
         return _vector(value, spec.length, what)
     if spec.kind == "states":
-        if not isinstance(value, list) or not value:
+        if not _is_sequence(value) or not len(value):
             raise TableError(f"{what} must be a non-empty list of states ({spec.length} numbers each), got {value!r}")
         return tuple(_vector(v, spec.length, f"{what}[{i}]") for i, v in enumerate(value))
     number = _number(value, spec.kind == "int", what)
@@ -109,13 +110,14 @@ def read_value(value: Any, spec: Key, what: str) -> Any:
 
 
 def _number(value: Any, integer: bool, what: str) -> int | float:
-    """A finite int (integer) or float from a TOML value; bools and strings are refused,
-    and so is a float where an integer is asked (16.7 is not truncated to 16)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+    """A finite int (integer) or float from a TOML value (or a numpy scalar, from code);
+    bools and strings are refused, and so is a float where an integer is asked (16.7 is not
+    truncated to 16)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
         kind = "an integer" if integer else "a number"
         raise TableError(f"{what} must be {kind}, got {value!r}")
     if integer:
-        if isinstance(value, float):
+        if not isinstance(value, numbers.Integral):
             raise TableError(f"{what} must be an integer, got {value!r}")
         return int(value)
     if not math.isfinite(value):
@@ -123,8 +125,13 @@ def _number(value: Any, integer: bool, what: str) -> int | float:
     return float(value)
 
 
+def _is_sequence(value: Any) -> bool:
+    """A list (TOML), tuple or array (code), not a string or a table."""
+    return hasattr(value, "__len__") and hasattr(value, "__getitem__") and not isinstance(value, (str, bytes, Mapping))
+
+
 def _vector(value: Any, length: int, what: str) -> tuple[float, ...]:
     """`length` finite numbers; the message names the first bad entry by its index."""
-    if not isinstance(value, list) or len(value) != length:
+    if not _is_sequence(value) or len(value) != length:
         raise TableError(f"{what} must be a list of {length} numbers, got {value!r}")
     return tuple(float(_number(v, False, f"{what}[{i}]")) for i, v in enumerate(value))

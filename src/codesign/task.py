@@ -20,7 +20,8 @@ import numpy as np
 from . import geometry
 from .glider import N_STATES, GliderParams
 from .surrogate import Envelope, SurrogateSpec
-from .tables import Key, TableError, optional, read_table, unknown_key_message
+from .neuralfoil_jax import MODEL_SIZES
+from .tables import Key, TableError, optional, read_table, read_value, unknown_key_message
 
 TASKS_DIR = Path(__file__).resolve().parents[2] / "tasks"
 
@@ -188,41 +189,46 @@ class Task:
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
     def with_overrides(self, **ocp_or_surrogate: Any) -> "Task":
-        """A copy with some OCP / surrogate / envelope fields replaced, validated like a file.
-        Changing the horizon alone keeps the guess's time step (duration_guess scales)."""
-        ocp_keys = {k: v for k, v in ocp_or_surrogate.items() if k in OCPSpec.__dataclass_fields__}
-        sur_keys = {k: v for k, v in ocp_or_surrogate.items() if k in SurrogateSpec.__dataclass_fields__}
-        env_keys = {k: v for k, v in ocp_or_surrogate.items() if k in Envelope.__dataclass_fields__}
-        unknown = set(ocp_or_surrogate) - set(ocp_keys) - set(sur_keys) - set(env_keys)
-        if unknown:
-            raise TaskError(f"unknown override(s): {sorted(unknown)}")
+        """A copy with some [ocp] / [surrogate] / [envelope] values replaced, each checked by
+        the same schema as the file's (kind, range; an unknown name with the closest known
+        one), then for consistency. Changing the horizon alone keeps the guess's time step
+        (duration_guess scales)."""
         from dataclasses import replace
+
+        where = f"{self.path} (overrides)"
+        parts: dict[str, dict[str, Any]] = {"ocp": {}, "surrogate": {}, "envelope": {}}
+        for key, value in ocp_or_surrogate.items():
+            section = next((n for n in parts if key in TASK_SECTIONS[n][0]), None)
+            if section is None:
+                known = [k for n in parts for k in TASK_SECTIONS[n][0]]
+                raise TaskError(unknown_key_message(key, known, where).replace("unknown key", "unknown override", 1))
+            try:
+                parts[section][key] = read_value(value, TASK_SECTIONS[section][0][key], f"{where} [{section}]: '{key}'")
+            except TableError as exc:
+                raise TaskError(str(exc)) from exc
+        ocp_keys = parts["ocp"]
         if "horizon" in ocp_keys and "duration_guess" not in ocp_keys:
             # keep the guess's step length (more steps, a longer guessed manoeuvre); more
             # segments per step keep the guessed duration
-            ocp_keys["duration_guess"] = self.ocp.duration_guess * int(ocp_keys["horizon"]) / self.ocp.horizon
-        ocp = replace(self.ocp, **ocp_keys)
-        if "initial_states" in ocp_keys:
-            ocp = replace(ocp, initial_states=tuple(tuple(map(float, s)) for s in ocp.initial_states))
+            ocp_keys["duration_guess"] = self.ocp.duration_guess * ocp_keys["horizon"] / self.ocp.horizon
         try:
-            out = replace(self, ocp=ocp, surrogate=replace(self.surrogate, **sur_keys),
-                          envelope=replace(self.envelope, **env_keys))
+            out = replace(self, ocp=replace(self.ocp, **ocp_keys), surrogate=replace(self.surrogate, **parts["surrogate"]),
+                          envelope=replace(self.envelope, **parts["envelope"]))
         except ValueError as exc:
-            raise TaskError(f"{self.path}: bad override: {exc}") from exc
+            raise TaskError(f"{where}: {exc}") from exc
         _check(out.ocp, out.constraints, f"{self.path} (with overrides {sorted(ocp_or_surrogate)})")
         return out
 
 
 # ------------------------------------------------------------------ the files' schemas
-_NUM, _INT, _POS = Key("number"), Key("int"), Key("number", positive=True)
+_NUM, _POS = Key("number"), Key("number", positive=True)
 
 #: the task file's top level: its two keys and its sections ([paper] is optional)
 TOP_KEYS = {"name": optional("str", None), "platform": Key("str")}
 ENVELOPE_KEYS = {"alpha_min_deg": _NUM, "alpha_max_deg": _NUM, "re_min": _POS, "re_max": _POS,
                  "n_alpha": optional("int", 32, least=2), "n_re": optional("int", 32, least=2)}
 SURROGATE_KEYS = {"degree_alpha": Key("int", least=0), "degree_re": Key("int", least=0),
-                  "model_size": optional("str", "xxxlarge", choices=("xxsmall", "xsmall", "small", "medium",
-                                                                      "large", "xlarge", "xxlarge", "xxxlarge")),
+                  "model_size": optional("str", "xxxlarge", choices=MODEL_SIZES),
                   "gate_slope": optional("number", 20.0, positive=True), "gate_margin_deg": optional("number", 0.0)}
 OCP_KEYS = {
     "horizon": Key("int", least=1), "segments": Key("int", least=1), "uniform_steps": optional("bool", False),
