@@ -75,7 +75,7 @@ class SparseFunction:
     costs more than evaluating them."""
 
     def __init__(self, fn: ca.Function):
-        self.fn = fn
+        self.fn = fn  # kept alive: the buffer below evaluates it
         self.patterns = []
         for i in range(fn.n_out()):
             sp_i = fn.sparsity_out(i)
