@@ -23,6 +23,10 @@ X_k+1| from an independent DOP853 integration (rtol = atol = 1e-10) of each code
 dynamics under its own control (ours: `codesign.verify`, quadratic control on each
 Hermite-Simpson interval; the paper's: the RK4 step's control held constant, its dt), divided
 per state component by max(1, max_t |x_i|). Writes DIR/speed.md and DIR/speed.json.
+
+Options: --paper-workers N (its OCP pool size, default 1 so that one heavy process runs at a
+time; 0 = its own min(CPUs, 4)); --paper-timeout S (wall s; the child writes its results after
+every iteration, and a run stopped by the timeout is reported with the iterations it finished).
 """
 
 from __future__ import annotations
@@ -100,14 +104,29 @@ def scaled_max(gaps: np.ndarray, X: np.ndarray) -> float:
 def paper_breakdown(row: dict[str, Any]) -> dict[str, float]:
     """CPU s of one paper-code iteration by part: its pool's solves summed over states (the rest
     of the pool: problem builds, pickling), and its main process's blocks."""
-    parts = {k: sum(p.get(k, 0.0) for p in row["solve_parts"]) for k in ("diff_cpmp", "solve", "aux_sys")}
+    parts = {k: sum(p.get(k, 0.0) for p in row.get("solve_parts", [])) for k in ("diff_cpmp", "solve", "aux_sys")}
     parts["pool_rest"] = row["cpu_children"] - sum(parts.values())
-    b = row["blocks"]
+    b = row.get("blocks", {})
     parts["neuralfoil"] = b.get("NeuralFoilSampling.forward", 0.0) + b.get("NeuralFoilSampling.backward", 0.0)
     parts["fit"] = b.get("ReducedModel.forward", 0.0) + b.get("ReducedModel.backward", 0.0)
     parts["idoc"] = b.get("OCP.backward", 0.0)
     parts["main_rest"] = row["cpu_self"] - parts["neuralfoil"] - parts["fit"] - parts["idoc"]
     return parts
+
+
+def all_converged_estimate(rows: Sequence[dict[str, Any]]) -> dict[str, float]:
+    """What one paper-code iteration would cost had every solve converged: its states times the
+    mean CPU s of its converged solves (PMP derivatives + NLP + IPOPT + sensitivity blocks), plus
+    the mean of the rest of an iteration (everything but the solves)."""
+    cost = lambda p: p.get("diff_cpmp", 0.0) + p.get("solve", 0.0) + p.get("aux_sys", 0.0)
+    ok = [cost(p) for r in rows for i, p in zip(r.get("ipopt", []), r.get("solve_parts", []))
+          if i.get("status") == "Solve_Succeeded"]
+    rest = [r["cpu"] - sum(cost(p) for p in r.get("solve_parts", [])) for r in rows]
+    n = max((len(r["success"]) for r in rows), default=0)
+    if not ok:
+        return {"solves": 0.0, "solve_mean": float("nan"), "iteration": float("nan")}
+    return {"solves": float(len(ok)), "solve_mean": float(np.mean(ok)),
+            "iteration": n * float(np.mean(ok)) + float(np.mean(rest))}
 
 
 def paper_config(base: dict[str, Any], checkpoint_dir: str) -> dict[str, Any]:
@@ -208,12 +227,10 @@ def child_main(a: argparse.Namespace) -> None:
     import multiprocessing as mp
 
     import yaml
-    from casadi import Function
     from glider_optimization.config import Config
     from glider_optimization.logger import setup_logging
     from glider_optimization.runner import Runner
     from glider_optimization.utils import go_safe_pdp
-    from glider_optimization.utils.glider_jinenv import GliderPerching
 
     out = Path(a.out)
     base = yaml.safe_load((Path(a.paper_code) / "conf" / "test.yaml").read_text())
@@ -245,6 +262,14 @@ def child_main(a: argparse.Namespace) -> None:
                      "blocks": dict(spent)})
         print(f"paper code iteration {it}: {rows[-1]['cpu']:.1f} CPU s ({cpu_kids:.1f} in its solver pool), "
               f"success {rows[-1]['success']}", flush=True)
+        save_child(out, cfg, ocp, trajs, {"setup": setup, "rows": rows, "workers": a.paper_workers})
+
+
+def save_child(out: Path, cfg: Any, ocp: Any, trajs: list[dict[str, Any]], result: dict[str, Any]) -> None:
+    """After each iteration (so a run cut short keeps its finished iterations): child.json, and the
+    latest trajectories, Chebyshev coefficients and dynamics for the accuracy check."""
+    from casadi import Function
+    from glider_optimization.utils.glider_jinenv import GliderPerching
     env = GliderPerching(cfg, wing_reference_geometry=getattr(ocp, "_wing_reference_geometry", None))
     env.initDyn()  # what solve_worker builds: the RK4 step's f(X, U, P)
     Function("f", [env.X, env.U, env.dyn_auxvar], [env.f]).save(str(out / "dynamics.casadi"))
@@ -252,8 +277,7 @@ def child_main(a: argparse.Namespace) -> None:
              success=np.array([bool(t["success"]) for t in trajs]),
              **{f"X{i}": np.asarray(t["state_traj_opt"], dtype=float) for i, t in enumerate(trajs)},
              **{f"U{i}": np.asarray(t["control_traj_opt"], dtype=float).ravel() for i, t in enumerate(trajs)})
-    (out / "child.json").write_text(json.dumps({"setup": setup, "rows": rows,
-                                                "workers": a.paper_workers}, indent=1))
+    (out / "child.json").write_text(json.dumps(result, indent=1))
 
 
 # ------------------------------------------------------------------ the parent (ours)
@@ -281,16 +305,27 @@ def machine() -> str:
 
 
 def run_paper(a: argparse.Namespace, out: Path) -> dict[str, Any]:
-    """The child run; its rows, plus the whole child's CPU (RUSAGE_CHILDREN around it)."""
+    """The child run; its rows, plus the whole child's CPU (RUSAGE_CHILDREN around it). Past
+    --paper-timeout wall seconds its process group (it and its pool) is killed and the
+    iterations it finished are kept."""
+    import signal
     cmd = [a.paper_python, str(Path(__file__).resolve()), "--child", "--paper-code", a.paper_code,
            "--iterations", str(a.iterations), "--paper-workers", str(a.paper_workers), "--out", str(out)]
-    k0 = _children_cpu()
+    (out / "child.json").unlink(missing_ok=True)
+    k0, timed_out = _children_cpu(), False
     with open(out / "paper_child.log", "w") as log:
-        proc = subprocess.run(cmd, env={**os.environ, **THREAD_ENV}, stdout=log, stderr=subprocess.STDOUT)
-    if proc.returncode != 0:
+        proc = subprocess.Popen(cmd, env={**os.environ, **THREAD_ENV}, stdout=log, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+        try:
+            proc.wait(timeout=a.paper_timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+            timed_out = True
+    if not (out / "child.json").is_file() or (proc.returncode != 0 and not timed_out):
         raise SystemExit(f"the paper code's run failed ({proc.returncode}): see {out / 'paper_child.log'}")
     res = json.loads((out / "child.json").read_text())
-    res["cpu_total"] = _children_cpu() - k0
+    res["cpu_total"], res["timed_out"] = _children_cpu() - k0, timed_out
     return res
 
 
@@ -350,14 +385,40 @@ def run_ours(iterations: int) -> dict[str, Any]:
                           "status": s.status, "local_error": s.local_error_max} for s in report.states]}
 
 
+def capped_note(rows: Sequence[dict[str, Any]], ours_median: float) -> str:
+    """How much of the paper code's time went to solves that did not converge, and the ratio had all converged."""
+    est = all_converged_estimate(rows)
+    solves = [i for r in rows for i in r.get("ipopt", [])]
+    failed = sum(1 for i in solves if i.get("status") != "Solve_Succeeded")
+    return (f"{failed} of the paper code's {len(solves)} solves did not converge (IPOPT status other than "
+            f"Solve_Succeeded, e.g. its 1000-iteration cap) and dominate its time. Had every solve converged, "
+            f"an iteration would cost about {est['iteration']:.1f} CPU s (4 x {est['solve_mean']:.1f} s, the mean of "
+            f"its {est['solves']:.0f} converged solves, + the rest), a ratio of {est['iteration'] / ours_median:.1f}x "
+            f"({'met' if est['iteration'] / ours_median >= TARGET_RATIO else 'not met'} on that basis).")
+
+
+def iteration_row(i: int, paper: list[dict[str, Any]], ours: list[dict[str, Any]]) -> str:
+    """One line of the per-iteration table ('-' where a code has no iteration i)."""
+    p = (f"{paper[i]['cpu']:.2f} | {paper[i]['cpu_self']:.2f} | {paper[i]['cpu_children']:.2f} | {paper[i]['wall']:.1f} | "
+         f"{sum(paper[i]['success'])}/{len(paper[i]['success'])} | {np.mean(paper[i]['terminal_costs']):.3f}"
+         if i < len(paper) else " | ".join("-" * 6))
+    o = f"{ours[i]['cpu']:.2f} | {ours[i]['phi']:.3f}" if i < len(ours) else "- | -"
+    return f"| {i} | {p} | {o} |"
+
+
 def report(a: argparse.Namespace, command: str, paper: dict[str, Any], ours: dict[str, Any],
            paper_acc: list[dict[str, Any]]) -> list[str]:
     """The lines of speed.md."""
     p, o = spread(warm(paper["rows"])), spread(warm(ours["rows"]))
-    ratio = p["median"] / o["median"]
+    partial = len(paper["rows"]) < 2  # no warm paper iteration: compare the cold iterations 0
+    ratio = paper["rows"][0]["cpu"] / ours["rows"][0]["cpu"] if partial else p["median"] / o["median"]
     le_p = max(r["local_error"] for r in paper_acc if r["success"]) if any(r["success"] for r in paper_acc) else float("nan")
     le_o = max(r["local_error"] for r in ours["accuracy"] if r["local_error"] is not None)
     n_warm = len(warm(paper["rows"]))
+    which = (f"{n_warm} warm iteration(s) (1..{len(paper['rows']) - 1})" if len(paper["rows"]) > 1
+             else "iteration 0 only (cold: the paper code's run was stopped before iteration 1 ended)")
+    cut = (f" (stopped by --paper-timeout after {len(paper['rows'])} of {a.iterations} iterations)"
+           if paper.get("timed_out") else "")
     fmt = lambda s: f"{s['median']:.2f} ({s['min']:.2f}-{s['max']:.2f})"
     workers = f"{a.paper_workers} pool worker(s)" if a.paper_workers else "its default pool of min(CPUs, 4) workers"
     return [
@@ -372,13 +433,17 @@ def report(a: argparse.Namespace, command: str, paper: dict[str, Any], ours: dic
         "- CPU: the paper code's child times each iteration as time.process_time() of its process plus "
         "getrusage(RUSAGE_CHILDREN) of its reaped OCP pool; ours is time.process_time() of this process "
         f"(CPU of our own child processes over our iterations: {ours['children_cpu']:.2f} s, not counted)", "",
-        f"CPU s per upper iteration, median (range) of {n_warm} warm iteration(s) (1..{a.iterations - 1}):", "",
+        f"- load average (1, 5, 15 min) at the end: {', '.join(f'{x:.1f}' for x in os.getloadavg())}: the machine "
+        "is shared, so wall seconds are not comparable; CPU seconds are", "",
+        f"CPU s per upper iteration, median (range); paper: {which}{cut}; ours: "
+        f"{len(warm(ours['rows']))} warm iteration(s):", "",
         "| code | warm iteration | iteration 0 (cold) | one-off setup | local error (max over converged states) |",
         "| --- | ---: | ---: | ---: | ---: |",
         f"| paper (AEROCOD) | {fmt(p)} | {paper['rows'][0]['cpu']:.2f} | {paper['setup']['cpu']:.2f} | {le_p:.2e} |",
         f"| ours | {fmt(o)} | {ours['rows'][0]['cpu']:.2f} | {ours['setup']:.2f} | {le_o:.2e} |", "",
-        f"**Ratio (paper / ours, medians): {ratio:.1f}x.** Target of issue #11: >= {TARGET_RATIO:.0f}x faster per "
+        f"**Ratio (paper / ours, {'iteration 0, cold against cold' if partial else 'warm medians'}): {ratio:.1f}x.** Target of issue #11: >= {TARGET_RATIO:.0f}x faster per "
         f"upper iteration: **{'met' if ratio >= TARGET_RATIO else 'not met'}**.", "",
+        f"Caveat: {capped_note(paper['rows'], o['median'])}", "",
         f"Accuracy: the local error is the largest one-interval gap between each code's solved next state and "
         f"DOP853 (rtol = atol = {RTOL:g}) of its own dynamics from its own state and control, over the last "
         f"iteration's 4 trajectories, divided per state component by max(1, max_t |x_i|). The paper code's control "
@@ -393,16 +458,14 @@ def report(a: argparse.Namespace, command: str, paper: dict[str, Any], ours: dic
         "| iteration | paper total | paper: own process | paper: solver pool | paper wall s | paper converged | "
         "paper mean terminal cost | ours total | ours Phi |",
         "| ---: | ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: |",
-        *[f"| {pr['iteration']} | {pr['cpu']:.2f} | {pr['cpu_self']:.2f} | {pr['cpu_children']:.2f} | {pr['wall']:.1f} | "
-          f"{sum(pr['success'])}/{len(pr['success'])} | {np.mean(pr['terminal_costs']):.3f} | {orow['cpu']:.2f} | "
-          f"{orow['phi']:.3f} |" for pr, orow in zip(paper["rows"], ours["rows"])], "",
+        *[iteration_row(i, paper["rows"], ours["rows"]) for i in range(max(len(paper["rows"]), len(ours["rows"])))], "",
         "Where the paper code's CPU s go: its OCP pool (per solve, summed over the 4 states: COCsys.diffCPMP's "
         "symbolic PMP derivatives, ocSolver's NLP build + IPOPT, getAuxSys's sensitivity blocks, the rest) and "
         "its main process (NeuralFoil forward + backward, the Chebyshev fit, the IDOC backward of the OCPs, the rest):", "",
         "| iteration | IPOPT iterations (status) per state | PMP derivatives | NLP + IPOPT | sensitivity blocks | "
         "pool rest | NeuralFoil | fit | IDOC | main rest |",
         "| ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
-        *[f"| {pr['iteration']} | " + ", ".join(f"{i.get('iterations', '?')} ({i.get('status', '?')})" for i in pr["ipopt"])
+        *[f"| {pr['iteration']} | " + ", ".join(f"{i.get('iterations', '?')} ({i.get('status', '?')})" for i in pr.get("ipopt", []))
           + " | " + " | ".join(f"{v:.1f}" for v in paper_breakdown(pr).values()) + " |" for pr in paper["rows"]], "",
         f"The paper code's whole child process (imports, setup, iterations, saving): {paper['cpu_total']:.1f} CPU s.", ""]
 
@@ -414,6 +477,8 @@ def main() -> None:
     ap.add_argument("--iterations", type=int, default=3, help="upper iterations of each code (>= 2: 0 is cold)")
     ap.add_argument("--paper-workers", type=int, default=1,
                     help="OCP pool size of the paper code (0: its default min(CPUs, 4)); CPU s are summed either way")
+    ap.add_argument("--paper-timeout", type=float, default=None,
+                    help="wall s after which the paper code's run is stopped (its finished iterations are kept)")
     ap.add_argument("--out", required=True)
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()

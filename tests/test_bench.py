@@ -42,7 +42,8 @@ def test_quick_bench_two_cells_then_rerun_skips(tmp_path):
     cma = json.loads((bench.cell_dir(tmp_path, "perching", "cmaes", 0) / "result.json").read_text())
     assert cma["stop_reason"] == "budget" and cma["cpu_used_s"] >= 8.0
     md = (tmp_path / "results.md").read_text()
-    assert "19.06" in md and "8 CPU s" in md
+    assert md.startswith("# QUICK SMOKE BENCH") and "8 CPU s" in md
+    assert "19.06" not in md  # no paper numbers beside a smoke run's costs
     assert any("cmaes" in m and "done" in m for m in lines)
     # started again: both cells are finished, nothing is recomputed
     before = (bench.cell_dir(tmp_path, "perching", "cmaes", 0) / runner.JOURNAL).read_bytes()
