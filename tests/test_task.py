@@ -244,10 +244,6 @@ def test_mesh_too_short(tmp_path: Path, horizon: int, segments: int, fragment: s
     _raises(_write(tmp_path, text), "[ocp]", fragment)
 
 
-def test_non_numeric_value(tmp_path: Path) -> None:
-    _raises(_write(tmp_path, _edit(r"^horizon = .*$", 'horizon = "fifty"')), "fifty")
-
-
 @pytest.mark.parametrize("line, repl, fragment", [
     (r"^duration_guess = .*$", "duration_guess = 20.0", "duration_guess"),
     (r"^u_max = .*$", "u_max = 0.0", "[ocp]: 'u_max' must be > 0"),

@@ -130,8 +130,7 @@ def bench(out: str | Path, budget_cpu_s: float = 300.0, seed: int = 0, seeds: in
 
     runner.check_budget(budget_cpu_s)
     for name, v in (("seeds", seeds), ("jobs", 1 if jobs is None else jobs), ("workers", workers)):
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+        runner.check_count(name, v)
     tasks, names = _checked(tasks, strategies)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -221,10 +220,8 @@ def _run_cells(out: Path, cells: list[tuple[str, str, int]], overrides: dict[str
         except KeyboardInterrupt:
             say("[bench] interrupted (Ctrl-C): stopping the running cells (every finished evaluation is "
                 "saved; the same command resumes)")
-            for f in pending:
-                f.cancel()
             stop_children()
-            pool.shutdown(wait=True, cancel_futures=True)
+            pool.shutdown(wait=True, cancel_futures=True)  # the queued cells are cancelled, not run
             raise
     return results
 

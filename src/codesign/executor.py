@@ -122,9 +122,9 @@ def die_with_parent() -> None:
 
 
 def stop_children(grace_s: float = 20.0) -> None:
-    """SIGINT to this process's children (and theirs) that have not had it, so that each stops
-    as on Ctrl-C (journal consistent, lock released); SIGKILL to any still alive after
-    `grace_s` seconds."""
+    """SIGINT to every child of this process (and theirs), so that each stops as on Ctrl-C
+    (journal consistent, lock released; a child that already had it only keeps its flag set);
+    SIGKILL to any still alive after `grace_s` seconds."""
     import psutil
 
     kids = psutil.Process().children(recursive=True)

@@ -327,6 +327,13 @@ def check_budget(budget_cpu_s: Any) -> float:
     return float(budget_cpu_s)
 
 
+def check_count(name: str, value: Any) -> int:
+    """A count (workers, seeds, jobs) as int: ValueError unless it is an integer >= 1."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    return value
+
+
 def check_run_arguments(strategy: str, budget_cpu_s: Any, workers: int = 1, executor: str = "process",
                         scheduler: str | None = None) -> None:
     """Refuse a run's arguments before any work or file: the budget (`check_budget`), the
@@ -334,8 +341,7 @@ def check_run_arguments(strategy: str, budget_cpu_s: Any, workers: int = 1, exec
     executor (ValueError)."""
     check_budget(budget_cpu_s)
     strat.check_name(strategy)
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    check_count("workers", workers)
     if executor not in ("process", "dask"):
         raise ValueError(f"executor must be 'process' or 'dask', got {executor!r}")
     if executor == "dask" and not scheduler:
