@@ -28,16 +28,14 @@ from __future__ import annotations
 
 import functools
 import os
-import shutil
-import tempfile
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Callable
 
 import casadi as ca
 import numpy as np
 
+from . import compiled
 from . import glider as gl
 from . import interrupt
 from . import surrogate as sg
@@ -65,29 +63,28 @@ COMPILE_ENV = "CODESIGN_COMPILE"
 
 
 def compiled_point_aero(fn: ca.Function) -> ca.Function | None:
-    """The point surrogate `fn` (z, W) -> (3,) as a call node compiled to C (CasADi `jit`,
-    gcc -O2, its derivatives too), not differentiated in W (a parameter for IPOPT), or None
-    when no C compiler is found, `CODESIGN_COMPILE=0`, or the compilation fails.
+    """The point surrogate `fn` (z, W) -> (3,) compiled to C (gcc -O2) with the derivatives
+    IPOPT's exact Hessian asks of it (forward, reverse, forward-over-reverse), not
+    differentiated in W (a parameter for IPOPT), loaded from the on-disk cache of
+    `codesign.compiled`; None when no C compiler is found, `CODESIGN_COMPILE=0`, or the
+    compilation fails.
 
     Inlined, the 21 x 13 Chebyshev surrogate's second derivatives at every collocation point
     are most of IPOPT's Hessian (3.7 M SX instructions at 200 intervals); as one compiled
     function called per point the same solve takes 0.65x the CPU: perching state 2, NACA
     4412, cold, 1.40 against 2.15 CPU s with the same 44 iterations and the same primal
     solution to 0.0 (measured side by side in one process). The implicit gradient, which
-    needs d/dW, keeps the inlined graph (`GliderOCP.nlp_inline`)."""
-    compiler = shutil.which("gcc")
-    if os.environ.get(COMPILE_ENV, "1") == "0" or compiler is None:
+    needs d/dW, keeps the inlined graph (`GliderOCP.nlp_inline`). The library depends on the
+    surrogate's degrees and envelope only, so one compilation serves every design and process."""
+    if os.environ.get(COMPILE_ENV, "1") == "0":
         return None
-    # the generated C and the objects go to a temporary directory, never the working directory
-    tmp = Path(tempfile.gettempdir()) / "codesign_jit"
-    tmp.mkdir(exist_ok=True)
-    jit = {"jit": True, "compiler": "shell", "jit_name": "aero_point", "jit_temp_suffix": True,
-           "jit_options": {"compiler": compiler, "flags": ["-O2"], "directory": f"{tmp}{os.sep}"}}
     z, W = ca.SX.sym("z", 2), ca.SX.sym("w", fn.size1_in(1))
+    diff = {"is_diff_in": [True, False]}
+    point = ca.Function("aero_point", [z, W], [fn(z, W)], diff)
+    adjoint = point.reverse(1)
     try:
-        return ca.Function("aero_point", [z, W], [fn(z, W)],
-                           {"never_inline": True, "is_diff_in": [True, False], **jit, "der_options": jit})
-    except RuntimeError:  # no usable compiler after all: the interpreted graph gives the same numbers
+        return compiled.compiled(point, [point.forward(1), adjoint, adjoint.forward(1)], diff)
+    except compiled.CompileError:  # the interpreted graph gives the same numbers
         return None
 
 
