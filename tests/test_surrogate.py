@@ -203,6 +203,22 @@ def test_evaluate_polynomial_part_matches_numpy_chebval(task) -> None:
 
 
 # ------------------------------------------------------------------- gate / blend
+def test_point_evaluation_is_the_array_evaluation(task, W) -> None:
+    """`evaluate_point` (plain floats, what the verifier's integrator calls) gives `evaluate`'s
+    numbers inside the envelope, beyond its alpha edges (linear continuation, flat-plate blend)
+    and beyond its Re edges (clamped)."""
+    env, spec = task.envelope, task.surrogate
+    rng = np.random.default_rng(3)
+    alpha = np.deg2rad(rng.uniform(env.alpha_min_deg - 30, env.alpha_max_deg + 30, 300))
+    re = 10.0 ** rng.uniform(env.log_re_min - 0.5, env.log_re_max + 0.5, 300)
+    outside = (alpha < np.deg2rad(env.alpha_min_deg)) | (alpha > np.deg2rad(env.alpha_max_deg))
+    assert outside.any() and not outside.all()  # both regimes are drawn
+    ref = np.stack(sg.evaluate(W, alpha, re, env, spec), axis=1)
+    got = [sg.evaluate_point(W, float(a), float(r), env, spec) for a, r in zip(alpha, re)]
+    assert all(type(v) is float for v in got[0])
+    np.testing.assert_allclose(np.array(got), ref, rtol=1e-12, atol=1e-12)
+
+
 def test_far_outside_alpha_range_is_flat_plate(task, W) -> None:
     env, spec = task.envelope, task.surrogate
     for deg in (80.0, -80.0, 60.0, -135.0):

@@ -8,6 +8,7 @@ so physics and aerodynamics never import the solver.
 
 from __future__ import annotations
 
+import math
 from typing import Any, Callable, NamedTuple
 
 import jax.numpy as jnp
@@ -26,4 +27,6 @@ class Ops(NamedTuple):
 
 
 NUMPY = Ops(np.sin, np.cos, np.tanh, np.sqrt, np.arctan2, np.log10, np.minimum, np.maximum)
+#: Plain Python floats (one point at a time, where NumPy's per-call overhead dominates).
+MATH = Ops(math.sin, math.cos, math.tanh, math.sqrt, math.atan2, math.log10, min, max)
 JAX = Ops(jnp.sin, jnp.cos, jnp.tanh, jnp.sqrt, jnp.arctan2, jnp.log10, jnp.minimum, jnp.maximum)

@@ -18,6 +18,7 @@ blend does not spoil the fit there. Re outside the envelope is clamped likewise.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any, Mapping
@@ -27,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import glider
-from .backend import JAX, NUMPY, Ops
+from .backend import JAX, MATH, NUMPY, Ops
 
 COEFFICIENTS = ("CL", "CD", "CM")
 
@@ -211,3 +212,16 @@ def evaluate(W: Any, alpha: Any, re: Any, env: Envelope, spec: SurrogateSpec,
     tr = xp.stack(chebyshev_vector(sr, spec.degree_re), axis=-1)
     poly = tuple(xp.einsum("...i,ij,...j->...", ta, W[k], tr) for k in range(3))
     return blend(poly, alpha, env, spec, ops)
+
+
+def evaluate_point(W: np.ndarray, alpha: float, re: float, env: Envelope,
+                   spec: SurrogateSpec) -> tuple[float, float, float]:
+    """`evaluate` at one point in plain floats, W (3, ka+1, kr+1): the same formula (the same
+    basis and blend functions, with `MATH` ops), several times faster per call than the array
+    path, for callers that evaluate one point at a time (the adaptive integrator of
+    `codesign.verify`, ~10^4 calls per audited trajectory)."""
+    sa, sr = scaled_inputs(alpha, math.log10(re), env, MATH)
+    ta = np.array(alpha_basis(sa, spec.degree_alpha, MATH))
+    tr = np.array(chebyshev_vector(sr, spec.degree_re))
+    cl, cd, cm = (ta @ W) @ tr  # W (3, ka+1, kr+1) -> (3, kr+1) -> (3,)
+    return blend((float(cl), float(cd), float(cm)), alpha, env, spec, MATH)

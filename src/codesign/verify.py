@@ -25,6 +25,7 @@ tolerance.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import asdict, dataclass, field
 from typing import Any, Callable, Sequence
@@ -46,27 +47,31 @@ Rhs = Callable[[np.ndarray, float], np.ndarray]
 # ------------------------------------------------------------------ independent physics
 def _plate(alpha: float) -> tuple[float, float, float]:
     """Flat-plate section written out again: CL = sin 2a, CD = 1 - cos 2a, CM = -CL / 4."""
-    cl = np.sin(2.0 * alpha)
-    return cl, 1.0 - np.cos(2.0 * alpha), -0.25 * cl
+    cl = math.sin(2.0 * alpha)
+    return cl, 1.0 - math.cos(2.0 * alpha), -0.25 * cl
 
 
-def _cross(r: np.ndarray, f: np.ndarray) -> float:
+def _cross(r: tuple[float, float], f: tuple[float, float]) -> float:
     """z-component of r x f for planar vectors (x, z)."""
-    return float(r[0] * f[1] - r[1] * f[0])
+    return r[0] * f[1] - r[1] * f[0]
 
 
-def _surface(p: GliderParams, v: np.ndarray, surface_angle: float, area: float, chord: float,
-             coeffs: Callable[[float, float], tuple[float, float, float]]) -> tuple[np.ndarray, float, float, float]:
-    """Force (N, world frame), moment (N m, nose-up), alpha (rad) and Re of one surface
-    moving at velocity v (m/s); `coeffs(alpha, Re)` gives its section coefficients."""
-    speed = float(np.hypot(v[0], v[1]))
-    alpha = surface_angle - float(np.arctan2(v[1], v[0]))
+def _surface(p: GliderParams, v: tuple[float, float], surface_angle: float, area: float, chord: float,
+             coeffs: Callable[[float, float], tuple[float, float, float]]
+             ) -> tuple[tuple[float, float], float, float, float]:
+    """Force (N, world frame (x, z)), moment (N m, nose-up), alpha (rad) and Re of one surface
+    moving at velocity v (m/s); `coeffs(alpha, Re)` gives its section coefficients. Plain
+    floats: the adaptive integrator calls this twice per right-hand side, ~10^4 times per
+    audited trajectory, where NumPy's per-call overhead on 2-vectors would dominate."""
+    speed = math.hypot(v[0], v[1])
+    alpha = surface_angle - math.atan2(v[1], v[0])
     re = p.rho * speed * chord / p.mu
     cl, cd, cm = coeffs(alpha, re)
     q = 0.5 * p.rho * speed * speed * area
-    drag_dir = -v / max(speed, 1e-12)
-    lift_dir = np.array([drag_dir[1], -drag_dir[0]])  # drag direction turned clockwise by 90 deg
-    return q * (cl * lift_dir + cd * drag_dir), q * chord * cm, alpha, re
+    s = max(speed, 1e-12)
+    drag = (-v[0] / s, -v[1] / s)
+    lift = (drag[1], -drag[0])  # drag direction turned clockwise by 90 deg
+    return (q * (cl * lift[0] + cd * drag[0]), q * (cl * lift[1] + cd * drag[1])), q * chord * cm, alpha, re
 
 
 def centre_of_mass_offsets(p: GliderParams) -> tuple[float, float, float, float]:
@@ -85,27 +90,28 @@ def rigid_body_rhs(p: GliderParams, wing: Callable[[float, float], tuple[float, 
     u = phidot (rad/s). `wing(alpha, Re)` gives the wing's (CL, CD, CM); the elevator is a
     flat plate. Written independently of `glider.dynamics` (checked against it in the tests)."""
     mass, inertia, a_w, a_h = centre_of_mass_offsets(p)
-    gravity = np.array([0.0, -p.g * mass])
 
     def f(x: np.ndarray, u: float) -> np.ndarray:
-        theta, phi, omega = x[2], x[3], x[6]
-        v_cm = np.array([x[4], x[5]])
-        nose = np.array([np.cos(theta), np.sin(theta)])
-        tail = np.array([np.cos(theta + phi), np.sin(theta + phi)])
+        theta, phi, vx, vz, omega = float(x[2]), float(x[3]), float(x[4]), float(x[5]), float(x[6])
+        nose = (math.cos(theta), math.sin(theta))
+        tail = (math.cos(theta + phi), math.sin(theta + phi))
 
-        def spin(rate: float, r: np.ndarray) -> np.ndarray:  # omega x r in the plane
-            return rate * np.array([-r[1], r[0]])
+        def spin(rate: float, r: tuple[float, float]) -> tuple[float, float]:  # omega x r in the plane
+            return -rate * r[1], rate * r[0]
 
-        r_w = -a_w * nose
-        r_hinge = -a_h * nose
-        r_e = r_hinge - p.l_e * tail
-        v_w = v_cm + spin(omega, r_w)
-        v_e = v_cm + spin(omega, r_hinge) + spin(omega + u, -p.l_e * tail)
+        r_w = (-a_w * nose[0], -a_w * nose[1])
+        r_hinge = (-a_h * nose[0], -a_h * nose[1])
+        r_tail = (-p.l_e * tail[0], -p.l_e * tail[1])  # hinge to elevator
+        r_e = (r_hinge[0] + r_tail[0], r_hinge[1] + r_tail[1])
+        s_w, s_h, s_t = spin(omega, r_w), spin(omega, r_hinge), spin(omega + u, r_tail)
+        v_w = (vx + s_w[0], vz + s_w[1])
+        v_e = (vx + s_h[0] + s_t[0], vz + s_h[1] + s_t[1])
         f_w, m_w, _, _ = _surface(p, v_w, theta, p.S_w, p.c_w, wing)
         f_e, m_e, _, _ = _surface(p, v_e, theta + phi, p.S_e, p.c_e, lambda a, r: _plate(a))
-        acc = (f_w + f_e + gravity) / mass
+        ax = (f_w[0] + f_e[0]) / mass
+        az = (f_w[1] + f_e[1]) / mass - p.g
         torque = _cross(r_w, f_w) + _cross(r_e, f_e) + p.moment_sign * (m_w + m_e)
-        return np.array([x[4], x[5], omega, u, acc[0], acc[1], torque / inertia])
+        return np.array([vx, vz, omega, u, ax, az, torque / inertia])
 
     return f
 
@@ -124,8 +130,7 @@ def surrogate_wing(task: Task, W: np.ndarray) -> Callable[[float, float], tuple[
     W3 = np.asarray(W, dtype=float).reshape((3,) + task.surrogate.shape)
 
     def wing(alpha: float, re: float) -> tuple[float, float, float]:
-        cl, cd, cm = sg.evaluate(W3, np.float64(alpha), np.float64(re), task.envelope, task.surrogate)
-        return float(cl), float(cd), float(cm)
+        return sg.evaluate_point(W3, float(alpha), float(re), task.envelope, task.surrogate)
 
     return wing
 
