@@ -7,6 +7,9 @@ SEED    ?= 0
 SEEDS   ?= 3
 JOBS    ?= 2
 ARGS    ?=
+# test processes (pytest-xdist, whole files per process): CI and this machine have 2 cores
+TEST_JOBS ?= 2
+TEST_ARGS ?=
 export OMP_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
@@ -19,10 +22,10 @@ install:
 	$(BIN)/pip install -c requirements.lock -e ".[dev]"
 
 test:
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q -n $(TEST_JOBS) --dist loadfile $(TEST_ARGS)
 
 test-slow:
-	$(BIN)/pytest -q -m slow
+	$(BIN)/pytest -q -m slow $(TEST_ARGS)
 
 bench:
 	$(BIN)/codesign bench --budget-cpu $(BUDGET) --seed $(SEED) --seeds $(SEEDS) --jobs $(JOBS) --out reports $(ARGS)

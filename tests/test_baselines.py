@@ -149,6 +149,7 @@ def test_evolutionary_protocol(short_task, short_evaluator):
     assert s.best_record is not None and s.best_record.feasible
 
 
+@pytest.mark.slow  # determinism under a seed stays in the default suite: test_strategies (fixed, cmaes)
 def test_evolutionary_same_seed_same_trace(tmp_path, short_evaluator):
     opts = dict(population=6, generations=2)
     outs = {}
@@ -206,6 +207,7 @@ def test_cmaes_same_seed_same_designs(naca_record):
     assert not np.array_equal(asked[1][1], asked[3][1])
 
 
+@pytest.mark.slow  # the same check through the conformance suite: test_strategies::test_same_seed_same_trace[cmaes]
 def test_cmaes_same_seed_same_trace(tmp_path, short_evaluator):
     opts = dict(popsize=4, generations=2)
     a = runner.run("cmaes", "perching", 200.0, 3, tmp_path / "a", evaluator=short_evaluator, **opts)

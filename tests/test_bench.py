@@ -8,6 +8,18 @@ import pytest
 
 from codesign import bench, runner
 
+from conftest import SHORT
+
+
+@pytest.fixture
+def short_quick(monkeypatch):
+    """`--quick` on the test suite's short mesh (12 intervals, 2 initial states) instead of the
+    smoke bench's 32 intervals and 4 states: the same pipeline (workers, pooled scores, the
+    report, skip on rerun) in a fraction of the time; `make test-slow` runs the real smoke bench
+    (test_make_bench_quick_end_to_end)."""
+    monkeypatch.setattr(bench, "QUICK_OVERRIDES", dict(SHORT))
+    return bench.QUICK_OVERRIDES
+
 
 def test_plan_starts_whole_budget_strategies_first():
     """Deterministic strategies run on the first seed only, stochastic ones on every seed."""
@@ -24,7 +36,7 @@ def test_unknown_strategy_fails_before_anything_runs(tmp_path):
     assert not (tmp_path / "runs").exists()
 
 
-def test_quick_bench_two_cells_then_rerun_skips(tmp_path):
+def test_quick_bench_two_cells_then_rerun_skips(tmp_path, short_quick):
     lines: list[str] = []
     s = bench.bench(tmp_path, budget_cpu_s=8.0, tasks=["perching"], strategies=["fixed", "cmaes"],
                     quick=True, jobs=2, progress_s=5.0, seeds=1, log=lines.append)
@@ -57,7 +69,7 @@ def test_quick_bench_two_cells_then_rerun_skips(tmp_path):
     assert (bench.cell_dir(tmp_path, "perching", "cmaes", 0) / runner.JOURNAL).read_bytes() == before
 
 
-def test_a_failing_cell_is_recorded_and_the_others_finish(tmp_path):
+def test_a_failing_cell_is_recorded_and_the_others_finish(tmp_path, short_quick):
     """A cell whose directory is held by another process fails with that reason; the rest run."""
     import fcntl
 

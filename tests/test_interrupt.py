@@ -72,7 +72,7 @@ def test_run_stops_on_sigint_with_exit_130_and_resumes(tmp_path):
     saved evaluations first."""
     task = write_short_task_file(tmp_path / "short.toml")
     out = tmp_path / "run"
-    cmd = [*CODESIGN, "run", "--strategy", "cmaes", "--task", str(task), "--budget-cpu", "25", "--out", str(out)]
+    cmd = [*CODESIGN, "run", "--strategy", "cmaes", "--task", str(task), "--budget-cpu", "6", "--out", str(out)]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 600
     while len(_rows(out / "evaluations.jsonl")) < 3 and p.poll() is None and time.time() < deadline:

@@ -20,6 +20,8 @@ from codesign import journal, runner
 from conftest import write_short_task_file
 
 CMAES = dict(popsize=4)
+#: CPU s a run may spend outside its evaluations between a budget check and the next row.
+BOOKKEEPING_S = 0.5
 
 
 def trace_rows(out: Path) -> list[dict[str, str]]:
@@ -93,7 +95,7 @@ def test_damaged_complete_line_is_an_error(tmp_path):
 @pytest.fixture(scope="module")
 def complete_run(tmp_path_factory, short_evaluator):
     out = tmp_path_factory.mktemp("complete") / "cmaes"
-    res = runner.run("cmaes", "perching", 12.0, 1, out, evaluator=short_evaluator, **CMAES)
+    res = runner.run("cmaes", "perching", 6.0, 1, out, evaluator=short_evaluator, **CMAES)
     assert res.n_evaluations >= 6, "budget too small for the resume tests"
     return out, res
 
@@ -118,7 +120,7 @@ def test_resume_replays_then_continues_the_same_run(tmp_path, complete_run, shor
     dst = tmp_path / "killed"
     _killed_copy(src, dst, keep)
     n_before = len(journal.read_json_lines(dst / "evaluations.jsonl"))
-    res = runner.run("cmaes", "perching", 12.0, 1, dst, evaluator=short_evaluator, **CMAES)
+    res = runner.run("cmaes", "perching", 6.0, 1, dst, evaluator=short_evaluator, **CMAES)
     assert res.resumed == "resumed"
     a, b = trace_rows(src), trace_rows(dst)
     assert_clean_rows(b)
@@ -137,7 +139,7 @@ def test_finished_cell_is_not_recomputed(complete_run, short_evaluator):
     src, full = complete_run
     before = (src / "evaluations.jsonl").read_bytes()
     n = short_evaluator.n_evaluations
-    res = runner.run("cmaes", "perching", 12.0, 1, src, evaluator=short_evaluator, **CMAES)
+    res = runner.run("cmaes", "perching", 6.0, 1, src, evaluator=short_evaluator, **CMAES)
     assert res.resumed == "done" and res.n_evaluations == full.n_evaluations
     assert res.summary()["phi"] == full.summary()["phi"]
     assert short_evaluator.n_evaluations == n and (src / "evaluations.jsonl").read_bytes() == before
@@ -164,7 +166,7 @@ def test_resume_refuses_a_journal_that_disagrees(tmp_path, complete_run, short_e
     (dst / "evaluations.jsonl").write_text("\n".join(lines[:3]) + "\n")
     before = (dst / "evaluations.jsonl").read_bytes()
     with pytest.raises(runner.ResumeError, match="--fresh"):
-        runner.run("cmaes", "perching", 12.0, 1, dst, evaluator=short_evaluator, **CMAES)
+        runner.run("cmaes", "perching", 6.0, 1, dst, evaluator=short_evaluator, **CMAES)
     assert (dst / "evaluations.jsonl").read_bytes() == before  # nothing lost
 
 
@@ -189,7 +191,7 @@ def test_sigkill_and_restart_loses_and_duplicates_nothing(tmp_path):
     """The issue's check, with a real process: SIGKILL mid-run, start it again, compare rows."""
     task = write_short_task_file(tmp_path / "short.toml")
     out = tmp_path / "run"
-    args = _codesign("run", "--strategy", "cmaes", "--task", str(task), "--budget-cpu", "25",
+    args = _codesign("run", "--strategy", "cmaes", "--task", str(task), "--budget-cpu", "6",
                      "--seed", "2", "--out", str(out))
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
     deadline = time.time() + 600
@@ -228,13 +230,19 @@ def test_resume_refuses_saved_rows_the_strategy_no_longer_asks_for(tmp_path, sho
 
 def test_overshoot_is_bounded_by_the_last_started_request(complete_run):
     """The budget is checked before each request: a run overshoots by at most the one request
-    it started inside the budget (plus the strategy's bookkeeping after it)."""
+    it started inside the budget (plus the strategy's bookkeeping after it).
+
+    A row's start is read back as its clock reading minus the evaluation's own CPU, which also
+    counts the CPU between the budget check and the evaluation's own clock (saving the previous
+    row, the heartbeat thread): BOOKKEEPING_S of it is allowed, so a request started inside the
+    budget is never mistaken for one started after it (seen once under load)."""
     src, res = complete_run
     rows = trace_rows(src)
     assert res.stop_reason == "budget" and res.cpu_used_s >= res.budget_cpu_s
-    started_inside = [r for r in rows if float(r["cpu_s"]) - float(r["eval_cpu_s"]) < res.budget_cpu_s]
+    started_inside = [r for r in rows
+                      if float(r["cpu_s"]) - float(r["eval_cpu_s"]) < res.budget_cpu_s + BOOKKEEPING_S]
     assert started_inside == rows  # nothing was started after the budget was spent
-    assert res.overshoot_s <= float(rows[-1]["eval_cpu_s"]) + 0.5, (res.overshoot_s, rows[-1]["eval_cpu_s"])
+    assert res.overshoot_s <= float(rows[-1]["eval_cpu_s"]) + BOOKKEEPING_S, (res.overshoot_s, rows[-1]["eval_cpu_s"])
 
 
 def test_resume_charges_the_work_after_the_last_row(tmp_path, complete_run, short_evaluator):
@@ -244,7 +252,7 @@ def test_resume_charges_the_work_after_the_last_row(tmp_path, complete_run, shor
     _killed_copy(src, dst, 3)
     last = float(journal.read_json_lines(dst / runner.JOURNAL)[-1]["cpu_s"])
     (dst / runner.HEARTBEAT).write_text(json.dumps({"cpu_s": last + 1.5}))
-    runner.run("cmaes", "perching", 12.0, 1, dst, evaluator=short_evaluator, **CMAES)
+    runner.run("cmaes", "perching", 6.0, 1, dst, evaluator=short_evaluator, **CMAES)
     result = json.loads((dst / runner.RESULT).read_text())
     assert result["charged_after_last_row_s"] == pytest.approx(1.5, abs=1e-6)
     rows = trace_rows(dst)

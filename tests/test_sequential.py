@@ -324,6 +324,7 @@ def test_envelope_variant_asks_one_design_only(naca_record):
     np.testing.assert_array_equal(s.best(), reqs[0].design)
 
 
+@pytest.mark.slow  # resume stays in the default suite: test_strategies::test_a_killed_run_resumes_from_its_journal
 def test_a_killed_run_resumes_with_the_same_asks(tmp_path, short_task, short_evaluator):
     """Through the runner: NACA 4412 then the design; killed after the first row and run
     again, the replayed NACA 4412 record (its solutions from the journal) gives the same

@@ -20,8 +20,21 @@ from codesign.evaluator import Evaluator
 from codesign.runner import TRACE_COLUMNS
 from codesign.strategies import Request, Strategy
 
-STRATEGIES = sorted(strat.available())
-BUDGET_CPU_S = 20.0
+#: The conformance suite runs in the default suite for one deterministic strategy (fixed) and
+#: one stochastic one (cmaes: seeded, batched asks); every other registered strategy runs it
+#: under `make test-slow` (about 80 s each on 2 cores).
+DEFAULT_CONFORMANCE = ("fixed", "cmaes")
+STRATEGIES = [name if name in DEFAULT_CONFORMANCE else pytest.param(name, marks=pytest.mark.slow)
+              for name in sorted(strat.available())]
+#: CPU s per conformance run: several CMA-ES generations on the short task (about 0.2 s per
+#: evaluation); sequential gets the 20 s its SLSQP stage needs to finish (a budget-cut stage 1
+#: is not replayable, and its replay tests would skip).
+BUDGET_CPU_S = {"sequential": 20.0}
+DEFAULT_BUDGET_CPU_S = 8.0
+
+
+def budget_for(name: str) -> float:
+    return BUDGET_CPU_S.get(name, DEFAULT_BUDGET_CPU_S)
 SEED = 0
 
 
@@ -142,7 +155,7 @@ def run_strategy(name: str, out: Path, evaluator: Evaluator, seed: int = SEED) -
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(strat, "create", spy)
         try:
-            result = runner.run(name, evaluator.task.name, BUDGET_CPU_S, seed, out, evaluator=evaluator)
+            result = runner.run(name, evaluator.task.name, budget_for(name), seed, out, evaluator=evaluator)
         except Exception as exc:  # checked by test_run_completes_and_writes_result_json
             error = exc
     assert len(created) == 1, "runner.run must create exactly one strategy"
@@ -165,7 +178,7 @@ def test_run_completes_and_writes_result_json(run_output, short_evaluator, short
     res = run_output.result
     payload = json.loads((run_output.out / "result.json").read_text())
     assert payload["strategy"] == run_output.name and payload["task"] == "perching"
-    assert payload["seed"] == SEED and payload["budget_cpu_s"] == BUDGET_CPU_S
+    assert payload["seed"] == SEED and payload["budget_cpu_s"] == budget_for(run_output.name)
     assert payload["n_evaluations"] == len(run_output.rows) == res.n_evaluations
     assert payload["stop_reason"] in ("finished", "budget")
     assert payload["task_fingerprint"] == short_task.fingerprint()
@@ -251,7 +264,7 @@ def test_same_seed_same_trace(run_output, short_task, tmp_path):
     if run_output.name == "sequential" and getattr(run_output.strategy.proxy_result, "stopped_by_budget", True):
         # where the budget stops SLSQP depends on CPU time (the first run also pays the JIT
         # compile): the same reason a budget-cut stage 1 is not replayable (documented)
-        pytest.skip("sequential's stage 1 was cut by the 20-s budget: its last iterate depends on CPU time")
+        pytest.skip("sequential's stage 1 was cut by its 20-s budget: its last iterate depends on CPU time")
     again = run_strategy(run_output.name, tmp_path, Evaluator(short_task))
     n = min(len(again.rows), len(run_output.rows))
     assert n >= 1
@@ -266,7 +279,7 @@ def test_a_deterministic_strategy_ignores_its_seed(run_output, short_task, tmp_p
     if not type(run_output.strategy).deterministic:
         pytest.skip(f"{run_output.name} is stochastic: one run per seed")
     if run_output.name == "sequential" and getattr(run_output.strategy.proxy_result, "stopped_by_budget", True):
-        pytest.skip("sequential's stage 1 was cut by the 20-s budget: its last iterate depends on CPU time")
+        pytest.skip("sequential's stage 1 was cut by its 20-s budget: its last iterate depends on CPU time")
     other = run_strategy(run_output.name, tmp_path, Evaluator(short_task), seed=SEED + 17)
     n = min(len(other.rows), len(run_output.rows))
     assert n >= 1
@@ -283,7 +296,7 @@ def test_a_killed_run_resumes_from_its_journal(run_output, short_evaluator, tmp_
 
     src = run_output.out
     if run_output.name == "sequential" and getattr(run_output.strategy.proxy_result, "stopped_by_budget", True):
-        pytest.skip("sequential's stage 1 was cut by the 20-s budget: not replayable (documented)")
+        pytest.skip("sequential's stage 1 was cut by its 20-s budget: not replayable (documented)")
     lines = (src / runner.JOURNAL).read_text().splitlines(keepends=True)
     keep = min(3, len(lines))
     dst = tmp_path / "killed"
@@ -291,7 +304,7 @@ def test_a_killed_run_resumes_from_its_journal(run_output, short_evaluator, tmp_
     shutil.copy(src / runner.META, dst / runner.META)
     shutil.copytree(src / runner.SOLUTIONS, dst / runner.SOLUTIONS)
     (dst / runner.JOURNAL).write_text("".join(lines[:keep]))
-    res = runner.run(run_output.name, "perching", BUDGET_CPU_S, SEED, dst, evaluator=short_evaluator)
+    res = runner.run(run_output.name, "perching", budget_for(run_output.name), SEED, dst, evaluator=short_evaluator)
     assert res.resumed == "resumed"
     rows = list(csv.DictReader(open(dst / "trace.csv", newline="")))
     assert [int(r["eval"]) for r in rows] == list(range(1, len(rows) + 1))
