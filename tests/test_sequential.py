@@ -17,7 +17,7 @@ import pytest
 
 from baselines import sequential as seq
 from codesign import constraints as cons
-from codesign import geometry, neuralfoil_jax, runner, verify
+from codesign import geometry, journal, neuralfoil_jax, runner, verify
 from codesign import strategies as strat
 from codesign.ocp import OCPSolution
 from codesign.task import load_task
@@ -362,4 +362,7 @@ def test_full_envelope_run(tmp_path, short_evaluator):
     task = short_evaluator.task
     check_upper_constraints(d, task)
     assert float(rows[1]["cpu_s"]) - float(rows[0]["cpu_s"]) > 10.0   # the proxy stage is on the clock
-    np.testing.assert_array_equal(res.final.design, d)
+    # the trace rounds designs to 10 decimals; the journal keeps the evaluated design exactly
+    exact = journal.read_json_lines(tmp_path / runner.JOURNAL)[1]["record"]["design"]
+    np.testing.assert_allclose(exact, d, rtol=0, atol=5e-11)
+    np.testing.assert_array_equal(res.final.design, exact)
