@@ -10,6 +10,9 @@ from codesign import bench, runner
 
 from conftest import SHORT
 
+#: CPU s per cell of the two-cell bench: about 20 CMA-ES evaluations on the short mesh.
+BUDGET = 4.0
+
 
 @pytest.fixture
 def short_quick(monkeypatch):
@@ -38,29 +41,29 @@ def test_unknown_strategy_fails_before_anything_runs(tmp_path):
 
 def test_quick_bench_two_cells_then_rerun_skips(tmp_path, short_quick):
     lines: list[str] = []
-    s = bench.bench(tmp_path, budget_cpu_s=8.0, tasks=["perching"], strategies=["fixed", "cmaes"],
+    s = bench.bench(tmp_path, budget_cpu_s=BUDGET, tasks=["perching"], strategies=["fixed", "cmaes"],
                     quick=True, jobs=2, progress_s=5.0, seeds=1, log=lines.append)
     assert [c["status"] for c in s["cells"]] == ["done", "done"], s["cells"]
-    assert s["budget_cpu_s"] == 8.0 and s["overrides"] == bench.QUICK_OVERRIDES and s["jobs"] == 2
+    assert s["budget_cpu_s"] == BUDGET and s["overrides"] == bench.QUICK_OVERRIDES and s["jobs"] == 2
     assert s["cpu_s"] > 0 and s["wall_s"] > 0
     saved = json.loads((tmp_path / "bench.json").read_text())
     assert saved["cells"][0]["strategy"] == "cmaes" and saved["invocations"] == 1
     for strategy, cell in zip(("cmaes", "fixed"), s["cells"]):
         d = bench.cell_dir(tmp_path, "perching", strategy, 0)
         r = json.loads((d / "result.json").read_text())
-        assert r["budget_cpu_s"] == 8.0 and r["phi"] is not None and r["verify"] is None  # audited pooled
+        assert r["budget_cpu_s"] == BUDGET and r["phi"] is not None and r["verify"] is None  # audited pooled
         pooled = json.loads((d / "score.json").read_text())
         assert pooled["phi_run"] == r["phi"] and pooled["verify"]["states"] and cell["phi"] == pooled["phi"]
     cma = json.loads((bench.cell_dir(tmp_path, "perching", "cmaes", 0) / "result.json").read_text())
-    assert cma["stop_reason"] == "budget" and cma["cpu_used_s"] >= 8.0
+    assert cma["stop_reason"] == "budget" and cma["cpu_used_s"] >= BUDGET
     md = (tmp_path / "results.md").read_text()
-    assert md.startswith("# QUICK SMOKE BENCH") and "8 CPU s" in md
+    assert md.startswith("# QUICK SMOKE BENCH") and f"{BUDGET:g} CPU s" in md
     assert "19.06" not in md  # no paper numbers beside a smoke run's costs
     assert any("cmaes" in m and "done" in m for m in lines)
     # started again: both cells are finished, nothing is recomputed
     before = (bench.cell_dir(tmp_path, "perching", "cmaes", 0) / runner.JOURNAL).read_bytes()
     scored = (bench.cell_dir(tmp_path, "perching", "cmaes", 0) / "score.json").read_bytes()
-    again = bench.bench(tmp_path, budget_cpu_s=8.0, tasks=["perching"], strategies=["fixed", "cmaes"],
+    again = bench.bench(tmp_path, budget_cpu_s=BUDGET, tasks=["perching"], strategies=["fixed", "cmaes"],
                         quick=True, jobs=2, seeds=1, log=lines.append)
     assert [c["status"] for c in again["cells"]] == ["skipped", "skipped"]
     assert [c["phi"] for c in again["cells"]] == [c["phi"] for c in saved["cells"]]

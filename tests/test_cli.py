@@ -73,7 +73,9 @@ def test_evaluate_json(task_file, naca_record):
     assert d["cpu_s"] > 0
 
 
-@pytest.mark.parametrize("form", ["list", "kulfan"])
+# the Kulfan-dict form through the CLI runs under `make test-slow`; the dict's parsing is
+# tested in-process (test_geometry::test_load_list_and_kulfan_forms)
+@pytest.mark.parametrize("form", ["list", pytest.param("kulfan", marks=pytest.mark.slow)])
 def test_evaluate_design_file(task_file, tmp_path, short_evaluator, perturbed_design, form):
     """--design with 18 numbers or a Kulfan dict evaluates THAT design (not NACA 4412)."""
     if form == "list":
