@@ -27,9 +27,11 @@ DEFAULT_CONFORMANCE = ("fixed", "cmaes")
 STRATEGIES = [name if name in DEFAULT_CONFORMANCE else pytest.param(name, marks=pytest.mark.slow)
               for name in sorted(strat.available())]
 #: CPU s per conformance run: several CMA-ES generations on the short task (about 0.2 s per
-#: evaluation); sequential gets the 20 s its SLSQP stage needs to finish (a budget-cut stage 1
-#: is not replayable, and its replay tests would skip).
-BUDGET_CPU_S = {"sequential": 20.0}
+#: evaluation). Sequential finishes on its own (two evaluations) but needs a budget far above
+#: its SLSQP stage's ~20 s: a stage cut by the budget is not replayable, and a resumed run
+#: re-runs the stage on a clock that starts at the saved CPU (baselines/sequential.py). At
+#: 20 s its replay tests skipped (stage cut); at 60 s the resumed stage was cut (ResumeError).
+BUDGET_CPU_S = {"sequential": 120.0}
 DEFAULT_BUDGET_CPU_S = 8.0
 
 
@@ -264,7 +266,7 @@ def test_same_seed_same_trace(run_output, short_task, tmp_path):
     if run_output.name == "sequential" and getattr(run_output.strategy.proxy_result, "stopped_by_budget", True):
         # where the budget stops SLSQP depends on CPU time (the first run also pays the JIT
         # compile): the same reason a budget-cut stage 1 is not replayable (documented)
-        pytest.skip("sequential's stage 1 was cut by its 20-s budget: its last iterate depends on CPU time")
+        pytest.skip("sequential's stage 1 was cut by its budget: its last iterate depends on CPU time")
     again = run_strategy(run_output.name, tmp_path, Evaluator(short_task))
     n = min(len(again.rows), len(run_output.rows))
     assert n >= 1
@@ -279,7 +281,7 @@ def test_a_deterministic_strategy_ignores_its_seed(run_output, short_task, tmp_p
     if not type(run_output.strategy).deterministic:
         pytest.skip(f"{run_output.name} is stochastic: one run per seed")
     if run_output.name == "sequential" and getattr(run_output.strategy.proxy_result, "stopped_by_budget", True):
-        pytest.skip("sequential's stage 1 was cut by its 20-s budget: its last iterate depends on CPU time")
+        pytest.skip("sequential's stage 1 was cut by its budget: its last iterate depends on CPU time")
     other = run_strategy(run_output.name, tmp_path, Evaluator(short_task), seed=SEED + 17)
     n = min(len(other.rows), len(run_output.rows))
     assert n >= 1
@@ -296,7 +298,7 @@ def test_a_killed_run_resumes_from_its_journal(run_output, short_evaluator, tmp_
 
     src = run_output.out
     if run_output.name == "sequential" and getattr(run_output.strategy.proxy_result, "stopped_by_budget", True):
-        pytest.skip("sequential's stage 1 was cut by its 20-s budget: not replayable (documented)")
+        pytest.skip("sequential's stage 1 was cut by its budget: not replayable (documented)")
     lines = (src / runner.JOURNAL).read_text().splitlines(keepends=True)
     keep = min(3, len(lines))
     dst = tmp_path / "killed"
