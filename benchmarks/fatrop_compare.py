@@ -116,19 +116,12 @@ class LiftedOCP:
         return {"N": self.M, "nx": [NX] * (self.M + 1), "nu": [NU] * self.M + [0], "ng": self.ng}
 
     def bounds(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        o = self.task.ocp
-        lb, ub = np.full(self.n_x, -np.inf), np.full(self.n_x, np.inf)
-        pts = np.array([self.node(j) for j in range(self.M + 1)] + [self.mid(j) for j in range(self.M)])
-        lb[pts + 3], ub[pts + 3] = o.phi_min, o.phi_max
-        lb[pts + 7], ub[pts + 7] = -o.u_max, o.u_max
-        if o.ground:
-            lb[pts + 1] = 0.0
-        if np.isfinite(o.theta_max):
-            lb[pts + 2], ub[pts + 2] = -o.theta_max, o.theta_max
-        lb[self.step(0)], ub[self.step(0)] = o.h_min, o.h_max  # the copies carry h's bounds
-        lb[:7] = ub[:7] = x0
-        if o.touchdown:
-            lb[self.node(self.M) + 1] = ub[self.node(self.M) + 1] = 0.0
+        """GliderOCP's bounds in this layout, on each variable once: the copies (h after stage 0,
+        the next node in each control) are left free, the dynamics carry the bounds to them."""
+        lb, ub = (self.from_glider(b) for b in self.ocp.bounds(x0))
+        copies = [self.step(j) for j in range(1, self.M + 1)] + \
+            [i for j in range(self.M) for i in range(self.next_node(j), self.next_node(j) + N_POINT)]
+        lb[copies], ub[copies] = -np.inf, np.inf
         return lb, ub
 
     def from_glider(self, v: np.ndarray) -> np.ndarray:

@@ -28,7 +28,7 @@ def test_compiled_values_and_second_derivatives_are_the_graphs(tmp_path, monkeyp
     monkeypatch.setenv(compiled.CACHE_ENV, str(tmp_path))
     f, ders = _example()
     ext = compiled.compiled(f, ders, {"is_diff_in": [True, False]})
-    assert [p.name for p in tmp_path.glob("*.so")] == [next(tmp_path.glob("*.so")).name]
+    assert len(list(tmp_path.glob("*.so"))) == 1  # one library for the function and its derivatives
     zs, w = ca.SX.sym("zs", 2), np.array([0.3, -1.2, 0.7])
     outs = []
     for fn in (ext, f):  # the compiled call node against the SX graph, inside an expression

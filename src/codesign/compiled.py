@@ -4,8 +4,9 @@ A function and the derivatives IPOPT asks of it are generated into one C file
 (`casadi.CodeGenerator`); the shared library is named by a hash of that source, the CasADi
 version, the compiler and its flags, so the same function is compiled once per machine and
 every later process (a bench worker, a CLI call, a test) loads it in milliseconds. Before this
-cache each GliderOCP compiled its surrogate's four functions with CasADi's `jit`, about 1.9
-CPU s each, and left their .c/.o/.so files behind in the temporary directory.
+cache each GliderOCP compiled its surrogate's four functions with CasADi's `jit` (about 7.5 CPU
+s per Evaluator on the test suite's short task, two OCP builds) and left their .c/.o/.so files
+behind in the temporary directory.
 
 Side effects live here only: the cache directory and the compiler subprocess. Nothing here
 knows about the glider or the task.
