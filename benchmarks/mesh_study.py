@@ -8,6 +8,8 @@ is evaluated warm from that record, and the cold solutions are audited by
 
     .venv/bin/python -P benchmarks/mesh_study.py --out reports
     .venv/bin/python -P benchmarks/mesh_study.py --tasks perching --meshes 50x1:0.1 50x2:0.1 --states 0
+    .venv/bin/python -P benchmarks/mesh_study.py --tasks perching --meshes 50x4u/3:0.1@0.25,0.5 \
+        --design reports/runs/perching/sequential/seed0/best_design.json
 """
 
 from __future__ import annotations
@@ -27,14 +29,17 @@ DEFAULT_MESHES = ["50x1:0.1", "50x2:0.1", "50x4:0.1", "50x2u/2:0.1", "50x4u/3:0.
 
 
 def parse_mesh(text: str) -> dict:
-    """'NxS[u][/L]:HMAX' -> task overrides: horizon N free steps, S segments each, 'u' for
-    uniform steps (one free duration), L cold-start levels (mesh sequencing), h_max HMAX s."""
+    """'NxS[u][/L]:HMAX[@R1,R2,...]' -> task overrides: horizon N free steps, S segments each,
+    'u' for uniform steps (one free duration), L cold-start levels (mesh sequencing), h_max
+    HMAX s, and the first steps' relative lengths R1, R2, ... (`start_steps`: a graded start)."""
+    text, _, grading = text.partition("@")
     steps, rest = text.split("x")
     rest, h_max = rest.split(":")
     rest, _, levels = rest.partition("/")
     uniform = rest.endswith("u")
     return {"horizon": int(steps), "segments": int(rest.rstrip("u")), "h_max": float(h_max),
-            "uniform_steps": uniform, "cold_levels": int(levels or 1)}
+            "uniform_steps": uniform, "cold_levels": int(levels or 1),
+            "start_steps": [float(r) for r in grading.split(",")] if grading else []}
 
 
 def nearby(design: np.ndarray, seed: int = 0, scale: float = 0.005) -> np.ndarray:
@@ -44,7 +49,7 @@ def nearby(design: np.ndarray, seed: int = 0, scale: float = 0.005) -> np.ndarra
     return geometry.validate_design(d)
 
 
-def study(task_name: str, mesh: str, states: list[int] | None) -> dict:
+def study(task_name: str, mesh: str, states: list[int] | None, design: np.ndarray = geometry.NACA4412) -> dict:
     base = load_task(task_name)
     over = {**parse_mesh(mesh), "duration_guess": base.ocp.duration_guess}
     if states is not None:
@@ -52,9 +57,9 @@ def study(task_name: str, mesh: str, states: list[int] | None) -> dict:
     task = base.with_overrides(**over)
     ev = Evaluator(task)
     t0 = time.process_time()
-    rec = ev.evaluate(geometry.NACA4412)
+    rec = ev.evaluate(design)
     cold = time.process_time() - t0
-    warm_rec = ev.evaluate(nearby(geometry.NACA4412), start=rec)
+    warm_rec = ev.evaluate(nearby(design), start=rec)
     report = Verifier(task, ev.ocp).audit(rec.design, rec.W, rec.solutions)
     s = report.states
     def worst(key):
@@ -78,12 +83,15 @@ def main() -> None:
     ap.add_argument("--tasks", nargs="+", default=["perching", "landing"])
     ap.add_argument("--meshes", nargs="+", default=DEFAULT_MESHES, help="NxS:HMAX (steps x segments : h_max s)")
     ap.add_argument("--states", nargs="*", type=int, default=None, help="initial-state indices (default all)")
+    ap.add_argument("--design", default=None, help="design file (default NACA 4412)")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
-    head = ("| task | mesh N x segments : h_max | intervals | Phi (NACA 4412) | max local error | "
+    design = geometry.NACA4412 if a.design is None else geometry.load_design(a.design)
+    name = "NACA 4412" if a.design is None else a.design
+    head = (f"| task | mesh N x segments : h_max @ start steps | intervals | Phi ({name}) | max local error | "
             "max replay change | Phi change 2x | passed | cold eval s | warm eval s | verify s | durations s |")
     lines = ["# Mesh study: accuracy and CPU time of candidate transcriptions", "",
-             f"`benchmarks/mesh_study.py`, NACA 4412, {time.strftime('%Y-%m-%d %H:%M %Z')}, CPU seconds, one thread.",
+             f"`benchmarks/mesh_study.py`, {name}, {time.strftime('%Y-%m-%d %H:%M %Z')}, CPU seconds, one thread.",
              "Local error: one-interval gap scaled by max(1, max |x_i|) (target <= 1e-3); replay: relative change",
              "of a terminal cost flown open loop (target 5 %); refinement: relative change of Phi with twice the",
              "segments per step (target 1 %). Warm eval: a design 0.005 away, from NACA 4412's solutions.", "",
@@ -91,7 +99,7 @@ def main() -> None:
     print(head, flush=True)
     for t in a.tasks:
         for m in a.meshes:
-            r = study(t, m, a.states)
+            r = study(t, m, a.states, design)
             row = (f"| {t} | {m} | {r['intervals']} | {fmt(r['phi'], '.3f')} | {fmt(r['local'])} | "
                    f"{fmt(r['replay'])} | {fmt(r['refined'])} | {r['passed']} | {r['cold_s']:.1f} | "
                    f"{r['warm_s']:.2f}{'' if r['warm_ok'] else ' (failed)'} | {r['verify_s']:.1f} | {r['duration']} |")

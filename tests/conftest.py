@@ -20,9 +20,10 @@ from codesign.task import TASKS_DIR, Task, load_task
 PERCHING_STATES = [[-8.5, 1.0, 0.0, 0.0, 6.0, 3.0, 0.0], [-10.0, 0.0, 0.0, 0.0, 6.0, 3.0, 0.0]]
 #: The short task every evaluator / strategy / CLI test uses.
 #: 6 uniform steps x 2 Hermite-Simpson segments = 12 intervals, cold starts sequenced over 2
-#: levels (6 x 1, then 6 x 2): the task files' kind of mesh, small.
+#: levels (6 x 1, then 6 x 2): the task files' kind of mesh, small, without perching's graded start
+#: (test_ocp checks the grading on its own).
 SHORT = dict(horizon=6, segments=2, uniform_steps=True, cold_levels=2, initial_states=PERCHING_STATES,
-             duration_guess=0.36)
+             duration_guess=0.36, start_steps=[])
 #: Overrides that make a horizon-only override mean N plain intervals (no segments, no sequencing).
 PLAIN = dict(segments=1, cold_levels=1)
 
@@ -47,7 +48,8 @@ def write_short_task_file(path: Path, horizon: int = SHORT["horizon"],
     text, n5 = re.subn(r"(?m)^segments = \d+", f"segments = {segments}", text)
     text, n6 = re.subn(r"(?m)^cold_levels = \d+", f"cold_levels = {cold_levels}", text)
     text, n7 = re.subn(r"(?m)^uniform_steps = \w+", "uniform_steps = true", text)
-    assert (n1, n2, n3, n4, n5, n6, n7) == (1,) * 7, "tasks/perching.toml changed layout"
+    text, n8 = re.subn(r"(?m)^start_steps = .*$", "start_steps = []", text)
+    assert (n1, n2, n3, n4, n5, n6, n7, n8) == (1,) * 8, "tasks/perching.toml changed layout"
     path.write_text(text)
     return path
 

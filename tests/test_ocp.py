@@ -298,3 +298,35 @@ def test_compiled_surrogate_gives_the_interpreted_numbers(monkeypatch):
     assert s1.iterations == s0.iterations
     assert s1.objective == pytest.approx(s0.objective, rel=1e-10)
     assert np.max(np.abs(s1.primal - s0.primal)) <= 1e-8
+
+
+def test_graded_start_keeps_the_step_ratios_and_the_dynamics():
+    """`start_steps` = (0.25, 0.5): the first two steps are a quarter and a half of a regular one
+    in the cold guess and in the solution (the chain r_k h_k+1 = r_k+1 h_k and the scaled step
+    bounds); the guess spans `duration_guess`; and the solved trajectory still re-integrates
+    (solve_ivp, the same cm-level check as on the uniform mesh)."""
+    task = short_perching(horizon=16, h_max=0.05, duration_guess=0.48, start_steps=[0.25, 0.5], **PLAIN)
+    np.testing.assert_array_equal(task.ocp.step_ratios(), [0.25, 0.5] + [1.0] * 14)
+    ocp = GliderOCP(task)
+    w = naca_W(task).ravel()
+    x0 = np.array(PERCHING_STATES[0])
+    guess = ocp.simulated_guess(w, x0)
+    np.testing.assert_allclose(guess[ocp.h_idx], 0.48 * ocp.ratios / ocp.ratios.sum())
+    lb, ub = ocp.bounds(x0)
+    np.testing.assert_allclose(ub[ocp.h_idx[:3]], [0.0125, 0.025, 0.05])
+    sol = ocp.solve(w, x0)
+    assert sol.success, sol.status
+    np.testing.assert_allclose(sol.h / sol.h[-1], ocp.ratios[ocp.step_of], rtol=1e-9)
+    assert sol.duration == pytest.approx(sol.h[-1] * ocp.ratios.sum() / task.ocp.segments)
+    err = np.abs(integrate(sol, task, naca_W(task)) - sol.X)
+    assert err[:, :2].max() < 0.08 and err[-1, 6] < 0.5, err.max(axis=0)
+
+
+def test_an_ungraded_task_keeps_its_fingerprint():
+    """Adding the `start_steps` key (empty by default) must not change an ungraded task's
+    hash, so the saved runs of such a task stay resumable and re-scorable; a grading does."""
+    task = load_task("landing")
+    assert task.ocp.start_steps == ()
+    graded = task.with_overrides(start_steps=[0.5])
+    assert graded.fingerprint() != task.fingerprint()
+    assert task.with_overrides(start_steps=[]).fingerprint() == task.fingerprint()

@@ -108,6 +108,7 @@ KEYS = [(None, k) for k, v in RAW.items() if not isinstance(v, dict)] + [
 #: a value of the wrong kind for each kind of key
 WRONG = {"int": ["fifty", 16.5, True], "number": ["1.0", True, [1.0]], "bool": [1, "yes"],
          "str": [3, True, [1]], "vector": [[1.0, 2.0], "1,2,3", [1, 2, 3, 4, 5, 6, "x"]],
+         "numbers": ["0.5", 0.5, ["a"], [math.nan], [True]],
          "states": [[], [[1.0, 2.0]], "state", [[0.0] * 6 + [math.nan]]]}
 
 
@@ -146,7 +147,14 @@ def test_removed_key_is_refused_by_name_or_defaulted(tmp_path: Path, where: tupl
         assert str(tmp_path / "t.toml") in str(info.value)
         assert section is None or f"[{section}]" in str(info.value)
     else:
-        load_edited(tmp_path, raw)  # the default stands in
+        try:
+            load_edited(tmp_path, raw)  # the default stands in
+        except tk.TaskError as exc:
+            # or the default contradicts another key (uniform_steps = false beside perching's
+            # start_steps): refused by the consistency check, which names the removed key
+            msg = str(exc)
+            assert f"'{key}'" in msg and str(tmp_path / "t.toml") in msg, msg
+            assert section is None or f"[{section}]" in msg, msg
 
 
 @SETTINGS

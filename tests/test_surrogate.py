@@ -363,7 +363,7 @@ def test_fit_survives_new_spec_without_prewarmed_model(task) -> None:
 def test_ocp_aero_function_matches_numpy_evaluate(task, W) -> None:
     from codesign.ocp import GliderOCP
 
-    ocp = GliderOCP(task.with_overrides(horizon=4))
+    ocp = GliderOCP(task.with_overrides(horizon=6))
     w = np.asarray(W).ravel()
     assert w.size == ocp.n_w == task.surrogate.n_coefficients
     rng = np.random.default_rng(9)

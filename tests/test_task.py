@@ -30,7 +30,7 @@ def test_load_perching() -> None:
     assert (t.surrogate.degree_alpha, t.surrogate.degree_re) == (20, 12)
     assert t.surrogate.model_size == "xxxlarge"
     o = t.ocp
-    assert o.horizon == 50 and o.Q == (10.0, 10.0, 5.0, 0.01, 5.0, 5.0, 2.0)
+    assert o.horizon == 60 and o.start_steps == (0.25, 0.25, 0.5, 0.5) and o.Q == (10.0, 10.0, 5.0, 0.01, 5.0, 5.0, 2.0)
     assert (o.R, o.S) == (0.001, 0.01)
     assert t.n_states == 4 and o.initial_states[2] == (-10.0, 1.0, 0.0, 0.0, 6.0, 3.0, 0.0)
     assert o.phi_min == pytest.approx(-math.pi / 3) and o.phi_max == pytest.approx(math.pi / 8)
@@ -177,6 +177,13 @@ def test_unknown_key_names_the_closest(tmp_path: Path, line: str, repl: str, sec
     (r"^max_cpu_time = .*$", "max_cpu_time = -1.0", "[ocp]: 'max_cpu_time' must be > 0"),
     (r"^tol = .*$", "tol = inf", "[ocp]: 'tol' must be a finite number"),
     (r"^uniform_steps = .*$", "uniform_steps = 1", "[ocp]: 'uniform_steps' must be true or false"),
+    (r"^start_steps = .*$", "start_steps = [0.25, 0.0]", "[ocp]: 'start_steps'[1] must be > 0, got 0.0"),
+    (r"^start_steps = .*$", 'start_steps = 0.25', "[ocp]: 'start_steps' must be a list of numbers, got 0.25"),
+    (r"^start_steps = .*$", 'start_steps = ["a"]', "[ocp]: 'start_steps'[0] must be a number, got 'a'"),
+    (r"^uniform_steps = .*$", "uniform_steps = false",
+     "[ocp]: 'start_steps' needs 'uniform_steps' = true and fewer entries than 'horizon' (60), got 4 with uniform_steps = false"),
+    (r"^start_steps = .*$", "start_steps = " + repr([0.5] * 60),
+     "[ocp]: 'start_steps' needs 'uniform_steps' = true and fewer entries than 'horizon' (60), got 60"),
     (r"^n_alpha = .*$", "n_alpha = 1", "[envelope]: 'n_alpha' must be >= 2"),
     (r"^model_size = .*$", 'model_size = "huge"', "[surrogate]: 'model_size' must be one of"),
     (r"^verify_candidates = .*$", "verify_candidates = 0", "[score]: 'verify_candidates' must be >= 1"),
@@ -288,12 +295,12 @@ def test_unknown_override() -> None:
 
 def test_overrides_reach_each_part() -> None:
     t = tk.load_task("perching")
-    o = t.with_overrides(horizon=4, degree_alpha=8, n_alpha=16,
+    o = t.with_overrides(horizon=6, degree_alpha=8, n_alpha=16,
                          initial_states=[[0, 1, 0, 0, 6, 0, 0]])
-    assert o.ocp.horizon == 4 and o.surrogate.degree_alpha == 8 and o.envelope.n_alpha == 16
+    assert o.ocp.horizon == 6 and o.surrogate.degree_alpha == 8 and o.envelope.n_alpha == 16
     assert o.ocp.initial_states == ((0.0, 1.0, 0.0, 0.0, 6.0, 0.0, 0.0),)
     assert all(isinstance(v, float) for v in o.ocp.initial_states[0])
-    assert t.ocp.horizon == 50 and t.surrogate.degree_alpha == 20     # original untouched
+    assert t.ocp.horizon == 60 and t.surrogate.degree_alpha == 20     # original untouched
     assert o.glider == t.glider and o.constraints == t.constraints
 
 
@@ -304,9 +311,9 @@ def test_fingerprint_stable_and_sensitive(tmp_path: Path) -> None:
     assert re.fullmatch(r"[0-9a-f]{16}", fp)
     assert tk.load_task("perching").fingerprint() == fp                # deterministic
     assert t.with_overrides().fingerprint() == fp
-    assert t.with_overrides(horizon=50, degree_re=12).fingerprint() == fp   # same values
+    assert t.with_overrides(horizon=60, degree_re=12).fingerprint() == fp   # same values
     changed = {
-        t.with_overrides(horizon=51).fingerprint(),
+        t.with_overrides(horizon=61).fingerprint(),
         t.with_overrides(R=0.002).fingerprint(),
         t.with_overrides(degree_alpha=19).fingerprint(),
         t.with_overrides(model_size="xsmall").fingerprint(),

@@ -191,4 +191,5 @@ def test_the_short_mesh_is_uniform_and_sequenced(short_audit):
         assert sol.X.shape == (o.horizon * o.segments + 1, 7) and sol.h.shape == (o.horizon * o.segments,)
         np.testing.assert_allclose(sol.h, sol.h[0], rtol=1e-8)
     assert report.mesh == {"horizon": o.horizon, "segments": o.segments, "intervals": o.horizon * o.segments,
-                           "refined_segments": 2 * o.segments, "h_min": o.h_min, "h_max": o.h_max}
+                           "refined_segments": 2 * o.segments, "h_min": o.h_min, "h_max": o.h_max,
+                           "start_steps": []}

@@ -168,11 +168,9 @@ def _verify(a: argparse.Namespace) -> int:
 
 def _verify_text(r, label: str) -> str:
     """The human-readable verify report."""
+    from .report import mesh_text
     t, fmt = r.thresholds, lambda v, f=".3g": "n/a" if v is None else format(v, f)
-    m = r.mesh
-    lines = [f"task {r.task}  design {label}",
-             f"  mesh: {m['horizon']} free steps x {m['segments']} Hermite-Simpson segments = {m['intervals']} "
-             f"intervals, h in [{m['h_min']}, {m['h_max']}] s; refined: {m['refined_segments']} segments per step",
+    lines = [f"task {r.task}  design {label}", f"  mesh: {mesh_text(r.mesh)}",
              f"  local error scaling: {r.scaling}"]
     for s in r.states:
         if s.error and s.local_error_max is None:

@@ -7,7 +7,9 @@ all). Fourth-order accurate like the paper code's RK4, with the wing aerodynamic
 at 2M+1 collocation points. Refining the mesh (more segments) keeps the decision space of
 the free steps: the same OCP, resolved more finely. With `uniform_steps` every step is equal
 (h_k+1 = h_k), so the mesh is uniform and its one free quantity is the manoeuvre's duration
-(the paper code's single free dt); without, each h_k is free (the paper's h_t).
+(the paper code's single free dt); without, each h_k is free (the paper's h_t). `start_steps`
+grades a uniform mesh: the first steps are fixed fractions of a regular one (h_k = r_k h), finer
+where the manoeuvre starts, the duration still the one free quantity.
 
 Lifting (the speed-up): at every collocation point the wing's inputs z = (alpha_w, log10 Re_w)
 and outputs c = (CL, CD, CM) are decision variables tied by equality constraints
@@ -130,6 +132,8 @@ class GliderOCP:
         self.N = task.ocp.horizon
         self.segments = task.ocp.segments
         self.M = self.N * self.segments  # collocation intervals
+        #: each step's length relative to a regular one (N,): 1 but for the graded start
+        self.ratios = task.ocp.step_ratios()
         self.spec = task.surrogate
         self.n_w = self.spec.n_coefficients
         self._build()
@@ -253,10 +257,11 @@ class GliderOCP:
         # S is tiny (its sum is below 1e-3 on every mesh here), so refining barely moves it
         J += o.S / self.segments * ca.sumsqr(V[self.h_idx])
         if o.uniform_steps and N > 1:
-            # one free duration: every step equal (a chain h_k+1 = h_k keeps the KKT matrix banded,
-            # where a single shared h would couple every interval)
-            hs = V[self.h_idx]
-            add("uniform_steps", hs[1:] - hs[:-1], 0.0, 0.0)
+            # one free duration: every step a fixed multiple r_k of a regular step (r = 1 but for
+            # `start_steps`); a chain r_k h_k+1 = r_k+1 h_k keeps the KKT matrix banded, where a
+            # single shared h would couple every interval
+            hs, r = V[self.h_idx], self.ratios
+            add("uniform_steps", r[:-1] * hs[1:] - r[1:] * hs[:-1], 0.0, 0.0)
         eN = V[int(self.node0[-1]):int(self.node0[-1]) + 7] - xt
         terminal = ca.bilin(Qd, eN, eN)
         J += terminal
@@ -298,7 +303,7 @@ class GliderOCP:
             lb[pts + 1] = 0.0
         if np.isfinite(o.theta_max):
             lb[pts + 2], ub[pts + 2] = -o.theta_max, o.theta_max
-        lb[self.h_idx], ub[self.h_idx] = o.h_min, o.h_max
+        lb[self.h_idx], ub[self.h_idx] = o.h_min * self.ratios, o.h_max * self.ratios
         lb[:7] = ub[:7] = x0
         if o.touchdown:
             lb[self.node0[-1] + 1] = ub[self.node0[-1] + 1] = 0.0
@@ -316,7 +321,7 @@ class GliderOCP:
         integrated by RK4 (sub-steps <= 5 ms) onto the collocation grid, with z and c filled
         consistently from the surrogate w."""
         o, p = self.task.ocp, self.task.glider
-        h = o.duration_guess / self.M
+        steps = o.duration_guess * self.ratios / self.ratios.sum()  # (N,) s
         lb, ub = self.bounds(x0)
 
         def f(x: np.ndarray) -> np.ndarray:
@@ -328,15 +333,16 @@ class GliderOCP:
                 x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
             return x
 
-        # sub-steps of at most 5 ms keep explicit RK4 stable whatever the interval length
-        sub = max(1, int(np.ceil(h / 2 / 0.005)))
         v = np.zeros(self.n_x)
         x = np.array(x0, dtype=float)
-        v[self.h_idx] = h * self.segments
+        v[self.h_idx] = steps
         for j in range(self.M + 1):
             v[self.node0[j]:self.node0[j] + 7] = x
             if j == self.M:
                 break
+            h = steps[self.step_of[j]] / self.segments
+            # sub-steps of at most 5 ms keep explicit RK4 stable whatever the interval length
+            sub = max(1, int(np.ceil(h / 2 / 0.005)))
             xm = rk4(x, h / 2 / sub, sub)
             v[self.mid0[j]:self.mid0[j] + 7] = xm
             x = rk4(xm, h / 2 / sub, sub)

@@ -490,12 +490,16 @@ def _thresholds_text(t: dict[str, Any]) -> str:
             f"CM RMS <= {th('cm_rms_max')}; integrator rtol {th('rtol')}, atol {th('atol')}")
 
 
-def _mesh_text(m: dict[str, Any]) -> str:
-    """The collocation mesh of one audit and its refinement, in words."""
+def mesh_text(m: dict[str, Any]) -> str:
+    """The collocation mesh of one audit (VerifyReport.mesh) and its refinement, in words; keys
+    missing from an older audit read 'n/a'."""
     n, seg, fine = m.get("horizon"), m.get("segments"), m.get("refined_segments")
     refined = f" ({n * fine} intervals)" if isinstance(n, int) and isinstance(fine, int) else ""
+    start = m.get("start_steps") or []
+    graded = (f", graded start: the first {len(start)} steps {', '.join(f'{r:g}' for r in start)} of a regular one"
+              if start else "")
     return (f"{n if n is not None else 'n/a'} free steps x {seg if seg is not None else 'n/a'} Hermite-Simpson "
-            f"segments = {m.get('intervals', 'n/a')} intervals, h in [{m.get('h_min', 'n/a')}, "
+            f"segments = {m.get('intervals', 'n/a')} intervals{graded}, h in [{m.get('h_min', 'n/a')}, "
             f"{m.get('h_max', 'n/a')}] s; refined to {fine if fine is not None else 'n/a'} segments per step{refined}")
 
 
@@ -506,7 +510,7 @@ def _verify_paragraph(out: Path, audited: list[dict[str, Any]]) -> list[str]:
     other = [_run_name(r) for r in audited if r["verify"].get("thresholds") != v.get("thresholds")]
     meshes: dict[str, list[str]] = {}
     for r in audited:
-        text = _mesh_text(r["verify"].get("mesh") or {})
+        text = mesh_text(r["verify"].get("mesh") or {})
         if r["task"] not in meshes.setdefault(text, []):
             meshes[text].append(r["task"])
     mesh = "; ".join(f"{', '.join(ts)}: {text}" for text, ts in meshes.items())

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 #: the kinds a key can have
-KINDS = ("int", "number", "bool", "str", "vector", "states")
+KINDS = ("int", "number", "bool", "str", "vector", "numbers", "states")
 
 
 class TableError(ValueError):
@@ -26,7 +26,8 @@ class TableError(ValueError):
 @dataclass(frozen=True)
 class Key:
     """One key of a table: its kind ("int", "number", "bool", "str", "vector": `length`
-    finite numbers, "states": a non-empty list of such vectors), whether it must be present
+    finite numbers, "numbers": a list of finite numbers of any length, each checked against
+    `least` and `positive`, "states": a non-empty list of `length`-vectors), whether it must be present
     (`default` is used when it is not), an inclusive lower bound `least`, a `positive` flag
     (> 0) and, for a str, the allowed `choices`."""
 
@@ -97,6 +98,11 @@ def read_value(value: Any, spec: Key, what: str) -> Any:
         return value
     if spec.kind == "vector":
         return _vector(value, spec.length, what)
+    if spec.kind == "numbers":
+        if not _is_sequence(value):
+            raise TableError(f"{what} must be a list of numbers, got {value!r}")
+        item = Key("number", least=spec.least, positive=spec.positive)
+        return tuple(read_value(v, item, f"{what}[{i}]") for i, v in enumerate(value))
     if spec.kind == "states":
         if not _is_sequence(value) or not len(value):
             raise TableError(f"{what} must be a non-empty list of states ({spec.length} numbers each), got {value!r}")

@@ -56,6 +56,15 @@ class OCPSpec:
     max_iter: int = 1000
     tol: float = 1e-6
     max_cpu_time: float = 60.0
+    start_steps: tuple[float, ...] = ()
+
+    def step_ratios(self) -> np.ndarray:
+        """Each step's length relative to a regular step, shape (horizon,): `start_steps`
+        for the first steps (a mesh graded finer where the manoeuvre starts), 1 for the rest.
+        With `uniform_steps` the ratios are fixed and the duration is the one free quantity."""
+        r = np.ones(self.horizon)
+        r[:len(self.start_steps)] = self.start_steps
+        return r
 
 
 @dataclass(frozen=True)
@@ -186,6 +195,8 @@ class Task:
         d.pop("paper")
         d.pop("verify")  # audit thresholds change no cost
         d.pop("score")   # the final scoring rule changes no evaluation (result.json records it)
+        if not d["ocp"]["start_steps"]:  # an ungraded mesh hashes as before the key existed
+            d["ocp"].pop("start_steps")
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
     def with_overrides(self, **ocp_or_surrogate: Any) -> "Task":
@@ -239,7 +250,8 @@ OCP_KEYS = {
     "ground": optional("bool", False), "touchdown": optional("bool", False),
     "theta_max": optional("number", float("inf"), positive=True), "target_x_is_start": optional("bool", False),
     "max_iter": optional("int", 1000, least=1), "tol": optional("number", 1e-6, positive=True),
-    "max_cpu_time": optional("number", 60.0, positive=True)}
+    "max_cpu_time": optional("number", 60.0, positive=True),
+    "start_steps": optional("numbers", (), positive=True)}
 CONSTRAINT_KEYS = {"confidence_min": optional("number", 0.6), "lift_to_drag_min": optional("number", 2.5),
                    "thickness_min": optional("number", 0.05), "aggregate": optional("str", "mean", choices=("mean", "min"))}
 DESIGN_BOX_KEYS = {k: Key("number") for ks in DESIGN_KEYS.values() for k in ks}
@@ -370,9 +382,15 @@ def _check(o: OCPSpec, c: ConstraintSpec, where: str) -> None:
         raise TaskError(f"{w}: need 'phi_min' < 'phi_max', got {o.phi_min!r} >= {o.phi_max!r}")
     if not (o.u_max > 0 and 0 < o.h_min < o.h_max):
         raise TaskError(f"{w}: need 'u_max' > 0 and 0 < 'h_min' < 'h_max'")
-    if not (o.h_min * o.horizon <= o.duration_guess <= o.h_max * o.horizon):
-        raise TaskError(f"{w}: 'duration_guess' must lie in [horizon h_min, horizon h_max] = "
-                        f"[{o.h_min * o.horizon:g}, {o.h_max * o.horizon:g}] s, got {o.duration_guess!r}")
+    if o.start_steps and not (o.uniform_steps and len(o.start_steps) < o.horizon):
+        raise TaskError(f"{w}: 'start_steps' needs 'uniform_steps' = true and fewer entries than "
+                        f"'horizon' ({o.horizon}), got {len(o.start_steps)} with uniform_steps = "
+                        f"{str(o.uniform_steps).lower()}")
+    units = float(o.step_ratios().sum())  # the duration in regular steps
+    if not (o.h_min * units <= o.duration_guess <= o.h_max * units):
+        raise TaskError(f"{w}: 'duration_guess' must lie in [{units:g} h_min, {units:g} h_max] = "
+                        f"[{o.h_min * units:g}, {o.h_max * units:g}] s (the steps' relative lengths "
+                        f"sum to {units:g}), got {o.duration_guess!r}")
     for i, s in enumerate(o.initial_states):
         if not (o.phi_min <= s[3] <= o.phi_max):
             raise TaskError(f"{w}: 'initial_states'[{i}] has phi = {s[3]!r} outside ['phi_min', 'phi_max']")

@@ -363,7 +363,8 @@ class Verifier:
         phi_ok = change is not None and abs(change) <= vs.refinement_change_max
         o = self.task.ocp
         mesh = {"horizon": o.horizon, "segments": o.segments, "intervals": o.horizon * o.segments,
-                "refined_segments": 2 * o.segments, "h_min": o.h_min, "h_max": o.h_max}
+                "refined_segments": 2 * o.segments, "h_min": o.h_min, "h_max": o.h_max,
+                "start_steps": list(o.start_steps)}
         return VerifyReport(self.task.name, psi.tolist(), states, _num(phi), _num(phi_ref), _num(change),
                             _num(phi_replay), asdict(vs), mesh,
                             bool(states and all(s.passed for s in states) and (phi_ok or not refine)),
