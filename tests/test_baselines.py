@@ -21,7 +21,7 @@ from codesign.task import load_task
 
 from conftest import short_perching
 
-NEW = ("sequential", "evolutionary", "cmaes")
+NEW = ("sequential", "evolutionary", "cmaes", "ngopt")
 
 
 def rows_of(out: Path) -> list[dict[str, str]]:
@@ -42,6 +42,7 @@ def test_baselines_registered_by_entry_point():
     assert eps["sequential"] == "baselines.sequential:SequentialStrategy"
     assert eps["evolutionary"] == "baselines.evolutionary:EvolutionaryStrategy"
     assert eps["cmaes"] == "baselines.cmaes:CMAESStrategy"
+    assert eps["ngopt"] == "baselines.ngopt:NGOptStrategy"
     av = strat.available()
     for name in NEW:
         assert av[name].name == name
@@ -86,6 +87,7 @@ def test_repair_clips_into_the_box():
 @pytest.mark.parametrize("name, opts", [
     ("evolutionary", dict(population=8, generations=4, sigma=0.2, mutpb=0.5)),
     ("cmaes", dict(popsize=6, generations=4, sigma0=0.2)),
+    ("ngopt", dict(evaluations=600, num_workers=20)),  # NGOpt picks CMA here: a wide batch
 ])
 def test_population_requests_stay_in_the_task_box(naca_record, name, opts):
     """A fitness that rewards a thick trailing edge and a wide spread (TE sigma 0.02, twice
@@ -216,3 +218,50 @@ def test_cmaes_same_seed_same_trace(tmp_path, short_evaluator):
     assert a.n_evaluations == b.n_evaluations == 9
     assert [r["phi"] for r in ra] == [r["phi"] for r in rb]
     assert [r["design"] for r in ra] == [r["design"] for r in rb]
+
+
+# ---------------------------------------------------------------------------- ngopt
+def test_ngopt_same_seed_same_designs_and_its_budget(naca_record):
+    """Two instances with one seed, interleaved, ask the same designs and another seed
+    differs; batches of num_workers; NGOpt's choice for (18 dims, a box, 2 workers) is the
+    documented MetaModel; it stops after `evaluations` asks; the global RNGs are untouched.
+    Fake records, no OCP."""
+    task = short_perching()
+    s1, s2, s3 = (strat.create("ngopt", task, seed=k, evaluations=9, num_workers=2) for k in (4, 4, 5))
+
+    def cost(d):
+        return float(np.sum((np.asarray(d) - geometry.NACA4412) ** 2)) + 10.0
+
+    state, outer = np.random.get_state(), random.getstate()
+    asked = {1: [], 2: [], 3: []}
+    for _ in range(8):
+        for k, s in ((1, s1), (2, s2), (3, s3)):
+            reqs = s.ask()
+            if reqs is None:
+                continue
+            asked[k].append(np.array([r.design for r in reqs]))
+            s.tell(reqs, [fake(naca_record, r.design, cost(r.design)) for r in reqs])
+    after = np.random.get_state()
+    assert state[0] == after[0] and np.array_equal(state[1], after[1]) and random.getstate() == outer
+    assert [len(a) for a in asked[1]] == [2, 2, 2, 2, 1]           # 9 evaluations, then None
+    assert s1.ask() is None and s1.optimizer.num_tell == 9
+    assert s1.algorithm == "MetaModel"
+    for a, b in zip(asked[1], asked[2]):
+        np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(asked[1][1], asked[3][1])
+
+
+def test_ngopt_warm_starts_from_the_incumbent(naca_record):
+    """Every request after the first batch warm-starts from the lowest penalised record so far."""
+    task = short_perching()
+    s = strat.create("ngopt", task, seed=0, evaluations=6)
+    told = []
+    for batch in range(3):
+        reqs = s.ask()
+        if batch == 0:
+            assert all(r.start is None for r in reqs)
+        else:
+            assert all(r.start is min(told, key=penalty.fitness) for r in reqs)
+        recs = [fake(naca_record, r.design, 20.0 - batch - 0.1 * i) for i, r in enumerate(reqs)]
+        s.tell(reqs, recs)
+        told += recs
