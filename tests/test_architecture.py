@@ -60,7 +60,8 @@ def reachable(module: str) -> set[str]:
 
 SOLVER_SIDE = {"codesign.ocp", "codesign.sensitivity", "codesign.evaluator"}
 HARNESS = {"codesign.runner", "codesign.bench", "codesign.cli", "codesign.executor",
-           "codesign.dask_executor", "codesign.journal", "codesign.report", "codesign.figures"}
+           "codesign.dask_executor", "codesign.journal", "codesign.report", "codesign.figures",
+           "codesign.rescore", "codesign.validation"}
 
 RULES = [
     # (modules, what they must never reach, why)
@@ -71,7 +72,8 @@ RULES = [
      "physics and aerodynamics know nothing of the solver, runner or CLI"),
     (["codesign.evaluator", "codesign.ocp", "codesign.sensitivity"],
      HARNESS | {"codesign.strategies"}, "the evaluator does not own the clock"),
-    (["codesign.strategies", "codesign.strategies.nested", "codesign.strategies.penalty"],
+    (["codesign.strategies", "codesign.strategies.nested", "codesign.strategies.nested_sqp",
+      "codesign.strategies.penalty"],
      HARNESS, "a strategy knows nothing of the runner that drives it"),
 ]
 

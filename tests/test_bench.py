@@ -54,10 +54,15 @@ def test_quick_bench_two_cells_then_rerun_skips(tmp_path, short_quick):
         assert r["budget_cpu_s"] == BUDGET and r["phi"] is not None and r["verify"] is None  # audited pooled
         pooled = json.loads((d / "score.json").read_text())
         assert pooled["phi_run"] == r["phi"] and pooled["verify"]["states"] and cell["phi"] == pooled["phi"]
+        # then the final design on the task's 4 validation states, by the standalone rule
+        val = json.loads((d / "validation.json").read_text())
+        assert val["design"] == pooled["final_record"]["design"] and val["phi"] is not None
+        assert len(val["score"]["states"]) == len(val["validation_states"]) == 4
     cma = json.loads((bench.cell_dir(tmp_path, "perching", "cmaes", 0) / "result.json").read_text())
     assert cma["stop_reason"] == "budget" and cma["cpu_used_s"] >= BUDGET
     md = (tmp_path / "results.md").read_text()
     assert md.startswith("# QUICK SMOKE BENCH") and f"{BUDGET:g} CPU s" in md
+    assert "## Generalisation" in md
     assert "19.06" not in md  # no paper numbers beside a smoke run's costs
     assert any("cmaes" in m and "done" in m for m in lines)
     # started again: both cells are finished, nothing is recomputed
@@ -69,6 +74,7 @@ def test_quick_bench_two_cells_then_rerun_skips(tmp_path, short_quick):
     assert [c["phi"] for c in again["cells"]] == [c["phi"] for c in saved["cells"]]
     assert again["invocations"] == 2 and any("kept" in m for m in lines)  # the pooled scores too
     assert (bench.cell_dir(tmp_path, "perching", "cmaes", 0) / "score.json").read_bytes() == scored
+    assert any("[validate]" in m and "kept" in m for m in lines)  # and the validation scores
     assert (bench.cell_dir(tmp_path, "perching", "cmaes", 0) / runner.JOURNAL).read_bytes() == before
 
 

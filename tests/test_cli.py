@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from codesign import geometry, rescore, runner
+from codesign import geometry, rescore, runner, validation
+from codesign.rundata import fmt
 from codesign.task import load_task
 
 from conftest import PERCHING_STATES, SHORT, write_short_task_file
@@ -191,6 +192,8 @@ def test_report_from_runner_output(tmp_path, short_evaluator, naca_record):
     refused = codesign("report", "--out", tmp_path)  # a complete run without its pooled score
     assert_clean_error(refused, "score.json", "codesign rescore --out")
     rescore.rescore_bench(tmp_path, overrides=SHORT, log=None, refine=False)
+    lines = validation.validate_bench(tmp_path, overrides=SHORT, log=None)  # the 4 validation states
+    assert [ln["error"] for ln in lines] == [None] and lines[0]["phi"] is not None
     p = codesign("report", "--out", tmp_path)
     assert p.returncode == 0, p.stderr[-3000:]
     md = tmp_path / "results.md"
@@ -205,8 +208,16 @@ def test_report_from_runner_output(tmp_path, short_evaluator, naca_record):
     assert cells[2] == "19.06"                     # perching (paper)
     assert cells[3] == "not run"                   # landing (ours)
     assert (tmp_path / "results.csv").is_file() and (tmp_path / "evaluations.csv").is_file()
+    gen = text.split("## Generalisation")[1].split("\n## ")[0]
+    # the short mesh's audit fails on the validation states too, and the row says so
+    assert f"| fixed | {fmt(naca_record.cost)} | {fmt(lines[0]['phi'])} (1 unverified) | +0.00% | +0.00% |" in gen
     for fig in ("convergence_perching.png", "trajectories_perching.png", "airfoils_perching.png"):
         assert (tmp_path / fig).stat().st_size > 0
+
+
+def test_validate_without_scored_cells_is_a_clean_error(tmp_path):
+    (tmp_path / "runs").mkdir()
+    assert_clean_error(codesign("validate", "--out", tmp_path), "no scored cell", "codesign rescore")
 
 
 def test_report_without_runs_is_a_clean_error(tmp_path):

@@ -482,7 +482,8 @@ def test_agreement_flags_three_percent_not_one(seeds):
 
 
 def test_determinism_line_and_link(seeds, tmp_path):
-    assert "Fixed, sequential and nested are deterministic" in section(seeds[1], "Determinism")
+    # the deterministic strategies among the runs (fixed, cmaes x 3 seeds, nested)
+    assert "Fixed and nested are deterministic" in section(seeds[1], "Determinism")
     assert "determinism.md" not in section(seeds[1], "Determinism")
     make_run(tmp_path, "perching", "fixed", used=40.0, phis=(17.4,))
     (tmp_path / "determinism.md").write_text("# same\n")
@@ -555,3 +556,34 @@ def test_quick_bench_says_what_it_is_and_drops_the_paper(tmp_path):
         assert (tmp_path / f"{name}_perching.png").is_file()
     (tmp_path / "bench.json").write_text(json.dumps({"quick": False, "budget_cpu_s": 20.0}))
     assert "| Perching (paper) |" in report.make_report(tmp_path).read_text()
+
+
+def write_validation(d: Path, phi: float | None, verified: bool = True) -> None:
+    """validation.json as `codesign validate` writes it."""
+    parts = d.parts
+    score = None if phi is None else {**score_dict(phi, ["glide"] * 4), "verified": verified}
+    (d / rundata.VALIDATION).write_text(json.dumps(
+        {"cell": "/".join(parts[-3:]), "task": parts[-3], "strategy": parts[-2], "seed": int(parts[-1][4:]),
+         "command": "codesign validate", "phi": phi, "key": "k", "score": score}))
+
+
+def test_generalisation_table_sets_validation_beside_design_states(tmp_path):
+    """Per task: the standalone Phi on the design states and the validation Phi, median [range]
+    over seeds, each strategy's improvement over Fixed on both (pandas over the runs), the
+    unverified seeds counted; runs without validation.json are left out, and without any the
+    section is absent."""
+    f = make_run(tmp_path, "perching", "fixed", standalone=20.0)
+    write_validation(f, 22.0)
+    for seed, (st, va, ok) in enumerate([(16.0, 20.0, True), (17.0, 21.0, False), (18.0, 23.0, True)]):
+        write_validation(make_run(tmp_path, "perching", "cmaes", seed=seed, standalone=st), va, ok)
+    make_run(tmp_path, "perching", "nested", standalone=15.0)     # no validation.json: not in the table
+    text = report.write_tables(tmp_path, rundata.load_runs(tmp_path)).read_text()
+    section = text.split("## Generalisation")[1].split("\n## ")[0]
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in section.splitlines() if line.startswith("| ")}
+    assert rows["fixed"] == "| fixed | 20.00 | 22.00 | +0.00% | +0.00% |"
+    assert rows["cmaes"] == ("| cmaes | 17.00 [16.00–18.00] (3 seeds) | 21.00 [20.00–23.00] (3 seeds) (1 unverified) "
+                             "| +15.00% | +4.55% |")
+    assert "nested" not in rows
+    empty = tmp_path / "none"
+    make_run(empty, "perching", "fixed")
+    assert "## Generalisation" not in report.write_tables(empty, rundata.load_runs(empty)).read_text()

@@ -14,6 +14,9 @@ killed and started again skips finished cells and resumes unfinished ones. A cel
 fails is recorded with its error; the others go on. The worker processes die with the
 bench (Linux parent-death signal), so a killed bench leaves no cell running.
 
+After the runs: the pooled score of every final design (`codesign.rescore`), then every final
+design on its task's validation states (`codesign.validation`), then the report.
+
 Output: `<out>/runs/<task>/<strategy>/seed<k>/...`, `<out>/bench.json` (budget, machine,
 wall and CPU time, every cell's status), `<out>/bench.log` (the progress lines, appended),
 and the report (`report.make_report`).
@@ -30,8 +33,9 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any, Callable
 
-from . import interrupt, journal, rescore, rundata, runner
+from . import interrupt, journal, rescore, rundata, runner, validation
 from . import strategies as strat
+from .task import load_task
 
 #: The smoke version (`--quick`): a short horizon and a small budget, a few minutes in all.
 #: The quick smoke bench's mesh: 8 steps x the task's 4 segments (32 intervals), each step up to
@@ -71,7 +75,6 @@ def run_cell(task_name: str, strategy: str, overrides: dict[str, Any], budget_cp
     """One cell, in a bench worker; its final score is not audited here (the bench audits
     the pooled score, `codesign.rescore`)."""
     from .evaluator import Evaluator
-    from .task import load_task
 
     t0 = time.time()
     cell = {"task": task_name, "strategy": strategy, "seed": seed, "dir": out}
@@ -152,6 +155,9 @@ def bench(out: str | Path, budget_cpu_s: float = 300.0, seed: int = 0, seeds: in
                          progress_s, say, t_wall)
     say("[bench] pooled score of every final design (codesign rescore)")
     scores = rescore.rescore_bench(out, jobs=jobs, log=say, fresh=fresh, overrides=overrides, refine=refine)
+    if any(load_task(t).validation_states for t in tasks):
+        say("[bench] every final design on the validation states (codesign validate)")
+        validation.validate_bench(out, jobs=jobs, log=say, fresh=fresh, overrides=overrides)
     summary = {
         "budget_cpu_s": budget, "seed": seed, "seeds": seed_list, "quick": quick, "overrides": overrides,
         "jobs": jobs, "workers": workers, "executor": executor, "tasks": tasks, "strategies": names,
@@ -176,7 +182,6 @@ def bench(out: str | Path, budget_cpu_s: float = 300.0, seed: int = 0, seeds: in
 def _checked(tasks: list[str] | None, strategies: list[str] | None) -> tuple[list[str], list[str]]:
     """The bench's tasks and strategy names, checked before anything starts (an unknown
     strategy is a KeyError, a malformed task file a TaskError)."""
-    from .task import load_task
 
     tasks = list(tasks or ["perching", "landing"])
     registered = strat.available()

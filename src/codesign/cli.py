@@ -1,4 +1,4 @@
-"""Command line: codesign evaluate | verify | run | gradcheck | bench | report | rescore | strategies."""
+"""Command line: codesign evaluate | verify | run | gradcheck | bench | report | rescore | validate | strategies."""
 
 from __future__ import annotations
 
@@ -285,6 +285,26 @@ def _rescore(a: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+def _validate(a: argparse.Namespace) -> int:
+    from . import report, runner, validation
+
+    try:
+        lines = validation.validate_bench(a.out, jobs=a.jobs or 1, log=_log, fresh=a.fresh)
+    except (runner.RunLocked, runner.ResumeError, OSError, ValueError, KeyError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if not lines:
+        print(f"error: {a.out}: no scored cell of a task with [validation] states (run `codesign rescore` first)",
+              file=sys.stderr)
+        return 2
+    try:
+        print(report.make_report(a.out))
+    except FileNotFoundError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 1 if any(r["error"] for r in lines) else 0
+
+
 def _strategies(a: argparse.Namespace) -> int:
     from . import strategies as strat
 
@@ -376,6 +396,12 @@ def build_parser() -> argparse.ArgumentParser:
     rs.add_argument("--no-refine", action="store_true",
                     help="audit the winners without the 2x-mesh re-solve (the report names that check as not run)")
     rs.set_defaults(func=_rescore)
+    va = sub.add_parser("validate", help="score every scored cell's final design on its task's [validation] "
+                                         "states (codesign.validation), then the report")
+    va.add_argument("--out", default="reports")
+    va.add_argument("--jobs", type=at_least_one, default=None, help="worker processes (default 1)")
+    va.add_argument("--fresh", action="store_true", help="re-score cells whose validation.json is up to date too")
+    va.set_defaults(func=_validate)
     s = sub.add_parser("strategies", help="list registered strategies")
     s.set_defaults(func=_strategies)
     return p
@@ -389,7 +415,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(a.func(a))
     except KeyboardInterrupt:
-        resumable = a.command in ("run", "bench", "rescore")
+        resumable = a.command in ("run", "bench", "rescore", "validate")
         print("interrupted (Ctrl-C)" + ("; every finished evaluation is saved and the same command resumes"
                                         if resumable else ""), file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -25,6 +25,7 @@ import pandas as pd
 
 from . import figures
 from .rundata import (BUDGET_FRACTIONS, DETERMINISTIC, TARGET_LEVELS, TASKS, best_at_fractions, final_phi,
+                      generalisation_frame,
                       fixed_targets, fmt, load_bench, load_runs, paper_numbers, run_winning_sources, runs_frame,
                       seed_stats, standalone_gap, strategies_in, tasks_in, time_to_target, to_float, verify_states,
                       verify_summary, winning_sources, worst_local_error)
@@ -448,14 +449,17 @@ def _agreement_lines(runs: list[dict[str, Any]]) -> list[str]:
     return L + [""]
 
 
-def _determinism_lines(out: Path) -> list[str]:
-    """One line: which strategies are deterministic, and the determinism check if there is one."""
-    names = ", ".join(DETERMINISTIC[:-1]) + f" and {DETERMINISTIC[-1]}"
+def _determinism_lines(out: Path, runs: list[dict[str, Any]]) -> list[str]:
+    """One line: which of the strategies run here are deterministic, and the determinism check if there is one."""
+    present = set(strategies_in(runs))
+    det = [s for s in DETERMINISTIC if s in present]
+    names = (", ".join(det[:-1]) + f" and {det[-1]}" if len(det) > 1 else "".join(det)).capitalize()
     check = out / "determinism.md"
     link = f" The check that repeated runs agree: [{check.name}]({check.name})." if check.is_file() else ""
-    return ["## Determinism", "",
-            f"{names.capitalize()} are deterministic (the seed is unused): each runs once, seed 0; the stochastic "
-            f"strategies run several seeds.{link}", ""]
+    what = (f"{names} {'are' if len(det) > 1 else 'is'} deterministic (the seed is unused): each runs once, seed 0; "
+            "the stochastic strategies run several seeds." if det else "Every strategy here is stochastic: each "
+            "runs several seeds.")
+    return ["## Determinism", "", what + link, ""]
 
 
 def _state_row(r: dict[str, Any], state: dict[str, Any]) -> str:
@@ -648,6 +652,43 @@ def _memory_line(runs: list[dict[str, Any]]) -> str:
             + (f"; its finished child processes (evaluation workers): up to {max(kids):.0f} MB." if kids else "."))
 
 
+def _improvement(stats: pd.DataFrame, task: str, strategy: str) -> str:
+    """The strategy's median Phi below Fixed's on the task, in % of Fixed's ('n/a' without both)."""
+    if (task, "fixed") not in stats.index or (task, strategy) not in stats.index:
+        return "n/a"
+    fixed = float(stats.loc[(task, "fixed"), "median"])
+    return _pct((fixed - float(stats.loc[(task, strategy), "median"])) / fixed)
+
+
+def _generalisation_lines(runs: list[dict[str, Any]]) -> list[str]:
+    """Phi of every final design on the design states and on the task's validation states, by the
+    same (standalone) rule, and each strategy's improvement over Fixed on both (issue #13)."""
+    frame = generalisation_frame(runs)
+    if frame.empty:
+        return []
+    design, valid = seed_stats(frame, "design"), seed_stats(frame, "validation")
+    unverified = frame[~frame["verified"]].groupby(["task", "strategy"]).size()
+    L = ["## Generalisation: the final designs on states they were not designed for", "",
+         "Each task file's `[validation]` states (4 initial states near the design states; the file says how they "
+         "were chosen) were never solved by any strategy. Every final design is scored on them by the scoring "
+         "rule's standalone candidates (cold starts and the design homotopy from NACA 4412, audited winners: "
+         "`codesign validate`, validation.json), and, for a like-for-like comparison, the design-state column is the "
+         "same rule on the design states (the Runs table's 'standalone'), not the pooled Phi of the table above. "
+         "Improvement: the median's distance below Fixed's, in % of Fixed's; the median [min–max] over seeds where "
+         "stochastic. '(k unverified)': seeds with a validation winner that failed its audit.", ""]
+    for task in [t for t in tasks_in(runs) if t in set(frame["task"])]:
+        L += [f"### {task}", "", "| strategy | Phi, design states | Phi, validation states | improvement over "
+              "Fixed, design | improvement over Fixed, validation |", "| --- | ---: | ---: | ---: | ---: |"]
+        for s in [s for s in strategies_in(runs) if (task, s) in valid.index or (task, s) in design.index]:
+            key = (task, s)
+            note = f" ({int(unverified[key])} unverified)" if key in unverified.index else ""
+            L.append(f"| {s} | {_seed_range(design.loc[key]) if key in design.index else 'n/a'} | "
+                     f"{(_seed_range(valid.loc[key]) if key in valid.index else 'n/a') + note} | "
+                     f"{_improvement(design, task, s)} | {_improvement(valid, task, s)} |")
+        L.append("")
+    return L
+
+
 def _constraint_lines(runs: list[dict[str, Any]]) -> list[str]:
     """The upper-level constraints of every run's final design."""
     L = ["## Constraints of the final designs", "",
@@ -693,7 +734,8 @@ def write_tables(out: Path, runs: list[dict[str, Any]], bench: dict[str, Any] | 
     _write_results_csv(out, runs, paper)
     _write_evaluations_csv(out, runs)
     L = _header_lines(out, runs, bench, label) + _cost_table_lines(out, runs, paper) + _runs_lines(runs) + [""]
-    L += _agreement_lines(runs) + _determinism_lines(out) + _anytime_lines(runs)
+    L += _agreement_lines(runs) + _determinism_lines(out, runs) + _anytime_lines(runs)
+    L += _generalisation_lines(runs)
     L += _verification_lines(out, runs) + _budget_accuracy_lines(runs) + _constraint_lines(runs)
     if bench:
         L += _bench_lines(bench, runs)

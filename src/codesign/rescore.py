@@ -201,26 +201,36 @@ def rescore_bench(out: str | Path, jobs: int = 1, log: Log | None = print, fresh
     if log and lines:
         log(f"[rescore] {len(lines)} cell(s) scored from the same data already: kept")
     todo.sort(key=lambda t: -len(t[1]) * (3 if "/landing/" in t[0] else 1))
+    return lines + map_cells(_score_in_worker, todo, jobs, log, _line)
+
+
+def map_cells(fn: Callable[..., dict[str, Any]], todo: list[tuple[Any, ...]], jobs: int, log: Log | None,
+              line: Callable[[dict[str, Any]], str]) -> list[dict[str, Any]]:
+    """fn(*args) for every args tuple of `todo`, in this process (jobs <= 1) or in `jobs`
+    single-threaded worker processes, in order; each result is logged as `line(result)` when
+    it arrives. fn must record its own failures in its result (one cell's error must not stop
+    the others). On Ctrl-C the workers are stopped and KeyboardInterrupt raised: every cell
+    finished by then has written its files, so the same command resumes."""
+    out: list[dict[str, Any]] = []
     if jobs <= 1 or len(todo) <= 1:
-        for c, p, k, o, f in todo:
-            r = _score_in_worker(c, p, k, o, f)
-            lines.append(r)
+        for args in todo:
+            out.append(fn(*args))
             if log:
-                log(_line(r))
-        return lines
+                log(line(out[-1]))
+        return out
     from .executor import die_with_parent, environ_set, stop_children, worker_env
     with environ_set(worker_env()), ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn"),
                                                         initializer=die_with_parent) as ex:
         try:
-            for r in ex.map(_score_in_worker, *zip(*todo)):
-                lines.append(r)
+            for r in ex.map(fn, *zip(*todo)):
+                out.append(r)
                 if log:
-                    log(_line(r))
-        except KeyboardInterrupt:  # every finished cell's score.json is written; the same command resumes
+                    log(line(r))
+        except KeyboardInterrupt:
             stop_children()
             ex.shutdown(wait=True, cancel_futures=True)
             raise
-    return lines
+    return out
 
 
 def _line(r: dict[str, Any]) -> str:

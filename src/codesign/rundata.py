@@ -26,18 +26,20 @@ import pandas as pd
 
 from . import geometry
 
-PAPER_ORDER = ["fixed", "sequential", "evolutionary", "cmaes", "nested"]
+PAPER_ORDER = ["fixed", "sequential", "evolutionary", "cmaes", "ngopt", "nested", "nested-sqp"]
 TASKS = ["perching", "landing"]
 #: the checks of ``codesign verify`` in the order the report names them; "refinement" is the
 #: design-level one (Phi moves by at most ``refinement_change_max`` under 2x mesh refinement)
 VERIFY_CHECKS = ("converged", "local_error", "replay", "surrogate", "refined_converged", "refinement")
 #: the pooled score of a run, written by ``codesign rescore`` (or the bench after all cells)
 SCORE = "score.json"
+#: a cell's score on its task's validation states (`codesign.validation`), when made
+VALIDATION = "validation.json"
 #: what a complete run takes from its score.json (the values the report shows)
 SCORE_KEYS = ("phi", "phi_run", "phi_cold", "phi_standalone", "phi_own", "feasible", "pool", "score", "verify",
               "final_record", "scored", "note")
 #: the strategies whose result does not depend on the seed (each is run once, seed 0)
-DETERMINISTIC = ("fixed", "sequential", "nested")
+DETERMINISTIC = ("fixed", "sequential", "nested", "nested-sqp")
 #: the anytime targets: fractions below Fixed's pooled Phi
 TARGET_LEVELS = (0.05, 0.10, 0.20)
 #: the fractions of the budget at which the anytime view reads the best-so-far Phi
@@ -143,6 +145,7 @@ def load_runs(out: Path) -> list[dict[str, Any]]:
         r = _base_run(d, res, trace)
         if res is not None:
             _apply_score(r, d, Path(out))
+        r["validation"] = _read_json(d / VALIDATION)
         _derived(r)
         runs.append(r)
     order = {n: i for i, n in enumerate(TASKS + PAPER_ORDER)}
@@ -332,6 +335,23 @@ def runs_frame(runs: list[dict[str, Any]]) -> pd.DataFrame:
              **{k: to_float(r.get(k)) for k in RUN_VALUES}, "phi": final_phi(r)} for r in runs]
     frame = pd.DataFrame(rows, columns=["task", "strategy", "seed", "status", *RUN_VALUES])
     return frame.astype({k: float for k in RUN_VALUES})
+
+
+def generalisation_frame(runs: list[dict[str, Any]]) -> pd.DataFrame:
+    """One row per complete run with a validation score: task, strategy, seed, ``design`` (the
+    standalone Phi on the design states, score.json's phi_standalone), ``validation`` (the same
+    rule on the validation states, validation.json's phi) and ``verified`` (every validation
+    winner passed its audit)."""
+    rows = []
+    for r in runs:
+        v = r.get("validation")
+        if r["status"] != "complete" or not v:
+            continue
+        rows.append({"task": r["task"], "strategy": r["strategy"], "seed": r["seed"],
+                     "design": to_float(r.get("phi_standalone")), "validation": to_float(v.get("phi")),
+                     "verified": bool((v.get("score") or {}).get("verified"))})
+    frame = pd.DataFrame(rows, columns=["task", "strategy", "seed", "design", "validation", "verified"])
+    return frame.astype({"design": float, "validation": float})
 
 
 def seed_stats(frame: pd.DataFrame, column: str = "phi") -> pd.DataFrame:

@@ -155,6 +155,9 @@ class Task:
     paper: Mapping[str, float] = field(default_factory=dict)
     verify: VerifySpec = field(default_factory=VerifySpec)
     score: ScoreSpec = field(default_factory=ScoreSpec)
+    #: initial states near, not equal to, the design states (the task file's [validation]
+    #: states): every final design is scored on them after the bench (`codesign.validation`)
+    validation_states: tuple[tuple[float, ...], ...] = ()
 
     @property
     def n_states(self) -> int:
@@ -195,9 +198,17 @@ class Task:
         d.pop("paper")
         d.pop("verify")  # audit thresholds change no cost
         d.pop("score")   # the final scoring rule changes no evaluation (result.json records it)
+        d.pop("validation_states")  # scored after the runs, on a task of their own (validation_task)
         if not d["ocp"]["start_steps"]:  # an ungraded mesh hashes as before the key existed
             d["ocp"].pop("start_steps")
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+    def validation_task(self) -> "Task":
+        """This task with its validation states as the initial states (the OCPs, the rule and
+        everything else unchanged); TaskError if the task file has none."""
+        if not self.validation_states:
+            raise TaskError(f"{self.path}: no [validation] states to score on")
+        return self.with_overrides(initial_states=[list(s) for s in self.validation_states])
 
     def with_overrides(self, **ocp_or_surrogate: Any) -> "Task":
         """A copy with some [ocp] / [surrogate] / [envelope] values replaced, each checked by
@@ -258,11 +269,13 @@ DESIGN_BOX_KEYS = {k: Key("number") for ks in DESIGN_KEYS.values() for k in ks}
 PAPER_KEYS = {k: optional("number", None) for k in ("fixed", "sequential", "evolutionary", "nested")}
 VERIFY_KEYS = {k: _POS for k in VerifySpec.__dataclass_fields__}
 SCORE_KEYS = {"homotopy_steps": Key("int", least=0), "verify_candidates": Key("int", least=1)}
+VALIDATION_KEYS = {"states": Key("states", length=N_STATES)}
 #: every section of a task file: (schema, required)
 TASK_SECTIONS: dict[str, tuple[dict[str, Key], bool]] = {
     "envelope": (ENVELOPE_KEYS, True), "surrogate": (SURROGATE_KEYS, True), "ocp": (OCP_KEYS, True),
     "constraints": (CONSTRAINT_KEYS, False), DESIGN_SECTION: (DESIGN_BOX_KEYS, True),
-    "paper": (PAPER_KEYS, False), "verify": (VERIFY_KEYS, True), "score": (SCORE_KEYS, True)}
+    "paper": (PAPER_KEYS, False), "verify": (VERIFY_KEYS, True), "score": (SCORE_KEYS, True),
+    "validation": (VALIDATION_KEYS, False)}
 
 #: the platform file's sections: {section: {key: GliderParams field}}, every key required;
 #: [model] names the modelling choices the dynamics implement (only those values are accepted)
@@ -363,7 +376,24 @@ def load_task(name_or_path: str | Path) -> Task:
     return Task(name=top["name"] or path.stem, path=str(path), glider=glider, envelope=envelope,
                 surrogate=surrogate, ocp=ocp, constraints=constraints, design=_design(sec[DESIGN_SECTION], where),
                 paper={k: v for k, v in sec["paper"].items() if v is not None},
-                verify=VerifySpec(**sec["verify"]), score=ScoreSpec(**sec["score"]))
+                verify=VerifySpec(**sec["verify"]), score=ScoreSpec(**sec["score"]),
+                validation_states=_validation_states(raw, sec["validation"], ocp, where))
+
+
+def _validation_states(raw: Mapping[str, Any], values: Mapping[str, Any], o: OCPSpec,
+                       where: str) -> tuple[tuple[float, ...], ...]:
+    """The [validation] states (none without the section): each inside the elevator range and
+    none equal to a design state (they test designs on states they were not made for)."""
+    if "validation" not in raw:
+        return ()
+    states = values["states"]
+    for i, s in enumerate(states):
+        if not (o.phi_min <= s[3] <= o.phi_max):
+            raise TaskError(f"{where} [validation]: 'states'[{i}] has phi = {s[3]!r} outside [ocp] ['phi_min', 'phi_max']")
+        if s in o.initial_states:
+            raise TaskError(f"{where} [validation]: 'states'[{i}] = {list(s)} is a design state ([ocp] "
+                            f"'initial_states'[{o.initial_states.index(s)}]); validation states must differ")
+    return states
 
 
 def _check(o: OCPSpec, c: ConstraintSpec, where: str) -> None:

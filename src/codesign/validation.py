@@ -1,0 +1,120 @@
+"""Generalisation: every final design scored on initial states it was not designed for.
+
+Each task file's `[validation]` states are near, not equal to, its design states. After the
+bench's pooled score, each cell's final design is scored on them by the scoring rule's
+standalone candidates (`codesign.scoring`: the cold starts and the K-step design homotopy
+from NACA 4412, lowest objective among the audited winners); no strategy ever solved these
+states, so there is no own or pool candidate. Written per cell:
+
+* ``validation.json`` - Phi on the validation states (`Score.to_dict` under "score"), the
+  design, the key of what it was made from, CPU seconds.
+
+The report sets it beside the design states' standalone Phi (the same rule on the design
+states, score.json's "phi_standalone"), with each strategy's improvement over Fixed on both.
+Everything it reads is committed (score.json); a missing file is an error naming it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from . import interrupt, journal, rescore, runner
+
+VALIDATION = "validation.json"
+
+
+def validation_key(design: list[float], task: Any) -> str:
+    """What a cell's validation score depends on: the design, the validation states, the task's
+    fingerprint and the scoring rule's numbers (a changed one makes the score stale)."""
+    blob = json.dumps([design, task.validation_states, task.fingerprint(), task.score.homotopy_steps,
+                       task.score.verify_candidates])
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def validate_cell(cell: str | Path, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Score one cell's final design (its pooled score's, score.json) on its task's validation
+    states; writes and returns validation.json's contents. Raises FileNotFoundError naming a
+    missing score.json, runner.ResumeError if the task file changed since the run, and
+    task.TaskError if the task has no validation states."""
+    cell = Path(cell)
+    path = cell / rescore.SCORE
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} is missing: run `codesign rescore --out <bench dir>` first")
+    sc = json.loads(path.read_text())
+    res = json.loads((cell / runner.RESULT).read_text())
+    base = {"cell": sc["cell"], "task": sc["task"], "strategy": sc["strategy"], "seed": sc["seed"],
+            "scored": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "command": "codesign validate"}
+    ev = rescore.evaluator_for(sc["task"], overrides or {})
+    if ev.task.fingerprint() != res["task_fingerprint"]:
+        raise runner.ResumeError(f"{cell / runner.RESULT}: the task file {ev.task.path} changed since this run "
+                                 f"(fingerprint {res['task_fingerprint']} != {ev.task.fingerprint()})")
+    if sc.get("final_record") is None:
+        d = {**base, "phi": None, "score": None, "key": None, "note": "the run has no final design"}
+    else:
+        design = sc["final_record"]["design"]
+        task = ev.task.validation_task()
+        val = rescore.evaluator_for(sc["task"], {**(overrides or {}),
+                                                 "initial_states": [list(s) for s in task.ocp.initial_states]})
+        t0 = time.process_time()
+        score = runner.scorer_for(val).score(design)
+        d = {**base, "phi": score.to_dict()["phi"], "feasible": score.feasible, "design": design,
+             "validation_states": [list(s) for s in task.ocp.initial_states], "key": validation_key(design, ev.task),
+             "cpu_s": round(time.process_time() - t0, 2), "score": score.to_dict()}
+    journal.write_atomic(cell / VALIDATION, json.dumps(journal.json_safe(d), indent=1))
+    return d
+
+
+def _validate_in_worker(cell: str, overrides: dict[str, Any]) -> dict[str, Any]:
+    interrupt.check()
+    try:
+        d = validate_cell(cell, overrides)
+        return {"cell": d["cell"], "phi": d["phi"], "error": None}
+    except Exception as exc:  # noqa: BLE001 - recorded, the other cells go on
+        return {"cell": rescore.cell_label(Path(cell)), "phi": None, "error": f"{type(exc).__name__}: {exc}"}
+
+
+def up_to_date(cell: Path, overrides: dict[str, Any]) -> dict[str, Any] | None:
+    """The cell's line if validation.json was made from the same design, states and rule."""
+    try:
+        d = json.loads((cell / VALIDATION).read_text())
+        sc = json.loads((cell / rescore.SCORE).read_text())
+    except (OSError, ValueError):
+        return None
+    fr = sc.get("final_record")
+    if fr is None:
+        return {"cell": d["cell"], "phi": None, "error": None, "kept": True} if d.get("key") is None else None
+    key = validation_key(fr["design"], rescore.evaluator_for(sc["task"], overrides).task)
+    return {"cell": d["cell"], "phi": d.get("phi"), "error": None, "kept": True} if d.get("key") == key else None
+
+
+def validate_bench(out: str | Path, jobs: int = 1, log: rescore.Log | None = print, fresh: bool = False,
+                   overrides: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+    """validation.json for every scored cell under `out` whose task has validation states
+    (`jobs` worker processes); an up-to-date one is kept unless `fresh`. Returns one line per
+    cell: cell, phi, error."""
+    from .task import load_task  # noqa: PLC0415
+
+    overrides = rescore.bench_overrides(out) if overrides is None else dict(overrides)
+    cells = [c for c in rescore.finished_cells(out) if (c / rescore.SCORE).is_file()]
+    with_states = {t: bool(load_task(t).validation_states) for t in {c.parts[-3] for c in cells}}
+    cells = [c for c in cells if with_states[c.parts[-3]]]
+    lines, todo = [], []
+    for c in cells:
+        kept = None if fresh else up_to_date(c, overrides)
+        if kept is not None:
+            lines.append(kept)
+        else:
+            todo.append((str(c), overrides))
+    if log and lines:
+        log(f"[validate] {len(lines)} cell(s) validated from the same design already: kept")
+    return lines + rescore.map_cells(_validate_in_worker, todo, jobs, log, _line)
+
+
+def _line(r: dict[str, Any]) -> str:
+    if r["error"]:
+        return f"[validate] {r['cell']}: FAILED: {r['error']}"
+    return f"[validate] {r['cell']}: Phi on the validation states {'n/a' if r['phi'] is None else format(r['phi'], '.4f')}"
