@@ -391,3 +391,32 @@ def test_overrides_are_checked_like_the_file(override, fragment) -> None:
 def test_overrides_take_numpy_values() -> None:
     t = tk.load_task("perching").with_overrides(horizon=np.int64(12), initial_states=np.zeros((2, 7)))
     assert t.ocp.horizon == 12 and isinstance(t.ocp.horizon, int) and t.ocp.initial_states == ((0.0,) * 7,) * 2
+
+
+def test_validation_states_are_read_and_kept_out_of_the_fingerprint(tmp_path: Path) -> None:
+    """Both task files carry 4 validation states, none a design state; the validation task has
+    them as its initial states and is otherwise the same task; the states change no run's hash."""
+    for name in ("perching", "landing"):
+        t = tk.load_task(name)
+        assert len(t.validation_states) == 4
+        assert not set(t.validation_states) & set(t.ocp.initial_states)
+        v = t.validation_task()
+        assert v.ocp.initial_states == t.validation_states and v.ocp.horizon == t.ocp.horizon
+    t = tk.load_task("perching")
+    import dataclasses
+    assert dataclasses.replace(t, validation_states=()).fingerprint() == t.fingerprint()
+    with pytest.raises(tk.TaskError, match="no \\[validation\\] states"):
+        dataclasses.replace(t, validation_states=()).validation_task()
+
+
+@pytest.mark.parametrize("first, fragments", [
+    ("[-8.5, 1.0, 0.0, 0.0, 6.0, 3.0, 0.0]",
+     ("'states'[0] = [-8.5, 1.0, 0.0, 0.0, 6.0, 3.0, 0.0] is a design state", "'initial_states'[0]")),
+    ("[-9.25, 0.5, 0.0]", ("'states'[0] must be a list of 7 numbers",)),
+    ("[-9.25, 0.5, 0.0, 1.5, 6.0, 3.0, 0.0]", ("'states'[0] has phi = 1.5 outside",)),
+])
+def test_bad_validation_state_is_refused(tmp_path: Path, first: str, fragments: tuple[str, ...]) -> None:
+    """A validation state equal to a design state, of the wrong length, or outside the elevator
+    range is refused naming the file, [validation] and the entry."""
+    text = _edit(r"^    \[-9\.25, 0\.5, 0\.0, 0\.0, 6\.0, 3\.0, 0\.0\],$", f"    {first},")
+    _raises(_write(tmp_path, text), "[validation]", *fragments)
