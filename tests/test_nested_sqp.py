@@ -101,6 +101,7 @@ def test_stops_at_its_evaluation_cap_and_stays_in_the_box(naca_record):
         assert np.all(reqs[0].design >= lower) and np.all(reqs[0].design <= upper)
         s.tell(reqs, [evaluate(reqs[0].design, naca_record)])
     assert len(seen) == 5 and s.runs[-1] == "evaluation cap"
+    assert s.trace_info[-1]["ended"] == "evaluation cap" and s.trace_info[-1]["requests"] == 5
 
 
 def test_a_failed_record_is_a_high_flat_value(naca_record):

@@ -133,6 +133,8 @@ class NestedSQPStrategy(Strategy):
         self.evaluations, self.maxiter, self.ftol = int(evaluations), int(maxiter), float(ftol)
         self.asked = 0
         self.runs: list[str] = []        # how each SLSQP run ended
+        #: one entry per ended SLSQP run (the runner writes them to strategy_log.jsonl)
+        self.trace_info: list[dict[str, Any]] = []
         self.last: EvaluationRecord | None = None
         self._origin = self.start.copy()
         self._channel: _Channel | None = None
@@ -155,6 +157,8 @@ class NestedSQPStrategy(Strategy):
 
     def _end_run(self, message: str) -> None:
         self.runs.append(message)
+        self.trace_info.append({"run": len(self.runs), "ended": message, "requests": self.asked,
+                                "best_phi": None if self.best_record is None else float(self.best_record.cost)})
         if self._finalizer is not None:
             self._finalizer()
         self._channel = None
