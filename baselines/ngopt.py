@@ -24,21 +24,26 @@ description and nothing else (no algorithm, no hyper-parameter).
   far), as in the CMA-ES baseline; the runner scores the final design by the common rule.
 * Randomness: nevergrad draws from the parametrization's `random_state`, a
   `numpy.random.RandomState(seed)` of the run's seed; nothing global is touched, so the same
-  seed gives the same trace (and a resumed run replays its journal).
+  seed gives the same trace (and a resumed run replays its journal). Importing nevergrad
+  draws from numpy's global RNG (some of its module-level optimiser definitions are random);
+  this module puts that state back, so loading the plug-in moves nothing either.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-import nevergrad as ng
 import numpy as np
 
-from baselines.cmaes import CMA_STDS
-from codesign.evaluator import EvaluationRecord
-from codesign.strategies import Request, Strategy
-from codesign.strategies.penalty import fitness as penalised_fitness
-from codesign.strategies.penalty import repair
+_GLOBAL_RNG = np.random.get_state()
+import nevergrad as ng  # noqa: E402 - its import draws from numpy's global RNG (module-level
+np.random.set_state(_GLOBAL_RNG)  # optimiser definitions): put the state back, nothing global moves
+
+from baselines.cmaes import CMA_STDS  # noqa: E402
+from codesign.evaluator import EvaluationRecord  # noqa: E402
+from codesign.strategies import Request, Strategy  # noqa: E402
+from codesign.strategies.penalty import fitness as penalised_fitness  # noqa: E402
+from codesign.strategies.penalty import repair  # noqa: E402
 
 #: the CMA-ES baseline's sigma0; times CMA_STDS, the initial spread per coordinate (chord units)
 SIGMA0 = 0.02

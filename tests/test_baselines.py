@@ -265,3 +265,16 @@ def test_ngopt_warm_starts_from_the_incumbent(naca_record):
         recs = [fake(naca_record, r.design, 20.0 - batch - 0.1 * i) for i, r in enumerate(reqs)]
         s.tell(reqs, recs)
         told += recs
+
+
+def test_loading_the_ngopt_plugin_moves_no_global_rng():
+    """Importing nevergrad draws from numpy's global RNG; the plug-in module puts it back (run
+    in a fresh interpreter, where the import really happens, after the library it builds on)."""
+    import subprocess
+    import sys
+
+    code = ("import numpy as np, random; import codesign.strategies, baselines.cmaes; np.random.seed(7); "
+            "random.seed(7); a = np.random.get_state()[2]; r = random.getstate(); import baselines.ngopt; "
+            "print(np.random.get_state()[2] == a and random.getstate() == r)")
+    out = subprocess.run([sys.executable, "-W", "ignore", "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.stdout.strip() == "True", out.stderr[-2000:]
