@@ -187,22 +187,26 @@ def test_cmaes_protocol(short_task, short_evaluator):
     assert s.generation == 2 and s.es.countiter == 2
 
 
-def test_cmaes_same_seed_same_designs(naca_record):
-    """Two instances with one seed, interleaved, ask the same designs; another seed differs."""
-    task = short_perching()
-    s1, s2, s3 = (strat.create("cmaes", task, seed=k, popsize=5, generations=3) for k in (4, 4, 5))
-
-    def cost(d):
-        return float(np.sum((np.asarray(d) - geometry.NACA4412) ** 2)) + 10.0
-
-    asked = {1: [], 2: [], 3: []}
-    for _ in range(4):
-        for k, s in ((1, s1), (2, s2), (3, s3)):
+def interleaved_asks(strategies, record, rounds: int) -> list[list[np.ndarray]]:
+    """Drive the strategies in turn for `rounds` rounds on fake records (cost: squared distance
+    from NACA 4412, plus 10); per strategy, the (batch, 18) designs of each batch it asked."""
+    asked: list[list[np.ndarray]] = [[] for _ in strategies]
+    for _ in range(rounds):
+        for k, s in enumerate(strategies):
             reqs = s.ask()
             if reqs is None:
                 continue
             asked[k].append(np.array([r.design for r in reqs]))
-            s.tell(reqs, [fake(naca_record, r.design, cost(r.design)) for r in reqs])
+            s.tell(reqs, [fake(record, r.design, float(np.sum((r.design - geometry.NACA4412) ** 2)) + 10.0)
+                          for r in reqs])
+    return asked
+
+
+def test_cmaes_same_seed_same_designs(naca_record):
+    """Two instances with one seed, interleaved, ask the same designs; another seed differs."""
+    task = short_perching()
+    s1, s2, s3 = (strat.create("cmaes", task, seed=k, popsize=5, generations=3) for k in (4, 4, 5))
+    asked = dict(zip((1, 2, 3), interleaved_asks([s1, s2, s3], naca_record, 4)))
     assert len(asked[1]) == 4                       # seed + 3 generations
     for a, b in zip(asked[1], asked[2]):
         np.testing.assert_array_equal(a, b)
@@ -228,19 +232,8 @@ def test_ngopt_same_seed_same_designs_and_its_budget(naca_record):
     Fake records, no OCP."""
     task = short_perching()
     s1, s2, s3 = (strat.create("ngopt", task, seed=k, evaluations=9, num_workers=2) for k in (4, 4, 5))
-
-    def cost(d):
-        return float(np.sum((np.asarray(d) - geometry.NACA4412) ** 2)) + 10.0
-
     state, outer = np.random.get_state(), random.getstate()
-    asked = {1: [], 2: [], 3: []}
-    for _ in range(8):
-        for k, s in ((1, s1), (2, s2), (3, s3)):
-            reqs = s.ask()
-            if reqs is None:
-                continue
-            asked[k].append(np.array([r.design for r in reqs]))
-            s.tell(reqs, [fake(naca_record, r.design, cost(r.design)) for r in reqs])
+    asked = dict(zip((1, 2, 3), interleaved_asks([s1, s2, s3], naca_record, 8)))
     after = np.random.get_state()
     assert state[0] == after[0] and np.array_equal(state[1], after[1]) and random.getstate() == outer
     assert [len(a) for a in asked[1]] == [2, 2, 2, 2, 1]           # 9 evaluations, then None

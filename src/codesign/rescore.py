@@ -33,6 +33,7 @@ import numpy as np
 from . import interrupt, journal, runner
 from .evaluator import Evaluator
 from .ocp import OCPSolution
+from .task import Task
 
 SCORE, SCORED_SOLUTIONS = "score.json", "scored_solutions.npz"
 Log = Callable[[str], None]
@@ -80,16 +81,26 @@ def pool_key(cells: list[Path], task: str, refine: bool = True) -> str:
 
 
 _EVALUATORS: dict[str, Evaluator] = {}
+_TASKS: dict[str, Task] = {}
 
 
-def evaluator_for(task: str, overrides: dict[str, Any]) -> Evaluator:
-    """One Evaluator per (task, overrides) in this process (the quick bench overrides the horizon)."""
+def task_for(task: str, overrides: dict[str, Any]) -> Task:
+    """The task a cell ran (its file with the bench's overrides; the quick bench overrides the
+    horizon), read once per (task, overrides) in this process: cheap, no solver is built."""
     from .task import load_task  # noqa: PLC0415
 
     key = json.dumps([task, overrides], sort_keys=True)
-    if key not in _EVALUATORS:
+    if key not in _TASKS:
         t = load_task(task)
-        _EVALUATORS[key] = Evaluator(t.with_overrides(**overrides) if overrides else t)
+        _TASKS[key] = t.with_overrides(**overrides) if overrides else t
+    return _TASKS[key]
+
+
+def evaluator_for(task: str, overrides: dict[str, Any]) -> Evaluator:
+    """One Evaluator per (task, overrides) in this process, on `task_for`'s task."""
+    key = json.dumps([task, overrides], sort_keys=True)
+    if key not in _EVALUATORS:
+        _EVALUATORS[key] = Evaluator(task_for(task, overrides))
     return _EVALUATORS[key]
 
 

@@ -387,13 +387,20 @@ def _validation_states(raw: Mapping[str, Any], values: Mapping[str, Any], o: OCP
     if "validation" not in raw:
         return ()
     states = values["states"]
+    _check_elevator_range(states, o, f"{where} [validation]: 'states'", " [ocp]")
     for i, s in enumerate(states):
-        if not (o.phi_min <= s[3] <= o.phi_max):
-            raise TaskError(f"{where} [validation]: 'states'[{i}] has phi = {s[3]!r} outside [ocp] ['phi_min', 'phi_max']")
         if s in o.initial_states:
             raise TaskError(f"{where} [validation]: 'states'[{i}] = {list(s)} is a design state ([ocp] "
                             f"'initial_states'[{o.initial_states.index(s)}]); validation states must differ")
     return states
+
+
+def _check_elevator_range(states: tuple[tuple[float, ...], ...], o: OCPSpec, what: str, section: str = "") -> None:
+    """Every state's elevator angle phi (index 3) inside [phi_min, phi_max]; `what` names the
+    list ("<file> [ocp]: 'initial_states'"), `section` where the bounds live if elsewhere."""
+    for i, s in enumerate(states):
+        if not (o.phi_min <= s[3] <= o.phi_max):
+            raise TaskError(f"{what}[{i}] has phi = {s[3]!r} outside{section} ['phi_min', 'phi_max']")
 
 
 def _check(o: OCPSpec, c: ConstraintSpec, where: str) -> None:
@@ -421,8 +428,6 @@ def _check(o: OCPSpec, c: ConstraintSpec, where: str) -> None:
         raise TaskError(f"{w}: 'duration_guess' must lie in [{units:g} h_min, {units:g} h_max] = "
                         f"[{o.h_min * units:g}, {o.h_max * units:g}] s (the steps' relative lengths "
                         f"sum to {units:g}), got {o.duration_guess!r}")
-    for i, s in enumerate(o.initial_states):
-        if not (o.phi_min <= s[3] <= o.phi_max):
-            raise TaskError(f"{w}: 'initial_states'[{i}] has phi = {s[3]!r} outside ['phi_min', 'phi_max']")
+    _check_elevator_range(o.initial_states, o, f"{w}: 'initial_states'")
     if c.aggregate not in ("mean", "min"):
         raise TaskError(f"{where} [constraints]: 'aggregate' must be 'mean' or 'min'")

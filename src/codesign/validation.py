@@ -48,21 +48,20 @@ def validate_cell(cell: str | Path, overrides: dict[str, Any] | None = None) -> 
     res = json.loads((cell / runner.RESULT).read_text())
     base = {"cell": sc["cell"], "task": sc["task"], "strategy": sc["strategy"], "seed": sc["seed"],
             "scored": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "command": "codesign validate"}
-    ev = rescore.evaluator_for(sc["task"], overrides or {})
-    if ev.task.fingerprint() != res["task_fingerprint"]:
-        raise runner.ResumeError(f"{cell / runner.RESULT}: the task file {ev.task.path} changed since this run "
-                                 f"(fingerprint {res['task_fingerprint']} != {ev.task.fingerprint()})")
+    ran = rescore.task_for(sc["task"], overrides or {})  # the task file as the cell ran it: no solver built
+    if ran.fingerprint() != res["task_fingerprint"]:
+        raise runner.ResumeError(f"{cell / runner.RESULT}: the task file {ran.path} changed since this run "
+                                 f"(fingerprint {res['task_fingerprint']} != {ran.fingerprint()})")
     if sc.get("final_record") is None:
         d = {**base, "phi": None, "score": None, "key": None, "note": "the run has no final design"}
     else:
         design = sc["final_record"]["design"]
-        task = ev.task.validation_task()
-        val = rescore.evaluator_for(sc["task"], {**(overrides or {}),
-                                                 "initial_states": [list(s) for s in task.ocp.initial_states]})
+        states = [list(s) for s in ran.validation_task().ocp.initial_states]
+        val = rescore.evaluator_for(sc["task"], {**(overrides or {}), "initial_states": states})
         t0 = time.process_time()
         score = runner.scorer_for(val).score(design)
         d = {**base, "phi": score.to_dict()["phi"], "feasible": score.feasible, "design": design,
-             "validation_states": [list(s) for s in task.ocp.initial_states], "key": validation_key(design, ev.task),
+             "validation_states": states, "key": validation_key(design, ran),
              "cpu_s": round(time.process_time() - t0, 2), "score": score.to_dict()}
     journal.write_atomic(cell / VALIDATION, json.dumps(journal.json_safe(d), indent=1))
     return d
@@ -87,7 +86,7 @@ def up_to_date(cell: Path, overrides: dict[str, Any]) -> dict[str, Any] | None:
     fr = sc.get("final_record")
     if fr is None:
         return {"cell": d["cell"], "phi": None, "error": None, "kept": True} if d.get("key") is None else None
-    key = validation_key(fr["design"], rescore.evaluator_for(sc["task"], overrides).task)
+    key = validation_key(fr["design"], rescore.task_for(sc["task"], overrides))
     return {"cell": d["cell"], "phi": d.get("phi"), "error": None, "kept": True} if d.get("key") == key else None
 
 
@@ -96,12 +95,9 @@ def validate_bench(out: str | Path, jobs: int = 1, log: rescore.Log | None = pri
     """validation.json for every scored cell under `out` whose task has validation states
     (`jobs` worker processes); an up-to-date one is kept unless `fresh`. Returns one line per
     cell: cell, phi, error."""
-    from .task import load_task  # noqa: PLC0415
-
     overrides = rescore.bench_overrides(out) if overrides is None else dict(overrides)
     cells = [c for c in rescore.finished_cells(out) if (c / rescore.SCORE).is_file()]
-    with_states = {t: bool(load_task(t).validation_states) for t in {c.parts[-3] for c in cells}}
-    cells = [c for c in cells if with_states[c.parts[-3]]]
+    cells = [c for c in cells if rescore.task_for(c.parts[-3], overrides).validation_states]
     lines, todo = [], []
     for c in cells:
         kept = None if fresh else up_to_date(c, overrides)
