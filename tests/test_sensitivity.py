@@ -82,12 +82,14 @@ def test_fd_steps_never_cross_a_bound(short_task):
 
 
 def test_active_set_uses_complementarity():
-    lam = np.array([1e-3, 1e-9, 4e-7, 0.0, 3e-6])
-    val = np.array([1e-8, 1e-2, 7e-2, 0.5, 3e-6])
-    lo, hi = np.zeros(5), np.ones(5)
-    assert strictly_active(lam, val, lo, hi).tolist() == [True, False, False, False, False]
+    lam = np.array([1e-2, 1e-9, 4e-9, 0.0, 3e-6, 1e-3])
+    val = np.array([1e-9, 1e-2, 7e-2, 0.5, 3e-6, 1e-8])
+    lo, hi = np.zeros(6), np.ones(6)
+    assert strictly_active(lam, val, lo, hi).tolist() == [True, False, False, False, False, False]
     w = barrier_weights(lam, val, lo, hi)
-    assert w[:4].tolist() == [0.0, 0.0, 0.0, 0.0] and w[4] == pytest.approx(1.0)
+    # ratio 1e7 active, 1e-7 and 6e-8 inactive, 0 inactive; 1 and 1e5 keep the barrier's curvature
+    assert w[:4].tolist() == [0.0, 0.0, 0.0, 0.0]
+    assert w[4] == pytest.approx(1.0) and w[5] == pytest.approx(1e5)
 
 
 def test_banded_solve_matches_dense_on_a_random_chain():
@@ -119,3 +121,27 @@ def test_chain_rule_in_float32_matches_float64_and_finite_differences():
         e[i] = 1e-5
         fd = (np.asarray(cons.design_maps(psi + e, task)[1]) - np.asarray(cons.design_maps(psi - e, task)[1])) / 2e-5
         assert np.allclose(j32[:, i], fd, rtol=1e-3, atol=1e-6), (i, j32[:, i], fd)
+
+
+@pytest.mark.slow
+def test_dphi_dw_on_the_task_mesh_where_the_active_set_threshold_mattered():
+    """Perching's full 60 x 4 graded mesh, state 3, solved precisely: the directional
+    derivative along random w directions against central differences to 1e-4. With the old
+    threshold CLEAR_RATIO = 1e4 (bounds with multiplier/distance 1e4-1e6 held as equalities)
+    it was off by 3.0e-4 (benchmarks/active_set_threshold.py)."""
+    task = load_task("perching")
+    ev = Evaluator(task)
+    rec = ev.evaluate(geometry.NACA4412, use_cache=False)
+    W = np.asarray(rec.W, float).ravel()
+    x0 = np.asarray(task.ocp.initial_states[2], float)
+    sol = ev.ocp.solve(W, x0, rec.solutions[2], warm=True, tol=1e-10)
+    assert sol.success, sol.status
+    grad = OCPSensitivity(ev.ocp).gradient(sol, W).grad_w
+    rng = np.random.default_rng(0)
+    for _ in range(2):
+        d = rng.standard_normal(W.size) * np.maximum(np.abs(W), 1e-3 * np.abs(W).max())
+        hi = ev.ocp.solve(W + 1e-6 * d, x0, sol, warm=True, tol=1e-10)
+        lo = ev.ocp.solve(W - 1e-6 * d, x0, sol, warm=True, tol=1e-10)
+        assert hi.success and lo.success
+        fd = (hi.terminal_cost - lo.terminal_cost) / 2e-6
+        assert grad @ d == pytest.approx(fd, rel=1e-4)

@@ -7,8 +7,8 @@ bounds whose multiplier is nonzero (strictly active), inactive ones dropped. The
     dPhi/dw = -s^T dF/dw,    K s = [grad_v Phi; 0],    K = [[H, A^T], [A, 0]]  (symmetric),
 
 a single adjoint (vector-Jacobian) solve: the sensitivity matrix dv/dw is never formed.
-Active means clearly active (`strictly_active`: multiplier/distance > 1e4), inactive means
-the inverse; a weakly active bound in between keeps the barrier's curvature lam/distance
+Active means clearly active (`strictly_active`: multiplier/distance > CLEAR_RATIO = 1e6),
+inactive means the inverse; a weakly active bound in between keeps the barrier's curvature lam/distance
 (`barrier_weights`), i.e. we differentiate the interior-point solution IPOPT returns.
 Three linear solvers for the same K:
 
@@ -45,7 +45,18 @@ from .ocp import GliderOCP, OCPSolution
 DUAL_REGULARISATION = 1e-10
 
 
-CLEAR_RATIO = 1e4  # multiplier/distance above this: active; below its inverse: inactive
+#: multiplier/distance above this: a bound is active (an equality); below its inverse: inactive;
+#: in between it keeps the barrier's curvature. At IPOPT's solutions the ratio is about
+#: lam^2/mu, and NACA 4412's solutions hold 1 to 180 bounds per state between 1e4 and 1e6:
+#: fixing those as equalities differentiated a problem IPOPT did not solve. Per-state
+#: directional derivatives in w space against central differences of precise solves (NACA
+#: 4412, both tasks' meshes, reports/NOTES.md "Active-set threshold"): at 1e4 the worst state
+#: was off by 3.0e-4 (perching) and 1.1e-3 (landing) at tol 1e-10, and by 0.13 and 6.7e-3 at
+#: the task tol 1e-6; at 1e6 by 3.3e-5 and 1.6e-4 (1e-10), and by 2.2e-2 (perching's state 2,
+#: the same at every threshold from 1e5: the tol's own error) and 2.2e-4 (1e-6). Above 1e6
+#: the barrier's curvature (up to 1e10) spoils the conditioning: landing's worst state grows
+#: to 3.9e-4 at 1e8 and 4.0e-4 at 1e10.
+CLEAR_RATIO = 1e6
 
 
 def complementarity_ratio(lam: np.ndarray, value: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
