@@ -587,3 +587,21 @@ def test_generalisation_table_sets_validation_beside_design_states(tmp_path):
     empty = tmp_path / "none"
     make_run(empty, "perching", "fixed")
     assert "## Generalisation" not in report.write_tables(empty, rundata.load_runs(empty)).read_text()
+
+
+def test_head_to_head_cpu_to_the_same_phi(tmp_path):
+    """nested: best so far 19, 17, 16 at CPU s 100, 200, 300 (its final 16 first at 300).
+    nested-sqp: 18, 16.5, 15.8 at 50, 100, 150 (its final 15.8 at 150): it reaches 16 at 150
+    (150/300 = 0.50, the 1/3 target missed); nested never reaches 15.8."""
+    make_run(tmp_path, "landing", "fixed", used=40.0, phis=(20.5,), pooled=20.0)
+    make_run(tmp_path, "landing", "nested", budget=300.0, used=300.0, phis=(19.0, 17.0, 16.0))
+    make_run(tmp_path, "landing", "nested-sqp", budget=300.0, used=150.0, phis=(18.0, 16.5, 15.8))
+    frame = rundata.head_to_head(rundata.load_runs(tmp_path), "nested-sqp", "nested")
+    row = frame.iloc[0]
+    assert (row["task"], row["ref_final"], row["chal_final"]) == ("landing", 16.0, 15.8)
+    assert (row["ref_cpu"], row["chal_cpu"], row["chal_to_ref"]) == (300.0, 150.0, 150.0)
+    assert np.isnan(row["ref_to_chal"])
+    table = section(report.make_report(tmp_path).read_text(), "nested-sqp against nested")
+    assert table_row(table, "landing")[1:] == ["0", "16.00 (300.0 s)", "15.80 (150.0 s)", "150.0 s", "0.50",
+                                              "not reached"]
+    assert rundata.head_to_head(rundata.load_runs(tmp_path), "nested-sqp", "cmaes").empty

@@ -21,14 +21,15 @@ from .rundata import (anytime_curves, final_phi, fixed_targets, fmt, improvement
                       run_label, runs_frame, strategies_in, task_file, tasks_in, to_float)
 
 COLORS = {"fixed": "tab:green", "sequential": "tab:purple", "evolutionary": "tab:orange",
-          "cmaes": "tab:blue", "nested": "tab:red"}
+          "cmaes": "tab:blue", "ngopt": "tab:cyan", "nested": "tab:red", "nested-sqp": "tab:brown"}
 FIGURES = ("convergence_", "anytime_", "airfoil_evolution_", "trajectories_", "airfoils_")
 #: how `plot_trajectories` marks the collocation nodes on a path or a speed curve
 NODE_MARKER = {"marker": ".", "ms": 3.5}
 
 
 def _color(strategy: str) -> str:
-    return COLORS.get(strategy, f"C{5 + sum(map(ord, strategy)) % 5}")
+    """The strategy's colour; a plug-in without one gets a fixed one of the colours left."""
+    return COLORS.get(strategy, ("tab:pink", "tab:gray", "tab:olive")[sum(map(ord, strategy)) % 3])
 
 
 

@@ -24,9 +24,9 @@ import numpy as np
 import pandas as pd
 
 from . import figures
-from .rundata import (BUDGET_FRACTIONS, DETERMINISTIC, TARGET_LEVELS, TASKS, best_at_fractions, final_phi,
-                      generalisation_frame,
-                      fixed_targets, fmt, load_bench, load_runs, paper_numbers, run_winning_sources, runs_frame,
+from .rundata import (BUDGET_FRACTIONS, DETERMINISTIC, HEAD_TO_HEAD, TARGET_LEVELS, TASKS, best_at_fractions,
+                      final_phi, fixed_targets, fmt, generalisation_frame, head_to_head, load_bench, load_runs,
+                      paper_numbers, run_winning_sources, runs_frame,
                       seed_stats, standalone_gap, strategies_in, tasks_in, time_to_target, to_float, verify_states,
                       verify_summary, winning_sources, worst_local_error)
 
@@ -605,6 +605,36 @@ def _anytime_lines(runs: list[dict[str, Any]]) -> list[str]:
     return L
 
 
+def _head_to_head_lines(runs: list[dict[str, Any]]) -> list[str]:
+    """Per `HEAD_TO_HEAD` pair present: each run's final best-so-far Phi and the CPU s at
+    which the other strategy reaches it (issue #13: nested-sqp against nested-Adam)."""
+    L = []
+    for chal, ref in HEAD_TO_HEAD:
+        frame = head_to_head(runs, chal, ref)
+        if frame.empty:
+            continue
+        L += [f"## {chal} against {ref}: CPU s to the same Phi", "",
+              f"From the two runs' traces (each run's own best-so-far feasible Phi, not the pooled score). "
+              f"Target: {chal} reaches {ref}'s final Phi in at most a third of the CPU s {ref} took to reach it. "
+              f"'not reached': never within the run's budget.", "",
+              f"| task | seed | {ref}'s final Phi (reached at) | {chal}'s final Phi (reached at) | "
+              f"{chal} reaches {ref}'s final at | {chal}'s time / {ref}'s (target <= 0.33) | "
+              f"{ref} reaches {chal}'s final at |", "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+        for _, r in frame.iterrows():
+            ratio = r["chal_to_ref"] / r["ref_cpu"] if r["ref_cpu"] > 0 else float("nan")
+            L.append(f"| {r['task']} | {int(r['seed'])} | {fmt(r['ref_final'])} ({_cpu_cell(r['ref_cpu'])}) | "
+                     f"{fmt(r['chal_final'])} ({_cpu_cell(r['chal_cpu'])}) | {_cpu_cell(r['chal_to_ref'])} | "
+                     f"{fmt(to_float(ratio), 2)} | {_cpu_cell(r['ref_to_chal'])} |")
+        L.append("")
+    return L
+
+
+def _cpu_cell(value: Any) -> str:
+    """'123.4 s', or 'not reached' for NaN."""
+    v = to_float(value)
+    return "not reached" if v is None else f"{v:.1f} s"
+
+
 def _budget_accuracy_lines(runs: list[dict[str, Any]]) -> list[str]:
     """Used/budget CPU s of every run against `RATIO_TARGET`."""
     stopped = [r for r in runs if r["status"] == "complete" and r.get("stop_reason") == "budget"]
@@ -735,7 +765,7 @@ def write_tables(out: Path, runs: list[dict[str, Any]], bench: dict[str, Any] | 
     _write_evaluations_csv(out, runs)
     L = _header_lines(out, runs, bench, label) + _cost_table_lines(out, runs, paper) + _runs_lines(runs) + [""]
     L += _agreement_lines(runs) + _determinism_lines(out, runs) + _anytime_lines(runs)
-    L += _generalisation_lines(runs)
+    L += _head_to_head_lines(runs) + _generalisation_lines(runs)
     L += _verification_lines(out, runs) + _budget_accuracy_lines(runs) + _constraint_lines(runs)
     if bench:
         L += _bench_lines(bench, runs)

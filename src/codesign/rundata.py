@@ -407,6 +407,36 @@ def time_to_target(runs: list[dict[str, Any]], targets: dict[str, dict[float, fl
     return out
 
 
+#: (challenger, reference) pairs of the head-to-head table: the second-order upper level against
+#: Adam on the same implicit gradients (issue #13's target: the challenger reaches the
+#: reference's final Phi in at most a third of the reference's CPU time)
+HEAD_TO_HEAD = (("nested-sqp", "nested"),)
+
+
+def head_to_head(runs: list[dict[str, Any]], challenger: str, reference: str) -> pd.DataFrame:
+    """Per (task, seed) where both strategies have a complete run, from their traces (each run's
+    own best-so-far feasible Phi, not the pooled score): ``ref_final`` and ``chal_final`` (the
+    final best-so-far), ``ref_cpu`` and ``chal_cpu`` (the CPU s at which each first reached
+    its own final), ``chal_to_ref`` (CPU s at which the challenger first reached the
+    reference's final; NaN if never) and ``ref_to_chal`` (the other way round)."""
+    done = {(r["task"], r["strategy"], r["seed"]): best_curve(r["trace"]) for r in _complete(runs)}
+    rows = []
+    for (task, strategy, seed), (ref_c, ref_b) in done.items():
+        if strategy != reference or (task, challenger, seed) not in done or not len(ref_b):
+            continue
+        chal_c, chal_b = done[(task, challenger, seed)]
+        if not len(chal_b):
+            continue
+        ref_final, chal_final = float(ref_b[-1]), float(chal_b[-1])
+        rows.append({"task": task, "seed": seed, "ref_final": ref_final, "chal_final": chal_final,
+                     "ref_cpu": first_reach(ref_c, ref_b, ref_final),
+                     "chal_cpu": first_reach(chal_c, chal_b, chal_final),
+                     "chal_to_ref": first_reach(chal_c, chal_b, ref_final),
+                     "ref_to_chal": first_reach(ref_c, ref_b, chal_final)})
+    cols = ["task", "seed", "ref_final", "chal_final", "ref_cpu", "chal_cpu", "chal_to_ref", "ref_to_chal"]
+    return pd.DataFrame(rows, columns=cols).astype({c: float for c in cols[2:]})
+
+
 def _budget(r: dict[str, Any]) -> float | None:
     """A run's CPU budget (s), or its used CPU s when it recorded none."""
     return to_float(r.get("budget_cpu_s")) or to_float(r.get("cpu_used_s"))
