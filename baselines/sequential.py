@@ -79,7 +79,9 @@ restarted from it once with a 10x smaller objective scale, i.e. a 10x shorter fi
 CPU time is inside the run's budget; it stops early when only the `reserve` share of the
 budget is left, keeping that for stage 2. (A run whose stage 1 was cut short that way cannot
 be resumed after a kill: the replayed stage 1 would stop at another iteration; the runner then
-refuses with ResumeError. With the bench's budgets SLSQP converges far inside it.)
+refuses with ResumeError, and the bench records the cell as failed; remove its run directory
+to run it again. At the bench's 300 CPU s that happens on landing: the 2026-12-17 bench's
+stage 1 was stopped by the budget after 157 SLSQP iterations and 181 CPU s.)
 
 Deterministic and resumable: the seed is unused (there is nothing random); stage 1 depends
 only on NACA 4412's record, whose solutions the runner's journal saves and replays exactly, so
