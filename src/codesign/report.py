@@ -560,9 +560,7 @@ ANYTIME_RULE = (
 
 def _reach_cell(row: pd.Series) -> str:
     """'123.4 s (2/3)' or 'not reached (1/3)' of a `time_to_target` row."""
-    k, n = int(row["reached"]), int(row["n"])
-    v = to_float(row["cpu_s"])
-    return (f"{v:.1f} s" if v is not None else "not reached") + f" ({k}/{n})"
+    return f"{_cpu_cell(row['cpu_s'])} ({int(row['reached'])}/{int(row['n'])})"
 
 
 def _best_cell(value: Any) -> str:
