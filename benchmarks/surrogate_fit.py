@@ -57,11 +57,14 @@ def held_out_grid(env: sg.Envelope, n: int = N_GRID) -> tuple[np.ndarray, np.nda
     return a.ravel(), 10.0 ** lr.ravel()
 
 
-def neuralfoil_reference(alpha_deg: np.ndarray, re: np.ndarray, model_size: str) -> dict[str, np.ndarray]:
+def neuralfoil_reference(alpha_deg: np.ndarray, re: np.ndarray, model_size: str,
+                         design: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """The `neuralfoil` package's CL, CD, CM, confidence for `design` (default NACA 4412)."""
     import neuralfoil
 
+    design = geometry.NACA4412 if design is None else design
     out = neuralfoil.get_aero_from_kulfan_parameters(
-        geometry.to_kulfan_dict(geometry.NACA4412), alpha=alpha_deg, Re=re, model_size=model_size)
+        geometry.to_kulfan_dict(design), alpha=alpha_deg, Re=re, model_size=model_size)
     return {k: np.asarray(out[k], dtype=float) for k in ("CL", "CD", "CM", "analysis_confidence")}
 
 
