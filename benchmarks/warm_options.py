@@ -1,7 +1,7 @@
 """IPOPT options for the nested method's warm solves: iterations and CPU over real design steps.
 
     .venv/bin/python -P benchmarks/warm_options.py [--task perching] [--steps 6]
-        [--variants base mu1e-3 monotone ...]
+        [--variants base mu1e-3 monotone ...] [--ipopt-log DIR]
 
 Replays the first `--steps` upper iterations of the committed nested run
 (reports/runs/<task>/nested/seed0/evaluations.jsonl): for each initial state, a cold solve
@@ -9,6 +9,12 @@ at the first design, then warm solves from design k to k+1, each from the last c
 solution, under the task file's IPOPT options changed by one variant. Prints per state the
 warm iteration counts, then the total warm CPU, iterations, ms per iteration and the last
 terminal costs. Variants run one per process (`--variants` runs them one after the other).
+
+`--ipopt-log DIR` also writes IPOPT's iteration log of every warm solve (DIR/<variant>.txt, in
+solve order) and prints, per solve, where its iterations went: the iteration after which the
+objective stays within 1e-4 (relative) of its final value, and how many iterations needed an
+inertia correction (a Hessian regularisation, lg(rg) in IPOPT's log: the step's curvature was
+not positive on the constraints' null space).
 """
 
 from __future__ import annotations
@@ -35,6 +41,10 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "probing": {"mu_oracle": "probing"},
     "push1e-3": {"warm_start_bound_push": 1e-3, "warm_start_mult_bound_push": 1e-3,
                  "warm_start_slack_bound_push": 1e-3},
+    "loqo": {"mu_oracle": "loqo"},
+    "mehrotra": {"mehrotra_algorithm": "yes"},
+    "nowatchdog": {"watchdog_shortened_iter_trigger": 0},
+    "tau0.9999": {"tau_min": 0.9999},
     "pivot_amd": {"mumps_pivot_order": 0},
     "pivot_metis": {"mumps_pivot_order": 5},
     "fill": {},  # no option: the lifted z, c are recomputed for the new design first
@@ -43,7 +53,36 @@ VARIANTS: dict[str, dict[str, Any]] = {
 LINEAR_SOLVER = ("pivot_amd", "pivot_metis")
 
 
-def replay(task_name: str, variant: str, steps: int) -> None:
+#: A solve's objective is "settled" once it stays within this relative distance of its final value.
+SETTLED = 1e-4
+
+
+def log_summary(path: Path) -> list[dict[str, int]]:
+    """Per solve in an IPOPT output file (print level 5): its iteration count, the first
+    iteration after which the objective stays within SETTLED of the final one, and the number
+    of iterations with a Hessian regularisation (lg(rg) other than '-')."""
+    solves: list[list[tuple[float, bool]]] = []
+    for line in path.read_text().splitlines():
+        parts = line.split()
+        if len(parts) < 10 or not parts[0].rstrip("r").isdigit():
+            continue
+        k = int(parts[0].rstrip("r"))
+        if k == 0:
+            solves.append([])
+        try:
+            solves[-1].append((float(parts[1]), parts[6] != "-"))
+        except ValueError:
+            continue
+    out = []
+    for rows in solves:
+        final = rows[-1][0]
+        far = [k for k, (f, _) in enumerate(rows) if abs(f - final) > SETTLED * abs(final)]
+        out.append({"iterations": len(rows) - 1, "settled": (far[-1] + 1) if far else 0,
+                    "regularised": sum(r for _, r in rows)})
+    return out
+
+
+def replay(task_name: str, variant: str, steps: int, log_dir: Path | None = None) -> None:
     from codesign import constraints
     from codesign import ocp as ocpmod
     from codesign.ocp import GliderOCP
@@ -57,6 +96,11 @@ def replay(task_name: str, variant: str, steps: int) -> None:
     designs = [np.array(json.loads(r["row"]["design"])) for r in rows[:steps + 1]]
     Ws = [np.asarray(constraints.design_maps(d, task)[0]).ravel() for d in designs]
     ocpmod.IPOPT_WARM = {**ocpmod.IPOPT_WARM, **VARIANTS[variant]}
+    if log_dir is not None:
+        log_dir.mkdir(parents=True, exist_ok=True)
+        log = log_dir / f"{variant}.txt"
+        log.unlink(missing_ok=True)
+        ocpmod.IPOPT_WARM.update({"output_file": str(log), "file_print_level": 5})
     if variant in LINEAR_SOLVER:
         ocpmod.IPOPT_COLD = {**ocpmod.IPOPT_COLD, **VARIANTS[variant]}
     ocp = GliderOCP(task)
@@ -75,6 +119,15 @@ def replay(task_name: str, variant: str, steps: int) -> None:
         print(f"{variant}: state {i + 1} warm iterations {counts}", flush=True)
     print(f"{task_name} {variant}: warm solves {cpu:.2f} CPU s, {iterations} iterations, "
           f"{1000 * cpu / max(iterations, 1):.1f} ms / iteration, last terminal costs {last}", flush=True)
+    if log_dir is not None:
+        rows = log_summary(log_dir / f"{variant}.txt")
+        print(f"{variant}: per warm solve (state, step): iterations / objective settled after / regularised")
+        for i in range(len(task.ocp.initial_states)):
+            cells = [f"{r['iterations']}/{r['settled']}/{r['regularised']}" for r in rows[i * steps:(i + 1) * steps]]
+            print(f"{variant}: state {i + 1} {' '.join(cells)}")
+        total = {k: sum(r[k] for r in rows) for k in ("iterations", "settled", "regularised")}
+        print(f"{variant}: all warm solves {total['iterations']} iterations, {total['settled']} before the "
+              f"objective settled to {SETTLED:g}, {total['regularised']} regularised", flush=True)
 
 
 def main() -> None:
@@ -82,13 +135,16 @@ def main() -> None:
     ap.add_argument("--task", default="perching")
     ap.add_argument("--steps", type=int, default=6)
     ap.add_argument("--variants", nargs="+", default=["base"], choices=sorted(VARIANTS))
+    ap.add_argument("--ipopt-log", type=Path, default=None, metavar="DIR",
+                    help="write the warm solves' IPOPT logs here and summarise where their iterations went")
     ap.add_argument("--one", default=None, help=argparse.SUPPRESS)  # a child process's variant
     a = ap.parse_args()
     if a.one:
-        replay(a.task, a.one, a.steps)
+        replay(a.task, a.one, a.steps, a.ipopt_log)
         return
+    log = ["--ipopt-log", str(a.ipopt_log)] if a.ipopt_log is not None else []
     for v in a.variants:  # one process each: the module-level option tables stay clean
-        subprocess.run([sys.executable, "-P", __file__, "--task", a.task, "--steps", str(a.steps), "--one", v],
+        subprocess.run([sys.executable, "-P", __file__, "--task", a.task, "--steps", str(a.steps), "--one", v, *log],
                        check=True)
 
 
