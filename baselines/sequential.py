@@ -77,15 +77,15 @@ iterate is used (NACA 4412 at worst); when no iterate improves feasibly on the s
 restarted from it once with a 10x smaller objective scale, i.e. a 10x shorter first step
 (`OBJECTIVE_SCALES`). This stage is pure JAX, never an OCP, and runs inside `ask()`, so its
 CPU time is inside the run's budget; it stops early when only the `reserve` share of the
-budget is left, keeping that for stage 2. (A run whose stage 1 was cut short that way cannot
-be resumed after a kill: the replayed stage 1 would stop at another iteration; the runner then
-refuses with ResumeError, and the bench records the cell as failed; remove its run directory
-to run it again. At the bench's 300 CPU s that happens on landing: the 2026-12-17 bench's
-stage 1 was stopped by the budget after 157 SLSQP iterations and 181 CPU s.)
+budget is left, keeping that for stage 2. At the bench's 300 CPU s that happens on landing:
+the 2026-12-17 bench's stage 1 was stopped by the budget after 157 SLSQP iterations and 181
+CPU s.
 
 Deterministic and resumable: the seed is unused (there is nothing random); stage 1 depends
-only on NACA 4412's record, whose solutions the runner's journal saves and replays exactly, so
-a replayed run asks the same two designs in the same order.
+only on NACA 4412's record, whose solutions the runner's journal saves and replays exactly,
+and on the budget answers it polls, which the runner journals and gives again on resume
+(`runner.BudgetAnswers`), so a replayed run asks the same two designs in the same order even
+when the budget cut stage 1 short.
 """
 
 from __future__ import annotations

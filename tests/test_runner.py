@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from codesign import journal, runner
+from codesign import geometry, journal, runner
+from codesign import strategies as strat
 
 from conftest import write_short_task_file
 
@@ -226,6 +227,58 @@ def test_resume_refuses_saved_rows_the_strategy_no_longer_asks_for(tmp_path, sho
     with pytest.raises(runner.ResumeError, match="not replayed"):
         runner.run("fixed", "perching", 5.0, 0, out, evaluator=short_evaluator)
     assert len(journal.read_json_lines(out / runner.JOURNAL)) == 2
+
+
+class ClockStopped(strat.Strategy):
+    """The sequential baseline's shape: its own work inside `ask` runs until the clock has
+    moved CLOCK_WORK_S, and the design it then asks for depends on how many times it polled
+    `budget_left()` (a count no two live attempts share)."""
+
+    deterministic = True
+
+    def __init__(self, task, seed=0, **options):
+        super().__init__(task, seed=seed, **options)
+        self.step, self.polls = 0, 0
+
+    def ask(self):
+        self.step += 1
+        if self.step == 1:
+            return [strat.Request(self.start.copy())]
+        if self.step > 2:
+            return None
+        left0 = self.budget_left()
+        while self.budget_left() > left0 - CLOCK_WORK_S:
+            self.polls += 1
+            np.linalg.svd(np.ones((60, 60)))  # a little CPU between polls
+        design = self.start.copy()
+        design[0] += 1e-7 * self.polls
+        return [strat.Request(design)]
+
+    def tell(self, requests, records):
+        self.observe(records)
+
+
+CLOCK_WORK_S = 0.3
+
+
+def test_work_stopped_by_the_clock_replays_the_same_designs_on_resume(tmp_path, short_evaluator, monkeypatch):
+    """A run killed after its last evaluation resumes: the strategy's own clock-stopped work is
+    given the saved budget answers, stops where it did, and asks for the saved design (with
+    live answers the resumed clock starts where the run ended, the loop polls another number
+    of times and the resume fails with ResumeError)."""
+    monkeypatch.setitem(strat._REGISTRY, "clock-stopped-test", ClockStopped)
+    out = tmp_path / "clock"
+    runner.run("clock-stopped-test", "perching", 60.0, 0, out, evaluator=short_evaluator, audit_final=False)
+    entries = journal.read_json_lines(out / runner.JOURNAL)
+    answers = journal.read_json_lines(out / runner.BUDGET_ANSWERS)
+    assert len(entries) == 2 and len(answers) > 2
+    polls = round((entries[1]["record"]["design"][0] - geometry.NACA4412[0]) / 1e-7)
+    assert polls == len(answers) - 2  # left0, the polls that went on, the one that stopped
+    (out / runner.RESULT).unlink()  # killed after its last evaluation, before the result
+    res = runner.run("clock-stopped-test", "perching", 60.0, 0, out, evaluator=short_evaluator, audit_final=False)
+    assert res.resumed == "resumed"
+    assert journal.read_json_lines(out / runner.JOURNAL) == entries  # replayed, nothing evaluated again
+    assert journal.read_json_lines(out / runner.BUDGET_ANSWERS) == answers
 
 
 def test_overshoot_is_bounded_by_the_last_started_request(complete_run):

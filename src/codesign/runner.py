@@ -16,12 +16,15 @@ A run lives in one directory (a *cell*: strategy x task x seed) and is resumable
   line), so a replayed record warm-starts later requests exactly as the original did.
 * `strategy_log.jsonl` - the strategy's per-iteration entries (if it keeps `trace_info`).
 * `clock.json` - the CPU clock's reading, rewritten every HEARTBEAT_S wall seconds.
+* `budget_answers.jsonl` - every answer the strategy got from `budget_left()`, in order (only
+  strategies whose own work stops on the clock ask: the sequential baseline's stage 1).
 * `run.json` - the configuration; `result.json` (the best design's score by the scoring
   rule, `codesign.scoring`), `best_design.json` and `final_solutions.npz` - written at the end.
 
 A run killed at any point (even SIGKILL) and started again replays the journal into a fresh
 strategy with the same seed (asks are checked against the saved designs, so nothing is
-evaluated twice), then continues with the clock at the later of the last saved row and the
+evaluated twice; the saved budget answers are given again, so work that stopped on the clock
+stops where it did), then continues with the clock at the later of the last saved row and the
 last heartbeat (so the work after the last row is charged). A cell with a
 `result.json` for the same configuration is returned as it is. One process at a time holds a
 cell (an flock, released by the kernel when its holder dies).
@@ -185,6 +188,7 @@ class ResumeError(RuntimeError):
 JOURNAL, TRACE, LOG, META, RESULT, BEST, LOCK = ("evaluations.jsonl", "trace.csv", "strategy_log.jsonl",
                                                   "run.json", "result.json", "best_design.json", ".lock")
 HEARTBEAT = "clock.json"  # the search's CPU clock reading, rewritten every HEARTBEAT_S s of wall time
+BUDGET_ANSWERS = "budget_answers.jsonl"  # what Strategy.budget_left() returned, in order
 #: wall seconds between heartbeats: a killed run leaves at most this much wall time of work
 #: uncharged (at most HEARTBEAT_S x the CPUs it used, in CPU s), stated in result.json
 HEARTBEAT_S = 2.0
@@ -263,7 +267,7 @@ def last_heartbeat(path: Path) -> float:
 
 
 def _discard(out: Path) -> None:
-    for name in (JOURNAL, TRACE, LOG, META, RESULT, BEST, HEARTBEAT):
+    for name in (JOURNAL, TRACE, LOG, META, RESULT, BEST, HEARTBEAT, BUDGET_ANSWERS):
         (out / name).unlink(missing_ok=True)
     shutil.rmtree(out / SOLUTIONS, ignore_errors=True)
 
@@ -363,7 +367,7 @@ class Restored:
 def restore(out: Path) -> Restored:
     """Repair torn journal tails, rebuild trace.csv from the journal and read where the clock
     stood (the later of the last row and the last heartbeat; 0 for a new cell)."""
-    for name in (JOURNAL, LOG):
+    for name in (JOURNAL, LOG, BUDGET_ANSWERS):
         journal.repair(out / name)
     (out / SOLUTIONS).mkdir(exist_ok=True)
     entries = journal.read_json_lines(out / JOURNAL)
@@ -372,6 +376,27 @@ def restore(out: Path) -> Restored:
     last_row = float(entries[-1]["cpu_s"]) if entries else 0.0
     offset = max(last_row, last_heartbeat(out / HEARTBEAT)) if entries else 0.0
     return Restored(entries, rows, len(journal.read_json_lines(out / LOG)), last_row, offset)
+
+
+class BudgetAnswers:
+    """`Strategy.budget_left` for a run: the CPU s left of the budget, each answer journaled.
+
+    On resume the saved answers are given first, in order, then live ones. A strategy's own
+    work in `ask` that stops on the clock (the sequential baseline's stage 1 polls this once
+    per SLSQP iteration) then stops at the same point as in the killed attempt, so the replay
+    asks for the saved designs; with live answers it would stop elsewhere, the clock having
+    moved on (the resume's clock starts where the saved run ended)."""
+
+    def __init__(self, path: Path, budget_cpu_s: float, clock: CpuClock):
+        self.path, self.budget, self.clock = path, budget_cpu_s, clock
+        self.saved = deque(float(e["left"]) for e in journal.read_json_lines(path))
+
+    def __call__(self) -> float:
+        if self.saved:
+            return self.saved.popleft()
+        left = self.budget - self.clock.elapsed()
+        journal.append_line(self.path, json.dumps({"left": left}))
+        return left
 
 
 class Search:
@@ -464,7 +489,7 @@ def _run(strategy: str, ev: Evaluator, budget_cpu_s: float, seed: int, out: Path
     pool = ProcessExecutor(ev.task, workers) if workers > 1 and remote is None else None
     clock = CpuClock(offset=saved.offset, children=remote is None,
                      extra=(lambda: remote.remote_cpu_s) if remote is not None else None)
-    s.budget_left = lambda: budget_cpu_s - clock.elapsed()
+    s.budget_left = BudgetAnswers(out / BUDGET_ANSWERS, budget_cpu_s, clock)
     search = Search(s, ev, out, strategy, seed, budget_cpu_s, clock, saved, log)
     beat = Heartbeat(out / HEARTBEAT, clock)
     try:

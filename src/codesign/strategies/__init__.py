@@ -60,7 +60,9 @@ class Strategy(ABC):
     or None when the strategy has finished. The runner may stop it earlier (budget): it
     starts no request once the budget is spent. A strategy that does long work of its own
     inside `ask` (the sequential baseline's proxy optimisation) polls `budget_left()` (CPU
-    seconds, set by the runner; infinite outside a run) and cuts that work short.
+    seconds, set by the runner; infinite outside a run) and cuts that work short. The runner
+    journals every answer and gives the same answers again when the run resumes, so such
+    work stops at the same point in a replay.
     `observe` keeps the best feasible design seen, which `best()` reports.
 
     `lower`, `upper` (18,) are the task's design box (`Task.design_box()`, chord units): every
