@@ -249,7 +249,7 @@ class ClockStopped(strat.Strategy):
         left0 = self.budget_left()
         while self.budget_left() > left0 - CLOCK_WORK_S:
             self.polls += 1
-            np.linalg.svd(np.ones((60, 60)))  # a little CPU between polls
+            np.linalg.svd(np.ones((200, 200)))  # CPU between polls: most of the loop's, replayed or not
         design = self.start.copy()
         design[0] += 1e-7 * self.polls
         return [strat.Request(design)]
@@ -265,7 +265,8 @@ def test_work_stopped_by_the_clock_replays_the_same_designs_on_resume(tmp_path, 
     """A run killed after its last evaluation resumes: the strategy's own clock-stopped work is
     given the saved budget answers, stops where it did, and asks for the saved design (with
     live answers the resumed clock starts where the run ended, the loop polls another number
-    of times and the resume fails with ResumeError)."""
+    of times and the resume fails with ResumeError). The replay's work is not charged again:
+    the clock stands still until the saved evaluations are replayed."""
     monkeypatch.setitem(strat._REGISTRY, "clock-stopped-test", ClockStopped)
     out = tmp_path / "clock"
     runner.run("clock-stopped-test", "perching", 60.0, 0, out, evaluator=short_evaluator, audit_final=False)
@@ -279,6 +280,8 @@ def test_work_stopped_by_the_clock_replays_the_same_designs_on_resume(tmp_path, 
     assert res.resumed == "resumed"
     assert journal.read_json_lines(out / runner.JOURNAL) == entries  # replayed, nothing evaluated again
     assert journal.read_json_lines(out / runner.BUDGET_ANSWERS) == answers
+    # charged from the last saved row on, without the replayed CLOCK_WORK_S of the strategy's work
+    assert res.cpu_used_s - float(entries[-1]["cpu_s"]) < CLOCK_WORK_S / 2, (res.cpu_used_s, entries[-1]["cpu_s"])
 
 
 def test_overshoot_is_bounded_by_the_last_started_request(complete_run):

@@ -24,7 +24,8 @@ A run lives in one directory (a *cell*: strategy x task x seed) and is resumable
 A run killed at any point (even SIGKILL) and started again replays the journal into a fresh
 strategy with the same seed (asks are checked against the saved designs, so nothing is
 evaluated twice; the saved budget answers are given again, so work that stopped on the clock
-stops where it did), then continues with the clock at the later of the last saved row and the
+stops where it did; the clock stands still during the replay, whose work was charged when it
+was first done), then continues with the clock at the later of the last saved row and the
 last heartbeat (so the work after the last row is charged). A cell with a
 `result.json` for the same configuration is returned as it is. One process at a time holds a
 cell (an flock, released by the kernel when its holder dies).
@@ -80,6 +81,7 @@ class CpuClock:
         self.extra = extra
         self._known: list[psutil.Process] = []
         self._t0 = self._now(scan=True)
+        self._held_at: float | None = None
 
     def _now(self, scan: bool) -> float:
         own = time.process_time()
@@ -99,7 +101,20 @@ class CpuClock:
 
     def elapsed(self, scan: bool = True) -> float:
         """CPU seconds so far; `scan=False` counts only the live children the last scan found."""
-        return self._now(scan) - self._t0 + self.offset + (self.extra() if self.extra else 0.0)
+        now = self._now(scan) if self._held_at is None else self._held_at
+        return now - self._t0 + self.offset + (self.extra() if self.extra else 0.0)
+
+    def hold(self) -> None:
+        """Stop counting until `release()`: a resumed run replays work its saved attempt was
+        already charged for (the strategy's asks and tells up to the last saved evaluation)."""
+        if self._held_at is None:
+            self._held_at = self._now(scan=True)
+
+    def release(self) -> None:
+        """Count again from here; what passed while held is not charged."""
+        if self._held_at is not None:
+            self._t0 += self._now(scan=True) - self._held_at
+            self._held_at = None
 
 
 def peak_rss_mb() -> dict[str, float]:
@@ -438,6 +453,8 @@ class Search:
         records: list[EvaluationRecord] = []
         while self.replay and len(records) < len(requests):
             records.append(_replayed(self.replay.popleft(), requests[len(records)], self.out))
+        if not self.replay:
+            self.clock.release()  # the saved attempt is replayed: from here the work is new
         if len(records) == len(requests):
             return records, False
         live = requests[len(records):]
@@ -450,6 +467,8 @@ class Search:
     def loop(self, live_executor: Callable[[int], Any]) -> str:
         """Ask, evaluate, tell until the strategy stops ("finished") or the budget does
         ("budget"). `live_executor(k)` is the executor for a batch of k live requests."""
+        if self.replay:
+            self.clock.hold()  # replaying: the saved attempt was charged for this work
         while True:
             if not self.replay and self.spent():
                 return "budget"
