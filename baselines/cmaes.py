@@ -33,14 +33,16 @@ from typing import Any
 import cma
 import numpy as np
 
+from codesign import geometry
 from codesign.evaluator import EvaluationRecord
 from codesign.strategies import Request, Strategy
 from codesign.strategies.penalty import fitness as penalised_fitness
 from codesign.strategies.penalty import repair
 
-#: sigma0 multipliers per coordinate (TE thickness 0.1: 0.002 chord at sigma0 0.02, a fifth
-#: of the task's 0.01-wide TE box).
-CMA_STDS = [1.0] * 17 + [0.1]
+#: sigma0 and its multipliers per coordinate: the design search's spread (`geometry.SEARCH_SPREAD`,
+#: 0.02, and 0.002 chord for the TE thickness: multiplier 0.1)
+SIGMA0 = float(geometry.SEARCH_SPREAD[0])
+CMA_STDS = (geometry.SEARCH_SPREAD / SIGMA0).tolist()
 
 
 class CMAESStrategy(Strategy):
@@ -49,7 +51,7 @@ class CMAESStrategy(Strategy):
     Options: sigma0 (0.02), popsize (pycma default, 12 for 18 parameters), generations
     (None: pycma's termination criteria only)."""
 
-    def __init__(self, task, seed: int = 0, sigma0: float = 0.02, popsize: int | None = None,
+    def __init__(self, task, seed: int = 0, sigma0: float = SIGMA0, popsize: int | None = None,
                  generations: int | None = None, **options: Any):
         super().__init__(task, seed=seed, **options)
         self.sigma0 = float(sigma0)

@@ -51,10 +51,8 @@ from codesign.strategies import Request, Strategy
 from codesign.strategies.penalty import fitness as penalised_fitness
 from codesign.strategies.penalty import repair
 
-#: Mutation / initial-spread sigma per gene: 0.02 for the 16 CST weights and the LE weight
-#: (NACA 4412's weights are 0.002..0.28), 0.002 for the TE thickness (NACA 4412: 0.00257; the
-#: task's TE box is [0, 0.01], so 0.002 is a fifth of its width).
-SIGMA = np.array([0.02] * 17 + [0.002])
+#: Mutation / initial-spread sigma per gene: the design search's spread (`geometry.SEARCH_SPREAD`)
+SIGMA = geometry.SEARCH_SPREAD
 
 
 class FitnessMin(base.Fitness):

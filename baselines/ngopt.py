@@ -8,7 +8,8 @@ description and nothing else (no algorithm, no hyper-parameter).
 
 * Parametrization: an 18-vector inside the task's design box (`Strategy.lower` / `upper`,
   clipped by nevergrad), from NACA 4412, with the initial spread of the CMA-ES baseline
-  (sigma0 0.02 per CST weight and the LE weight, 0.002 chord for the TE thickness; `cmaes.py`).
+  (`geometry.SEARCH_SPREAD`: 0.02 per CST weight and the LE weight, 0.002 chord for the TE
+  thickness).
 * Budget: NGOpt needs a number of evaluations; `evaluations` (default 100: the bench's 300
   CPU s bought the population methods 27-82 evaluations on the last bench, so 100 is what the
   clock can allow, not a cut) is told to it, and the runner's CPU budget stops the run as it
@@ -39,14 +40,11 @@ _GLOBAL_RNG = np.random.get_state()
 import nevergrad as ng  # noqa: E402 - its import draws from numpy's global RNG (module-level
 np.random.set_state(_GLOBAL_RNG)  # optimiser definitions): put the state back, nothing global moves
 
-from baselines.cmaes import CMA_STDS  # noqa: E402
+from codesign import geometry  # noqa: E402
 from codesign.evaluator import EvaluationRecord  # noqa: E402
 from codesign.strategies import Request, Strategy  # noqa: E402
 from codesign.strategies.penalty import fitness as penalised_fitness  # noqa: E402
 from codesign.strategies.penalty import repair  # noqa: E402
-
-#: the CMA-ES baseline's sigma0; times CMA_STDS, the initial spread per coordinate (chord units)
-SIGMA0 = 0.02
 
 
 class NGOptStrategy(Strategy):
@@ -60,7 +58,7 @@ class NGOptStrategy(Strategy):
         if self.evaluations < 1 or self.num_workers < 1:
             raise ValueError(f"ngopt: evaluations and num_workers must be >= 1, got {evaluations}, {num_workers}")
         param = ng.p.Array(init=self.start.copy(), lower=self.lower, upper=self.upper)
-        param.set_mutation(sigma=SIGMA0 * np.asarray(CMA_STDS))
+        param.set_mutation(sigma=geometry.SEARCH_SPREAD.copy())
         param.random_state = np.random.RandomState(seed)
         self.optimizer = ng.optimizers.NGOpt(parametrization=param, budget=self.evaluations,
                                              num_workers=self.num_workers)

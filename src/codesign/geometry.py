@@ -68,6 +68,13 @@ UPPER_BOUNDS: np.ndarray = np.array(
 #: Index of the trailing-edge thickness in a design vector.
 TE_INDEX: int = N_PARAMS - 1
 
+#: The design search's scale per parameter (chord units), shared by every search that needs
+#: one (the evolutionary and CMA-ES baselines' initial spread, NGOpt's, nested-sqp's scaling):
+#: 0.02 for the 16 CST weights and the LE weight (NACA 4412's are 0.002..0.28), 0.002 for the
+#: TE thickness (NACA 4412: 0.00257; the tasks' TE box is [0, 0.01], so a fifth of its width).
+SEARCH_SPREAD: np.ndarray = np.array([0.02] * (N_PARAMS - 1) + [0.002])
+SEARCH_SPREAD.setflags(write=False)
+
 
 class DesignError(ValueError):
     """A design vector, Kulfan dict or design file is malformed or out of bounds."""

@@ -40,12 +40,14 @@ from typing import Any
 import numpy as np
 from scipy.optimize import minimize
 
+from .. import geometry
 from ..evaluator import EvaluationRecord
 from . import Request, Strategy
 from .penalty import repair
 
-#: the search's scale per coordinate (chord units): the CMA-ES baseline's initial spread
-SCALE = np.array([0.02] * 17 + [0.002])
+#: the search's scale per coordinate (chord units): the design search's spread, also the
+#: CMA-ES baseline's initial one (`geometry.SEARCH_SPREAD`)
+SCALE = geometry.SEARCH_SPREAD
 #: what SLSQP sees for a request where no OCP converged (with a zero gradient)
 FAILED_PHI = 1.0e3
 #: SLSQP sees g + MARGIN <= 0: 0.01 on the two envelope rows (mean confidence, mean L/D), which
