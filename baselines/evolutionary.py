@@ -94,15 +94,15 @@ class EvolutionaryStrategy(Strategy):
     sigma (0.02; TE gene 0.1 x sigma), tournsize (3)."""
 
     def __init__(self, task, seed: int = 0, population: int = 10, generations: int = 100,
-                 cxpb: float = 0.9, mutpb: float = 0.2, indpb: float = 0.2, sigma: float = 0.02,
-                 tournsize: int = 3, **options: Any):
+                 cxpb: float = 0.9, mutpb: float = 0.2, indpb: float = 0.2,
+                 sigma: float = float(SIGMA[0]), tournsize: int = 3, **options: Any):
         super().__init__(task, seed=seed, **options)
         if population < 2:
             raise ValueError("population must be >= 2")
         self.population_size = int(population)
         self.generations = int(generations)
         self.cxpb, self.mutpb, self.indpb = float(cxpb), float(mutpb), float(indpb)
-        self.sigma = SIGMA * (float(sigma) / 0.02)
+        self.sigma = SIGMA * (float(sigma) / SIGMA[0])
         self.tournsize = int(tournsize)
         self._random_state = random.Random(seed).getstate()
         self.generation = 0                       # generations completed after generation 0
