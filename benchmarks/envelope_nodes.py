@@ -83,7 +83,7 @@ def measure(task: Task, design: np.ndarray, alpha_deg: np.ndarray, re: np.ndarra
 def chain_rule_cpu(tasks: dict[tuple[int, int], Task], design: np.ndarray, repeats: int) -> dict:
     """Minimum CPU s of design_gradients per grid, the grids alternated in this process."""
     rng = np.random.default_rng(0)
-    cot = rng.standard_normal(3 * tasks[BASE].surrogate.shape[0] * tasks[BASE].surrogate.shape[1])
+    cot = rng.standard_normal(tasks[BASE].surrogate.n_coefficients)
     for t in tasks.values():                                   # compile outside the clock
         jax.block_until_ready(constraints.design_gradients(design, t, cot))
     times: dict[tuple[int, int], list[float]] = {g: [] for g in tasks}

@@ -139,6 +139,8 @@ def main() -> None:
                     help="write the warm solves' IPOPT logs here and summarise where their iterations went")
     ap.add_argument("--one", default=None, help=argparse.SUPPRESS)  # a child process's variant
     a = ap.parse_args()
+    if a.ipopt_log is not None and "primal" in a.variants:
+        ap.error("--ipopt-log logs the warm solver's solves; the 'primal' variant solves with the cold one")
     if a.one:
         replay(a.task, a.one, a.steps, a.ipopt_log)
         return
