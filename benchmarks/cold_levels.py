@@ -15,7 +15,7 @@ import argparse
 
 import numpy as np
 
-from codesign import constraints, geometry
+from codesign import aerodynamics, geometry
 from codesign.evaluator import Evaluator
 from codesign.task import load_task
 
@@ -23,7 +23,7 @@ from codesign.task import load_task
 def cold_levels(task_name: str, levels: int) -> None:
     task = load_task(task_name).with_overrides(cold_levels=levels)
     ev = Evaluator(task)
-    W = np.asarray(constraints.design_maps(geometry.NACA4412, task)[0]).ravel()
+    W = np.asarray(aerodynamics.task_maps(geometry.NACA4412, task)[0]).ravel()
     total = 0.0
     lines = []
     for i, x0 in enumerate(task.ocp.initial_states):

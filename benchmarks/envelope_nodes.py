@@ -13,7 +13,7 @@ every `best_design.json` under --designs), it prints:
   package on the 40 x 40 held-out grid of `surrogate_fit.py`;
 - the constraints' two envelope aggregates, mean confidence and mean L/D, and their change
   from the 32 x 32 grid and from a 64 x 64 reference of the same Chebyshev-weighted mean;
-- the CPU s of `constraints.design_gradients` (the chain rule: dPhi/dpsi and dg/dpsi), the
+- the CPU s of `aerodynamics.design_gradients` (the chain rule: dPhi/dpsi and dg/dpsi), the
   grids alternated `--repeats` times in one process, minimum reported.
 
 The acceptance rule (fixed before this script was first run): a grid replaces 32 x 32 if, on
@@ -40,7 +40,7 @@ os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from codesign import constraints, geometry  # noqa: E402
+from codesign import aerodynamics, geometry  # noqa: E402
 from codesign import surrogate as sg  # noqa: E402
 from codesign.task import Task, load_task  # noqa: E402
 
@@ -72,7 +72,7 @@ def designs_from(root: Path | None) -> dict[str, np.ndarray]:
 def measure(task: Task, design: np.ndarray, alpha_deg: np.ndarray, re: np.ndarray,
             ref: dict[str, np.ndarray]) -> dict[str, float]:
     """Held-out blend errors and envelope aggregates of one design on `task`'s grid."""
-    W, _, summary = constraints.design_maps(design, task)
+    W, _, summary = aerodynamics.task_maps(design, task)
     pred = sg.evaluate(np.asarray(W), np.deg2rad(alpha_deg), re, task.envelope, task.surrogate)
     e = errors(pred, ref)
     return {"rms_cl": e["rms_cl"], "rms_rel_cd": e["rms_rel_cd"], "rms_cm": e["rms_cm"],
@@ -85,12 +85,12 @@ def chain_rule_cpu(tasks: dict[tuple[int, int], Task], design: np.ndarray, repea
     rng = np.random.default_rng(0)
     cot = rng.standard_normal(tasks[BASE].surrogate.n_coefficients)
     for t in tasks.values():                                   # compile outside the clock
-        jax.block_until_ready(constraints.design_gradients(design, t, cot))
+        jax.block_until_ready(aerodynamics.design_gradients(design, t, cot))
     times: dict[tuple[int, int], list[float]] = {g: [] for g in tasks}
     for _ in range(repeats):
         for g, t in tasks.items():
             c0 = time.process_time()
-            jax.block_until_ready(constraints.design_gradients(design, t, cot))
+            jax.block_until_ready(aerodynamics.design_gradients(design, t, cot))
             times[g].append(time.process_time() - c0)
     return {g: min(v) for g, v in times.items()}
 

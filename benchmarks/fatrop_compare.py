@@ -29,7 +29,7 @@ from typing import Any, Callable
 import casadi as ca
 import numpy as np
 
-from codesign import constraints, geometry
+from codesign import aerodynamics, geometry
 from codesign import glider as gl
 from codesign.ocp import CASADI, N_POINT, GliderOCP, compiled_point_aero, refine_primal
 from codesign.task import load_task
@@ -160,7 +160,7 @@ def main() -> None:
     x0 = np.asarray(o.initial_states[a.state], dtype=float)
     design2 = geometry.NACA4412 + 0.02 * np.abs(geometry.NACA4412) * np.random.default_rng(0).standard_normal(18)
     design2[17] = geometry.NACA4412[17]
-    W, W2 = (np.asarray(constraints.design_maps(task.check_design(d), task)[0]).ravel()
+    W, W2 = (np.asarray(aerodynamics.task_maps(task.check_design(d), task)[0]).ravel()
              for d in (geometry.NACA4412, design2))
     point = compiled_point_aero(ocp.aero_fn) or ocp.aero_fn
     L = LiftedOCP(ocp, point)

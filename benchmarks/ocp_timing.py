@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from codesign import constraints, geometry
+from codesign import aerodynamics, geometry
 from codesign.evaluator import Evaluator
 from codesign.ocp import GliderOCP
 from codesign.task import Task, load_task
@@ -38,9 +38,9 @@ def time_ocp(task: Task, label: str) -> dict[str, float]:
     ocp = GliderOCP(task)
     ocp.prepare()
     build = time.process_time() - t0
-    W0 = np.asarray(constraints.design_maps(geometry.NACA4412, task)[0]).ravel()
+    W0 = np.asarray(aerodynamics.task_maps(geometry.NACA4412, task)[0]).ravel()
     t0 = time.process_time()
-    W1 = np.asarray(constraints.design_maps(step_design(), task)[0]).ravel()
+    W1 = np.asarray(aerodynamics.task_maps(step_design(), task)[0]).ravel()
     fit = time.process_time() - t0
     cold, warm, it_c, it_w, ok = [], [], [], [], []
     for x0 in task.ocp.initial_states:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from codesign import constraints, geometry
+from codesign import aerodynamics, geometry
 from codesign.ocp import GliderOCP
 from codesign.sensitivity import OCPSensitivity
 from codesign.task import load_task
@@ -39,8 +39,8 @@ def main() -> None:
         task = base.with_overrides(horizon=N, initial_states=[list(x0)], max_cpu_time=900.0, max_iter=3000)
         ocp = GliderOCP(task)
         ocp.prepare()
-        W0 = np.asarray(constraints.design_maps(geometry.NACA4412, task)[0]).ravel()
-        W1 = np.asarray(constraints.design_maps(psi1, task)[0]).ravel()
+        W0 = np.asarray(aerodynamics.task_maps(geometry.NACA4412, task)[0]).ravel()
+        W1 = np.asarray(aerodynamics.task_maps(psi1, task)[0]).ravel()
         cold = ocp.solve(W0, x0)
         warm = ocp.solve(W1, x0, cold, warm=True) if cold.success else cold
         if not warm.success:
@@ -73,10 +73,10 @@ def main() -> None:
     slopes["warm forward"] = float(np.polyfit(x, np.log([r[3] for r in rows]), 1)[0])
     print("log-log slopes (time ~ N^slope): " + ", ".join(f"{k} {v:.2f}" for k, v in slopes.items()))
     task = base
-    W = constraints.design_maps(geometry.NACA4412, task)[0]
-    constraints.design_gradients(geometry.NACA4412, task, np.ones(np.asarray(W).shape))
+    W = aerodynamics.task_maps(geometry.NACA4412, task)[0]
+    aerodynamics.design_gradients(geometry.NACA4412, task, np.ones(np.asarray(W).shape))
     t0 = time.process_time()
-    [np.asarray(x) for x in constraints.design_gradients(geometry.NACA4412, task, np.ones(np.asarray(W).shape))]
+    [np.asarray(x) for x in aerodynamics.design_gradients(geometry.NACA4412, task, np.ones(np.asarray(W).shape))]
     chain = time.process_time() - t0
     print(f"chain rule through the fit (dPhi/dw -> dPhi/dpsi, plus dg/dpsi): {chain:.2f} s per design (N-independent)")
     if a.out:

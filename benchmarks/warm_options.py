@@ -83,7 +83,7 @@ def log_summary(path: Path) -> list[dict[str, int]]:
 
 
 def replay(task_name: str, variant: str, steps: int, log_dir: Path | None = None) -> None:
-    from codesign import constraints
+    from codesign import aerodynamics
     from codesign import ocp as ocpmod
     from codesign.ocp import GliderOCP
     from codesign.task import load_task
@@ -94,7 +94,7 @@ def replay(task_name: str, variant: str, steps: int, log_dir: Path | None = None
     if len(rows) <= steps:
         raise SystemExit(f"error: {path} has {len(rows)} evaluations, fewer than --steps + 1 = {steps + 1}")
     designs = [np.array(json.loads(r["row"]["design"])) for r in rows[:steps + 1]]
-    Ws = [np.asarray(constraints.design_maps(d, task)[0]).ravel() for d in designs]
+    Ws = [np.asarray(aerodynamics.task_maps(d, task)[0]).ravel() for d in designs]
     ocpmod.IPOPT_WARM = {**ocpmod.IPOPT_WARM, **VARIANTS[variant]}
     if log_dir is not None:
         log_dir.mkdir(parents=True, exist_ok=True)

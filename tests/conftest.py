@@ -23,7 +23,11 @@ PERCHING_STATES = [[-8.5, 1.0, 0.0, 0.0, 6.0, 3.0, 0.0], [-10.0, 0.0, 0.0, 0.0, 
 #: levels (6 x 1, then 6 x 2): the task files' kind of mesh, small, without perching's graded start
 #: (test_ocp checks the grading on its own).
 SHORT = dict(horizon=6, segments=2, uniform_steps=True, cold_levels=2, initial_states=PERCHING_STATES,
-             duration_guess=0.36, start_steps=[])
+             duration_guess=0.36, start_steps=[], reference="none")
+#: The scoring rule's reference stage on the short task (tests that exercise it): NeuralFoil itself
+#: for the final solves, a small screening fit (its degree only ranks the starts).
+SHORT_REFERENCE = dict(reference="neuralfoil", screen_degree_alpha=40, screen_degree_re=12, screen_n_alpha=64,
+                       screen_n_re=24)
 #: Overrides that make a horizon-only override mean N plain intervals (no segments, no sequencing).
 PLAIN = dict(segments=1, cold_levels=1)
 
@@ -36,8 +40,10 @@ def short_perching(**extra) -> Task:
 def write_short_task_file(path: Path, horizon: int = SHORT["horizon"],
                           states: list[list[float]] = PERCHING_STATES,
                           duration_guess: float = SHORT["duration_guess"],
-                          segments: int = SHORT["segments"], cold_levels: int = SHORT["cold_levels"]) -> Path:
-    """tasks/perching.toml with an absolute platform path and a short horizon, written to `path`."""
+                          segments: int = SHORT["segments"], cold_levels: int = SHORT["cold_levels"],
+                          reference: bool = False) -> Path:
+    """tasks/perching.toml with an absolute platform path and a short horizon, written to `path`;
+    the scoring rule's reference stage off unless `reference` (then `SHORT_REFERENCE`'s screening fit)."""
     text = (TASKS_DIR / "perching.toml").read_text()
     platform = (TASKS_DIR / "glider.toml").resolve()
     text, n1 = re.subn(r'(?m)^platform = ".*"$', f'platform = "{platform}"', text)
@@ -50,6 +56,10 @@ def write_short_task_file(path: Path, horizon: int = SHORT["horizon"],
     text, n7 = re.subn(r"(?m)^uniform_steps = \w+", "uniform_steps = true", text)
     text, n8 = re.subn(r"(?m)^start_steps = .*$", "start_steps = []", text)
     assert (n1, n2, n3, n4, n5, n6, n7, n8) == (1,) * 8, "tasks/perching.toml changed layout"
+    settings = SHORT_REFERENCE if reference else {"reference": "none"}
+    for key, value in settings.items():
+        text, n = re.subn(rf"(?m)^{key} = [^#\n]*", f"{key} = {value!r}".replace("'", '"'), text)
+        assert n == 1, f"tasks/perching.toml has no single '{key}'"
     path.write_text(text)
     return path
 

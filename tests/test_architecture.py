@@ -58,7 +58,7 @@ def reachable(module: str) -> set[str]:
     return seen
 
 
-SOLVER_SIDE = {"codesign.ocp", "codesign.sensitivity", "codesign.evaluator"}
+SOLVER_SIDE = {"codesign.ocp", "codesign.model_ocp", "codesign.sensitivity", "codesign.evaluator"}
 HARNESS = {"codesign.runner", "codesign.bench", "codesign.cli", "codesign.executor",
            "codesign.dask_executor", "codesign.journal", "codesign.report", "codesign.figures",
            "codesign.rescore", "codesign.validation"}
@@ -68,10 +68,12 @@ RULES = [
     (["codesign.report", "codesign.figures", "codesign.rundata"], SOLVER_SIDE | {"codesign.runner"},
      "the report draws from saved data alone"),
     (["codesign.geometry", "codesign.neuralfoil_jax", "codesign.surrogate", "codesign.constraints",
-      "codesign.glider"], SOLVER_SIDE | HARNESS | {"codesign.strategies"},
+      "codesign.aerodynamics", "codesign.glider"], SOLVER_SIDE | HARNESS | {"codesign.strategies"},
      "physics and aerodynamics know nothing of the solver, runner or CLI"),
-    (["codesign.evaluator", "codesign.ocp", "codesign.sensitivity"],
+    (["codesign.evaluator", "codesign.ocp", "codesign.model_ocp", "codesign.sensitivity"],
      HARNESS | {"codesign.strategies"}, "the evaluator does not own the clock"),
+    (["codesign.ocp", "codesign.model_ocp"], {"codesign.aerodynamics", "codesign.constraints", "codesign.evaluator"},
+     "the OCPs know nothing about designs or NeuralFoil: the wing model is an argument"),
     (["codesign.strategies", "codesign.strategies.nested", "codesign.strategies.nested_sqp",
       "codesign.strategies.penalty"],
      HARNESS, "a strategy knows nothing of the runner that drives it"),

@@ -74,6 +74,24 @@ def test_evaluate_json(task_file, naca_record):
     assert d["cpu_s"] > 0
 
 
+@pytest.mark.slow
+def test_evaluate_json_gives_both_models(tmp_path):
+    """With the reference stage on, `evaluate --json` gives Phi under NeuralFoil beside the task
+    surrogate's (the paper's quantity), per state and their gap; `--no-reference` leaves it out."""
+    f = write_short_task_file(tmp_path / "short_reference.toml", reference=True)
+    p = codesign("evaluate", "--task", f, "--json")
+    assert p.returncode == 0, p.stderr[-3000:]
+    d = json.loads(p.stdout)
+    assert len(d["costs_reference"]) == len(PERCHING_STATES) and all(c is not None for c in d["costs_reference"])
+    assert d["phi_reference"] == pytest.approx(float(np.mean(d["costs_reference"])), rel=1e-12)
+    assert d["reference_gap"] == pytest.approx(d["phi_reference"] / d["cost"] - 1, rel=1e-9)
+    assert d["score"]["reference"]["screen"]["degree"] == [40, 12]
+    text = codesign("evaluate", "--task", f)
+    assert "Phi under NeuralFoil itself (the reference model)" in text.stdout
+    plain = codesign("evaluate", "--task", f, "--json", "--no-reference")
+    assert "phi_reference" not in json.loads(plain.stdout) and json.loads(plain.stdout)["cost"] == pytest.approx(d["cost"])
+
+
 # the Kulfan-dict form through the CLI runs under `make test-slow`; the dict's parsing is
 # tested in-process (test_geometry::test_load_list_and_kulfan_forms)
 @pytest.mark.parametrize("form", ["list", pytest.param("kulfan", marks=pytest.mark.slow)])
@@ -201,12 +219,14 @@ def test_report_from_runner_output(tmp_path, short_evaluator, naca_record):
     text = md.read_text()
     row = next(ln for ln in text.splitlines() if ln.startswith("| fixed |"))
     cells = [c.strip() for c in row.strip("|").split("|")]
-    # perching (ours): the short test mesh is deliberately coarse, so its audit fails and says so
-    assert cells[1] == f"{naca_record.cost:.2f} (verify FAILED)"
+    # perching (ours): the short task scores without the reference stage, so its NeuralFoil number is
+    # missing and marked; the short test mesh is deliberately coarse, so its audit fails and says so
+    assert cells[1] == "n/a (verify FAILED) (model gap > 2%)"
+    assert cells[2:4] == [f"{naca_record.cost:.2f}", "n/a"]  # the task surrogate's Phi, no gap
     result = json.loads((run_dir / "result.json").read_text())
     assert result["verify"]["passed"] is False and (run_dir / "final_solutions.npz").is_file()
-    assert cells[2] == "19.06"                     # perching (paper)
-    assert cells[3] == "not run"                   # landing (ours)
+    assert cells[4] == "19.06"                     # perching (paper)
+    assert cells[5] == "not run"                   # landing (ours)
     assert (tmp_path / "results.csv").is_file() and (tmp_path / "evaluations.csv").is_file()
     gen = text.split("## Generalisation")[1].split("\n## ")[0]
     # the short mesh's audit fails on the validation states too, and the row says so

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from codesign import constraints as cons
+from codesign import aerodynamics as aero
 from codesign import geometry, interrupt, runner
 from codesign.ocp import GliderOCP
 from codesign.task import load_task
@@ -39,7 +39,7 @@ def test_sigint_inside_ipopt_raises_instead_of_failing_the_solve():
     assert interrupt.install()
     ocp = GliderOCP(task)
     ocp.prepare(warm=False)
-    W = np.asarray(cons.design_maps(geometry.NACA4412, task)[0])
+    W = np.asarray(aero.task_maps(geometry.NACA4412, task)[0])
     x0 = np.array(task.ocp.initial_states[1])
     full = ocp.solve(W, x0, warm=False)
     assert full.success and full.iterations > 20  # the solve being interrupted is a long one

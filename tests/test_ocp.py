@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from codesign import constraints as cons
+from codesign import aerodynamics as aero
 from codesign import geometry
 from codesign import glider as gl
 from codesign import surrogate as sg
@@ -25,7 +25,7 @@ BOUND_TOL = 1e-6  # IPOPT relaxes bounds by 1e-8 relative (bound_relax_factor)
 
 def naca_W(task) -> np.ndarray:
     """Surrogate coefficients of NACA 4412 for `task`, shape (3, ka+1, kr+1)."""
-    return np.asarray(cons.design_maps(geometry.NACA4412, task)[0])
+    return np.asarray(aero.task_maps(geometry.NACA4412, task)[0])
 
 
 # ---------------------------------------------------------------- independent references
@@ -174,7 +174,7 @@ def test_warm_start_from_perturbed_coefficients(hs_task, hs_ocp, hs_solutions, i
     problem (its lifted coefficients are the new surrogate's)."""
     d = geometry.NACA4412 + 0.002 * np.random.default_rng(11).standard_normal(18)
     d[17] = geometry.NACA4412[17]
-    W2 = np.asarray(cons.design_maps(d, hs_task)[0])
+    W2 = np.asarray(aero.task_maps(d, hs_task)[0])
     x0 = np.array(PERCHING_STATES[i])
     base = hs_solutions[i]
     cold = hs_ocp.solve(W2.ravel(), x0)
@@ -291,7 +291,7 @@ def test_compiled_surrogate_gives_the_interpreted_numbers(monkeypatch):
         p = np.concatenate([0.05 * rng.standard_normal(plain.n_w), rng.standard_normal(7)])
         a, b = np.asarray(g_compiled(v, p)).ravel(), np.asarray(plain.constraint_fn(v, p)).ravel()
         assert np.max(np.abs(a - b)) <= 1e-10 * max(1.0, np.max(np.abs(b)))
-    W = np.asarray(cons.design_maps(geometry.NACA4412, task)[0]).ravel()
+    W = np.asarray(aero.task_maps(geometry.NACA4412, task)[0]).ravel()
     x0 = np.array(PERCHING_STATES[0])
     s1, s0 = compiled.solve(W, x0), plain.solve(W, x0)
     assert s1.success and s0.success

@@ -115,13 +115,14 @@ def score_dict(phi: float | None, sources: list[str], run_sources: list[str] | N
 def make_run(root: Path, task: str, strategy: str, *, budget=600.0, used=100.0, stop="finished",
              phis=(17.4, 16.0, 16.5, 15.0), final=True, result=True, seed=0, verify="pass",
              pooled=None, phi_run=None, standalone=None, sources=None, score=True,
-             peak_rss={"process": 1400.0, "children": 650.0}) -> Path:
+             peak_rss={"process": 1400.0, "children": 650.0}, reference_gap: float | None = 0.0) -> Path:
     """A run directory: trace with the given search Phis (all feasible, at CPU s used*(k+1)/n),
     result.json (the run's own score `phi_run`, "verify" null as in bench cells) and, with
     `score`, score.json: the pooled Phi `pooled` (default min(phis) + 0.1), `standalone`
     (default the pooled Phi), the winning `sources` (default "run" for each state) and
     `verify`: "pass" (a passing audit of the final design, null without one), a verify dict,
-    or None (no "verify" key)."""
+    or None (no "verify" key); its Phi under NeuralFoil is the pooled Phi x (1 + `reference_gap`)
+    (None: scored without the reference stage)."""
     d = root / "runs" / task / strategy / f"seed{seed}"
     d.mkdir(parents=True)
     rows, best = [], np.inf
@@ -151,12 +152,12 @@ def make_run(root: Path, task: str, strategy: str, *, budget=600.0, used=100.0, 
                "score": score_dict(run_phi, ["glide", "homotopy", "own", "continuation"])}
     (d / "result.json").write_text(json.dumps(payload))
     if score:
-        write_score(d, payload, phi, standalone, sources, verify)
+        write_score(d, payload, phi, standalone, sources, verify, reference_gap)
     return d
 
 
 def write_score(d: Path, res: dict, phi: float | None, standalone: float | None, sources: list[str] | None,
-                verify) -> None:
+                verify, reference_gap: float | None = 0.0) -> None:
     """score.json as `codesign rescore` writes it (the no-final-design form when `phi` is None)."""
     cell = f"{res['task']}/{res['strategy']}/seed{res['seed']}"
     base = {"cell": cell, "task": res["task"], "strategy": res["strategy"], "seed": res["seed"],
@@ -173,6 +174,10 @@ def write_score(d: Path, res: dict, phi: float | None, standalone: float | None,
             out["verify"] = verify_dict(res["task"], res["final_record"]["design"], phi)
         elif verify is not None:
             out["verify"] = verify
+        if reference_gap is not None:
+            out["phi_reference"], out["reference_gap"] = phi * (1 + reference_gap), reference_gap
+            out["score"]["phi_reference"] = out["phi_reference"]
+            out["score"]["reference"] = {"rule": "test reference rule", "verified": True, "states": []}
     (d / "score.json").write_text(json.dumps(out))
 
 
@@ -214,10 +219,10 @@ def test_files_exist(synthetic):
 
 def test_cost_table_has_ours_beside_the_papers(synthetic):
     md = synthetic[1].read_text()
-    assert table_row(md, "fixed")[1:5] == ["17.50", "19.06", "18.80", "182.94"]
-    assert table_row(md, "nested")[1:5] == ["15.10", "13.43", "not run", "131.01"]
+    assert table_row(md, "fixed")[1:9] == ["17.50", "17.50", "+0.0 %", "19.06", "18.80", "18.80", "+0.0 %", "182.94"]
+    assert table_row(md, "nested")[1:9] == ["15.10", "15.10", "+0.0 %", "13.43", "not run", "not run", "n/a", "131.01"]
     assert table_row(md, "evolutionary")[1] == "incomplete"
-    assert table_row(md, "cmaes")[3].startswith("n/a")  # never found a feasible design
+    assert table_row(md, "cmaes")[5].startswith("n/a")  # never found a feasible design
 
 
 def rows_of(root: Path) -> dict:
@@ -322,12 +327,12 @@ def test_failed_and_missing_verification(tmp_path):
     text = report.make_report(tmp_path).read_text()
     runs = text.split("## Runs")[1].split("\n## ")[0]
     nested = table_row(runs, "perching | nested")
-    assert nested[15:20] == ["FAILED (local_error, replay)", "4.0e-03", "-0.20%", "8.00%", "ok"]
-    assert table_row(runs, "perching | fixed")[15] == "not verified"
-    assert table_row(runs, "landing | fixed")[15:18] == ["passed", "2.0e-05", "-0.20%"]
+    assert nested[17:22] == ["FAILED (local_error, replay)", "4.0e-03", "-0.20%", "8.00%", "ok"]
+    assert table_row(runs, "perching | fixed")[17] == "not verified"
+    assert table_row(runs, "landing | fixed")[17:20] == ["passed", "2.0e-05", "-0.20%"]
     cost = text.split("## Runs")[0]
     assert table_row(cost, "nested")[1] == "15.10 (verify FAILED)"
-    assert table_row(cost, "fixed")[1] == "17.50 (not verified)" and table_row(cost, "fixed")[3] == "18.80"
+    assert table_row(cost, "fixed")[1] == "17.50 (not verified)" and table_row(cost, "fixed")[5] == "18.80"
     assert "Landing (paper) [1]" in cost and "cbe0783 gives 30.20 for Fixed" in cost and "paper_gap.md" in cost
     assert "'(verify FAILED)'" in cost and "'(not verified)'" in cost
     section = text.split("## Verification")[1].split("\n## ")[0]
@@ -359,7 +364,7 @@ def test_refinement_failure_is_named(tmp_path):
     assert not v["passed"]
     make_run(tmp_path, "perching", "nested", verify=v)
     text = report.make_report(tmp_path).read_text()
-    assert table_row(text, "perching | nested")[15:18] == ["FAILED (refinement)", "2.0e-05", "-3.00%"]
+    assert table_row(text, "perching | nested")[17:20] == ["FAILED (refinement)", "2.0e-05", "-3.00%"]
 
 
 def test_unconverged_state_and_no_final_design(tmp_path):
@@ -376,8 +381,8 @@ def test_unconverged_state_and_no_final_design(tmp_path):
     make_run(tmp_path, "perching", "nested", verify=v)
     make_run(tmp_path, "perching", "cmaes", final=False, phis=())
     text = report.make_report(tmp_path).read_text()
-    assert table_row(text, "perching | nested")[15:17] == ["FAILED (converged)", "2.0e-05"]
-    assert table_row(text, "perching | cmaes")[15] == "n/a (no final design)"
+    assert table_row(text, "perching | nested")[17:19] == ["FAILED (converged)", "2.0e-05"]
+    assert table_row(text, "perching | cmaes")[17] == "n/a (no final design)"
     section = text.split("## Verification")[1]
     row = next(ln for ln in section.splitlines() if ln.startswith("| perching | nested | 0 | 3 |"))
     cells = table_row(row, "perching | nested")
@@ -455,7 +460,7 @@ def test_median_and_range_over_seeds(seeds):
     stats = rundata.seed_stats(rundata.runs_frame(rundata.load_runs(root)))
     assert stats.loc[("perching", "cmaes")].tolist() == [15.0, 13.0, 16.0, 3]
     runs = section(md, "Runs")
-    assert table_row(runs, "perching | cmaes | 1")[4:7] == ["16.00", "16.30", "16.48"]
+    assert table_row(runs, "perching | cmaes | 1")[4:9] == ["16.00", "16.00", "+0.0 %", "16.30", "16.48"]
     assert table_row(runs, "perching | cmaes | 1")[-1] == "run,pool:nested/seed0,run,run"
     rows = {(r["strategy"], r["seed"]): r for r in csv.DictReader(open(root / "results.csv"))}
     assert float(rows["cmaes", "1"]["standalone_gap"]) == pytest.approx(0.03)
@@ -551,7 +556,8 @@ def test_quick_bench_says_what_it_is_and_drops_the_paper(tmp_path):
     text = report.make_report(tmp_path).read_text()
     first = text.splitlines()[0]
     assert first.startswith("# QUICK SMOKE BENCH (horizon = 8, h_max = 0.4; 20 CPU s per run)") and "not the benchmark" in first
-    assert "(paper)" not in text and "| Method | Perching (ours) | Landing (ours) |" in text
+    assert "(paper)" not in text and ("| Method | Perching (ours: NeuralFoil) | Perching (ours: task surrogate) | gap | "
+                                      "Landing (ours: NeuralFoil) | Landing (ours: task surrogate) | gap |") in text
     for name in ("convergence", "anytime", "trajectories", "airfoils"):
         assert (tmp_path / f"{name}_perching.png").is_file()
     (tmp_path / "bench.json").write_text(json.dumps({"quick": False, "budget_cpu_s": 20.0}))
@@ -605,3 +611,30 @@ def test_head_to_head_cpu_to_the_same_phi(tmp_path):
     assert table_row(table, "landing")[1:] == ["0", "16.00 (300.0 s)", "15.80 (150.0 s)", "150.0 s", "0.50",
                                               "not reached"]
     assert rundata.head_to_head(rundata.load_runs(tmp_path), "nested-sqp", "cmaes").empty
+
+
+def test_the_table_ranks_by_neuralfoil_and_marks_the_model_gap(tmp_path):
+    """Phi under NeuralFoil first, the task surrogate's beside it and the gap; a cell whose gap
+    exceeds the task's [verify] reference_change_max (2 %) or has no NeuralFoil number is marked;
+    the ranking follows NeuralFoil's Phi and names the gains over Fixed that do not survive."""
+    make_run(tmp_path, "perching", "fixed", used=40.0, phis=(17.4,), pooled=20.0, reference_gap=0.01)
+    make_run(tmp_path, "perching", "nested", pooled=16.0, reference_gap=0.30)   # 20.80 under NeuralFoil
+    make_run(tmp_path, "perching", "cmaes", pooled=18.0, reference_gap=0.015)   # 18.27
+    make_run(tmp_path, "perching", "sequential", pooled=19.0, reference_gap=None)  # never scored so
+    md = report.make_report(tmp_path).read_text()
+    cost = md.split("## Runs")[0]
+    assert table_row(cost, "fixed")[1:4] == ["20.20", "20.00", "+1.0 %"]
+    assert table_row(cost, "nested")[1:4] == ["20.80 (model gap > 2%)", "16.00", "+30.0 %"]
+    assert table_row(cost, "cmaes")[1:4] == ["18.27", "18.00", "+1.5 %"]
+    assert table_row(cost, "sequential")[1:4] == ["n/a (model gap > 2%)", "19.00", "n/a"]
+    assert "'(model gap > x %)'" in cost
+    ranked = cost.split("### Ranked by Phi under NeuralFoil")[1]
+    order = [table_row(ln, ln.split("|")[1].strip())[1] for ln in ranked.splitlines() if re.match(r"\| \d+ \|", ln)]
+    assert order == ["cmaes", "fixed", "nested"]
+    assert table_row(ranked, "3")[1:5] == ["nested", "20.80", "16.00", "1"]  # first under the surrogate
+    assert "under NeuralFoil cmaes still do; nested no longer does." in ranked
+    runs = section(md, "Runs")
+    assert table_row(runs, "perching | nested | 0")[4:7] == ["20.80", "16.00", "+30.0 % (marked)"]
+    rows = {r["strategy"]: r for r in csv.DictReader(open(tmp_path / "results.csv"))}
+    assert float(rows["nested"]["phi_reference"]) == pytest.approx(20.8) and rows["nested"]["reference_marked"] == "True"
+    assert rows["cmaes"]["reference_marked"] == "False" and rows["sequential"]["phi_reference"] == ""

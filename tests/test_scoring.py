@@ -154,3 +154,71 @@ def test_progress_lines_name_each_state_as_it_is_decided(short_evaluator, far_de
     for i, (line, s) in enumerate(zip(lines[1:], score.states)):
         assert line.startswith(f"state {i + 1}/{n}: terminal cost {s.solution.terminal_cost:.2f}")
         assert f"from {s.candidates[s.winner].source}" in line
+
+
+# ------------------------------------------------------------------ the reference stage
+def test_distinct_keeps_the_first_of_each_local_solution(naca_record):
+    from codesign.scoring import Candidate, distinct
+
+    a, b = naca_record.solutions
+    same = type(a)(**{**a.__dict__, "objective": a.objective * (1 + 1e-12), "extras": {}})
+    out = distinct([Candidate("x", a), Candidate("y", same), Candidate("z", b)])
+    assert [c.source for c in out] == ["x", "z"]
+
+
+def test_the_reference_stage_scores_under_neuralfoil(short_evaluator, far_design):
+    """The reference stage (module docstring of codesign.scoring): every distinct converged task
+    candidate screened, the best `reference_solves` solved under NeuralFoil, the lowest audited
+    objective wins; Phi_reference is the mean terminal cost of those winners, with the gap."""
+    from conftest import SHORT_REFERENCE
+
+    from codesign.evaluator import Evaluator
+    from codesign.scoring import distinct
+
+    ev = Evaluator(short_evaluator.task.with_overrides(**SHORT_REFERENCE, reference_solves=2))
+    sc = Scorer(ev).score(far_design)
+    assert sc.reference_states is not None and len(sc.reference_states) == len(sc.states)
+    for task_state, ref_state in zip(sc.states, sc.reference_states):
+        starts = distinct([c for c in task_state.candidates if c.solution.success])
+        assert len(ref_state.screened) == len(starts)
+        assert [s["source"] for s in ref_state.screened] == [c.source for c in starts]
+        assert 1 <= len(ref_state.candidates) <= 2
+        screened = sorted((s for s in ref_state.screened if s["converged"]), key=lambda s: s["objective"])
+        assert ref_state.candidates[0].screened["objective"] == pytest.approx(screened[0]["objective"], rel=1e-12)
+        for c in ref_state.candidates:
+            assert c.solution.extras["model"] == "reference"
+            assert ev.model_ocp.mismatch(ev.wing_models(far_design)["reference"], c.solution) < 1e-6
+        _check_rule(ref_state, ev.task.score.verify_candidates)
+    assert sc.phi_reference == pytest.approx(np.mean([s.solution.terminal_cost for s in sc.reference_states]))
+    assert sc.reference_gap == pytest.approx(sc.phi_reference / sc.phi - 1)
+    d = sc.to_dict()
+    assert d["phi_reference"] == pytest.approx(sc.phi_reference) and "rule" in d["reference"]
+    assert d["reference"]["screen"]["degree"] == [40, 12] and len(d["reference"]["states"]) == 2
+    # without the stage (the short task's default) there is no reference number
+    plain = Scorer(short_evaluator).score(far_design)
+    assert plain.reference_states is None and "phi_reference" not in plain.to_dict()
+    assert plain.phi == pytest.approx(sc.phi, rel=1e-12)
+
+
+@pytest.mark.slow
+def test_pooled_score_under_neuralfoil(tiny_bench, tmp_path):
+    """`codesign rescore` with the reference stage: score.json carries Phi under NeuralFoil beside
+    the task surrogate's and their gap, the reference winners are saved, and a changed rule key
+    (an override) makes the scores stale."""
+    from conftest import SHORT_REFERENCE
+
+    out = tmp_path / "b"
+    shutil.copytree(tiny_bench, out)
+    over = {**SHORT, **SHORT_REFERENCE}
+    lines = rescore.rescore_bench(out, overrides=over, log=None, refine=False)
+    assert [r["error"] for r in lines] == [None, None] and all(r["phi_reference"] is not None for r in lines)
+    for name in ("fixed", "cmaes"):
+        cell = out / "runs" / "perching" / name / "seed0"
+        d = json.loads((cell / rescore.SCORE).read_text())
+        assert d["phi_reference"] == pytest.approx(d["score"]["phi_reference"])
+        assert d["reference_gap"] == pytest.approx(d["phi_reference"] / d["phi"] - 1)
+        sols = journal.load_solutions(cell / rescore.SCORED_REFERENCE)
+        assert np.mean([s.terminal_cost for s in sols]) == pytest.approx(d["phi_reference"], rel=1e-12)
+    assert all(r.get("kept") for r in rescore.rescore_bench(out, overrides=over, log=None, refine=False))
+    changed = rescore.rescore_bench(out, overrides={**over, "reference_solves": 1}, log=None, refine=False)
+    assert not any(r.get("kept") for r in changed)

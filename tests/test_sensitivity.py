@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from codesign import constraints as cons
+from codesign import aerodynamics as aero
 from codesign import geometry
 from codesign.evaluator import Evaluator
 from codesign.gradcheck import fd_steps, gradcheck
@@ -26,7 +26,7 @@ def short_task():
 @pytest.fixture(scope="module")
 def solved(short_task):
     ocp = GliderOCP(short_task)
-    W = np.asarray(cons.design_maps(geometry.NACA4412, short_task)[0]).ravel()
+    W = np.asarray(aero.task_maps(geometry.NACA4412, short_task)[0]).ravel()
     sol = ocp.solve(W, np.array(STATE), tol=1e-10)
     assert sol.success, sol.status
     return ocp, W, sol
@@ -112,14 +112,14 @@ def test_chain_rule_in_float32_matches_float64_and_finite_differences():
     task = load_task("perching")
     psi = geometry.NACA4412.copy()
     cot = np.random.default_rng(0).standard_normal((3,) + task.surrogate.shape)
-    g32, _, j32 = (np.asarray(x) for x in cons.design_gradients(psi, task, cot, "float32"))
-    g64, _, j64 = (np.asarray(x) for x in cons.design_gradients(psi, task, cot, "float64"))
+    g32, _, j32 = (np.asarray(x) for x in aero.design_gradients(psi, task, cot, "float32"))
+    g64, _, j64 = (np.asarray(x) for x in aero.design_gradients(psi, task, cot, "float64"))
     assert np.max(np.abs(g32 - g64)) <= 1e-4 * np.max(np.abs(g64))
     assert np.max(np.abs(j32 - j64)) <= 1e-4 * np.max(np.abs(j64))
     for i in (0, 9, 16):  # an upper weight, a lower weight, the LE weight
         e = np.zeros(18)
         e[i] = 1e-5
-        fd = (np.asarray(cons.design_maps(psi + e, task)[1]) - np.asarray(cons.design_maps(psi - e, task)[1])) / 2e-5
+        fd = (np.asarray(aero.task_maps(psi + e, task)[1]) - np.asarray(aero.task_maps(psi - e, task)[1])) / 2e-5
         assert np.allclose(j32[:, i], fd, rtol=1e-3, atol=1e-6), (i, j32[:, i], fd)
 
 

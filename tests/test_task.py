@@ -187,6 +187,13 @@ def test_unknown_key_names_the_closest(tmp_path: Path, line: str, repl: str, sec
     (r"^n_alpha = .*$", "n_alpha = 1", "[envelope]: 'n_alpha' must be >= 2"),
     (r"^model_size = .*$", 'model_size = "huge"', "[surrogate]: 'model_size' must be one of"),
     (r"^verify_candidates = .*$", "verify_candidates = 0", "[score]: 'verify_candidates' must be >= 1"),
+    (r"^reference = .*$", 'reference = "xfoil"', "[score]: 'reference' must be one of"),
+    (r"^screen_alpha_deg = .*$", "screen_alpha_deg = 25.0",
+     "[score]: 'screen_alpha_deg' must exceed the gate's 0.5 point, the envelope's alpha edge plus [surrogate] "
+     "'gate_margin_deg' (27 deg), got 25.0"),
+    (r"^screen_n_re = .*$", "screen_n_re = 72", "[score]: 'screen_n_re' must exceed 'screen_degree_re'"),
+    (r"^reference_max_cpu_time = .*$", "reference_max_cpu_time = 0", "[score]: 'reference_max_cpu_time' must be > 0"),
+    (r"^reference_change_max = .*$", "reference_change_max = -0.02", "[verify]: 'reference_change_max' must be > 0"),
     (r"^cm_rms_max = .*$", "cm_rms_max = 0.0", "[verify]: 'cm_rms_max' must be > 0"),
     (r"^nested = .*$", 'nested = "13.43"', "[paper]: 'nested' must be a number"),
 ])
@@ -197,6 +204,21 @@ def test_wrong_kind_names_file_section_and_key(tmp_path: Path, line: str, repl: 
 def test_nan_in_an_initial_state_names_its_entry(tmp_path: Path) -> None:
     text = _edit(r"^    \[-8\.5, 0\.0, 0\.0, 0\.0, 6\.0, ", "    [-8.5, 0.0, 0.0, 0.0, nan, ")
     _raises(_write(tmp_path, text), "[ocp]: 'initial_states'[1][4] must be a finite number, got nan")
+
+
+@pytest.mark.parametrize("key, section", [("reference_solves", "[score]"), ("screen_degree_alpha", "[score]"),
+                                          ("reference_change_max", "[verify]")])
+def test_the_reference_stage_keys_are_required(tmp_path: Path, key: str, section: str) -> None:
+    """The reference stage is decided in the task file before any result: no key defaults."""
+    _raises(_write(tmp_path, _edit(rf"^{key} = .*$", "")), section, "missing key", f"'{key}'")
+
+
+def test_score_overrides_are_checked() -> None:
+    t = tk.load_task("perching")
+    assert t.with_overrides(reference="none").score.uses_reference is False
+    assert t.with_overrides(screen_degree_alpha=40).fingerprint() == t.fingerprint()  # the rule changes no evaluation
+    with pytest.raises(tk.TaskError, match="'screen_n_alpha' must exceed 'screen_degree_alpha'"):
+        t.with_overrides(screen_degree_alpha=300)
 
 
 @pytest.mark.parametrize("key", ["te_thickness_min", "te_thickness_max"])

@@ -13,14 +13,14 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from codesign import constraints as cons
+from codesign import aerodynamics as aero
 from codesign import geometry
 from codesign import glider as gl
 from codesign import verify as vf
 from codesign.evaluator import Evaluator
 from codesign.ocp import GliderOCP, refine_primal
 
-from conftest import short_perching
+from conftest import SHORT_REFERENCE, short_perching
 
 OMEGA = 6.0  # rad/s: the oscillator x'' = -omega^2 x
 
@@ -120,7 +120,7 @@ def test_rigid_body_equations_agree_with_the_glider_module():
     """Two codes, one physics: the Newton-Euler form here against glider.dynamics."""
     task = short_perching()
     p = task.glider
-    wing = vf.surrogate_wing(task, np.asarray(cons.design_maps(geometry.NACA4412, task)[0]).ravel())
+    wing = vf.surrogate_wing(task, np.asarray(aero.task_maps(geometry.NACA4412, task)[0]).ravel())
     f = vf.rigid_body_rhs(p, wing)
     rng = np.random.default_rng(3)
     for _ in range(20):
@@ -193,3 +193,51 @@ def test_the_short_mesh_is_uniform_and_sequenced(short_audit):
     assert report.mesh == {"horizon": o.horizon, "segments": o.segments, "intervals": o.horizon * o.segments,
                            "refined_segments": 2 * o.segments, "h_min": o.h_min, "h_max": o.h_max,
                            "start_steps": []}
+
+
+# ------------------------------------------------------------------ the aerodynamic checks
+def test_the_reference_check_catches_a_biased_surrogate(short_evaluator, naca_record):
+    """A surrogate whose CL is 0.5 too high and CD half (a deliberately biased fit of NACA 4412)
+    flies its manoeuvres on lift NeuralFoil does not give: re-solved under NeuralFoil itself
+    the terminal costs move by far more than [verify] reference_change_max, where the task's
+    own fit stays within it (the short mesh's other checks fail either way)."""
+    ev, task = short_evaluator, short_evaluator.task.with_overrides(**SHORT_REFERENCE)
+    W = naca_record.W
+    biased = W.reshape((3,) + task.surrogate.shape).copy()
+    biased[0, 0, 0] += 0.5  # T_0 T_0: CL + 0.5 inside the envelope
+    biased[1] *= 0.5        # and half the drag
+    biased = biased.ravel()
+    sols = [ev.ocp.solve(biased, s.x0, s, warm=True) for s in naca_record.solutions]
+    assert all(s.success for s in sols)
+    verifier = vf.Verifier(task, ev.ocp, model_ocp=lambda: ev.model_ocp)
+    honest = verifier.audit(geometry.NACA4412, W, naca_record.solutions, refine=False, reference=True)
+    wrong = verifier.audit(geometry.NACA4412, biased, sols, refine=False, reference=True)
+    limit = task.verify.reference_change_max
+    assert honest.reference_checked and abs(honest.phi_reference_change) <= limit
+    assert abs(wrong.phi_reference_change) > 1.5 * limit and not wrong.passed
+    for s in wrong.states:
+        assert s.checks["reference_converged"] and s.reference_status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+        assert s.neuralfoil_replay_terminal_cost is not None
+    d = wrong.to_dict()
+    for key in ("phi_reference", "phi_reference_change", "phi_neuralfoil_replay", "reference_checked"):
+        assert key in d
+    for key in ("reference_terminal_cost", "reference_change", "neuralfoil_replay_terminal_cost"):
+        assert key in d["states"][0]
+
+
+def test_a_neuralfoil_solution_is_audited_with_neuralfoil(short_evaluator, naca_record):
+    """A solution solved under the reference model: the integrator flies NeuralFoil (its replay
+    matches the solver's cost as closely as the surrogate's own solution's does under the
+    surrogate), and its coefficients match the neuralfoil package at the collocation points."""
+    ev, task = short_evaluator, short_evaluator.task.with_overrides(**SHORT_REFERENCE)
+    sol = ev.solve_under("reference", geometry.NACA4412, naca_record.solutions[0].x0, naca_record.solutions[0])
+    assert sol.success
+    v = vf.Verifier(task, ev.ocp)
+    a = v.audit_state(0, geometry.NACA4412, None, sol, refine=True, model="reference")
+    b = v.audit_state(0, geometry.NACA4412, naca_record.W, naca_record.solutions[0], refine=False)
+    assert a.model == "reference" and a.refined_terminal_cost is None and "refined_converged" not in a.checks
+    assert abs(a.replay_change) < max(2 * abs(b.replay_change), 1e-3)
+    e = a.surrogate_errors
+    assert e["n_points"] > 0 and e["cl_rms"] < 1e-6 and e["cm_rms"] < 1e-6 and e["cd_rel_rms"] < 1e-5
+    # the task solution's own surrogate is not NeuralFoil to that accuracy
+    assert b.surrogate_errors["cl_rms"] > 1e-3

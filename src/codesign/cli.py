@@ -83,17 +83,23 @@ def _evaluate(a: argparse.Namespace) -> int:
     setup = time.process_time() - t0
     if say:
         say(f"ready ({setup:.0f} CPU s); solving {task.n_states} initial states "
-            + ("(cold starts only)" if a.cold_only else "by the scoring rule (cold starts, design homotopy, audit)"))
+            + ("(cold starts only)" if a.cold_only else "by the scoring rule (cold starts, design homotopy, audit"
+               + ("" if a.no_reference or not task.score.uses_reference else "; then under NeuralFoil itself") + ")"))
     if a.cold_only:
         rec, score = ev.evaluate(design), None
     else:
         from .scoring import Scorer
-        score = Scorer(ev, progress=say).score(design)
+        score = Scorer(ev, progress=say).score(design, reference=False if a.no_reference else None)
         rec = score.record()
     d = rec.to_dict(trajectories=a.trajectories)
     d["setup_cpu_s"] = setup
     if score is not None:
         d["score"] = score.to_dict()
+        if score.reference_states is not None:  # Phi under NeuralFoil itself beside the task surrogate's
+            d["phi_reference"] = d["score"]["phi_reference"]
+            d["costs_reference"] = [None if s.solution is None else float(s.solution.terminal_cost)
+                                    for s in score.reference_states]
+            d["reference_gap"] = d["score"]["reference_gap"]
     if a.json:
         print(json.dumps(d))
     else:
@@ -114,6 +120,19 @@ def _evaluate_text(rec, score, ev, label: str, setup: float) -> str:
     if score is not None:
         cold = score.phi_of(("glide", "continuation"))
         lines.append(f"  cold starts alone: Phi = {cold:.4f}")
+    if score is not None and score.reference_states is not None:
+        for s in score.reference_states:
+            sol = s.solution
+            lines.append(f"  state {s.index + 1} under NeuralFoil: "
+                         + ("no converged candidate" if sol is None else
+                            f"cost {sol.terminal_cost:9.4f}  {sol.status:<28} iters {sol.iterations:4d}  "
+                            f"({s.candidates[s.winner].source}){'  verified' if s.verified else '  NOT VERIFIED'}"))
+        t = ev.task.verify.reference_change_max
+        gap = score.reference_gap
+        lines.append(f"  Phi under NeuralFoil itself (the reference model) = {score.phi_reference:.4f}   "
+                     f"{gap:+.2%} from the task surrogate's"
+                     + (f"  MARKED: more than {t:.0%} ([verify] reference_change_max)" if math.isfinite(gap) and abs(gap) > t
+                        else f"  (within {t:.0%})"))
     c = rec.constraints
     lines.append(f"  constraints: mean confidence {c['confidence_mean']:.3f} (>= {ev.task.constraints.confidence_min}), "
                  f"mean L/D {c['lift_to_drag_mean']:.3f} (>= {ev.task.constraints.lift_to_drag_min}), "
@@ -124,7 +143,7 @@ def _evaluate_text(rec, score, ev, label: str, setup: float) -> str:
 
 
 def _verify(a: argparse.Namespace) -> int:
-    from . import constraints as cons
+    from . import aerodynamics as aero
     from . import runner
     from .evaluator import Evaluator
     from .task import TaskError, load_task
@@ -143,7 +162,7 @@ def _verify(a: argparse.Namespace) -> int:
                 raise TaskError(f"{a.run} was run on another definition of task '{task_name}' than "
                                 f"{task.path} (fingerprints {fingerprint} and {task.fingerprint()}): "
                                 f"pass that run's task file with --task")
-            W, ocp = cons.design_maps(task.check_design(design), task)[0], None
+            W, ocp = aero.task_maps(task.check_design(design), task)[0], None
             label = f"{a.run} (the final design; " + (f"the bench's pooled score, {rescore.SCORED_SOLUTIONS})"
                                                       if pooled else f"the run's own score, {runner.FINAL_SOLUTIONS})")
         else:
@@ -152,13 +171,14 @@ def _verify(a: argparse.Namespace) -> int:
             design = geometry.load_design(a.design) if a.design else geometry.NACA4412
             from .scoring import Scorer
             ev = Evaluator(a.task)
-            rec = Scorer(ev).score(design).record()  # what `codesign evaluate` reports
+            rec = Scorer(ev).score(design, reference=False).record()  # what `codesign evaluate` reports (its task stage)
             task, W, solutions, ocp = ev.task, rec.W, rec.solutions, ev.ocp
             label = (a.design or "NACA 4412") + " (scored by the scoring rule)"
     except (geometry.DesignError, TaskError, FileNotFoundError, ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    report = Verifier(task, ocp).audit(design, W, solutions, refine=not a.no_refine)
+    report = Verifier(task, ocp).audit(design, W, solutions, refine=not a.no_refine,
+                                       reference=not a.no_reference and task.score.uses_reference)
     if a.json:
         print(json.dumps(report.to_dict()))
     else:
@@ -191,8 +211,16 @@ def _verify_text(r, label: str) -> str:
             f"max CL {fmt(se.get('cl_max'))}, CD {fmt(se.get('cd_rel_max'))}, CM {fmt(se.get('cm_max'))}",
             f"    lowest NeuralFoil confidence visited {fmt(s.min_confidence_visited)}; "
             f"post-stall time fraction {fmt(s.post_stall_time_fraction, '.1%')}"]
+        if r.reference_checked:
+            lines.append(f"    under NeuralFoil itself: re-solved {fmt(s.reference_terminal_cost, '.4f')} "
+                         f"({fmt(s.reference_change, '+.2%')}, {s.reference_status}); open-loop replay "
+                         f"{fmt(s.neuralfoil_replay_terminal_cost, '.4f')} ({fmt(s.neuralfoil_replay_change, '+.2%')}, reported)")
     lines.append(f"  Phi {fmt(r.phi, '.4f')}  refined {fmt(r.phi_refined, '.4f')} ({fmt(r.phi_change, '+.2%')}, "
                  f"|.| <= {t['refinement_change_max']:.0%})  replayed {fmt(r.phi_replay, '.4f')}")
+    if r.reference_checked:
+        lines.append(f"  Phi under NeuralFoil itself {fmt(r.phi_reference, '.4f')} ({fmt(r.phi_reference_change, '+.2%')}, "
+                     f"|.| <= {t['reference_change_max']:.0%}); open-loop replay under NeuralFoil "
+                     f"{fmt(r.phi_neuralfoil_replay, '.4f')} (reported, not a check)")
     lines.append(f"  {'PASSED' if r.passed else 'FAILED'}  ({r.cpu_s:.1f} CPU s)")
     return "\n".join(lines)
 
@@ -331,6 +359,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--design", help="JSON file: 18 numbers, a Kulfan dict, or {'design': ...}")
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.add_argument("--trajectories", action="store_true", help="include trajectories in --json")
+    e.add_argument("--no-reference", action="store_true",
+                   help="leave out the scoring rule's reference stage (Phi under NeuralFoil itself; several CPU minutes)")
     e.add_argument("--cold-only", action="store_true",
                    help="the Evaluator's plain cold evaluation (what a strategy's first request gets), no homotopy or audit")
     e.add_argument("--allow-infeasible", action="store_true",
@@ -344,6 +374,8 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--run", help="a run directory: audit its final design's saved solutions")
     v.add_argument("--json", action="store_true", help="print one JSON object")
     v.add_argument("--no-refine", action="store_true", help="skip the 2x mesh-refinement re-solve")
+    v.add_argument("--no-reference", action="store_true",
+                   help="skip the two aerodynamic checks (the re-solve under NeuralFoil itself, the replay under it)")
     v.set_defaults(func=_verify)
     r = sub.add_parser("run", epilog=EXIT_HELP["run"], help="run one strategy on one task under a CPU budget")
     r.add_argument("--strategy", required=True, help=f"a registered strategy: {', '.join(strategy_names())} "

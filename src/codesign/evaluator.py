@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from . import aerodynamics as aero
 from . import constraints as cons
 from . import geometry, interrupt
 from . import surrogate as sg
@@ -144,6 +145,8 @@ class Evaluator:
         self._cache: OrderedDict[tuple[bytes, str], EvaluationRecord] = OrderedDict()
         self._cache_size = cache_size
         self._sensitivity: Any = None
+        self._model_ocp: Any = None
+        self._models: OrderedDict[bytes, dict[str, Any]] = OrderedDict()
         self.compile_cpu_s = self._warmup()
         self.n_evaluations = 0
 
@@ -153,7 +156,7 @@ class Evaluator:
         `compile_cpu_s`) stays out of every evaluation's CPU time and every evaluation of a
         design costs the same whichever comes first."""
         t0 = time.process_time()
-        cons.design_maps(geometry.NACA4412, self.task)
+        aero.task_maps(geometry.NACA4412, self.task)
         for ocp in self.ladder:
             ocp.prepare(warm=ocp is self.ocp)
         for x0 in self.task.ocp.initial_states:
@@ -174,6 +177,47 @@ class Evaluator:
         self._sensitivity = OCPSensitivity(self.ocp)
         return time.process_time() - t0
 
+    # ------------------------------------------------------------ the reference model
+    @property
+    def model_ocp(self) -> Any:
+        """The task's OCP under a batched wing model (`codesign.model_ocp.ModelOCP`), built on
+        first use (the reference stage of the scoring rule and `codesign verify` need it)."""
+        if self._model_ocp is None:
+            from .model_ocp import ModelOCP
+            self._model_ocp = ModelOCP(self.ocp, max_cpu_time=self.task.score.reference_max_cpu_time)
+        return self._model_ocp
+
+    def prepare_reference(self) -> float:
+        """Build the model OCP and compile the reference and screening models' maps (one
+        NeuralFoil pass each on NACA 4412), like `_warmup`: a one-off of the scoring rule's
+        reference stage. Returns the CPU seconds spent (0 when already built)."""
+        if self._model_ocp is not None:
+            return 0.0
+        t0 = time.process_time()
+        mo = self.model_ocp
+        Z = np.zeros((len(mo.points), 2)) + [0.0, 0.5 * (self.task.envelope.log_re_min + self.task.envelope.log_re_max)]
+        for m in self.wing_models(geometry.NACA4412).values():
+            m.jacobians(Z), m.hessians(Z, np.ones((len(Z), 3)))
+        return time.process_time() - t0
+
+    def wing_models(self, design: Any) -> dict[str, Any]:
+        """The screening fit and the reference model of one design, as point models
+        (`codesign.aerodynamics`), by name ("screen", "reference"); kept for the last few designs."""
+        psi = self.task.check_design(design)
+        key = psi.tobytes()
+        if key not in self._models:
+            self._models[key] = {aero.SCREEN: aero.screening_model(psi, self.task),
+                                 aero.REFERENCE: aero.reference_model(psi, self.task)}
+            while len(self._models) > 4:
+                self._models.popitem(last=False)
+        self._models.move_to_end(key)
+        return self._models[key]
+
+    def solve_under(self, model: str, design: Any, x0: np.ndarray, start: OCPSolution) -> OCPSolution:
+        """One state's OCP at `design` under the wing model `model` ("screen" or "reference"),
+        warm from `start` (a converged solution of this task's OCP under any model)."""
+        return self.model_ocp.solve(self.wing_models(design)[model], np.asarray(x0, dtype=float), start)
+
     def clear_cache(self) -> None:
         """Forget every cached record (the runner does this before each run it shares an
         Evaluator with, so no strategy is handed another's evaluations for free)."""
@@ -184,7 +228,7 @@ class Evaluator:
         """psi -> (W flat, g, constraint report), without solving any OCP. Raises
         geometry.DesignError for a design outside the sanity box or the task's design box."""
         psi = self.task.check_design(design)
-        W, g, summary = cons.design_maps(psi, self.task)
+        W, g, summary = aero.task_maps(psi, self.task)
         return np.asarray(W).ravel(), np.asarray(g), cons.constraint_report(g, summary, psi)
 
     def evaluate(self, design: Any, start: EvaluationRecord | None = None,
@@ -209,7 +253,7 @@ class Evaluator:
             self._cache.move_to_end(key)
             return self._cache[key]
         t0 = time.process_time()
-        W, g, summary = cons.design_maps(psi, self.task)
+        W, g, summary = aero.task_maps(psi, self.task)
         W = np.asarray(W).ravel()
         g = np.asarray(g)
         report = cons.constraint_report(g, summary, psi)
@@ -263,7 +307,7 @@ class Evaluator:
         rec.cpu_adjoint_s = time.process_time() - t0
         if used:
             dphi_dw = np.mean(grads, axis=0)
-            grad, _, g_jac = cons.design_gradients(psi, self.task, dphi_dw)
+            grad, _, g_jac = aero.design_gradients(psi, self.task, dphi_dw)
             rec.grad, rec.g_jac = np.asarray(grad), np.asarray(g_jac)
         rec.grad_states = used
         rec.cpu_grad_s = time.process_time() - t0

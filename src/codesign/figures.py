@@ -17,7 +17,8 @@ from typing import Any
 import numpy as np
 
 from . import geometry
-from .rundata import (anytime_curves, final_phi, fixed_targets, fmt, improvements, representative,
+from .rundata import (anytime_curves, final_phi, fixed_targets, fmt, improvements, ranked_phi, representative,
+                      shown_record,
                       run_label, runs_frame, strategies_in, task_file, tasks_in, to_float)
 
 COLORS = {"fixed": "tab:green", "sequential": "tab:purple", "evolutionary": "tab:orange",
@@ -264,7 +265,7 @@ def plot_airfoil_evolution(out: Path, runs: list[dict[str, Any]], max_intermedia
 def _best_representative(have: list[dict[str, Any]]) -> dict[str, Any]:
     """The median-Phi seed of the strategy whose median-Phi seed is lowest."""
     reps = [representative([r for r in have if r["strategy"] == s]) for s in strategies_in(have)]
-    return min((r for r in reps if r is not None), key=final_phi)
+    return min((r for r in reps if r is not None), key=ranked_phi)
 
 
 def plot_trajectories(out: Path, runs: list[dict[str, Any]], label: str | None = None) -> list[Path]:
@@ -277,8 +278,8 @@ def plot_trajectories(out: Path, runs: list[dict[str, Any]], label: str | None =
     from matplotlib.lines import Line2D
     paths = []
     for t in tasks_in(runs):
-        have = [r for r in runs if r["task"] == t and final_phi(r) is not None
-                and (r.get("final_record") or {}).get("trajectories")]
+        have = [r for r in runs if r["task"] == t and ranked_phi(r) is not None
+                and (shown_record(r)[0] or {}).get("trajectories")]
         if not have:
             continue
         best = _best_representative(have)
@@ -290,7 +291,7 @@ def plot_trajectories(out: Path, runs: list[dict[str, Any]], label: str | None =
         fig, (axp, axv) = plt.subplots(1, 2, figsize=(13, 4.6), gridspec_kw={"width_ratios": [1.6, 1]})
         n_states, n_nodes = 0, set()
         for r, ls, _ in shown:
-            for i, tr in enumerate(r["final_record"]["trajectories"]):
+            for i, tr in enumerate(shown_record(r)[0]["trajectories"]):
                 if not tr:
                     continue
                 X = np.asarray(tr["X"], dtype=float)
@@ -308,8 +309,8 @@ def plot_trajectories(out: Path, runs: list[dict[str, Any]], label: str | None =
             axp.axhspan(axp.get_ylim()[0], 0, color="saddlebrown", alpha=0.12)
         axp.plot(*target, "kx", ms=11, mew=2.5, zorder=5)
         handles = [Line2D([], [], color=f"C{i}", label=f"state {i + 1}") for i in range(n_states)]
-        handles += [Line2D([], [], color="k", ls=ls, label=f"{name}, Phi {fmt(r.get('phi'))}")
-                    for r, ls, name in shown]
+        handles += [Line2D([], [], color="k", ls=ls, label=f"{name}, Phi {fmt(ranked_phi(r))} "
+                           f"(under {shown_record(r)[1]})") for r, ls, name in shown]
         nodes = "/".join(str(n) for n in sorted(n_nodes))
         handles.append(Line2D([], [], ls="", color="k", **NODE_MARKER, label=f"collocation nodes ({nodes} per path)"))
         handles.append(Line2D([], [], ls="", marker="o", color="k", mfc="none", mew=1.5, ms=7, label="final state"))

@@ -217,8 +217,10 @@ class GliderOCP:
             return V[i0:i0 + 7], V[i0 + 7], V[i0 + 8:i0 + 10], V[i0 + 10:i0 + 13]
 
         g, lbg, ubg = [], [], []
+        rows: dict[str, list[int]] = {}
 
         def add(name: str, expr: Any, lo: Any, hi: Any) -> None:
+            rows.setdefault(name, []).extend(range(len(lbg), len(lbg) + expr.shape[0]))
             g.append(expr)
             lbg.extend(np.broadcast_to(lo, expr.shape[0]).tolist())
             ubg.extend(np.broadcast_to(hi, expr.shape[0]).tolist())
@@ -265,6 +267,8 @@ class GliderOCP:
         eN = V[int(self.node0[-1]):int(self.node0[-1]) + 7] - xt
         terminal = ca.bilin(Qd, eN, eN)
         J += terminal
+        #: row indices of each block of constraints in g, by name (e.g. "lift_c": 3 per point, in point order)
+        self.rows = {k: np.array(v) for k, v in rows.items()}
         return J, ca.vertcat(*g), np.array(lbg), np.array(ubg), terminal
 
     def prepare(self, warm: bool = True) -> None:

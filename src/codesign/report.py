@@ -25,7 +25,8 @@ import pandas as pd
 
 from . import figures
 from .rundata import (BUDGET_FRACTIONS, DETERMINISTIC, HEAD_TO_HEAD, TARGET_LEVELS, TASKS, best_at_fractions,
-                      final_phi, fixed_targets, fmt, generalisation_frame, head_to_head, load_bench, load_runs,
+                      final_phi, final_phi_reference, fixed_targets, fmt, generalisation_frame, head_to_head,
+                      load_bench, load_runs, reference_marked, reference_threshold,
                       paper_numbers, run_winning_sources, runs_frame,
                       seed_stats, standalone_gap, strategies_in, tasks_in, time_to_target, to_float, verify_states,
                       verify_summary, winning_sources, worst_local_error)
@@ -35,7 +36,8 @@ RATIO_TARGET = 1.05
 #: package versions the runs should record; read at report time if they did not
 VERSION_KEYS = ["codesign", "python", "casadi", "jax", "neuralfoil", "numpy", "scipy", "deap", "cma"]
 #: results.csv's columns, one row per run
-RESULT_COLUMNS = ["task", "strategy", "seed", "status", "phi", "phi_run", "phi_standalone", "phi_cold", "phi_own",
+RESULT_COLUMNS = ["task", "strategy", "seed", "status", "phi_reference", "phi", "reference_gap", "reference_marked",
+                  "phi_run", "phi_standalone", "phi_cold", "phi_own",
                   "standalone_gap", "sources", "feasible", "search_best_phi", "budget_cpu_s", "cpu_used_s",
                   "cpu_ratio", "overshoot_s", "n_evaluations", "stop_reason", "paper_phi", "verified",
                   "local_error_max", "phi_refined_change", "replay_change_max", "peak_rss_process_mb",
@@ -44,14 +46,20 @@ RESULT_COLUMNS = ["task", "strategy", "seed", "status", "phi", "phi_run", "phi_s
 AGREEMENT_TOL = 0.02
 #: how a final design that failed `codesign verify`, or has no saved audit, is marked
 MARK_FAILED, MARK_UNVERIFIED = "FAILED", "not verified"
+#: how a cell whose Phi under NeuralFoil and under the task surrogate differ by more than the
+#: task's [verify] reference_change_max is marked (like a failed check)
+MARK_GAP = "model gap"
 #: what the cost table's 'ours' numbers are (printed under it)
 COST_TABLE_NOTE = [
     "Every number in 'ours' is the pooled score (score.json) of the strategy's final feasible design,",
     "by the scoring rule above: the run's own scored solutions and every other cell's final solutions",
-    "of the task, re-solved at the design, the winner per state chosen by the rule. With several seeds",
-    "the cell is the median [min–max] over the seeds with a feasible final design (n seeds). The Runs",
-    "table puts the run's own score, the standalone value (`codesign evaluate`), the cold-only value",
-    "and the search's own best beside it; see NOTES.md.", ""]
+    "of the task, re-solved at the design, the winner per state chosen by the rule. 'NeuralFoil' is",
+    "the rule's reference stage (the same starts solved under NeuralFoil itself: what the table ranks",
+    "by); 'task surrogate' is its Phi under the Chebyshev fit the strategies searched with (the paper's",
+    "quantity); 'gap' is NeuralFoil's / the surrogate's - 1. With several seeds a cell is the median",
+    "[min–max] over the seeds with a feasible final design (n seeds). The Runs table puts the run's own",
+    "score, the standalone value (`codesign evaluate`), the cold-only value and the search's own best",
+    "beside it; see NOTES.md.", ""]
 #: footnotes to the paper's column of a task (caveats of the reference numbers themselves)
 PAPER_NOTES = {
     "landing": "the paper's landing numbers are not reproducible from its public code (cvlab-epfl/AEROCOD "
@@ -130,6 +138,27 @@ def _verify_note(rs: list[dict[str, Any]]) -> str:
     return "".join(f" ({n})" for n in notes)
 
 
+def _gap_note(rs: list[dict[str, Any]]) -> str:
+    """' (model gap > 2 %)' (or its count over seeds) for the runs whose Phi under NeuralFoil and
+    under the task surrogate differ by more than the task's [verify] reference_change_max."""
+    marked = sum(reference_marked(r) for r in rs)
+    if not marked:
+        return ""
+    limit = reference_threshold(rs[0]["task"])
+    what = f"{MARK_GAP} > {limit:.0%}" if limit is not None else MARK_GAP
+    return f" ({what}" + (f" for {marked} of {len(rs)} seeds)" if len(rs) > 1 else ")")
+
+
+def _gap_cell(rs: list[dict[str, Any]], gaps: pd.DataFrame) -> str:
+    """The median [min–max] relative gap (Phi under NeuralFoil / under the task surrogate - 1)."""
+    key = (rs[0]["task"], rs[0]["strategy"]) if rs else None
+    if key is None or key not in gaps.index:
+        return "n/a"
+    st = gaps.loc[key]
+    med = f"{100 * st['median']:+.1f} %"
+    return med if int(st["n"]) == 1 else f"{med} [{100 * st['min']:+.1f} to {100 * st['max']:+.1f}]"
+
+
 def _seed_range(stats: pd.Series) -> str:
     """'m' for one seed, else 'median [min–max] (n seeds)' of a `seed_stats` row."""
     n = int(stats["n"])
@@ -138,10 +167,12 @@ def _seed_range(stats: pd.Series) -> str:
     return f"{fmt(stats['median'])} [{fmt(stats['min'])}–{fmt(stats['max'])}] ({n} seeds)"
 
 
-def _cost_cell(rs: list[dict[str, Any]], stats: pd.DataFrame) -> str:
-    """The 'ours' cell of one (task, strategy): the seed statistics of the pooled final Phi
-    (`seed_stats`), marked when one of those final designs failed verification or was not
-    verified, and counting the seeds without a feasible design or incomplete."""
+def _cost_cell(rs: list[dict[str, Any]], stats: pd.DataFrame, value: Any = final_phi,
+               marks: bool = True) -> str:
+    """An 'ours' cell of one (task, strategy): the seed statistics of a pooled final Phi
+    (`seed_stats` of the column `value` reads), marked (`marks`) when one of those final
+    designs failed verification or was not verified, or its two Phi differ by more than the
+    task's threshold, and counting the seeds without a feasible design or incomplete."""
     if not rs:
         return "not run"
     done = [r for r in rs if r["status"] == "complete"]
@@ -150,7 +181,8 @@ def _cost_cell(rs: list[dict[str, Any]], stats: pd.DataFrame) -> str:
     counted = [r for r in done if final_phi(r) is not None]
     key = (rs[0]["task"], rs[0]["strategy"])
     cell = _seed_range(stats.loc[key]) if key in stats.index else "n/a"
-    cell += _verify_note(counted)
+    if marks:
+        cell += _verify_note(counted) + _gap_note(counted)
     if len(done) > len(counted):
         cell += f" ({len(done) - len(counted)} without feasible design)" if counted else " (no feasible design)"
     if len(rs) > len(done):
@@ -257,7 +289,8 @@ def _verify_csv(r: dict[str, Any]) -> dict[str, Any]:
 def _score_csv(r: dict[str, Any]) -> dict[str, Any]:
     """The score columns of results.csv: the standalone gap (fraction) and the winning sources."""
     gap = standalone_gap(r)
-    return {"standalone_gap": "" if gap is None else f"{gap:.6f}", "sources": ",".join(winning_sources(r))}
+    return {"standalone_gap": "" if gap is None else f"{gap:.6f}", "sources": ",".join(winning_sources(r)),
+            "reference_marked": reference_marked(r) if final_phi(r) is not None else ""}
 
 
 def _write_results_csv(out: Path, runs: list[dict[str, Any]], paper: dict[str, dict[str, float]]) -> None:
@@ -338,27 +371,67 @@ def _paper_header(task: str, notes: list[str]) -> str:
 
 
 def _cost_table_lines(out: Path, runs: list[dict[str, Any]], paper: dict[str, dict[str, float]]) -> list[str]:
-    """The main table: Method x task, ours (seed statistics of the pooled Phi) beside the
-    paper's, with its footnotes."""
-    stats = seed_stats(runs_frame(runs))
+    """The main table: Method x task, ours (seed statistics of the pooled Phi under NeuralFoil,
+    then under the task surrogate, and the gap between them) beside the paper's, with its
+    footnotes. A run scored without the reference stage has no NeuralFoil number ("n/a")."""
+    frame = runs_frame(runs)
+    stats, ref, gaps = seed_stats(frame), seed_stats(frame, "phi_reference"), seed_stats(frame, "reference_gap")
     cost_tasks = TASKS + [t for t in tasks_in(runs) if t not in TASKS]
     notes: list[str] = []
     with_paper = any(paper.values())  # no paper columns beside a quick smoke bench
-    heads = [f"{t.capitalize()} (ours)" + (f" | {_paper_header(t, notes)}" if with_paper else "") for t in cost_tasks]
+    heads = [f"{t.capitalize()} (ours: NeuralFoil) | {t.capitalize()} (ours: task surrogate) | gap"
+             + (f" | {_paper_header(t, notes)}" if with_paper else "") for t in cost_tasks]
     L = ["| Method | " + " | ".join(heads) + " |",
-         "| --- |" + (" ---: | ---: |" if with_paper else " ---: |") * len(cost_tasks)]
+         "| --- |" + (" ---: | ---: | ---: | ---: |" if with_paper else " ---: | ---: | ---: |") * len(cost_tasks)]
     marks: set[str] = set()
     for s in strategies_in(runs):
         cells = []
         for t in cost_tasks:
-            cell = _cost_cell([r for r in runs if r["task"] == t and r["strategy"] == s], stats)
-            marks |= {m for m in (MARK_FAILED, MARK_UNVERIFIED) if m in cell}
-            cells += [cell, fmt(paper.get(t, {}).get(s))] if with_paper else [cell]
+            rs = [r for r in runs if r["task"] == t and r["strategy"] == s]
+            cell = _cost_cell(rs, ref, final_phi_reference)
+            marks |= {m for m in (MARK_FAILED, MARK_UNVERIFIED, MARK_GAP) if m in cell}
+            cells += [cell, _cost_cell(rs, stats, marks=False), _gap_cell(rs, gaps)]
+            cells += [fmt(paper.get(t, {}).get(s))] if with_paper else []
         L.append(f"| {s} | " + " | ".join(cells) + " |")
     L.append("")
     gap = "[paper_gap.md](paper_gap.md)" if (out / "paper_gap.md").is_file() else "paper_gap.md"
     L += [f"[{i}] {n.replace('paper_gap.md', gap)}." for i, n in enumerate(notes, 1)]
-    return L + ([""] if notes else []) + _marker_lines(marks)
+    return L + ([""] if notes else []) + _marker_lines(marks) + _ranking_lines(runs)
+
+
+def _ranking_lines(runs: list[dict[str, Any]]) -> list[str]:
+    """Per task, the strategies ranked by the median pooled Phi under NeuralFoil, with their
+    rank under the task surrogate and the improvement over Fixed under each, and one sentence:
+    which gains over Fixed survive NeuralFoil."""
+    frame = runs_frame(runs)
+    ref, task = seed_stats(frame, "phi_reference"), seed_stats(frame, "phi")
+    if ref.empty:
+        return []
+    L = ["### Ranked by Phi under NeuralFoil", "",
+         "Rank by the median over seeds (lower is better); the rank the task surrogate's Phi would give "
+         "beside it, and each strategy's improvement over Fixed under both models.", ""]
+    for t in tasks_in(runs):
+        if t not in ref.index.get_level_values(0):
+            continue
+        r_t, s_t = ref.loc[t]["median"].sort_values(), task.loc[t]["median"].sort_values()
+        task_rank = {k: i + 1 for i, k in enumerate(s_t.index)}
+        fixed_r, fixed_s = r_t.get("fixed"), s_t.get("fixed")
+        L += [f"**{t}**", "", "| rank | strategy | Phi under NeuralFoil | Phi under the task surrogate | rank under "
+              "the task surrogate | over Fixed (NeuralFoil) | over Fixed (task surrogate) |",
+              "| ---: | --- | ---: | ---: | ---: | ---: | ---: |"]
+        kept, lost = [], []
+        for i, (s, v) in enumerate(r_t.items(), 1):
+            sv = s_t.get(s)
+            imp = lambda a, f: "n/a" if a is None or f is None or not np.isfinite(a) else f"{100 * (1 - a / f):+.1f} %"  # noqa: E731
+            L.append(f"| {i} | {s} | {fmt(v)} | {fmt(sv)} | {task_rank.get(s, 'n/a')} | {imp(v, fixed_r)} | "
+                     f"{imp(sv, fixed_s)} |")
+            if s != "fixed" and fixed_r is not None and fixed_s is not None and sv is not None and sv < fixed_s:
+                (kept if v < fixed_r else lost).append(s)
+        L += ["", f"Of the strategies that beat Fixed under the task surrogate, under NeuralFoil "
+              + (f"{', '.join(kept)} still do" if kept else "none still does")
+              + (f"; {', '.join(lost)} no longer do{'es' if len(lost) == 1 else ''}." if lost else ".")
+              + " (Medians; the seed ranges are in the table above.)", ""]
+    return L
 
 
 def _marker_lines(marks: set[str]) -> list[str]:
@@ -373,6 +446,10 @@ def _marker_lines(marks: set[str]) -> list[str]:
     if MARK_UNVERIFIED in marks:
         L.append(f"'({MARK_UNVERIFIED})': the cell's score.json carries no audit of its final design "
                  "(`codesign rescore` regenerates it).")
+    if MARK_GAP in marks:
+        L.append(f"'({MARK_GAP} > x %)': the cell's Phi under NeuralFoil and under the task surrogate differ by more "
+                 "than the task's [verify] reference_change_max (or the NeuralFoil number is missing): the "
+                 "surrogate's number is not a property of the design at that resolution.")
     L.append("A marked cost is the NLP's value; it is not shown to solve the continuous problem.")
     return [ln + "  " for ln in L] + [""] + COST_TABLE_NOTE
 
@@ -387,7 +464,11 @@ def _run_cells(r: dict[str, Any]) -> list[str]:
     fr = r.get("final_record") or {}
     costs = ", ".join(fmt(c) for c in fr.get("costs") or []) or "n/a"
     note = " (no final design)" if r["status"] == "complete" and not fr else ""
-    return [r["task"], r["strategy"], str(r["seed"]), f"{r['status']}{note}", fmt(r.get("phi")),
+    gap = to_float(r.get("reference_gap"))
+    ref = (r.get("score") or {}).get("reference") or {}
+    ref_cell = fmt(r.get("phi_reference")) + ("" if not ref else "" if ref.get("verified") else " (not all verified)")
+    return [r["task"], r["strategy"], str(r["seed"]), f"{r['status']}{note}", ref_cell, fmt(r.get("phi")),
+            "n/a" if gap is None else f"{100 * gap:+.1f} %" + (" (marked)" if reference_marked(r) else ""),
             fmt(r.get("phi_run")), fmt(r.get("phi_standalone")), fmt(r.get("phi_cold")), fmt(r.get("phi_own")),
             fmt(r["search_best_phi"]), str(r.get("feasible") if r.get("feasible") is not None else "n/a"), costs,
             str(r.get("n_evaluations", "n/a")), fmt(r.get("cpu_used_s"), 1), str(r.get("stop_reason", "n/a"))]
@@ -396,13 +477,17 @@ def _run_cells(r: dict[str, Any]) -> list[str]:
 def _runs_lines(runs: list[dict[str, Any]]) -> list[str]:
     """One row per run (every seed): the pooled Phi and the values beside it, the search,
     its verification and the winning sources."""
-    L = ["## Runs", "", "| task | strategy | seed | status | Phi (pooled) | run's own score | standalone | "
+    L = ["## Runs", "", "| task | strategy | seed | status | Phi under NeuralFoil (pooled) | Phi (pooled) | gap | "
+         "run's own score | standalone | "
          "cold only | own start | search best | feasible | per-state costs | evaluations | CPU s | stop | "
          "verified | local error max | Phi change (2x mesh) | max abs replay change | surrogate | winning sources |",
-         "| --- | --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- | ---: | ---: | --- "
+         "| --- | --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- | ---: | ---: | --- "
          "| --- | ---: | ---: | ---: | --- | --- |"]
     L += ["| " + " | ".join(_run_cells(r) + _verify_row_cells(r) + [_sources_cell(r)]) + " |" for r in runs]
-    return L + ["", "Phi (pooled): score.json's Phi, what the cost table reports. Run's own score: the run's "
+    return L + ["", "Phi under NeuralFoil (pooled): score.json's phi_reference, the reference stage's Phi (what the "
+                "cost table ranks by; '(not all verified)' when a state's NeuralFoil winner failed its audit). Phi "
+                "(pooled): score.json's Phi under the task surrogate. Gap: the first over the second, - 1 ('(marked)' "
+                "beyond the task's [verify] reference_change_max). Run's own score: the run's "
                 "result.json (its own starts only). Standalone: cold starts + design homotopy, what `codesign "
                 "evaluate --design best_design.json` gives. Cold only: the cold starts alone. Own start: the "
                 "strategy's own trajectories. Search best: the search's own best-so-far (trace.csv), often "

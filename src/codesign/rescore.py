@@ -36,6 +36,7 @@ from .ocp import OCPSolution
 from .task import Task
 
 SCORE, SCORED_SOLUTIONS = "score.json", "scored_solutions.npz"
+SCORED_REFERENCE = "scored_reference_solutions.npz"  # the reference stage's winners (under NeuralFoil)
 Log = Callable[[str], None]
 
 
@@ -63,11 +64,13 @@ def task_pool(cells: list[Path]) -> dict[str, list[tuple[str, list[OCPSolution |
     return pools
 
 
-def pool_key(cells: list[Path], task: str, refine: bool = True) -> str:
-    """A hash of what a task's pooled scores depend on: the task file's text and every
-    finished cell's result.json and final_solutions.npz bytes. A score.json with the same key
-    is up to date."""
+def pool_key(cells: list[Path], task: str, refine: bool = True, overrides: dict[str, Any] | None = None) -> str:
+    """A hash of what a task's pooled scores depend on: the task file's text, the overrides the
+    bench ran with (a rule's key among them changes the score), and every finished cell's
+    result.json and final_solutions.npz bytes. A score.json with the same key is up to date."""
     h = hashlib.sha256(b"refined" if refine else b"not refined")
+    if overrides:
+        h.update(json.dumps(overrides, sort_keys=True).encode())
     from .task import load_task  # noqa: PLC0415
     h.update(Path(load_task(task).path).read_bytes())
     for cell in cells:
@@ -140,12 +143,17 @@ def score_cell(cell: str | Path, pool: list[tuple[str, list[OCPSolution | None]]
     rec = score.record()
     verified = runner.audit(ev, rec, refine=refine)
     journal.save_solutions(cell / SCORED_SOLUTIONS, rec.solutions)
+    if score.reference_states is not None:
+        journal.save_solutions(cell / SCORED_REFERENCE, score.reference_solutions)
     run_score = res.get("score") or {}
-    d = {**base, "phi": score.to_dict()["phi"], "phi_cold": run_score.get("phi_cold"),
+    sd = score.to_dict()
+    d = {**base, "phi": sd["phi"], "phi_reference": sd.get("phi_reference"), "reference_gap": sd.get("reference_gap"),
+         "phi_cold": run_score.get("phi_cold"),
          "phi_standalone": run_score.get("phi_standalone"), "phi_own": run_score.get("phi_own"),
          "feasible": score.feasible, "cpu_s": round(time.process_time() - t0, 2),
-         "pool": [label for label, _ in others], "score": score.to_dict(), "verify": verified,
-         "final_record": rec.to_dict(trajectories=True)}
+         "pool": [label for label, _ in others], "score": sd, "verify": verified,
+         "final_record": rec.to_dict(trajectories=True),
+         "reference_record": None if score.reference_states is None else score.record(reference=True).to_dict(trajectories=True)}
     journal.write_atomic(cell / SCORE, json.dumps(journal.json_safe(d), indent=1))
     return d
 
@@ -171,9 +179,11 @@ def _score_in_worker(cell: str, pool: list[tuple[str, list[OCPSolution | None]]]
     interrupt.check()  # queued before the user's Ctrl-C reached this worker: not started
     try:
         d = score_cell(cell, pool, key, overrides, refine)
-        return {"cell": d["cell"], "phi": d["phi"], "phi_run": d["phi_run"], "error": None}
+        return {"cell": d["cell"], "phi": d["phi"], "phi_reference": d.get("phi_reference"), "phi_run": d["phi_run"],
+                "error": None}
     except Exception as exc:  # noqa: BLE001 - recorded, the other cells go on
-        return {"cell": cell_label(Path(cell)), "phi": None, "phi_run": None, "error": f"{type(exc).__name__}: {exc}"}
+        return {"cell": cell_label(Path(cell)), "phi": None, "phi_reference": None, "phi_run": None,
+                "error": f"{type(exc).__name__}: {exc}"}
 
 
 def up_to_date(cell: Path, key: str) -> dict[str, Any] | None:
@@ -184,7 +194,8 @@ def up_to_date(cell: Path, key: str) -> dict[str, Any] | None:
         return None
     if d.get("pool_key") != key or (d.get("final_record") is not None and not (cell / SCORED_SOLUTIONS).is_file()):
         return None
-    return {"cell": d["cell"], "phi": d.get("phi"), "phi_run": d.get("phi_run"), "error": None, "kept": True}
+    return {"cell": d["cell"], "phi": d.get("phi"), "phi_reference": d.get("phi_reference"), "phi_run": d.get("phi_run"),
+            "error": None, "kept": True}
 
 
 def rescore_bench(out: str | Path, jobs: int = 1, log: Log | None = print, fresh: bool = False,
@@ -199,7 +210,7 @@ def rescore_bench(out: str | Path, jobs: int = 1, log: Log | None = print, fresh
         raise FileNotFoundError(f"{Path(out) / 'runs'}: no finished run (result.json) to score")
     overrides = bench_overrides(out) if overrides is None else dict(overrides)
     pools = task_pool(cells)
-    keys = {t: pool_key(cells, t, refine) for t in pools}
+    keys = {t: pool_key(cells, t, refine, overrides) for t in pools}
     lines, todo = [], []
     for c in cells:
         task = json.loads((c / runner.RESULT).read_text())["task"]
@@ -249,4 +260,6 @@ def _line(r: dict[str, Any]) -> str:
         return f"[rescore] {r['cell']}: FAILED: {r['error']}"
     phi = "n/a" if r["phi"] is None else f"{r['phi']:.4f}"
     run = "n/a" if r["phi_run"] is None else f"{r['phi_run']:.4f}"
-    return f"[rescore] {r['cell']}: Phi {phi} (the run's own score {run})"
+    ref = r.get("phi_reference")
+    ref = "" if "phi_reference" not in r else f", under NeuralFoil {'n/a' if ref is None else f'{ref:.4f}'}"
+    return f"[rescore] {r['cell']}: Phi {phi}{ref} (the run's own score {run})"

@@ -36,8 +36,8 @@ SCORE = "score.json"
 #: a cell's score on its task's validation states (`codesign.validation`), when made
 VALIDATION = "validation.json"
 #: what a complete run takes from its score.json (the values the report shows)
-SCORE_KEYS = ("phi", "phi_run", "phi_cold", "phi_standalone", "phi_own", "feasible", "pool", "score", "verify",
-              "final_record", "scored", "note")
+SCORE_KEYS = ("phi", "phi_reference", "reference_gap", "phi_run", "phi_cold", "phi_standalone", "phi_own",
+              "feasible", "pool", "score", "verify", "final_record", "reference_record", "scored", "note")
 #: the strategies whose result does not depend on the seed (each is run once, seed 0)
 DETERMINISTIC = ("fixed", "sequential", "nested", "nested-sqp")
 #: the anytime targets: fractions below Fixed's pooled Phi
@@ -198,8 +198,45 @@ def tasks_in(runs: list[dict[str, Any]]) -> list[str]:
 
 
 def final_phi(r: dict[str, Any]) -> float | None:
-    """The runner's re-score of the run's best design, if it is feasible."""
+    """The pooled score of the run's final design under the task surrogate, if it is feasible."""
     return to_float(r.get("phi")) if r["status"] == "complete" and r.get("feasible") else None
+
+
+def final_phi_reference(r: dict[str, Any]) -> float | None:
+    """The pooled score of the run's final design under the reference model (NeuralFoil
+    itself), if it is feasible and was scored so: what the table ranks by."""
+    return to_float(r.get("phi_reference")) if r["status"] == "complete" and r.get("feasible") else None
+
+
+def ranked_phi(r: dict[str, Any]) -> float | None:
+    """The Phi a run is ranked by: under NeuralFoil when it was scored so, else the task surrogate's."""
+    ref = final_phi_reference(r)
+    return ref if ref is not None else final_phi(r)
+
+
+def shown_record(r: dict[str, Any]) -> tuple[dict[str, Any] | None, str]:
+    """The record whose trajectories a figure draws, and its model: the reference stage's winners
+    (score.json's reference_record) when saved, else the task surrogate's (final_record)."""
+    ref = r.get("reference_record") or {}
+    if ref.get("trajectories"):
+        return ref, "NeuralFoil"
+    return r.get("final_record"), "task surrogate"
+
+
+def reference_threshold(task: str) -> float | None:
+    """The task file's ``[verify] reference_change_max`` (None if it has none)."""
+    return to_float(task_file(task).get("verify", {}).get("reference_change_max"))
+
+
+def reference_marked(r: dict[str, Any]) -> bool:
+    """A run whose two Phi (under NeuralFoil, under the task surrogate) differ by more than its
+    task's threshold, or whose Phi under NeuralFoil is missing while the task's is not."""
+    gap, limit = to_float(r.get("reference_gap")), reference_threshold(r["task"])
+    if final_phi(r) is None:
+        return False
+    if final_phi_reference(r) is None or gap is None:
+        return True
+    return limit is not None and abs(gap) > limit
 
 
 
@@ -216,7 +253,7 @@ def representative(rs: list[dict[str, Any]]) -> dict[str, Any] | None:
     even count) of those with a final feasible Phi, else the longest trace."""
     if not rs:
         return None
-    scored = sorted((r for r in rs if final_phi(r) is not None), key=lambda r: (final_phi(r), str(r["seed"])))
+    scored = sorted((r for r in rs if ranked_phi(r) is not None), key=lambda r: (ranked_phi(r), str(r["seed"])))
     return scored[(len(scored) - 1) // 2] if scored else max(rs, key=lambda r: len(r["trace"]))
 
 
@@ -324,15 +361,17 @@ def standalone_gap(r: dict[str, Any]) -> float | None:
 
 # ------------------------------------------------------------------ tidy frames and seed statistics
 #: the numeric columns of `runs_frame`
-RUN_VALUES = ("phi", "phi_run", "phi_standalone", "phi_cold", "phi_own", "search_best_phi", "n_evaluations",
-              "cpu_used_s", "budget_cpu_s")
+RUN_VALUES = ("phi", "phi_reference", "reference_gap", "phi_run", "phi_standalone", "phi_cold", "phi_own",
+              "search_best_phi", "n_evaluations", "cpu_used_s", "budget_cpu_s")
 
 
 def runs_frame(runs: list[dict[str, Any]]) -> pd.DataFrame:
     """The tidy table of runs: one row per (task, strategy, seed), its status and
-    `RUN_VALUES` (``phi`` is the pooled Phi of a complete run's feasible final design, else NaN)."""
+    `RUN_VALUES` (``phi`` / ``phi_reference`` are the pooled Phi of a complete run's feasible
+    final design under the task surrogate / NeuralFoil, else NaN)."""
     rows = [{"task": r["task"], "strategy": r["strategy"], "seed": r["seed"], "status": r["status"],
-             **{k: to_float(r.get(k)) for k in RUN_VALUES}, "phi": final_phi(r)} for r in runs]
+             **{k: to_float(r.get(k)) for k in RUN_VALUES}, "phi": final_phi(r),
+             "phi_reference": final_phi_reference(r)} for r in runs]
     frame = pd.DataFrame(rows, columns=["task", "strategy", "seed", "status", *RUN_VALUES])
     return frame.astype({k: float for k in RUN_VALUES})
 

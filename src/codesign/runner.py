@@ -209,6 +209,7 @@ BUDGET_ANSWERS = "budget_answers.jsonl"  # what Strategy.budget_left() returned,
 HEARTBEAT_S = 2.0
 SOLUTIONS = "solutions"  # one .npz of OCP solutions per evaluation (warm starts after a resume)
 FINAL_SOLUTIONS = "final_solutions.npz"  # the final score's winning OCP solutions (the bench's pool)
+FINAL_REFERENCE = "final_reference_solutions.npz"  # its reference stage's winners (under NeuralFoil)
 
 
 @contextmanager
@@ -303,8 +304,9 @@ def run(strategy: str, task: str | Any, budget_cpu_s: float, seed: int, out: str
     (started before the clock); `executor="dask"` sends every request to the Dask cluster at
     `scheduler` instead (its workers' CPU is reported by the executor and added to the clock).
     `log` receives one progress line per evaluation. `audit_final=False` leaves out the
-    final score's audit (`result.json["verify"]` is then null): the bench audits its pooled
-    score instead (`codesign.rescore`)."""
+    final score's audit (`result.json["verify"]` is then null) and its reference stage (no
+    `phi_reference`): the bench audits its pooled score, and scores it under NeuralFoil, instead
+    (`codesign.rescore`)."""
 
     check_run_arguments(strategy, budget_cpu_s, workers, executor, scheduler)
     if isinstance(task, str) and evaluator is None:
@@ -534,6 +536,7 @@ def _run(strategy: str, ev: Evaluator, budget_cpu_s: float, seed: int, out: Path
                                   f"period) times the CPUs in use, in CPU s",
                "peak_rss_mb": peak_rss_mb(),
                "final_record": None if final is None else final.to_dict(trajectories=True),
+               "phi_reference": None if scored is None else scored.get("phi_reference"),
                "score": scored, "verify": verified}
     journal.write_atomic(out / RESULT, json.dumps(payload, indent=1))
     return result
@@ -552,10 +555,13 @@ def _final(ev: Evaluator, best: np.ndarray | None, own: EvaluationRecord | None,
     if best is None:
         return None, 0.0, None, None
     t0 = time.process_time()
-    score = scorer_for(ev).score(best, own=None if own is None else own.solutions)
+    score = scorer_for(ev).score(best, own=None if own is None else own.solutions,
+                                 reference=None if audit_final else False)
     cpu = time.process_time() - t0
     final = score.record()
     journal.save_solutions(out / FINAL_SOLUTIONS, final.solutions)
+    if score.reference_states is not None:
+        journal.save_solutions(out / FINAL_REFERENCE, score.reference_solutions)
     geometry.save_design(out / BEST, best, task=ev.task.name, strategy=strategy,
                          seed=seed, phi=final.cost if final.ok else None)
     return final, cpu, score.to_dict(), audit(ev, final) if audit_final else None
@@ -579,7 +585,7 @@ def verifier_for(ev: Evaluator) -> Verifier:
     """One Verifier (with its refined OCP) per Evaluator of this process."""
     v = _VERIFIERS.get(id(ev))
     if v is None or v.ocp is not ev.ocp:
-        v = _VERIFIERS[id(ev)] = Verifier(ev.task, ev.ocp)
+        v = _VERIFIERS[id(ev)] = Verifier(ev.task, ev.ocp, model_ocp=lambda: ev.model_ocp)
     return v
 
 

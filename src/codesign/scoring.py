@@ -45,6 +45,10 @@ RULE = ("per state: candidates from the cold starts, a K-step design homotopy fr
         "converged, lowest OCP objective first, the first verify_candidates are audited (local error, replay, "
         "surrogate) and the first that passes wins, else the lowest objective counts unverified; Phi = mean "
         "terminal cost of the winners")
+REFERENCE_RULE = ("under the reference model (NeuralFoil itself, the surrogate's flat-plate gate): every distinct "
+                  "converged candidate re-solved under the screening fit, the reference_solves lowest screened "
+                  "objectives re-solved under NeuralFoil, the same audit (NeuralFoil as the wing) and lowest-objective "
+                  "pick; Phi_reference = mean terminal cost of those winners, what the table ranks by")
 
 
 @dataclass
@@ -56,14 +60,22 @@ class Candidate:
     audited: bool = False
     passed: bool | None = None
     checks: dict[str, bool] = field(default_factory=dict)
+    screened: dict[str, Any] | None = None  # a reference candidate: the screening solve it started from
 
     def to_dict(self) -> dict[str, Any]:
-        s = self.solution
-        return {"source": self.source, "status": s.status, "converged": bool(s.success),
-                "objective": _num(s.objective) if s.success else None,
-                "terminal_cost": _num(s.terminal_cost) if s.success else None,
-                "iterations": int(s.iterations), "cpu_s": round(float(s.cpu_s), 4),
-                "audited": self.audited, "passed": self.passed, "checks": self.checks}
+        d = solution_summary(self.solution)
+        d = {"source": self.source, **d, "audited": self.audited, "passed": self.passed, "checks": self.checks}
+        if self.screened is not None:
+            d["screened"] = self.screened
+        return d
+
+
+def solution_summary(s: OCPSolution) -> dict[str, Any]:
+    """Status, objective, terminal cost, iterations and CPU s of one solve (JSON-ready)."""
+    return {"status": s.status, "converged": bool(s.success),
+            "objective": _num(s.objective) if s.success else None,
+            "terminal_cost": _num(s.terminal_cost) if s.success else None,
+            "iterations": int(s.iterations), "cpu_s": round(float(s.cpu_s), 4)}
 
 
 @dataclass
@@ -74,6 +86,7 @@ class StateScore:
     candidates: list[Candidate]
     winner: int | None
     verified: bool
+    screened: list[dict[str, Any]] = field(default_factory=list)  # reference stage: every screening solve
 
     @property
     def solution(self) -> OCPSolution | None:
@@ -86,10 +99,13 @@ class StateScore:
 
     def to_dict(self) -> dict[str, Any]:
         w = None if self.winner is None else self.candidates[self.winner]
-        return {"index": self.index, "source": None if w is None else w.source, "verified": self.verified,
-                "objective": None if w is None else _num(w.solution.objective),
-                "terminal_cost": None if w is None else _num(w.solution.terminal_cost),
-                "candidates": [c.to_dict() for c in self.candidates]}
+        d = {"index": self.index, "source": None if w is None else w.source, "verified": self.verified,
+             "objective": None if w is None else _num(w.solution.objective),
+             "terminal_cost": None if w is None else _num(w.solution.terminal_cost),
+             "candidates": [c.to_dict() for c in self.candidates]}
+        if self.screened:
+            d["screened"] = self.screened
+        return d
 
 
 @dataclass
@@ -106,6 +122,9 @@ class Score:
     cpu_s: float
     homotopy_steps: int
     verify_candidates: int
+    reference_states: list[StateScore] | None = None  # None: the reference stage was not run
+    reference_cpu_s: float = 0.0
+    reference_spec: dict[str, Any] = field(default_factory=dict)
 
     @property
     def feasible(self) -> bool:
@@ -126,9 +145,31 @@ class Score:
     def solutions(self) -> list[OCPSolution | None]:
         return [s.solution for s in self.states]
 
-    def record(self) -> EvaluationRecord:
+    @property
+    def phi_reference(self) -> float:
+        """Phi under the reference model: the mean terminal cost of the reference stage's
+        winners (NaN unless every state has one, or without the stage)."""
+        if self.reference_states is None:
+            return float("nan")
+        return _mean([None if s.solution is None else s.solution.terminal_cost for s in self.reference_states])
+
+    @property
+    def reference_solutions(self) -> list[OCPSolution | None]:
+        return [s.solution for s in self.reference_states or []]
+
+    @property
+    def reference_gap(self) -> float:
+        """Phi_reference / Phi - 1 (NaN when either is missing)."""
+        return self.phi_reference / self.phi - 1.0 if np.isfinite(self.phi_reference) and np.isfinite(self.phi) \
+            else float("nan")
+
+    def record(self, reference: bool = False) -> EvaluationRecord:
         """The score as an EvaluationRecord (mode "score"; each state's path is its winner's
-        source and cold_cost the cold-only terminal cost), for the report and the journal."""
+        source and cold_cost the cold-only terminal cost), for the report and the journal;
+        `reference`: the reference stage's winners instead (mode "reference", no W, cold_cost
+        unset)."""
+        if reference:
+            return self._reference_record()
         states = []
         for s in self.states:
             sol, cold = s.solution, s.best_of(COLD)
@@ -144,12 +185,35 @@ class Score:
                                 self.constraints, self.g.tolist(), self.feasible, self.cpu_s, 0.0, "score",
                                 solutions=self.solutions, W=self.W)
 
+    def _reference_record(self) -> EvaluationRecord:
+        if self.reference_states is None:
+            raise ValueError("this score has no reference stage")
+        states = []
+        for s in self.reference_states:
+            sol = s.solution
+            ok = sol is not None and sol.success
+            states.append(StateResult(
+                s.index, "no candidate" if sol is None else sol.status, ok,
+                sol.terminal_cost if ok else np.nan, sol.objective if ok else np.nan,
+                0 if sol is None else sol.iterations, sum(c.solution.cpu_s for c in s.candidates),
+                "none" if s.winner is None else s.candidates[s.winner].source, sol.duration if ok else np.nan))
+        return EvaluationRecord(self.task, self.fingerprint, self.design.tolist(), self.phi_reference, states,
+                                self.constraints, self.g.tolist(), self.feasible, self.reference_cpu_s, 0.0, "reference",
+                                solutions=self.reference_solutions)
+
     def to_dict(self) -> dict[str, Any]:
-        return {"rule": RULE, "homotopy_steps": self.homotopy_steps, "verify_candidates": self.verify_candidates,
-                "phi": _num(self.phi), "phi_cold": _num(self.phi_of(COLD)),
-                "phi_standalone": _num(self.phi_of(STANDALONE)), "phi_own": _num(self.phi_of(OWN)),
-                "verified": all(s.verified for s in self.states), "feasible": self.feasible,
-                "cpu_s": round(self.cpu_s, 3), "states": [s.to_dict() for s in self.states]}
+        d = {"rule": RULE, "homotopy_steps": self.homotopy_steps, "verify_candidates": self.verify_candidates,
+             "phi": _num(self.phi), "phi_cold": _num(self.phi_of(COLD)),
+             "phi_standalone": _num(self.phi_of(STANDALONE)), "phi_own": _num(self.phi_of(OWN)),
+             "verified": all(s.verified for s in self.states), "feasible": self.feasible,
+             "cpu_s": round(self.cpu_s, 3), "states": [s.to_dict() for s in self.states]}
+        if self.reference_states is not None:
+            d.update(phi_reference=_num(self.phi_reference), reference_gap=_num(self.reference_gap),
+                     reference={"rule": REFERENCE_RULE, **self.reference_spec,
+                                "verified": all(s.verified for s in self.reference_states),
+                                "cpu_s": round(self.reference_cpu_s, 3),
+                                "states": [s.to_dict() for s in self.reference_states]})
+        return d
 
 
 def _num(x: float) -> float | None:
@@ -211,11 +275,13 @@ class Scorer:
     def score(self, design: Any, own: Sequence[OCPSolution | None] | None = None,
               cold: bool = True, homotopy: bool = True,
               given: Sequence[tuple[str, Sequence[OCPSolution | None]]] = (),
-              pool: Sequence[tuple[str, Sequence[OCPSolution | None]]] = ()) -> Score:
+              pool: Sequence[tuple[str, Sequence[OCPSolution | None]]] = (),
+              reference: bool | None = None) -> Score:
         """Score one design (18,). `own`: the strategy's solutions for it (re-solved warm);
         `given`: (source, solutions) already solved at this design, taken as they are (the
         pooled score's "run"); `pool`: (source, solutions) of other designs, re-solved warm.
         `cold` / `homotopy` switch those starts off (the pooled score reuses the run's).
+        `reference`: run the reference stage (default: the task's `[score] reference`).
         Raises geometry.DesignError for a design outside the task's box, before any solve."""
         t0 = time.process_time()
         psi = self.task.check_design(design)
@@ -240,28 +306,77 @@ class Scorer:
                     cands.append(Candidate(source, self.ev.ocp.solve(W, x0, sols[i], warm=True)))
             states.append(self._pick(i, psi, W, cands))
             self._say(_state_line(states[-1], len(self.task.ocp.initial_states), time.process_time() - t0))
-        return Score(self.task.name, self.task.fingerprint(), psi, W, np.asarray(g), report, states,
-                     time.process_time() - t0, self.task.score.homotopy_steps, self.task.score.verify_candidates)
+        score = Score(self.task.name, self.task.fingerprint(), psi, W, np.asarray(g), report, states,
+                      time.process_time() - t0, self.task.score.homotopy_steps, self.task.score.verify_candidates)
+        if self.task.score.uses_reference if reference is None else reference:
+            t1 = time.process_time()
+            self.ev.prepare_reference()
+            score.reference_states = []
+            for i, x0 in enumerate(self.task.ocp.initial_states):
+                score.reference_states.append(self._reference_state(i, psi, np.asarray(x0, float), states[i]))
+                self._say(_state_line(score.reference_states[-1], len(self.task.ocp.initial_states),
+                                      time.process_time() - t0, "under NeuralFoil"))
+            score.reference_cpu_s = time.process_time() - t1
+            score.cpu_s = time.process_time() - t0
+            sp = self.task.score
+            score.reference_spec = {"model": sp.reference, "reference_solves": sp.reference_solves,
+                                    "screen": {"alpha_deg": sp.screen_alpha_deg,
+                                               "degree": [sp.screen_degree_alpha, sp.screen_degree_re],
+                                               "nodes": [sp.screen_n_alpha, sp.screen_n_re]}}
+        return score
 
     def _say(self, line: str) -> None:
         if self.progress is not None:
             self.progress(line)
 
-    def _pick(self, index: int, psi: np.ndarray, W: np.ndarray, cands: list[Candidate]) -> StateScore:
-        """The rule's choice among one state's candidates (see the module docstring)."""
+    def _pick(self, index: int, psi: np.ndarray, W: np.ndarray | None, cands: list[Candidate],
+              model: str = "task") -> StateScore:
+        """The rule's choice among one state's candidates (see the module docstring), solved
+        under `model` ("task", or "reference": audited with NeuralFoil as the wing)."""
         order = sorted((k for k, c in enumerate(cands) if c.solution.success),
                        key=lambda k: cands[k].solution.objective)
         for k in order[: self.task.score.verify_candidates]:
-            a = self.verifier.audit_state(index, psi, W, cands[k].solution, refine=False)
+            a = self.verifier.audit_state(index, psi, W, cands[k].solution, refine=False, model=model)
             cands[k].audited, cands[k].passed, cands[k].checks = True, bool(a.passed), dict(a.checks)
             if a.passed:
                 return StateScore(index, cands, k, True)
         return StateScore(index, cands, order[0] if order else None, False)
 
+    def _reference_state(self, index: int, psi: np.ndarray, x0: np.ndarray, state: StateScore) -> StateScore:
+        """The reference stage for one state (module docstring): screen every distinct converged
+        candidate of the task stage, solve the best `reference_solves` under NeuralFoil, pick."""
+        from .aerodynamics import REFERENCE, SCREEN
 
-def _state_line(state: StateScore, n: int, cpu_s: float) -> str:
+        starts = distinct([c for c in state.candidates if c.solution.success])
+        screened = [(c.source, self.ev.solve_under(SCREEN, psi, x0, c.solution)) for c in starts]
+        ranked = distinct([Candidate(src, sol) for src, sol in screened if sol.success])
+        ranked.sort(key=lambda c: c.solution.objective)
+        if not ranked:  # no screening solve converged: NeuralFoil from the task stage's best starts
+            ranked = sorted(starts, key=lambda c: c.solution.objective)
+        finals = [Candidate(c.source, self.ev.solve_under(REFERENCE, psi, x0, c.solution),
+                            screened=solution_summary(c.solution) if c.solution.extras.get("model") == SCREEN else None)
+                  for c in ranked[: self.task.score.reference_solves]]
+        pick = self._pick(index, psi, None, finals, model="reference")
+        pick.screened = [{"source": src, **solution_summary(sol)} for src, sol in screened]
+        return pick
+
+
+def distinct(cands: list[Candidate], rtol: float = 1e-9) -> list[Candidate]:
+    """The candidates whose solutions are not the same local solution as an earlier one's
+    (objective and terminal cost both equal to `rtol`, relative): the first of each kept."""
+    out: list[Candidate] = []
+    for c in cands:
+        s = c.solution
+        if not any(abs(s.objective - o.solution.objective) <= rtol * abs(o.solution.objective)
+                   and abs(s.terminal_cost - o.solution.terminal_cost) <= rtol * abs(o.solution.terminal_cost)
+                   for o in out):
+            out.append(c)
+    return out
+
+
+def _state_line(state: StateScore, n: int, cpu_s: float, model: str = "") -> str:
     """'state 2/4: terminal cost 16.61 (objective 583.5, from glide, verified), 31 CPU s so far'."""
-    head = f"state {state.index + 1}/{n}:"
+    head = f"state {state.index + 1}/{n}{' ' + model if model else ''}:"
     if state.solution is None:
         return f"{head} no converged candidate ({len(state.candidates)} tried), {cpu_s:.0f} CPU s so far"
     c = state.candidates[state.winner]

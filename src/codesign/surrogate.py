@@ -214,6 +214,34 @@ def evaluate(W: Any, alpha: Any, re: Any, env: Envelope, spec: SurrogateSpec,
     return blend(poly, alpha, env, spec, ops)
 
 
+def _chebyshev_scan(s: jnp.ndarray, first: jnp.ndarray, n: int) -> jnp.ndarray:
+    """n terms of the three-term recurrence x_{k+1} = 2 s x_k - x_{k-1} from (1, first), as a
+    `lax.scan` (one loop in the compiled graph, where the unrolled recurrence of a degree-100
+    basis makes XLA compile for minutes)."""
+    def step(carry: tuple[jnp.ndarray, jnp.ndarray], _: None) -> tuple[tuple[jnp.ndarray, jnp.ndarray], jnp.ndarray]:
+        a, b = carry
+        return (b, 2.0 * s * b - a), a
+    return jax.lax.scan(step, (jnp.ones_like(s), first), None, length=n)[1]
+
+
+def point_jax(W: jnp.ndarray, z: jnp.ndarray, env: Envelope, spec: SurrogateSpec) -> jnp.ndarray:
+    """`evaluate` at one point z = (alpha rad, log10 Re) in JAX, W (3, ka+1, kr+1): the same
+    model (basis continued linearly past the alpha edges, Re clamped, the flat-plate blend),
+    with the Chebyshev recurrences as loops, so that a high-degree fit compiles in seconds and
+    its derivatives in z (value, Jacobian, Hessian) come from JAX. Returns (CL, CD, CM)."""
+    alpha = z[0]
+    sa, sr = scaled_inputs(alpha, z[1], env, JAX)
+    c = jnp.clip(sa, -1.0, 1.0)
+    ka = spec.degree_alpha
+    t = _chebyshev_scan(c, c, ka + 1)
+    dt = jnp.concatenate([jnp.zeros(1), jnp.arange(1, ka + 1) * _chebyshev_scan(c, 2.0 * c, ka)])  # T_k' = k U_{k-1}
+    ta = t + dt * (sa - c)
+    tr = _chebyshev_scan(sr, sr, spec.degree_re + 1)
+    poly = jnp.einsum("i,kij,j->k", ta, W, tr)
+    g = gate(alpha, env, spec.gate_slope, JAX, spec.gate_margin_deg)
+    return g * poly + (1.0 - g) * jnp.stack(glider.flat_plate(alpha, JAX))
+
+
 def evaluate_point(W: np.ndarray, alpha: float, re: float, env: Envelope,
                    spec: SurrogateSpec) -> tuple[float, float, float]:
     """`evaluate` at one point in plain floats, W (3, ka+1, kr+1): the same formula (the same

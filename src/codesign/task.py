@@ -85,7 +85,9 @@ class VerifySpec:
     max(1, max_t |x_i|); refinement_change_max: relative change of Phi under 2x refinement;
     replay_change_max: relative change of a terminal cost when the controls are flown open
     loop; cl_rms_max / cd_rel_rms_max / cm_rms_max: the surrogate against NeuralFoil along
-    the path (CD relative); rtol / atol: the adaptive integrator's tolerances."""
+    the path (CD relative); rtol / atol: the adaptive integrator's tolerances;
+    reference_change_max: relative difference between Phi under the reference model and under
+    the task surrogate above which a score is marked (`codesign.aerodynamics`)."""
 
     local_error_max: float = 1e-3
     refinement_change_max: float = 0.01
@@ -95,6 +97,7 @@ class VerifySpec:
     cm_rms_max: float = 0.01
     rtol: float = 1e-10
     atol: float = 1e-10
+    reference_change_max: float = 0.02
 
     @classmethod
     def from_mapping(cls, d: Mapping[str, Any], where: str) -> "VerifySpec":
@@ -104,14 +107,33 @@ class VerifySpec:
 
 @dataclass(frozen=True)
 class ScoreSpec:
-    """The scoring rule's two numbers (the task file's `[score]` section; `codesign.scoring`).
+    """The scoring rule's numbers (the task file's `[score]` section; `codesign.scoring`).
 
     homotopy_steps: K, warm steps on the straight line in psi from NACA 4412 to the design
     (0: no homotopy start); verify_candidates: how many of a state's converged candidates,
-    lowest objective first, are audited before the lowest objective counts unverified."""
+    lowest objective first, are audited before the lowest objective counts unverified.
+
+    The reference stage (`codesign.aerodynamics`): reference "neuralfoil" (or "none": no
+    reference stage, Phi under the task surrogate only); the screening fit (alpha over
+    +-screen_alpha_deg, degrees screen_degree_alpha x screen_degree_re on screen_n_alpha x
+    screen_n_re nodes) that ranks a state's candidates; reference_solves: how many of them,
+    best screened objective first, are solved under NeuralFoil itself; reference_max_cpu_time:
+    IPOPT's CPU cap per such solve (s)."""
 
     homotopy_steps: int = 8
     verify_candidates: int = 3
+    reference: str = "neuralfoil"
+    reference_solves: int = 3
+    screen_alpha_deg: float = 35.0
+    screen_degree_alpha: int = 120
+    screen_degree_re: int = 72
+    screen_n_alpha: int = 192
+    screen_n_re: int = 112
+    reference_max_cpu_time: float = 900.0
+
+    @property
+    def uses_reference(self) -> bool:
+        return self.reference != "none"
 
     @classmethod
     def from_mapping(cls, d: Mapping[str, Any], where: str) -> "ScoreSpec":
@@ -211,14 +233,14 @@ class Task:
         return self.with_overrides(initial_states=[list(s) for s in self.validation_states])
 
     def with_overrides(self, **ocp_or_surrogate: Any) -> "Task":
-        """A copy with some [ocp] / [surrogate] / [envelope] values replaced, each checked by
-        the same schema as the file's (kind, range; an unknown name with the closest known
-        one), then for consistency. Changing the horizon alone keeps the guess's time step
+        """A copy with some [ocp] / [surrogate] / [envelope] / [score] values replaced, each
+        checked by the same schema as the file's (kind, range; an unknown name with the closest
+        known one), then for consistency. Changing the horizon alone keeps the guess's time step
         (duration_guess scales)."""
         from dataclasses import replace
 
         where = f"{self.path} (overrides)"
-        parts: dict[str, dict[str, Any]] = {"ocp": {}, "surrogate": {}, "envelope": {}}
+        parts: dict[str, dict[str, Any]] = {"ocp": {}, "surrogate": {}, "envelope": {}, "score": {}}
         for key, value in ocp_or_surrogate.items():
             section = next((n for n in parts if key in TASK_SECTIONS[n][0]), None)
             if section is None:
@@ -235,10 +257,11 @@ class Task:
             ocp_keys["duration_guess"] = self.ocp.duration_guess * ocp_keys["horizon"] / self.ocp.horizon
         try:
             out = replace(self, ocp=replace(self.ocp, **ocp_keys), surrogate=replace(self.surrogate, **parts["surrogate"]),
-                          envelope=replace(self.envelope, **parts["envelope"]))
+                          envelope=replace(self.envelope, **parts["envelope"]), score=replace(self.score, **parts["score"]))
         except ValueError as exc:
             raise TaskError(f"{where}: {exc}") from exc
         _check(out.ocp, out.constraints, f"{self.path} (with overrides {sorted(ocp_or_surrogate)})")
+        _check_screen(out.score, out.envelope, out.surrogate, f"{self.path} (with overrides {sorted(ocp_or_surrogate)})")
         return out
 
 
@@ -268,7 +291,11 @@ CONSTRAINT_KEYS = {"confidence_min": optional("number", 0.6), "lift_to_drag_min"
 DESIGN_BOX_KEYS = {k: Key("number") for ks in DESIGN_KEYS.values() for k in ks}
 PAPER_KEYS = {k: optional("number", None) for k in ("fixed", "sequential", "evolutionary", "nested")}
 VERIFY_KEYS = {k: _POS for k in VerifySpec.__dataclass_fields__}
-SCORE_KEYS = {"homotopy_steps": Key("int", least=0), "verify_candidates": Key("int", least=1)}
+SCORE_KEYS = {"homotopy_steps": Key("int", least=0), "verify_candidates": Key("int", least=1),
+              "reference": Key("str", choices=("neuralfoil", "none")), "reference_solves": Key("int", least=1),
+              "screen_alpha_deg": _POS, "screen_degree_alpha": Key("int", least=1), "screen_degree_re": Key("int", least=1),
+              "screen_n_alpha": Key("int", least=2), "screen_n_re": Key("int", least=2),
+              "reference_max_cpu_time": _POS}
 VALIDATION_KEYS = {"states": Key("states", length=N_STATES)}
 #: every section of a task file: (schema, required)
 TASK_SECTIONS: dict[str, tuple[dict[str, Key], bool]] = {
@@ -373,10 +400,12 @@ def load_task(name_or_path: str | Path) -> Task:
     ocp = OCPSpec(**sec["ocp"])
     constraints = ConstraintSpec(**sec["constraints"])
     _check(ocp, constraints, where)
+    score = ScoreSpec(**sec["score"])
+    _check_screen(score, envelope, surrogate, where)
     return Task(name=top["name"] or path.stem, path=str(path), glider=glider, envelope=envelope,
                 surrogate=surrogate, ocp=ocp, constraints=constraints, design=_design(sec[DESIGN_SECTION], where),
                 paper={k: v for k, v in sec["paper"].items() if v is not None},
-                verify=VerifySpec(**sec["verify"]), score=ScoreSpec(**sec["score"]),
+                verify=VerifySpec(**sec["verify"]), score=score,
                 validation_states=_validation_states(raw, sec["validation"], ocp, where))
 
 
@@ -401,6 +430,23 @@ def _check_elevator_range(states: tuple[tuple[float, ...], ...], o: OCPSpec, wha
     for i, s in enumerate(states):
         if not (o.phi_min <= s[3] <= o.phi_max):
             raise TaskError(f"{what}[{i}] has phi = {s[3]!r} outside{section} ['phi_min', 'phi_max']")
+
+
+def _check_screen(s: ScoreSpec, env: Envelope, spec: SurrogateSpec, where: str) -> None:
+    """The screening fit covers the gate's 0.5 points (alpha_max + gate_margin_deg) and has
+    more nodes than coefficients per axis (a least-squares fit)."""
+    w = f"{where} [score]"
+    edge = max(abs(env.alpha_min_deg), abs(env.alpha_max_deg)) + spec.gate_margin_deg
+    if s.uses_reference and s.screen_alpha_deg <= edge:
+        raise TaskError(f"{w}: 'screen_alpha_deg' must exceed the gate's 0.5 point, the envelope's alpha edge "
+                        f"plus [surrogate] 'gate_margin_deg' ({edge:g} deg), got {s.screen_alpha_deg!r}")
+    if env.alpha_min_deg != -env.alpha_max_deg and s.uses_reference:
+        raise TaskError(f"{where} [envelope]: the reference stage's screening fit needs a symmetric alpha range "
+                        f"(alpha_min_deg = -alpha_max_deg), got [{env.alpha_min_deg!r}, {env.alpha_max_deg!r}]")
+    for deg, nodes in (("screen_degree_alpha", "screen_n_alpha"), ("screen_degree_re", "screen_n_re")):
+        if getattr(s, nodes) <= getattr(s, deg):
+            raise TaskError(f"{w}: '{nodes}' must exceed '{deg}' (a least-squares fit), got "
+                            f"{getattr(s, nodes)} <= {getattr(s, deg)}")
 
 
 def _check(o: OCPSpec, c: ConstraintSpec, where: str) -> None:

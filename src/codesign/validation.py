@@ -11,6 +11,8 @@ states, so there is no own or pool candidate. Written per cell:
 
 The report sets it beside the design states' standalone Phi (the same rule on the design
 states, score.json's "phi_standalone"), with each strategy's improvement over Fixed on both.
+Both are under the task surrogate (the rule without its reference stage): the generalisation
+table compares like with like; the ranked Phi under NeuralFoil is the pooled score's.
 Everything it reads is committed (score.json); a missing file is an error naming it.
 """
 
@@ -59,7 +61,7 @@ def validate_cell(cell: str | Path, overrides: dict[str, Any] | None = None) -> 
         states = [list(s) for s in ran.validation_task().ocp.initial_states]
         val = rescore.evaluator_for(sc["task"], {**(overrides or {}), "initial_states": states})
         t0 = time.process_time()
-        score = runner.scorer_for(val).score(design)
+        score = runner.scorer_for(val).score(design, reference=False)  # the task surrogate's rule (see the docstring)
         d = {**base, "phi": score.to_dict()["phi"], "feasible": score.feasible, "design": design,
              "validation_states": states, "key": validation_key(design, ran),
              "cpu_s": round(time.process_time() - t0, 2), "score": score.to_dict()}

@@ -18,13 +18,28 @@ reads solutions and never changes a cost. Four checks per initial state:
    (direct, not the fit, not our JAX port). Also reported: the lowest NeuralFoil confidence
    there, and the share of flight time beyond the fitted alpha range (flat-plate regime).
 
+Two aerodynamic checks (`reference=True`), against the reference model of
+`codesign.aerodynamics` (NeuralFoil itself, with the surrogate's flat-plate gate):
+
+5. **Phi under the reference model.** Each state re-solved under NeuralFoil (through the
+   screening fit, as the scoring rule's final solves are) from its solution; Phi beside the
+   solutions' own. Pass/fail: |Phi_reference / Phi - 1| <= `reference_change_max`.
+6. **Open-loop replay under NeuralFoil.** The controls flown with NeuralFoil as the wing.
+   Reported, not a check: an open-loop replay of an unstable manoeuvre amplifies any model
+   error, which is why the re-solve (5) is the check.
+
+A solution solved under the reference model itself (`model="reference"`) is audited with
+NeuralFoil as the integrator's wing, and its lifted coefficients are compared with the
+`neuralfoil` package in place of the surrogate check.
+
 Thresholds are the task file's `[verify]` section. A state passes when every check
 passes. A design passes when every state passes and Phi moves by at most the refinement
-tolerance.
+tolerance (and, with the reference checks, by at most `reference_change_max` under NeuralFoil).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import asdict, dataclass, field
@@ -125,6 +140,32 @@ def wing_inputs(p: GliderParams, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return theta - np.arctan2(vz, vx), p.rho * np.hypot(vx, vz) * p.c_w / p.mu
 
 
+def neuralfoil_wing(task: Task, design: np.ndarray) -> Callable[[float, float], tuple[float, float, float]]:
+    """The reference model (NeuralFoil with the surrogate's gate, `codesign.aerodynamics`) as
+    wing(alpha, Re), one jitted point at a time (about 1 ms a call): what the integrator flies
+    when the wing is NeuralFoil. Where a solution is the reference model's own, its collocation
+    points' coefficients are also checked against the `neuralfoil` package itself (`model_audit`)."""
+    import jax.numpy as jnp
+
+    point = _reference_point(task.surrogate.model_size, task.envelope, task.surrogate)
+    d = jnp.asarray(design, dtype=jnp.float64)
+
+    def wing(alpha: float, re: float) -> tuple[float, float, float]:
+        c = np.asarray(point(d, jnp.array([alpha, math.log10(re)])))
+        return float(c[0]), float(c[1]), float(c[2])
+
+    return wing
+
+
+@functools.lru_cache(maxsize=None)
+def _reference_point(model_size: str, env: Any, spec: Any) -> Callable[[Any, Any], Any]:
+    import jax
+
+    from . import aerodynamics, neuralfoil_jax
+    model = neuralfoil_jax.load_model(model_size)
+    return jax.jit(lambda d, z: aerodynamics.reference_point(model, d, z, env, spec))
+
+
 def surrogate_wing(task: Task, W: np.ndarray) -> Callable[[float, float], tuple[float, float, float]]:
     """The blended surrogate of coefficients W (flat, as in the OCP) as wing(alpha, Re)."""
     W3 = np.asarray(W, dtype=float).reshape((3,) + task.surrogate.shape)
@@ -220,6 +261,53 @@ def surrogate_audit(task: Task, design: np.ndarray, W: np.ndarray, sol: OCPSolut
     return out
 
 
+def _package_reference(task: Task, design: np.ndarray, alpha: np.ndarray, re: np.ndarray) -> dict[str, np.ndarray]:
+    """The reference model from the `neuralfoil` package itself: gate NF(alpha, Re clamped to
+    the envelope) + (1 - gate) plate, with NeuralFoil's confidence."""
+    import neuralfoil
+
+    env, spec = task.envelope, task.surrogate
+    nf = neuralfoil.get_aero_from_kulfan_parameters(
+        geometry.to_kulfan_dict(design), alpha=np.rad2deg(alpha), Re=np.clip(re, env.re_min, env.re_max),
+        model_size=spec.model_size)
+    g = np.asarray(sg.gate(alpha, env, spec.gate_slope, sg.NUMPY, spec.gate_margin_deg))
+    plate = np.array([_plate(float(a)) for a in alpha]).reshape(-1, 3)
+    out = {k: g * np.asarray(nf[k]) + (1 - g) * plate[:, i] for i, k in enumerate(("CL", "CD", "CM"))}
+    out["analysis_confidence"] = np.asarray(nf["analysis_confidence"])
+    return out
+
+
+def model_audit(task: Task, design: np.ndarray, coefficients: np.ndarray, sol: OCPSolution) -> dict[str, Any]:
+    """For a solution solved under the reference model: its lifted coefficients (M+1 nodes then
+    M midpoints, (2M+1, 3)) beside the reference model computed from the `neuralfoil` package,
+    at the collocation points inside the envelope's Re range and the gate's alpha range (where
+    NeuralFoil, not the plate, dominates). Same keys as `surrogate_audit`."""
+    env, spec = task.envelope, task.surrogate
+    X = np.concatenate([sol.X, sol.Xm])
+    wn, wm = collocation_weights(sol.h)
+    weights = np.concatenate([wn, wm])
+    alpha, re = wing_inputs(task.glider, X)
+    edge = np.deg2rad(max(abs(env.alpha_min_deg), env.alpha_max_deg) + spec.gate_margin_deg)
+    beyond = (alpha < env.alpha_min) | (alpha > env.alpha_max)
+    inside = (np.abs(alpha) <= edge) & (re >= env.re_min) & (re <= env.re_max)
+    out: dict[str, Any] = {"n_points": int(inside.sum()), "n_collocation_points": int(len(X)),
+                           "post_stall_time_fraction": float(weights[beyond].sum() / weights.sum()),
+                           "compared_with": "the reference model from the neuralfoil package"}
+    if not inside.any():
+        out.update(cl_max=None, cl_rms=None, cd_rel_max=None, cd_rel_rms=None, cm_max=None, cm_rms=None,
+                   min_confidence_visited=None)
+        return out
+    ref = _package_reference(task, design, alpha[inside], re[inside])
+    c = coefficients[inside]
+    e_cl, e_cm = np.abs(c[:, 0] - ref["CL"]), np.abs(c[:, 2] - ref["CM"])
+    e_cd = np.abs(c[:, 1] - ref["CD"]) / np.abs(ref["CD"])
+    rms = lambda e: float(np.sqrt(np.mean(e ** 2)))  # noqa: E731
+    out.update(cl_max=float(e_cl.max()), cl_rms=rms(e_cl), cd_rel_max=float(e_cd.max()), cd_rel_rms=rms(e_cd),
+               cm_max=float(e_cm.max()), cm_rms=rms(e_cm),
+               min_confidence_visited=float(np.min(ref["analysis_confidence"])))
+    return out
+
+
 # ------------------------------------------------------------------ the report
 @dataclass
 class StateAudit:
@@ -243,6 +331,13 @@ class StateAudit:
     surrogate_errors: dict[str, Any] = field(default_factory=dict)
     min_confidence_visited: float | None = None
     post_stall_time_fraction: float | None = None
+    model: str = "task"
+    reference_terminal_cost: float | None = None
+    reference_change: float | None = None
+    reference_status: str | None = None
+    reference_iterations: int | None = None
+    neuralfoil_replay_terminal_cost: float | None = None
+    neuralfoil_replay_change: float | None = None
     checks: dict[str, bool] = field(default_factory=dict)
     passed: bool = False
     error: str | None = None
@@ -250,7 +345,10 @@ class StateAudit:
 
 @dataclass
 class VerifyReport:
-    """The audit of one design's evaluation on one task (see the module docstring)."""
+    """The audit of one design's evaluation on one task (see the module docstring).
+    `phi_reference`: Phi of the solutions re-solved under the reference model (None when
+    that check was not run, `reference_checked`); `phi_neuralfoil_replay`: the controls
+    flown with NeuralFoil as the wing (reported only)."""
 
     task: str
     design: list[float]
@@ -264,6 +362,11 @@ class VerifyReport:
     passed: bool
     cpu_s: float
     scaling: str = SCALING
+    model: str = "task"
+    reference_checked: bool = False
+    phi_reference: float | None = None
+    phi_reference_change: float | None = None
+    phi_neuralfoil_replay: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -277,14 +380,24 @@ def _rel(a: float, b: float) -> float:
     return (a - b) / abs(b) if b != 0 else float("inf")
 
 
-class Verifier:
-    """Audits solutions of one task. Builds the refined OCP once (on first use)."""
+def _mean_or_none(values: Sequence[float | None]) -> float | None:
+    return float(np.mean(values)) if values and all(v is not None for v in values) else None
 
-    def __init__(self, task: Task, ocp: GliderOCP | None = None):
+
+#: Wing models a solution can have been solved under (`codesign.aerodynamics` names them too).
+TASK_MODEL, REFERENCE_MODEL = "task", "reference"
+
+
+class Verifier:
+    """Audits solutions of one task. Builds the refined OCP and the OCP under NeuralFoil once
+    (on first use; `model_ocp` may be given, or a function returning it: an Evaluator's)."""
+
+    def __init__(self, task: Task, ocp: GliderOCP | None = None, model_ocp: Any = None):
         self.task = task
         self.spec: VerifySpec = task.verify
         self.ocp = ocp if ocp is not None else GliderOCP(task)
         self._fine: GliderOCP | None = None
+        self._model_ocp = model_ocp
 
     @property
     def fine(self) -> GliderOCP:
@@ -295,19 +408,50 @@ class Verifier:
                                                             max_cpu_time=2 * o.max_cpu_time))
         return self._fine
 
+    @property
+    def model_ocp(self) -> Any:
+        if callable(self._model_ocp):  # a provider (an Evaluator's lazily built one)
+            self._model_ocp = self._model_ocp()
+        if self._model_ocp is None:
+            from .model_ocp import ModelOCP
+            self._model_ocp = ModelOCP(self.ocp, max_cpu_time=self.task.score.reference_max_cpu_time)
+        return self._model_ocp
+
     def terminal_cost(self, x: np.ndarray, x0: np.ndarray) -> float:
         e = np.asarray(x) - self.ocp.target(x0)
         return float(e @ np.diag(self.task.ocp.Q) @ e)
 
-    def audit_state(self, index: int, design: np.ndarray, W: np.ndarray,
-                    sol: OCPSolution | None, refine: bool = True) -> StateAudit:
-        """All four checks on one state's solution (a failed solve is a failed audit)."""
+    def coefficients(self, sol: OCPSolution) -> np.ndarray:
+        """A solution's lifted wing coefficients, nodes then midpoints, (2M+1, 3)."""
+        v = sol.primal
+        return np.concatenate([np.stack([v[self.ocp.node0 + 10 + k] for k in range(3)], 1),
+                               np.stack([v[self.ocp.mid0 + 10 + k] for k in range(3)], 1)])
+
+    def reference_solve(self, design: np.ndarray, sol: OCPSolution, models: dict[str, Any]) -> OCPSolution:
+        """The state re-solved under the reference model from `sol`, through the screening fit
+        (the scoring rule's path to its final solves); a failed screening solve leaves the
+        reference solve to start from `sol` itself."""
+        from .aerodynamics import REFERENCE, SCREEN
+        screened = self.model_ocp.solve(models[SCREEN], sol.x0, sol)
+        return self.model_ocp.solve(models[REFERENCE], sol.x0, screened if screened.success else sol)
+
+    def audit_state(self, index: int, design: np.ndarray, W: np.ndarray | None,
+                    sol: OCPSolution | None, refine: bool = True, model: str = TASK_MODEL,
+                    reference: dict[str, Any] | None = None) -> StateAudit:
+        """The checks on one state's solution (a failed solve is a failed audit). `model`: what
+        the solution was solved under, "task" (the surrogate of coefficients W) or "reference"
+        (NeuralFoil: W is not used, the refinement is not run, the lifted coefficients are
+        checked against the package). `reference`: the design's wing models (`aerodynamics`
+        screening and reference models), to re-solve the state under NeuralFoil and replay its
+        controls with NeuralFoil as the wing (task-model solutions only)."""
         if sol is None or not sol.success:
-            return StateAudit(index, "no solution" if sol is None else sol.status, None,
+            return StateAudit(index, "no solution" if sol is None else sol.status, None, model=model,
                               checks={"converged": False}, error="the OCP did not converge")
         vs, p = self.spec, self.task.glider
-        rhs = rigid_body_rhs(p, surrogate_wing(self.task, W))
-        a = StateAudit(index, sol.status, float(sol.terminal_cost), intervals=len(sol.h))
+        under_reference = model == REFERENCE_MODEL
+        wing = neuralfoil_wing(self.task, design) if under_reference else surrogate_wing(self.task, W)
+        rhs = rigid_body_rhs(p, wing)
+        a = StateAudit(index, sol.status, float(sol.terminal_cost), intervals=len(sol.h), model=model)
         try:
             scale = state_scale(sol.X)
             gaps = local_errors(rhs, sol.X, sol.U, sol.Um, sol.h, vs.rtol, vs.atol) / scale
@@ -321,6 +465,7 @@ class Verifier:
             a.replay_change = _rel(a.replay_terminal_cost, sol.terminal_cost)
         except RuntimeError as exc:
             a.error = f"integration: {exc}"
+        refine = refine and not under_reference
         if refine:
             fine = self.fine
             start = fine.fill_lifted(refine_primal(self.ocp, fine, sol.primal), W)
@@ -329,7 +474,21 @@ class Verifier:
             if ref.success:
                 a.refined_terminal_cost = float(ref.terminal_cost)
                 a.refined_change = _rel(ref.terminal_cost, sol.terminal_cost)
-        sur = surrogate_audit(self.task, design, W, sol)
+        if reference is not None and not under_reference:
+            rs = self.reference_solve(design, sol, reference)
+            a.reference_status, a.reference_iterations = rs.status, rs.iterations
+            if rs.success:
+                a.reference_terminal_cost = float(rs.terminal_cost)
+                a.reference_change = _rel(rs.terminal_cost, sol.terminal_cost)
+            try:
+                xs = replay(rigid_body_rhs(p, neuralfoil_wing(self.task, design)), sol.x0, sol.U, sol.Um, sol.h,
+                            vs.rtol, vs.atol)
+                a.neuralfoil_replay_terminal_cost = self.terminal_cost(xs[-1], sol.x0)
+                a.neuralfoil_replay_change = _rel(a.neuralfoil_replay_terminal_cost, sol.terminal_cost)
+            except RuntimeError as exc:
+                a.error = (a.error + "; " if a.error else "") + f"replay under NeuralFoil: {exc}"
+        sur = (model_audit(self.task, design, self.coefficients(sol), sol) if under_reference
+               else surrogate_audit(self.task, design, W, sol))
         a.min_confidence_visited = sur.pop("min_confidence_visited")
         a.post_stall_time_fraction = sur.pop("post_stall_time_fraction")
         a.surrogate_errors = sur
@@ -342,30 +501,44 @@ class Verifier:
         }
         if refine:
             a.checks["refined_converged"] = a.refined_terminal_cost is not None
+        if reference is not None and not under_reference:
+            a.checks["reference_converged"] = a.reference_terminal_cost is not None
         a.passed = all(a.checks.values())
         return a
 
-    def audit(self, design: Any, W: np.ndarray, solutions: Sequence[OCPSolution | None],
-              refine: bool = True) -> VerifyReport:
-        """Audit one evaluation's solutions (one per initial state) of design psi (18,)."""
+    def audit(self, design: Any, W: np.ndarray | None, solutions: Sequence[OCPSolution | None],
+              refine: bool = True, model: str = TASK_MODEL, reference: bool = False) -> VerifyReport:
+        """Audit one evaluation's solutions (one per initial state) of design psi (18,), solved
+        under `model` ("task": the surrogate of coefficients W; "reference": NeuralFoil).
+        `reference=True` adds the two aerodynamic checks (task-model solutions)."""
         t0 = time.process_time()
         psi = np.asarray(design, dtype=float)
-        W = np.asarray(W, dtype=float).ravel()
-        states = [self.audit_state(i, psi, W, s, refine) for i, s in enumerate(solutions)]
-        costs = [s.terminal_cost for s in states]
-        phi = float(np.mean(costs)) if costs and all(c is not None for c in costs) else None
-        refined = [s.refined_terminal_cost for s in states]
-        phi_ref = float(np.mean(refined)) if refine and refined and all(c is not None for c in refined) else None
-        replays = [s.replay_terminal_cost for s in states]
-        phi_replay = float(np.mean(replays)) if replays and all(c is not None for c in replays) else None
+        W = None if W is None else np.asarray(W, dtype=float).ravel()
+        check_reference = reference and model == TASK_MODEL
+        models = None
+        if check_reference:
+            from . import aerodynamics
+            models = {aerodynamics.SCREEN: aerodynamics.screening_model(psi, self.task),
+                      aerodynamics.REFERENCE: aerodynamics.reference_model(psi, self.task)}
+        states = [self.audit_state(i, psi, W, s, refine, model, models) for i, s in enumerate(solutions)]
+        refine = refine and model == TASK_MODEL
+        phi = _mean_or_none([s.terminal_cost for s in states])
+        phi_ref = _mean_or_none([s.refined_terminal_cost for s in states]) if refine else None
+        phi_replay = _mean_or_none([s.replay_terminal_cost for s in states])
         change = _rel(phi_ref, phi) if phi is not None and phi_ref is not None else None
         vs = self.spec
         phi_ok = change is not None and abs(change) <= vs.refinement_change_max
+        phi_aero = _mean_or_none([s.reference_terminal_cost for s in states]) if check_reference else None
+        aero_change = _rel(phi_aero, phi) if phi is not None and phi_aero is not None else None
+        aero_ok = aero_change is not None and abs(aero_change) <= vs.reference_change_max
         o = self.task.ocp
         mesh = {"horizon": o.horizon, "segments": o.segments, "intervals": o.horizon * o.segments,
                 "refined_segments": 2 * o.segments, "h_min": o.h_min, "h_max": o.h_max,
                 "start_steps": list(o.start_steps)}
         return VerifyReport(self.task.name, psi.tolist(), states, _num(phi), _num(phi_ref), _num(change),
                             _num(phi_replay), asdict(vs), mesh,
-                            bool(states and all(s.passed for s in states) and (phi_ok or not refine)),
-                            time.process_time() - t0)
+                            bool(states and all(s.passed for s in states) and (phi_ok or not refine)
+                                 and (aero_ok or not check_reference)),
+                            time.process_time() - t0, model=model, reference_checked=check_reference,
+                            phi_reference=_num(phi_aero), phi_reference_change=_num(aero_change),
+                            phi_neuralfoil_replay=_num(_mean_or_none([s.neuralfoil_replay_terminal_cost for s in states])))
