@@ -33,9 +33,9 @@ mission is its own optimal trajectories (on the real perching task 80-85 % of ea
 is inside the envelope).
 
 Operating points (`collocation_points`, `mission_points`): the wing's (alpha, Re)
-(`codesign.verify.wing_inputs`: alpha in rad from the pitch angle and the wing's velocity, Re
-from its airspeed) at every collocation point of each converged NACA 4412 solution, nodes and
-interval midpoints, each weighted by its Simpson time weight (s; `verify.collocation_weights`,
+(`codesign.glider.wing_conditions`: alpha in rad from the pitch angle and the wing's velocity,
+Re from its airspeed) at every collocation point of each converged NACA 4412 solution, nodes
+and interval midpoints, each weighted by its Simpson time weight (s; `OCPSolution.time_weights`,
 the quadrature the OCP's Hermite-Simpson transcription integrates with). Only the points
 inside the task's envelope are kept (alpha_min_deg..alpha_max_deg, re_min..re_max; beyond it
 the trajectory surrogate hands over to the flat plate and the airfoil does not matter). Each
@@ -101,14 +101,13 @@ import numpy as np
 from scipy.optimize import minimize
 
 from codesign import constraints as cons
-from codesign import geometry, neuralfoil_jax
+from codesign import geometry, glider, neuralfoil_jax
 from codesign.evaluator import EvaluationRecord, OCPSolution  # a solution's type, read only
 from codesign.glider import GliderParams
 from codesign.strategies import Request, Strategy
 from codesign.strategies.penalty import repair
 from codesign.surrogate import Envelope
 from codesign.task import Task
-from codesign.verify import collocation_weights, wing_inputs
 
 #: The proxy each task's design-first stage maximises by default (issue, item 6).
 PROXY_BY_TASK = {"perching": "mission_lift_to_drag", "landing": "mission_drag"}
@@ -186,10 +185,10 @@ def collocation_points(p: GliderParams, sol: OCPSolution) -> TrajectoryPoints:
     t_nodes = sol.times()
     t = np.empty(2 * M + 1)
     t[0::2], t[1::2] = t_nodes, t_nodes[:-1] + 0.5 * np.asarray(sol.h)
-    wn, wm = collocation_weights(np.asarray(sol.h, dtype=float))
+    wn, wm = sol.time_weights()
     w = np.empty(2 * M + 1)
     w[0::2], w[1::2] = wn, wm
-    alpha, re = wing_inputs(p, X)
+    alpha, re = glider.wing_conditions(p, X)
     return TrajectoryPoints(t, alpha, re, np.hypot(X[:, 4], X[:, 5]), w)
 
 
@@ -226,7 +225,7 @@ def cruise_points(task: Task) -> OperatingPoints:
     """The cruise: the task's initial states (their wing alpha and Re), equally weighted, those
     outside the envelope dropped. Raises ValueError if none is inside."""
     X0 = np.asarray(task.ocp.initial_states, dtype=float)
-    alpha, re = wing_inputs(task.glider, X0)
+    alpha, re = glider.wing_conditions(task.glider, X0)
     keep = in_envelope(alpha, re, task.envelope)
     if not keep.any():
         raise ValueError("no initial state (cruise point) inside the envelope")

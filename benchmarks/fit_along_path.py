@@ -8,13 +8,15 @@ continued linearly, weighted by the gate from 0.99 to 0.5), beyond it (the flat 
 and at low Reynolds number (Re < 2e4). Per region: the share of flight time, the time-weighted
 RMS of the CL error (gate-weighted: what the dynamics see), and the worst point (alpha, Re).
 
-The remedy tried: the task surrogate fitted over the gate's range (alpha over +-35 deg, the gate
-unchanged) instead of the envelope's, with the alpha degree raised to keep the envelope's node
-and term density (28 x 12 on 56 x 32 nodes; the task's is 20 x 12 on 32 x 32). Per state, the
-scored solution is re-solved under the task surrogate, the remedy and NeuralFoil (each from the
-one before, `codesign.model_ocp`), so the gap |Phi_model / Phi_NeuralFoil - 1| of each fit is
-measured on the same local solution; and one warm solve of each fit's own compiled OCP from the
-same start, side by side in this process, gives the CPU per IPOPT iteration.
+The remedy tried: the task surrogate fitted over the gate's range instead of the envelope's (the
+task file's [surrogate] `fit_alpha_deg = 35`, `Task.fit_grid`: the gate unchanged, the upper
+constraints still on the envelope's nodes), with the alpha degree raised to keep the envelope's
+node and term density (28 x 12 on 56 x 32 nodes; the task's is 20 x 12 on 32 x 32). Per state,
+the scored solution is re-solved under the task surrogate, the remedy and NeuralFoil (each from
+the one before, `codesign.model_ocp`), so the gap |Phi_model / Phi_NeuralFoil - 1| of each fit
+is measured on the same local solution. The CPU per IPOPT iteration: each fit's own compiled
+OCP solved warm from the other fit's solution (both move by the model change, so the iteration
+counts are alike), side by side in this process, best of two.
 
     .venv/bin/python -P benchmarks/fit_along_path.py --task perching --strategies nested-sqp nested cmaes fixed --out reports
 """
@@ -34,21 +36,18 @@ sys.path.insert(0, str(ROOT / "src"))
 
 from codesign import aerodynamics as aero  # noqa: E402
 from codesign import journal  # noqa: E402
-from codesign import surrogate as sg  # noqa: E402
 from codesign.evaluator import Evaluator  # noqa: E402
 from codesign.model_ocp import ModelOCP  # noqa: E402
 from codesign.ocp import GliderOCP  # noqa: E402
 from codesign.verify import collocation_weights, wing_inputs  # noqa: E402
 
-REMEDY = dict(alpha_min_deg=-35.0, alpha_max_deg=35.0, n_alpha=56, degree_alpha=28)  # gate margin set below
+REMEDY = dict(fit_alpha_deg=35.0, fit_n_alpha=56, degree_alpha=28)
 LOW_RE = 2e4
 
 
 def remedy_task(task):
-    """The task with its surrogate fitted over +-35 deg (the gate's 0.5 points kept at 27 deg)."""
-    env, spec = task.envelope, task.surrogate
-    margin = spec.gate_margin_deg + env.alpha_max_deg - REMEDY["alpha_max_deg"]
-    return task.with_overrides(**REMEDY, gate_margin_deg=margin)
+    """The task with its surrogate fitted over +-35 deg (`Task.fit_grid`; the gate unchanged)."""
+    return task.with_overrides(**REMEDY)
 
 
 def regions(task, sol):
@@ -98,9 +97,9 @@ def study(ev, mo, rem_ocp, rem_task, cell: Path, log) -> dict:
     design = np.asarray(d["final_record"]["design"], dtype=float)
     sols = journal.load_solutions(cell / "scored_solutions.npz")
     W, _, _ = ev.design_maps(design)
-    Wr = np.asarray(sg.fit(design, rem_task.envelope, rem_task.surrogate)).ravel()
+    Wr = np.asarray(aero.task_maps(design, rem_task)[0]).ravel()
     models = {"task": aero.surrogate_model(W, task.envelope, task.surrogate),
-              "remedy": aero.surrogate_model(Wr, rem_task.envelope, rem_task.surrogate, "remedy"),
+              "remedy": aero.surrogate_model(Wr, *rem_task.fit_grid(), "remedy"),
               "neuralfoil": aero.reference_model(design, task)}
     states, costs = [], {k: [] for k in models}
     for i, x0 in enumerate(task.ocp.initial_states):
@@ -109,11 +108,14 @@ def study(ev, mo, rem_ocp, rem_task, cell: Path, log) -> dict:
         where = locate(task, design, W, start)
         prev, row = start, {"state": i + 1, "where": where}
         costs["task"].append(start.terminal_cost)
+        solved = {}
         for name in ("remedy", "neuralfoil"):
             sol = mo.solve(models[name], x0, prev)
             costs[name].append(sol.terminal_cost if sol.success else np.nan)
+            solved[name] = sol
             prev = sol if sol.success else prev
-        row["cpu_per_iteration"] = {"task": per_iteration(ev.ocp, W, x0, start),
+        remedy_sol = solved["remedy"] if solved["remedy"].success else start
+        row["cpu_per_iteration"] = {"task": per_iteration(ev.ocp, W, x0, remedy_sol),
                                     "remedy": per_iteration(rem_ocp, Wr, x0, start)}
         states.append(row)
         log(f"  {cell.parts[-2]} state {i + 1}: " + ", ".join(f"{k} {v[-1]:.3f}" for k, v in costs.items())

@@ -114,3 +114,26 @@ def test_screening_grid_keeps_the_gate(task):
                                        task.surrogate.gate_margin_deg), atol=1e-14)
     assert (grid.alpha_min_deg, grid.alpha_max_deg) == (-task.score.screen_alpha_deg, task.score.screen_alpha_deg)
     assert spec.shape == (task.score.screen_degree_alpha + 1, task.score.screen_degree_re + 1)
+
+
+def test_a_fit_over_the_gates_range_keeps_the_constraints_and_the_gate(task):
+    """[surrogate] fit_alpha_deg: the polynomial is fitted over +-35 deg on its own nodes, the
+    gate is the same function, the upper constraints are the envelope's (the same numbers), and in
+    the gate band the fit is NeuralFoil's where the envelope fit's linear continuation is not."""
+    wide = task.with_overrides(fit_alpha_deg=35.0, fit_n_alpha=56, degree_alpha=28)
+    grid, spec = wide.fit_grid()
+    assert (grid.alpha_min_deg, grid.alpha_max_deg, grid.n_alpha, grid.n_re) == (-35.0, 35.0, 56, task.envelope.n_re)
+    a = np.deg2rad(np.linspace(-60, 60, 121))
+    np.testing.assert_allclose(sg.gate(a, grid, spec.gate_slope, NUMPY, spec.gate_margin_deg),
+                               sg.gate(a, task.envelope, task.surrogate.gate_slope, NUMPY,
+                                       task.surrogate.gate_margin_deg), atol=1e-14)
+    W0, g0, s0 = aero.task_maps(geometry.NACA4412, task)
+    W1, g1, s1 = aero.task_maps(geometry.NACA4412, wide)
+    assert np.asarray(W1).shape == (3, 29, 13)
+    np.testing.assert_array_equal(np.asarray(g1), np.asarray(g0))
+    assert float(s1["lift_to_drag_mean"]) == float(s0["lift_to_drag_mean"])
+    assert wide.fingerprint() != task.fingerprint() and task.fit_grid() == (task.envelope, task.surrogate)
+    Z = _random_points(task, 500, 21, (20.0, 27.0))
+    ref = aero.reference_model(geometry.NACA4412, task).values(Z)
+    err = lambda W, g, s: np.sqrt(np.mean((aero.surrogate_model(W, g, s).values(Z) - ref)[:, 0] ** 2))  # noqa: E731
+    assert err(W1, grid, spec) < 0.1 * err(W0, task.envelope, task.surrogate)

@@ -73,3 +73,23 @@ def test_the_cache_directory_follows_the_environment(tmp_path, monkeypatch):
     monkeypatch.delenv(compiled.CACHE_ENV)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
     assert compiled.cache_dir() == tmp_path / "xdg" / "codesign-bench" / "compiled"
+
+
+def test_the_persistent_jax_cache_changes_no_number(tmp_path):
+    """NeuralFoil's maps compiled afresh, compiled into an empty on-disk cache and loaded from
+    it give the same bits (the surrogate coefficients and constraints of a design)."""
+    import os
+    import sys
+
+    code = ("import hashlib, numpy as np, codesign; from codesign import aerodynamics, geometry; "
+            "from codesign.task import load_task; W, g, _ = aerodynamics.task_maps(geometry.NACA4412 + 1e-3, "
+            "load_task('perching')); print(hashlib.sha256(np.asarray(W).tobytes() + np.asarray(g).tobytes()).hexdigest(), "
+            "len(list((__import__('pathlib').Path(os.environ['CODESIGN_CACHE_DIR']) / 'jax').glob('*'))) if "
+            "os.environ.get('CODESIGN_JAX_CACHE') != '0' else 0)")
+    code = "import os; " + code
+    env = {**os.environ, "CODESIGN_CACHE_DIR": str(tmp_path)}
+    run = lambda **e: subprocess.run([sys.executable, "-c", code], env={**env, **e}, capture_output=True,  # noqa: E731
+                                     text=True, check=True).stdout.split()
+    fresh, first, again = run(CODESIGN_JAX_CACHE="0"), run(), run()
+    assert fresh[0] == first[0] == again[0]
+    assert int(first[1]) > 0 and int(again[1]) == int(first[1])  # written once, then read

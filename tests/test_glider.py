@@ -359,3 +359,19 @@ def test_jax_gradient_matches_finite_differences(p: gl.GliderParams) -> None:
     fd = np.array([(gl.dynamics_flat_plate(p, x + h * e, 1.0)[6]
                     - gl.dynamics_flat_plate(p, x - h * e, 1.0)[6]) / (2 * h) for e in np.eye(7)])
     np.testing.assert_allclose(grad, fd, rtol=1e-6, atol=1e-6 * np.max(np.abs(fd)))
+
+
+def test_wing_conditions_agree_with_the_verifiers_kinematics():
+    """Two codes, one kinematics: the flight conditions a strategy reads (glider.wing_conditions,
+    as the OCP sees them) against the verifier's own (verify.wing_inputs)."""
+    from codesign import verify
+    from codesign.task import load_task
+
+    p = load_task("perching").glider
+    rng = np.random.default_rng(4)
+    X = np.column_stack([rng.uniform(-9, 0, 50), rng.uniform(0, 2, 50), rng.uniform(-1, 1, 50),
+                         rng.uniform(-1, 0.4, 50), rng.uniform(1, 8, 50), rng.uniform(-3, 3, 50), rng.uniform(-8, 8, 50)])
+    a, r = gl.wing_conditions(p, X)
+    a_v, r_v = verify.wing_inputs(p, X)
+    np.testing.assert_allclose(a, a_v, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(r, r_v, rtol=1e-8)

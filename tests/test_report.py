@@ -615,7 +615,8 @@ def test_head_to_head_cpu_to_the_same_phi(tmp_path):
 
 def test_the_table_ranks_by_neuralfoil_and_marks_the_model_gap(tmp_path):
     """Phi under NeuralFoil first, the task surrogate's beside it and the gap; a cell whose gap
-    exceeds the task's [verify] reference_change_max (2 %) or has no NeuralFoil number is marked;
+    exceeds the task's [verify] reference_change_max (2 %) is marked, one with no NeuralFoil
+    number is marked as not scored so;
     the ranking follows NeuralFoil's Phi and names the gains over Fixed that do not survive."""
     make_run(tmp_path, "perching", "fixed", used=40.0, phis=(17.4,), pooled=20.0, reference_gap=0.01)
     make_run(tmp_path, "perching", "nested", pooled=16.0, reference_gap=0.30)   # 20.80 under NeuralFoil
@@ -626,8 +627,8 @@ def test_the_table_ranks_by_neuralfoil_and_marks_the_model_gap(tmp_path):
     assert table_row(cost, "fixed")[1:4] == ["20.20", "20.00", "+1.0 %"]
     assert table_row(cost, "nested")[1:4] == ["20.80 (model gap > 2%)", "16.00", "+30.0 %"]
     assert table_row(cost, "cmaes")[1:4] == ["18.27", "18.00", "+1.5 %"]
-    assert table_row(cost, "sequential")[1:4] == ["n/a (model gap > 2%)", "19.00", "n/a"]
-    assert "'(model gap > x %)'" in cost
+    assert table_row(cost, "sequential")[1:4] == ["n/a (not scored under NeuralFoil)", "19.00", "n/a"]
+    assert "'(model gap > x %)'" in cost and "'(not scored under NeuralFoil)'" in cost
     ranked = cost.split("### Ranked by Phi under NeuralFoil")[1]
     order = [table_row(ln, ln.split("|")[1].strip())[1] for ln in ranked.splitlines() if re.match(r"\| \d+ \|", ln)]
     assert order == ["cmaes", "fixed", "nested"]

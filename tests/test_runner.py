@@ -369,3 +369,27 @@ def test_run_refuses_an_unknown_strategy_before_building(tmp_path):
     with pytest.raises(KeyError, match=r"unknown strategy 'nestd'; registered: .*nested"):
         runner.run("nestd", "perching", 10.0, 0, out)
     assert not out.exists()
+
+
+def test_a_strategy_may_search_with_a_finer_surrogate(tmp_path, short_evaluator, naca_record):
+    """`search_degree`: the search's evaluations use the finer fit (their fingerprint is the
+    finer task's), the final score the task file's surrogate like every run's (the same Phi as a
+    plain run's), and result.json says which surrogate the search used."""
+    out = tmp_path / "fine"
+    res = runner.run("fixed", short_evaluator.task, 20.0, 0, out, evaluator=short_evaluator, search_degree=(24, 14))
+    d = json.loads((out / runner.RESULT).read_text())
+    fine = short_evaluator.task.with_overrides(degree_alpha=24, degree_re=14)
+    assert d["search_surrogate"]["degree_alpha"] == 24 and d["search_surrogate"]["fingerprint"] == fine.fingerprint()
+    assert d["task_fingerprint"] == short_evaluator.task.fingerprint() != fine.fingerprint()
+    entries = journal.read_json_lines(out / runner.JOURNAL)
+    assert entries and all(e["record"]["fingerprint"] == fine.fingerprint() for e in entries)
+    # scored under the task's own surrogate: its cold starts are a plain cold evaluation's, and the
+    # search's own (finer-fit) trajectories are one more start for the rule, re-solved at the task's fit
+    assert d["score"]["phi_cold"] == pytest.approx(naca_record.cost, rel=1e-9)
+    assert res.final.cost <= d["score"]["phi_cold"] + 1e-9
+    assert "own" in {c["source"] for s in d["score"]["states"] for c in s["candidates"]}
+    assert json.loads((out / runner.META).read_text())["search_degree"] == [24, 14]
+    with pytest.raises(ValueError, match="n_alpha = 32"):
+        runner.run("fixed", short_evaluator.task, 20.0, 0, tmp_path / "bad", evaluator=short_evaluator,
+                   search_degree=(40, 12))
+    assert not (tmp_path / "bad").exists()

@@ -100,9 +100,9 @@ def test_collocation_points_are_time_ordered_simpson_points(naca_record, short_t
     assert np.all(np.diff(tp.t) > 0) and tp.t[0] == 0.0
     assert tp.t[-1] == pytest.approx(sol.duration, rel=1e-12)
     assert tp.weight.sum() == pytest.approx(sol.duration, rel=1e-12)
-    a, r = verify.wing_inputs(short_task.glider, sol.X)
-    np.testing.assert_allclose(tp.alpha[0::2], a, rtol=0, atol=1e-15)
-    np.testing.assert_allclose(tp.re[0::2], r, rtol=1e-15)
+    a, r = verify.wing_inputs(short_task.glider, sol.X)  # the verifier's own kinematics
+    np.testing.assert_allclose(tp.alpha[0::2], a, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(tp.re[0::2], r, rtol=1e-8)
     np.testing.assert_allclose(tp.speed[1::2], np.hypot(sol.Xm[:, 4], sol.Xm[:, 5]), rtol=1e-15)
     # Simpson: a quadratic in time is integrated exactly
     assert np.sum(tp.weight * tp.t ** 2) == pytest.approx(sol.duration ** 3 / 3, rel=1e-12)
@@ -146,13 +146,14 @@ def test_landing_mission_points_are_the_flare_and_the_cruise(landing_task, landi
     assert P.weight.sum() == pytest.approx(1.0, abs=1e-12)
     assert P.weight[:6].sum() == pytest.approx(0.5, abs=1e-12)
     p = landing_task.glider
+    # the OCP's speed, sqrt(v^2 + SPEED_EPS): 1e-9 relative at these speeds
     np.testing.assert_allclose(P.re[:6], p.rho * np.array([8.0, 7.5, 6.8, 6.0, 5.2, 3.5]) * p.c_w / p.mu,
-                               rtol=1e-12)
+                               rtol=1e-8)
     # cruise: the 4 initial states, level at 6 m/s: alpha 0, Re = rho 6 c / mu, weights 1/4
     C = mission.cruise
     assert C.n == 4
     np.testing.assert_allclose(C.alpha_deg, 0.0, atol=1e-12)
-    np.testing.assert_allclose(C.re, p.rho * 6.0 * p.c_w / p.mu, rtol=1e-12)
+    np.testing.assert_allclose(C.re, p.rho * 6.0 * p.c_w / p.mu, rtol=1e-8)
     np.testing.assert_allclose(C.weight, 0.25)
     # perching's initial states climb at 26.6 deg beyond the envelope: no cruise point
     with pytest.raises(ValueError, match="cruise"):

@@ -188,6 +188,10 @@ def test_unknown_key_names_the_closest(tmp_path: Path, line: str, repl: str, sec
     (r"^model_size = .*$", 'model_size = "huge"', "[surrogate]: 'model_size' must be one of"),
     (r"^verify_candidates = .*$", "verify_candidates = 0", "[score]: 'verify_candidates' must be >= 1"),
     (r"^reference = .*$", 'reference = "xfoil"', "[score]: 'reference' must be one of"),
+    (r"^gate_margin_deg = .*$", "gate_margin_deg = 7.0\nfit_alpha_deg = 15.0",
+     "[surrogate]: 'fit_alpha_deg' must exceed the envelope's alpha edge (20 deg"),
+    (r"^gate_margin_deg = .*$", "gate_margin_deg = 7.0\nfit_alpha_deg = 35.0\nfit_n_alpha = 20",
+     "[surrogate]: 'fit_n_alpha' must exceed 'degree_alpha'"),
     (r"^screen_alpha_deg = .*$", "screen_alpha_deg = 25.0",
      "[score]: 'screen_alpha_deg' must exceed the gate's 0.5 point, the envelope's alpha edge plus [surrogate] "
      "'gate_margin_deg' (27 deg), got 25.0"),

@@ -109,10 +109,13 @@ def test_replay_chains_the_intervals():
     np.testing.assert_allclose(xs[-1], expm(n * h * A) @ np.array([1.0, 0.0]), rtol=1e-8, atol=1e-9)
 
 
-def test_collocation_weights_sum_to_the_duration():
+def test_collocation_weights_sum_to_the_duration(naca_record):
     h = np.array([0.1, 0.05, 0.2])
     wn, wm = vf.collocation_weights(h)
     assert wn.sum() + wm.sum() == pytest.approx(h.sum())
+    sol = naca_record.solutions[0]  # the solution's own weights (what a strategy reads) are the same
+    for a, b in zip(sol.time_weights(), vf.collocation_weights(sol.h)):
+        np.testing.assert_allclose(a, b, rtol=1e-15)
 
 
 # ------------------------------------------------------------------ the glider

@@ -52,11 +52,13 @@ TASK, SCREEN, REFERENCE = "task", "screen", "reference"
 
 
 # ------------------------------------------------------------------ the task surrogate
-@partial(jax.jit, static_argnums=(2, 3, 4))
+@partial(jax.jit, static_argnums=(2, 3, 4, 5, 6))
 def _task_maps(design: jnp.ndarray, model: neuralfoil_jax.NeuralFoilModel, env: Envelope,
-               spec: SurrogateSpec, c: ConstraintSpec) -> tuple[jnp.ndarray, jnp.ndarray, dict[str, jnp.ndarray]]:
+               spec: SurrogateSpec, c: ConstraintSpec, fit_env: Envelope,
+               fit_spec: SurrogateSpec) -> tuple[jnp.ndarray, jnp.ndarray, dict[str, jnp.ndarray]]:
     samples = envelope_aero(design, env, model)
-    W = sg.fit_samples(samples, env, spec)
+    # the polynomial on its own grid when the task fits it over a wider alpha range (`Task.fit_grid`)
+    W = sg.fit_samples(samples if fit_env == env else envelope_aero(design, fit_env, model), fit_env, fit_spec)
     g = constraint_vector(samples, design, c)
     ld = samples["CL"] / samples["CD"]
     conf = samples["analysis_confidence"]
@@ -67,17 +69,19 @@ def _task_maps(design: jnp.ndarray, model: neuralfoil_jax.NeuralFoilModel, env: 
 
 def task_maps(design: Any, task: Task) -> tuple[jnp.ndarray, jnp.ndarray, dict[str, jnp.ndarray]]:
     """psi (18,) -> (task surrogate coefficients W (3, ka+1, kr+1), g (11,), summary scalars:
-    the envelope means and minima of confidence and L/D). Jitted; one NeuralFoil pass."""
+    the envelope means and minima of confidence and L/D). Jitted; one NeuralFoil pass over the
+    envelope's nodes (and one over the fit's own grid when the task has one, `Task.fit_grid`)."""
     model = neuralfoil_jax.load_model(task.surrogate.model_size)
     return _task_maps(jnp.asarray(design, dtype=jnp.float64), model, task.envelope, task.surrogate,
-                      task.constraints)
+                      task.constraints, *task.fit_grid())
 
 
-@partial(jax.jit, static_argnums=(3, 4, 5))
+@partial(jax.jit, static_argnums=(3, 4, 5, 6, 7))
 def _design_pullback(design: jnp.ndarray, cot_W: jnp.ndarray, model: neuralfoil_jax.NeuralFoilModel,
-                     env: Envelope, spec: SurrogateSpec, c: ConstraintSpec) -> tuple[jnp.ndarray, jnp.ndarray, jnp.ndarray]:
+                     env: Envelope, spec: SurrogateSpec, c: ConstraintSpec, fit_env: Envelope,
+                     fit_spec: SurrogateSpec) -> tuple[jnp.ndarray, jnp.ndarray, jnp.ndarray]:
     def w_and_g(d: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
-        W, g, _ = _task_maps(d, model, env, spec, c)
+        W, g, _ = _task_maps(d, model, env, spec, c, fit_env, fit_spec)
         return W, g
 
     (W, g), pull = jax.vjp(w_and_g, design)
@@ -110,9 +114,10 @@ def design_gradients(design: Any, task: Task, dphi_dW: Any,
     `dphi_dW` is dPhi/dW, shape (3, ka+1, kr+1) (or flat); one forward pass of NeuralFoil over
     the envelope serves the objective's vector-Jacobian product and the 11 constraint rows."""
     model = neuralfoil_jax.load_model(task.surrogate.model_size, precision)
-    cot = jnp.asarray(dphi_dW, dtype=jnp.float64).reshape((3,) + task.surrogate.shape)
+    fit_env, fit_spec = task.fit_grid()
+    cot = jnp.asarray(dphi_dW, dtype=jnp.float64).reshape((3,) + fit_spec.shape)
     return _design_pullback(jnp.asarray(design, dtype=jnp.float64), cot, model, task.envelope,
-                            task.surrogate, task.constraints)
+                            task.surrogate, task.constraints, fit_env, fit_spec)
 
 
 # ------------------------------------------------------------------ the reference model

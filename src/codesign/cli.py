@@ -38,6 +38,17 @@ def cpu_budget(text: str) -> float:
     return value
 
 
+def degree_pair(text: str) -> tuple[int, int]:
+    """'30x20' -> (30, 20): the degrees in alpha and log10 Re of a surrogate."""
+    try:
+        a, r = (int(p) for p in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected two integers as DAxDR (e.g. 30x20), got {text!r}") from None
+    if a < 1 or r < 1:
+        raise argparse.ArgumentTypeError(f"degrees must be >= 1, got {text!r}")
+    return a, r
+
+
 def at_least_one(text: str) -> int:
     """argparse type of counts (--seeds, --jobs, --workers): an integer >= 1."""
     try:
@@ -236,7 +247,7 @@ def _run(a: argparse.Namespace) -> int:
     try:
         res = runner.run(a.strategy, a.task, a.budget_cpu, a.seed, a.out, workers=a.workers,
                          executor=a.executor, scheduler=a.scheduler, fresh=a.fresh,
-                         log=None if a.quiet else _log)
+                         log=None if a.quiet else _log, search_degree=a.search_degree)
     except (TaskError, KeyError, ImportError, ValueError, runner.RunLocked, runner.ResumeError,
             ConnectionError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -390,6 +401,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--fresh", action="store_true",
                    help="discard a saved run in --out and start again (default: resume or reuse it)")
     r.add_argument("--quiet", action="store_true", help="no per-evaluation progress on stderr")
+    r.add_argument("--search-degree", type=degree_pair, default=None, metavar="DAxDR",
+                   help="search with a finer task surrogate of these degrees (e.g. 30x20, on the task's envelope "
+                        "nodes), charged to the budget; the final score uses the task file's models as for every run")
     r.set_defaults(func=_run)
     b = sub.add_parser("bench", epilog=EXIT_HELP["bench"], help="run every strategy on every task, then write the report")
     b.add_argument("--budget-cpu", type=cpu_budget, default=300.0, help="CPU seconds per run > 0 (default 300)")

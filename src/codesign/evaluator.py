@@ -140,7 +140,7 @@ class Evaluator:
         self.ladder = [GliderOCP(self.task.with_overrides(segments=o.segments >> (o.cold_levels - 1 - level),
                                                           cold_levels=1, duration_guess=o.duration_guess))
                        for level in range(o.cold_levels - 1)] + [self.ocp]
-        self._W_flat_plate = sg.fit_flat_plate(self.task.envelope, self.task.surrogate).ravel()
+        self._W_flat_plate = sg.fit_flat_plate(*self.task.fit_grid()).ravel()
         self._flat_plate_solutions: dict[bytes, OCPSolution] = {}
         self._cache: OrderedDict[tuple[bytes, str], EvaluationRecord] = OrderedDict()
         self._cache_size = cache_size

@@ -108,6 +108,15 @@ def reynolds(p: GliderParams, speed: Any, chord: float) -> Any:
     return p.rho * speed * chord / p.mu
 
 
+def wing_conditions(p: GliderParams, X: Any) -> tuple[Any, Any]:
+    """The wing's flight conditions along a trajectory: angle of attack (rad) and Reynolds
+    number at the states X (n, 7) (NumPy), each `wing_flow` and `reynolds` as the OCP sees them."""
+    import numpy as np
+
+    w = wing_flow(p, np.asarray(X, dtype=float).T)
+    return np.asarray(w.alpha), np.asarray(reynolds(p, w.speed, p.c_w))
+
+
 def flat_plate(alpha: Any, ops: Ops = NUMPY) -> tuple[Any, Any, Any]:
     """Flat-plate section (alpha in rad): CL = sin 2a, CD = 2 sin^2 a, CM = -CL/4 (paper code)."""
     s = ops.sin(alpha)

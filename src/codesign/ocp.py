@@ -123,6 +123,15 @@ class OCPSolution:
         """Node times (s), shape (N+1,)."""
         return np.concatenate([[0.0], np.cumsum(self.h)])
 
+    def time_weights(self) -> tuple[np.ndarray, np.ndarray]:
+        """Simpson time weights (s) of the nodes (M+1,) and the interval midpoints (M,): the
+        quadrature the Hermite-Simpson transcription integrates with (they sum to the duration)."""
+        h = np.asarray(self.h, dtype=float)
+        wn = np.zeros(len(h) + 1)
+        wn[:-1] += h / 6.0
+        wn[1:] += h / 6.0
+        return wn, 4.0 * h / 6.0
+
 
 class GliderOCP:
     """The parametric NLP of one task. Build once; call `solve(w, x0, ...)` per design/state."""
@@ -134,7 +143,8 @@ class GliderOCP:
         self.M = self.N * self.segments  # collocation intervals
         #: each step's length relative to a regular one (N,): 1 but for the graded start
         self.ratios = task.ocp.step_ratios()
-        self.spec = task.surrogate
+        #: the task surrogate's grid and spec (`Task.fit_grid`): what W is fitted on and evaluated with
+        self.fit_env, self.spec = task.fit_grid()
         self.n_w = self.spec.n_coefficients
         self._build()
         self._solvers: dict[tuple[bool, float | None], Any] = {}
@@ -195,7 +205,7 @@ class GliderOCP:
 
     def _point_aero(self) -> ca.Function:
         """The surrogate at one collocation point: (z = (alpha rad, log10 Re), W (n_w,)) -> (CL, CD, CM)."""
-        env, spec = self.task.envelope, self.spec
+        env, spec = self.fit_env, self.spec
         z = ca.SX.sym("z", 2)
         W = ca.SX.sym("w", self.n_w)
         ka, kr = spec.shape

@@ -49,6 +49,7 @@ MARK_FAILED, MARK_UNVERIFIED = "FAILED", "not verified"
 #: how a cell whose Phi under NeuralFoil and under the task surrogate differ by more than the
 #: task's [verify] reference_change_max is marked (like a failed check)
 MARK_GAP = "model gap"
+MARK_UNSCORED = "not scored under NeuralFoil"
 #: what the cost table's 'ours' numbers are (printed under it)
 COST_TABLE_NOTE = [
     "Every number in 'ours' is the pooled score (score.json) of the strategy's final feasible design,",
@@ -139,14 +140,18 @@ def _verify_note(rs: list[dict[str, Any]]) -> str:
 
 
 def _gap_note(rs: list[dict[str, Any]]) -> str:
-    """' (model gap > 2 %)' (or its count over seeds) for the runs whose Phi under NeuralFoil and
-    under the task surrogate differ by more than the task's [verify] reference_change_max."""
-    marked = sum(reference_marked(r) for r in rs)
-    if not marked:
-        return ""
-    limit = reference_threshold(rs[0]["task"])
+    """' (model gap > 2%)' (or its count over seeds) for the runs whose Phi under NeuralFoil and
+    under the task surrogate differ by more than the task's [verify] reference_change_max, and
+    ' (not scored under NeuralFoil)' (or its count) for the runs whose score.json has no Phi
+    under NeuralFoil yet (scored before the reference stage existed)."""
+    many = len(rs) > 1
+    unscored = sum(final_phi(r) is not None and final_phi_reference(r) is None for r in rs)
+    marked = sum(reference_marked(r) for r in rs) - unscored
+    limit = reference_threshold(rs[0]["task"]) if rs else None
     what = f"{MARK_GAP} > {limit:.0%}" if limit is not None else MARK_GAP
-    return f" ({what}" + (f" for {marked} of {len(rs)} seeds)" if len(rs) > 1 else ")")
+    notes = ([what + (f" for {marked} of {len(rs)} seeds" if many else "")] if marked else []) + \
+        ([MARK_UNSCORED + (f": {unscored} of {len(rs)} seeds" if many else "")] if unscored else [])
+    return "".join(f" ({n})" for n in notes)
 
 
 def _gap_cell(rs: list[dict[str, Any]], gaps: pd.DataFrame) -> str:
@@ -389,7 +394,7 @@ def _cost_table_lines(out: Path, runs: list[dict[str, Any]], paper: dict[str, di
         for t in cost_tasks:
             rs = [r for r in runs if r["task"] == t and r["strategy"] == s]
             cell = _cost_cell(rs, ref, final_phi_reference)
-            marks |= {m for m in (MARK_FAILED, MARK_UNVERIFIED, MARK_GAP) if m in cell}
+            marks |= {m for m in (MARK_FAILED, MARK_UNVERIFIED, MARK_GAP, MARK_UNSCORED) if m in cell}
             cells += [cell, _cost_cell(rs, stats, marks=False), _gap_cell(rs, gaps)]
             cells += [fmt(paper.get(t, {}).get(s))] if with_paper else []
         L.append(f"| {s} | " + " | ".join(cells) + " |")
@@ -448,8 +453,13 @@ def _marker_lines(marks: set[str]) -> list[str]:
                  "(`codesign rescore` regenerates it).")
     if MARK_GAP in marks:
         L.append(f"'({MARK_GAP} > x %)': the cell's Phi under NeuralFoil and under the task surrogate differ by more "
-                 "than the task's [verify] reference_change_max (or the NeuralFoil number is missing): the "
-                 "surrogate's number is not a property of the design at that resolution.")
+                 "than the task's [verify] reference_change_max: the surrogate's number is not a property of "
+                 "the design at that resolution.")
+    if MARK_UNSCORED in marks:
+        L.append(f"'({MARK_UNSCORED})': the cell's score.json predates the scoring rule's reference stage "
+                 "(`codesign rescore --out reports` scores it; the command resumes cell by cell), so it has "
+                 "no Phi under NeuralFoil, the number the table ranks by; it is marked in results.csv's "
+                 "reference_marked like a gap over the threshold.")
     L.append("A marked cost is the NLP's value; it is not shown to solve the continuous problem.")
     return [ln + "  " for ln in L] + [""] + COST_TABLE_NOTE
 

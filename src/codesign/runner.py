@@ -291,7 +291,8 @@ def _discard(out: Path) -> None:
 def run(strategy: str, task: str | Any, budget_cpu_s: float, seed: int, out: str | Path,
         evaluator: Evaluator | None = None, workers: int = 1, executor: str = "process",
         scheduler: str | None = None, fresh: bool = False,
-        log: Callable[[str], None] | None = None, audit_final: bool = True, **options: Any) -> RunResult:
+        log: Callable[[str], None] | None = None, audit_final: bool = True,
+        search_degree: tuple[int, int] | None = None, **options: Any) -> RunResult:
     """Run one strategy on one task under a CPU budget, or continue / return a saved run.
 
     `out` holds one cell. If it has a finished run with the same strategy, task fingerprint,
@@ -303,6 +304,10 @@ def run(strategy: str, task: str | Any, budget_cpu_s: float, seed: int, out: str
     `workers` > 1 evaluates batches of more than one request in that many worker processes
     (started before the clock); `executor="dask"` sends every request to the Dask cluster at
     `scheduler` instead (its workers' CPU is reported by the executor and added to the clock).
+    `search_degree` = (degree_alpha, degree_re): the strategy searches with a finer task
+    surrogate of those degrees (on the task's envelope nodes, so its constraints are the task's),
+    each evaluation charged to the budget at what the finer fit costs; the final score, like
+    every run's, uses the task file's surrogate and reference model (result.json records both).
     `log` receives one progress line per evaluation. `audit_final=False` leaves out the
     final score's audit (`result.json["verify"]` is then null) and its reference stage (no
     `phi_reference`): the bench audits its pooled score, and scores it under NeuralFoil, instead
@@ -311,6 +316,8 @@ def run(strategy: str, task: str | Any, budget_cpu_s: float, seed: int, out: str
     check_run_arguments(strategy, budget_cpu_s, workers, executor, scheduler)
     if isinstance(task, str) and evaluator is None:
         task = load_task(task)  # a bad task file is refused before anything is written
+    if search_degree is not None:
+        check_search_degree(search_degree, evaluator.task if evaluator is not None else task)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     with _cell_lock(out):
@@ -326,6 +333,8 @@ def run(strategy: str, task: str | Any, budget_cpu_s: float, seed: int, out: str
                 log(f"{out}: Evaluator ready ({ev.compile_cpu_s:.0f} CPU s); starting {strategy}")
         meta = {"strategy": strategy, "task": ev.task.name, "task_fingerprint": ev.task.fingerprint(),
                 "seed": seed, "budget_cpu_s": float(budget_cpu_s), "options": journal.json_safe(options)}
+        if search_degree is not None:  # (absent otherwise: a plain run's run.json is as before)
+            meta["search_degree"] = [int(d) for d in search_degree]
         if fresh or not (out / META).is_file():  # no run.json: nothing resumable here
             _discard(out)
         elif json.loads((out / META).read_text()) != meta:
@@ -335,8 +344,14 @@ def run(strategy: str, task: str | Any, budget_cpu_s: float, seed: int, out: str
         if (out / RESULT).is_file():  # (a result without its run.json was discarded above)
             return RunResult.load(out, resumed="done")
         journal.write_atomic(out / META, json.dumps(meta, indent=1))
+        search_ev = None
+        if search_degree is not None:
+            if log:
+                log(f"{out}: building the search's Evaluator (surrogate {search_degree[0]} x {search_degree[1]}; off the clock)")
+            search_ev = Evaluator(ev.task.with_overrides(degree_alpha=int(search_degree[0]),
+                                                         degree_re=int(search_degree[1])))
         return _run(strategy, ev, budget_cpu_s, seed, out, workers, executor, scheduler, log, options,
-                    audit_final)
+                    audit_final, search_ev)
 
 
 def check_budget(budget_cpu_s: Any) -> float:
@@ -353,6 +368,19 @@ def check_count(name: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
     return value
+
+
+def check_search_degree(degrees: Any, task: Any) -> tuple[int, int]:
+    """A search surrogate's (degree_alpha, degree_re): ValueError unless two integers >= 1, each
+    below the task's envelope node count on its axis (a least-squares fit on those nodes)."""
+    if not (isinstance(degrees, (tuple, list)) and len(degrees) == 2
+            and all(isinstance(d, (int, np.integer)) and not isinstance(d, bool) and d >= 1 for d in degrees)):
+        raise ValueError(f"the search surrogate's degrees must be two integers >= 1 (alpha, log Re), got {degrees!r}")
+    env = task.envelope
+    if degrees[0] >= env.n_alpha or degrees[1] >= env.n_re:
+        raise ValueError(f"{task.path} [envelope]: a search surrogate of degree {degrees[0]} x {degrees[1]} needs more "
+                         f"than that many nodes per axis; the task has n_alpha = {env.n_alpha}, n_re = {env.n_re}")
+    return int(degrees[0]), int(degrees[1])
 
 
 def check_run_arguments(strategy: str, budget_cpu_s: Any, workers: int = 1, executor: str = "process",
@@ -492,9 +520,12 @@ class Search:
 
 def _run(strategy: str, ev: Evaluator, budget_cpu_s: float, seed: int, out: Path, workers: int,
          executor: str, scheduler: str | None, log: Callable[[str], None] | None,
-         options: dict[str, Any], audit_final: bool = True) -> RunResult:
+         options: dict[str, Any], audit_final: bool = True, search_ev: Evaluator | None = None) -> RunResult:
+    """The run proper: the strategy searches with `search_ev` (default: the task's own `ev`);
+    the final score always uses `ev`."""
     from .executor import ProcessExecutor, SerialExecutor
 
+    scoring_ev, ev = ev, search_ev or ev
     saved = restore(out)
     if saved.entries and log:
         log(f"{out}: resuming after {len(saved.entries)} evaluations at {saved.offset:.1f} CPU s "
@@ -525,11 +556,15 @@ def _run(strategy: str, ev: Evaluator, budget_cpu_s: float, seed: int, out: Path
     best = s.best()
     own = s.best_record if best is not None and s.best_record is not None and \
         np.array_equal(np.asarray(s.best_record.design), np.asarray(best)) else None
-    final, final_cpu, scored, verified = _final(ev, best, own, out, strategy, seed, audit_final)
+    final, final_cpu, scored, verified = _final(scoring_ev, best, own, out, strategy, seed, audit_final)
     result = RunResult(strategy, ev.task.name, seed, budget_cpu_s, used, search.n, reason, final, final_cpu, out,
                        resumed="resumed" if saved.entries else "new")
-    payload = {**result.summary(), "machine": machine_info(), "task_fingerprint": ev.task.fingerprint(),
-               "compile_cpu_s": ev.compile_cpu_s, "gradient_setup_cpu_s": round(gradient_setup, 3),
+    searched = None if ev is scoring_ev else {
+        "degree_alpha": ev.task.surrogate.degree_alpha, "degree_re": ev.task.surrogate.degree_re,
+        "fingerprint": ev.task.fingerprint(), "compile_cpu_s": ev.compile_cpu_s}
+    payload = {**result.summary(), "machine": machine_info(), "task_fingerprint": scoring_ev.task.fingerprint(),
+               **({"search_surrogate": searched} if searched else {}),
+               "compile_cpu_s": scoring_ev.compile_cpu_s, "gradient_setup_cpu_s": round(gradient_setup, 3),
                "workers": workers, "executor": executor, "replayed_evaluations": len(saved.entries),
                "charged_after_last_row_s": round(saved.offset - saved.last_row, 3),
                "uncharged_bound": f"a kill loses at most {HEARTBEAT_S:g} s of wall time of work (the heartbeat "

@@ -77,13 +77,19 @@ class Envelope:
 
 @dataclass(frozen=True)
 class SurrogateSpec:
-    """Polynomial degrees, NeuralFoil model size and blend-gate slope (1/rad)."""
+    """Polynomial degrees, NeuralFoil model size, blend-gate slope (1/rad) and margin (deg).
+
+    `fit_alpha_deg` > 0 fits the polynomial over alpha in +-fit_alpha_deg on `fit_n_alpha`
+    nodes (0: the envelope's own alpha range and node count) with the same gate: the task file
+    says it (`Task.fit_grid` gives the grid and spec the polynomial is fitted and evaluated on)."""
 
     degree_alpha: int = 20
     degree_re: int = 12
     model_size: str = "xxxlarge"
     gate_slope: float = 20.0
     gate_margin_deg: float = 0.0
+    fit_alpha_deg: float = 0.0
+    fit_n_alpha: int = 0
 
     @property
     def shape(self) -> tuple[int, int]:

@@ -185,6 +185,19 @@ class Task:
     def n_states(self) -> int:
         return len(self.ocp.initial_states)
 
+    def fit_grid(self) -> tuple[Envelope, SurrogateSpec]:
+        """The node grid and spec the task surrogate's polynomial is fitted and evaluated on: the
+        envelope and [surrogate] themselves, or with [surrogate] `fit_alpha_deg` alpha over
+        +-fit_alpha_deg on `fit_n_alpha` nodes (Re as the envelope's), the gate's margin shifted so
+        that the gate is the same function of alpha. The upper constraints stay on the envelope."""
+        from dataclasses import replace
+
+        s, e = self.surrogate, self.envelope
+        if not s.fit_alpha_deg:
+            return e, s
+        grid = Envelope(-s.fit_alpha_deg, s.fit_alpha_deg, e.re_min, e.re_max, s.fit_n_alpha or e.n_alpha, e.n_re)
+        return grid, replace(s, gate_margin_deg=s.gate_margin_deg + e.alpha_max_deg - s.fit_alpha_deg)
+
     def design_box(self) -> tuple[np.ndarray, np.ndarray]:
         """The design search's box (lower (18,), upper (18,)), chord units: see DesignSpec."""
         return self.design.box()
@@ -223,6 +236,9 @@ class Task:
         d.pop("validation_states")  # scored after the runs, on a task of their own (validation_task)
         if not d["ocp"]["start_steps"]:  # an ungraded mesh hashes as before the key existed
             d["ocp"].pop("start_steps")
+        for key in ("fit_alpha_deg", "fit_n_alpha"):  # a fit over the envelope hashes as before the keys existed
+            if not d["surrogate"][key]:
+                d["surrogate"].pop(key)
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
     def validation_task(self) -> "Task":
@@ -262,6 +278,7 @@ class Task:
             raise TaskError(f"{where}: {exc}") from exc
         _check(out.ocp, out.constraints, f"{self.path} (with overrides {sorted(ocp_or_surrogate)})")
         _check_screen(out.score, out.envelope, out.surrogate, f"{self.path} (with overrides {sorted(ocp_or_surrogate)})")
+        _check_fit_range(out.envelope, out.surrogate, f"{self.path} (with overrides {sorted(ocp_or_surrogate)})")
         return out
 
 
@@ -274,7 +291,8 @@ ENVELOPE_KEYS = {"alpha_min_deg": _NUM, "alpha_max_deg": _NUM, "re_min": _POS, "
                  "n_alpha": optional("int", 32, least=2), "n_re": optional("int", 32, least=2)}
 SURROGATE_KEYS = {"degree_alpha": Key("int", least=0), "degree_re": Key("int", least=0),
                   "model_size": optional("str", "xxxlarge", choices=MODEL_SIZES),
-                  "gate_slope": optional("number", 20.0, positive=True), "gate_margin_deg": optional("number", 0.0)}
+                  "gate_slope": optional("number", 20.0, positive=True), "gate_margin_deg": optional("number", 0.0),
+                  "fit_alpha_deg": optional("number", 0.0, least=0), "fit_n_alpha": optional("int", 0, least=0)}
 OCP_KEYS = {
     "horizon": Key("int", least=1), "segments": Key("int", least=1), "uniform_steps": optional("bool", False),
     "cold_levels": Key("int", least=1), "R": Key("number", least=0), "S": Key("number", least=0),
@@ -402,6 +420,7 @@ def load_task(name_or_path: str | Path) -> Task:
     _check(ocp, constraints, where)
     score = ScoreSpec(**sec["score"])
     _check_screen(score, envelope, surrogate, where)
+    _check_fit_range(envelope, surrogate, where)
     return Task(name=top["name"] or path.stem, path=str(path), glider=glider, envelope=envelope,
                 surrogate=surrogate, ocp=ocp, constraints=constraints, design=_design(sec[DESIGN_SECTION], where),
                 paper={k: v for k, v in sec["paper"].items() if v is not None},
@@ -430,6 +449,20 @@ def _check_elevator_range(states: tuple[tuple[float, ...], ...], o: OCPSpec, wha
     for i, s in enumerate(states):
         if not (o.phi_min <= s[3] <= o.phi_max):
             raise TaskError(f"{what}[{i}] has phi = {s[3]!r} outside{section} ['phi_min', 'phi_max']")
+
+
+def _check_fit_range(env: Envelope, spec: SurrogateSpec, where: str) -> None:
+    """A [surrogate] fit over a wider alpha range covers the envelope (symmetric) and has more
+    nodes than the polynomial's degree."""
+    if not spec.fit_alpha_deg:
+        return
+    w = f"{where} [surrogate]"
+    if env.alpha_min_deg != -env.alpha_max_deg or spec.fit_alpha_deg <= env.alpha_max_deg:
+        raise TaskError(f"{w}: 'fit_alpha_deg' must exceed the envelope's alpha edge ({env.alpha_max_deg:g} deg, a "
+                        f"symmetric envelope), got {spec.fit_alpha_deg!r}")
+    if (spec.fit_n_alpha or env.n_alpha) <= spec.degree_alpha:
+        raise TaskError(f"{w}: 'fit_n_alpha' must exceed 'degree_alpha' (a least-squares fit), got "
+                        f"{spec.fit_n_alpha or env.n_alpha} <= {spec.degree_alpha}")
 
 
 def _check_screen(s: ScoreSpec, env: Envelope, spec: SurrogateSpec, where: str) -> None:

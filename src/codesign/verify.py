@@ -168,10 +168,11 @@ def _reference_point(model_size: str, env: Any, spec: Any) -> Callable[[Any, Any
 
 def surrogate_wing(task: Task, W: np.ndarray) -> Callable[[float, float], tuple[float, float, float]]:
     """The blended surrogate of coefficients W (flat, as in the OCP) as wing(alpha, Re)."""
-    W3 = np.asarray(W, dtype=float).reshape((3,) + task.surrogate.shape)
+    env, spec = task.fit_grid()
+    W3 = np.asarray(W, dtype=float).reshape((3,) + spec.shape)
 
     def wing(alpha: float, re: float) -> tuple[float, float, float]:
-        return sg.evaluate_point(W3, float(alpha), float(re), task.envelope, task.surrogate)
+        return sg.evaluate_point(W3, float(alpha), float(re), env, spec)
 
     return wing
 
@@ -246,19 +247,25 @@ def surrogate_audit(task: Task, design: np.ndarray, W: np.ndarray, sol: OCPSolut
         out.update(cl_max=None, cl_rms=None, cd_rel_max=None, cd_rel_rms=None, cm_max=None, cm_rms=None,
                    min_confidence_visited=None)
         return out
-    W3 = np.asarray(W, dtype=float).reshape((3,) + spec.shape)
-    cl, cd, cm = (np.asarray(c) for c in sg.evaluate(W3, alpha[inside], re[inside], env, spec))
+    fit_env, fit_spec = task.fit_grid()
+    W3 = np.asarray(W, dtype=float).reshape((3,) + fit_spec.shape)
+    cl, cd, cm = (np.asarray(c) for c in sg.evaluate(W3, alpha[inside], re[inside], fit_env, fit_spec))
     nf = neuralfoil.get_aero_from_kulfan_parameters(
         geometry.to_kulfan_dict(design), alpha=np.rad2deg(alpha[inside]), Re=re[inside],
         model_size=spec.model_size)
-    e_cl = np.abs(cl - nf["CL"])
-    e_cd = np.abs(cd - nf["CD"]) / np.abs(nf["CD"])
-    e_cm = np.abs(cm - nf["CM"])
-    rms = lambda e: float(np.sqrt(np.mean(e ** 2)))  # noqa: E731
-    out.update(cl_max=float(e_cl.max()), cl_rms=rms(e_cl), cd_rel_max=float(e_cd.max()),
-               cd_rel_rms=rms(e_cd), cm_max=float(e_cm.max()), cm_rms=rms(e_cm),
-               min_confidence_visited=float(np.min(nf["analysis_confidence"])))
+    out.update(coefficient_errors(np.stack([cl, cd, cm], axis=1), nf))
     return out
+
+
+def coefficient_errors(got: np.ndarray, ref: dict[str, Any]) -> dict[str, float]:
+    """Max and RMS errors of coefficients `got` (n, 3: CL, CD, CM) against `ref`'s "CL", "CD",
+    "CM" (CD relative), and the lowest of ref's "analysis_confidence"."""
+    e_cl, e_cm = np.abs(got[:, 0] - ref["CL"]), np.abs(got[:, 2] - ref["CM"])
+    e_cd = np.abs(got[:, 1] - ref["CD"]) / np.abs(ref["CD"])
+    rms = lambda e: float(np.sqrt(np.mean(e ** 2)))  # noqa: E731
+    return {"cl_max": float(e_cl.max()), "cl_rms": rms(e_cl), "cd_rel_max": float(e_cd.max()),
+            "cd_rel_rms": rms(e_cd), "cm_max": float(e_cm.max()), "cm_rms": rms(e_cm),
+            "min_confidence_visited": float(np.min(ref["analysis_confidence"]))}
 
 
 def _package_reference(task: Task, design: np.ndarray, alpha: np.ndarray, re: np.ndarray) -> dict[str, np.ndarray]:
@@ -297,14 +304,7 @@ def model_audit(task: Task, design: np.ndarray, coefficients: np.ndarray, sol: O
         out.update(cl_max=None, cl_rms=None, cd_rel_max=None, cd_rel_rms=None, cm_max=None, cm_rms=None,
                    min_confidence_visited=None)
         return out
-    ref = _package_reference(task, design, alpha[inside], re[inside])
-    c = coefficients[inside]
-    e_cl, e_cm = np.abs(c[:, 0] - ref["CL"]), np.abs(c[:, 2] - ref["CM"])
-    e_cd = np.abs(c[:, 1] - ref["CD"]) / np.abs(ref["CD"])
-    rms = lambda e: float(np.sqrt(np.mean(e ** 2)))  # noqa: E731
-    out.update(cl_max=float(e_cl.max()), cl_rms=rms(e_cl), cd_rel_max=float(e_cd.max()), cd_rel_rms=rms(e_cd),
-               cm_max=float(e_cm.max()), cm_rms=rms(e_cm),
-               min_confidence_visited=float(np.min(ref["analysis_confidence"])))
+    out.update(coefficient_errors(coefficients[inside], _package_reference(task, design, alpha[inside], re[inside])))
     return out
 
 
