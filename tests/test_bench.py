@@ -39,6 +39,7 @@ def test_unknown_strategy_fails_before_anything_runs(tmp_path):
     assert not (tmp_path / "runs").exists()
 
 
+@pytest.mark.slow  # end to end, tens of CPU s: `make test-slow` (README, "Tests")
 def test_quick_bench_two_cells_then_rerun_skips(tmp_path, short_quick):
     lines: list[str] = []
     s = bench.bench(tmp_path, budget_cpu_s=BUDGET, tasks=["perching"], strategies=["fixed", "cmaes"],

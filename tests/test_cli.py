@@ -1,7 +1,12 @@
-"""The command line, run as a subprocess (the installed `codesign` script) on a short task file."""
+"""The command line on a short task file: as a subprocess (the installed `codesign` script) where
+the test is about what a shell sees of a real run, in this process (`codesign_here`, the same
+`cli.main`) where it is about a refusal that must come before any work (each subprocess costs
+3-5 s of imports; the refusals' exit codes and messages are `main`'s own either way)."""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import re
 import subprocess
@@ -11,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from codesign import geometry, rescore, runner, validation
+from codesign import cli, geometry, rescore, runner, validation
 from codesign.rundata import fmt
 from codesign.task import load_task
 
@@ -25,6 +30,18 @@ CODESIGN = [str(_SCRIPT)] if _SCRIPT.is_file() else [sys.executable, "-m", "code
 def codesign(*args: str, cwd: Path | None = None, timeout: float = 600) -> subprocess.CompletedProcess:
     return subprocess.run([*CODESIGN, *map(str, args)], capture_output=True, text=True,
                           cwd=cwd, timeout=timeout)
+
+
+def codesign_here(*args: str) -> subprocess.CompletedProcess:
+    """`codesign ARGS` through `cli.main` in this process: its exit code (argparse's SystemExit
+    included) and what it printed, in the shape `codesign()` returns."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = cli.main([str(a) for a in args])
+        except SystemExit as exc:
+            code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+    return subprocess.CompletedProcess(["codesign", *map(str, args)], code, out.getvalue(), err.getvalue())
 
 
 def assert_clean_error(p: subprocess.CompletedProcess, *fragments: str) -> None:
@@ -129,7 +146,7 @@ def test_evaluate_bad_design_file(task_file, tmp_path, content, fragment):
     f = tmp_path / "design.json"
     if content is not None:
         f.write_text(content)
-    p = codesign("evaluate", "--task", task_file, "--design", f)
+    p = codesign_here("evaluate", "--task", task_file, "--design", f)
     assert_clean_error(p, fragment, str(f))
 
 
@@ -148,7 +165,7 @@ def test_evaluate_bad_task(tmp_path, task_file, kind):
         task.write_text(re.sub(r'(?m)^platform = ".*"$', 'platform = "missing_glider.toml"',
                                task_file.read_text()))
         fragments = ["'platform' -> names", "missing_glider.toml", "which is not a file"]
-    assert_clean_error(codesign("evaluate", "--task", task), *fragments)
+    assert_clean_error(codesign_here("evaluate", "--task", task), *fragments)
 
 
 def test_evaluate_refuses_a_design_breaking_the_thickness_rule_at_once(task_file, tmp_path):
@@ -158,7 +175,7 @@ def test_evaluate_refuses_a_design_breaking_the_thickness_rule_at_once(task_file
     swapped[:8], swapped[8:16] = geometry.NACA4412[8:16], geometry.NACA4412[:8]
     f = tmp_path / "swapped.json"
     geometry.save_design(f, swapped)
-    p = codesign("evaluate", "--task", task_file, "--design", f)
+    p = codesign_here("evaluate", "--task", task_file, "--design", f)
     assert p.returncode == 3, (p.returncode, p.stderr)
     assert p.stdout == "" and "Traceback" not in p.stderr
     for fragment in ("violates the thickness rule", "[constraints] thickness_min = 0.05", "upper_0 - lower_0",
@@ -171,7 +188,7 @@ def test_evaluate_refuses_a_design_breaking_the_thickness_rule_at_once(task_file
 def test_senseless_budget_is_refused_before_anything_is_written(tmp_path, task_file, command, budget):
     out = tmp_path / "out"
     args = ["--strategy", "fixed", "--task", task_file] if command == "run" else ["--tasks", "perching"]
-    p = codesign(command, *args, f"--budget-cpu={budget}", "--out", out)
+    p = codesign_here(command, *args, f"--budget-cpu={budget}", "--out", out)
     assert p.returncode == 2, (p.returncode, p.stderr)
     assert "--budget-cpu: must be a finite number of CPU seconds > 0" in p.stderr and p.stdout == ""
     assert not out.exists()
@@ -179,10 +196,10 @@ def test_senseless_budget_is_refused_before_anything_is_written(tmp_path, task_f
 
 def test_unknown_strategy_is_refused_before_anything_is_built(tmp_path, task_file):
     out = tmp_path / "out"
-    assert_clean_error(codesign("run", "--strategy", "nestd", "--task", task_file, "--out", out),
+    assert_clean_error(codesign_here("run", "--strategy", "nestd", "--task", task_file, "--out", out),
                        "unknown strategy 'nestd'", "registered: ", "nested")
     assert not out.exists()
-    p = codesign("run", "--help")
+    p = codesign_here("run", "--help")
     assert p.returncode == 0 and "a registered strategy: " in p.stdout and "nested" in p.stdout
 
 
@@ -196,12 +213,13 @@ def test_bad_task_file_in_run_is_refused_before_anything_is_written(tmp_path, ta
 
 
 def test_strategies_lists_fixed():
-    p = codesign("strategies")
+    p = codesign_here("strategies")
     assert p.returncode == 0, p.stderr
     lines = [ln for ln in p.stdout.splitlines() if ln.split() and ln.split()[0] == "fixed"]
     assert len(lines) == 1 and "baselines.fixed.FixedStrategy" in lines[0]
 
 
+@pytest.mark.slow  # end to end, tens of CPU s: `make test-slow` (README, "Tests")
 def test_report_from_runner_output(tmp_path, short_evaluator, naca_record):
     run_dir = tmp_path / "runs" / "perching" / "fixed" / "seed0"
     res = runner.run("fixed", "perching", 20.0, 0, run_dir, evaluator=short_evaluator)
@@ -221,7 +239,7 @@ def test_report_from_runner_output(tmp_path, short_evaluator, naca_record):
     cells = [c.strip() for c in row.strip("|").split("|")]
     # perching (ours): the short task scores without the reference stage, so its NeuralFoil number is
     # missing and marked; the short test mesh is deliberately coarse, so its audit fails and says so
-    assert cells[1] == "n/a (verify FAILED) (model gap > 2%)"
+    assert cells[1] == "n/a (verify FAILED) (not scored under NeuralFoil)"
     assert cells[2:4] == [f"{naca_record.cost:.2f}", "n/a"]  # the task surrogate's Phi, no gap
     result = json.loads((run_dir / "result.json").read_text())
     assert result["verify"]["passed"] is False and (run_dir / "final_solutions.npz").is_file()
@@ -237,11 +255,11 @@ def test_report_from_runner_output(tmp_path, short_evaluator, naca_record):
 
 def test_validate_without_scored_cells_is_a_clean_error(tmp_path):
     (tmp_path / "runs").mkdir()
-    assert_clean_error(codesign("validate", "--out", tmp_path), "no scored cell", "codesign rescore")
+    assert_clean_error(codesign_here("validate", "--out", tmp_path), "no scored cell", "codesign rescore")
 
 
 def test_report_without_runs_is_a_clean_error(tmp_path):
-    assert_clean_error(codesign("report", "--out", tmp_path), "no runs")
+    assert_clean_error(codesign_here("report", "--out", tmp_path), "no runs")
 
 
 VERIFY_STATE_KEYS = ("local_error_max", "local_error_by_state", "replay_terminal_cost", "terminal_cost",
@@ -264,6 +282,7 @@ def test_verify_json_on_a_coarse_mesh_fails_with_its_figures(task_file, naca_rec
     assert text.returncode == 1 and "FAILED" in text.stdout and "max(1, max_t |x_i(t)|)" in text.stdout
 
 
+@pytest.mark.slow  # end to end, tens of CPU s: `make test-slow` (README, "Tests")
 def test_verify_run_audits_saved_solutions_and_refuses_a_missing_run(tmp_path, task_file, short_evaluator):
     run_dir = tmp_path / "runs" / "perching" / "fixed" / "seed0"
     runner.run("fixed", "perching", 20.0, 0, run_dir, evaluator=short_evaluator)

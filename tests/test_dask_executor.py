@@ -168,6 +168,7 @@ def test_unreachable_scheduler_fails_fast(short_task):
     assert time.perf_counter() - t0 < 15.0
 
 
+@pytest.mark.slow  # end to end, tens of CPU s: `make test-slow` (README, "Tests")
 def test_runner_sends_every_evaluation_to_the_cluster(cluster, short_evaluator, tmp_path):
     """`run --executor dask`: the runner's clock counts the cluster's CPU, not its own children."""
     from codesign import runner

@@ -131,6 +131,7 @@ def _workers() -> set[int]:
             if "resource_tracker" not in " ".join(p.cmdline())}
 
 
+@pytest.mark.slow  # end to end (two worker processes, a whole run); test_two_workers_match_serial stays
 def test_runner_with_two_workers_same_trace(tmp_path, short_evaluator):
     """A population strategy run through 2 workers writes the same trace as in-process."""
     opts = dict(popsize=4, generations=2)

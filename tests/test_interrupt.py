@@ -66,6 +66,7 @@ def _rows(path: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines()] if path.is_file() else []
 
 
+@pytest.mark.slow  # end to end, tens of CPU s: `make test-slow` (README, "Tests")
 def test_run_stops_on_sigint_with_exit_130_and_resumes(tmp_path):
     """SIGINT once a few evaluations are saved: exit 130 within 30 s, every journal line
     whole, the lock free, no result.json; the same command then finishes the run with the
@@ -121,3 +122,17 @@ def test_bench_stops_on_sigint_with_exit_130_and_resumes(tmp_path):
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
     assert again.returncode == 0, again.stderr
     assert all((c / "result.json").is_file() and (c / "score.json").is_file() for c in cells)
+
+
+def test_a_sigint_inside_a_c_call_surfaces_as_interrupted():
+    """A C extension that sees SIGINT's exception reports SystemError (what CasADi's wrappers did
+    when Ctrl-C came while a cold guess was being built); `surfaced` turns it into Interrupted,
+    and leaves a SystemError without a request alone."""
+    with pytest.raises(SystemError):
+        with interrupt.surfaced():
+            raise SystemError("not ours")
+    interrupt._requested.set()
+    with pytest.raises(interrupt.Interrupted) as info:
+        with interrupt.surfaced():
+            raise SystemError("<function DM.__array__> returned a result with an exception set")
+    assert isinstance(info.value.__cause__, SystemError)

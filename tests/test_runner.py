@@ -371,6 +371,7 @@ def test_run_refuses_an_unknown_strategy_before_building(tmp_path):
     assert not out.exists()
 
 
+@pytest.mark.slow  # end to end, tens of CPU s: `make test-slow` (README, "Tests")
 def test_a_strategy_may_search_with_a_finer_surrogate(tmp_path, short_evaluator, naca_record):
     """`search_degree`: the search's evaluations use the finer fit (their fingerprint is the
     finer task's), the final score the task file's surrogate like every run's (the same Phi as a

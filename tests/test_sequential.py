@@ -246,7 +246,9 @@ def test_mission_drag_improves_and_holds_cruise_lift_to_drag(landing_task, landi
     check_upper_constraints(x, landing_task)
 
 
-@pytest.mark.parametrize("name, proxy", [("perching", "lift_to_drag"), ("landing", "drag")])
+# landing's envelope proxy runs under `make test-slow` (the same code path on the other task's file)
+@pytest.mark.parametrize("name, proxy", [("perching", "lift_to_drag"),
+                                         pytest.param("landing", "drag", marks=pytest.mark.slow)])
 def test_envelope_proxies_improve_and_are_feasible(name, proxy):
     """The named envelope-mean variants (moved from test_baselines, explicit proxy)."""
     task = load_task(name).with_overrides(**SMALL_ENVELOPE)
@@ -271,6 +273,7 @@ def test_defaults_by_task():
         seq.SequentialStrategy(load_task("perching"), proxy="nope")
 
 
+@pytest.mark.slow  # end to end, tens of CPU s: `make test-slow` (README, "Tests")
 def test_asks_naca4412_then_one_design_deterministically(naca_record):
     task = short_perching(**SMALL_ENVELOPE)
     asked = []

@@ -19,9 +19,10 @@ processes and the Evaluator; nothing else here has side effects.
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import threading
-from typing import Any
+from typing import Any, Iterator
 
 _requested = threading.Event()
 
@@ -58,6 +59,19 @@ def check() -> None:
     """Raise `Interrupted` if SIGINT arrived (even if a solver swallowed its exception)."""
     if _requested.is_set():
         raise Interrupted("interrupted by the user (SIGINT)")
+
+
+@contextlib.contextmanager
+def surfaced() -> Iterator[None]:
+    """Inside: a SIGINT whose exception was raised while a C extension held the call (CasADi's
+    SWIG wrappers then report `SystemError: ... returned a result with an exception set`)
+    surfaces as `Interrupted`; any other SystemError goes on as it was."""
+    try:
+        yield
+    except SystemError as exc:
+        if _requested.is_set():
+            raise Interrupted("interrupted by the user (SIGINT)") from exc
+        raise
 
 
 def clear() -> None:

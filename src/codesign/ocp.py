@@ -388,6 +388,11 @@ class GliderOCP:
             raise ValueError(f"surrogate coefficients must be {self.n_w} finite numbers")
         if x0.shape != (7,) or not np.all(np.isfinite(x0)):
             raise ValueError("initial state must be 7 finite numbers")
+        with interrupt.surfaced():  # Ctrl-C while the guess is built is the user's, not an error
+            return self._solve(w, x0, start, warm, tol)
+
+    def _solve(self, w: np.ndarray, x0: np.ndarray, start: OCPSolution | np.ndarray | None, warm: bool,
+               tol: float | None) -> OCPSolution:
         lb, ub = self.bounds(x0)
         args: dict[str, Any] = {"p": np.concatenate([w, self.target(x0)]), "lbx": lb, "ubx": ub,
                                 "lbg": self.lbg, "ubg": self.ubg}
