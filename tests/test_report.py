@@ -629,6 +629,9 @@ def test_the_table_ranks_by_neuralfoil_and_marks_the_model_gap(tmp_path):
     assert table_row(cost, "cmaes")[1:4] == ["18.27", "18.00", "+1.5 %"]
     assert table_row(cost, "sequential")[1:4] == ["n/a (not scored under NeuralFoil)", "19.00", "n/a"]
     assert "'(model gap > x %)'" in cost and "'(not scored under NeuralFoil)'" in cost
+    # the rule's reference stage is named with the share of runs scored so
+    assert "**Reference stage** (3 of 4 scored runs): test reference rule." in cost
+    assert "**1 of 4 scored runs have no reference stage yet**" in cost
     ranked = cost.split("### Ranked by Phi under NeuralFoil")[1]
     order = [table_row(ln, ln.split("|")[1].strip())[1] for ln in ranked.splitlines() if re.match(r"\| \d+ \|", ln)]
     assert order == ["cmaes", "fixed", "nested"]

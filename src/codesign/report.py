@@ -347,6 +347,36 @@ def _rule_of(r: dict[str, Any]) -> tuple[str, Any, Any] | None:
     return str(sc["rule"]), sc.get("homotopy_steps"), sc.get("verify_candidates")
 
 
+def _reference_rule_of(r: dict[str, Any]) -> tuple[str, Any, Any, Any] | None:
+    """(rule text, model, reference_solves, screening fit) of a run's reference stage, or None."""
+    ref = (r.get("score") or {}).get("reference") if isinstance(r.get("score"), dict) else None
+    if not isinstance(ref, dict) or not ref.get("rule"):
+        return None
+    screen = ref.get("screen") or {}
+    fit = (f"{' x '.join(map(str, screen.get('degree', [])))} over +-{screen.get('alpha_deg'):g} deg"
+           if screen else "n/a")
+    return str(ref["rule"]), ref.get("model"), ref.get("reference_solves"), fit
+
+
+def _reference_rule_lines(runs: list[dict[str, Any]]) -> list[str]:
+    """The reference stage (score.json's score.reference), and how many runs were scored with it."""
+    scored = [r for r in runs if r.get("score")]
+    rules: dict[tuple[str, Any, Any, Any], list[str]] = {}
+    for r in scored:
+        rule = _reference_rule_of(r)
+        if rule is not None:
+            rules.setdefault(rule, []).append(_run_name(r))
+    L = []
+    for (text, model, n, fit), names in rules.items():
+        count = "" if len(names) == len(scored) else f" ({len(names)} of {len(scored)} scored runs)"
+        L.append(f"**Reference stage**{count}: {text}. Model {model}, reference_solves = {n}, screening fit {fit}.")
+    missing = len(scored) - sum(map(len, rules.values()))
+    if missing:
+        L.append(f"**{missing} of {len(scored)} scored runs have no reference stage yet** (their score.json predates "
+                 "it; marked in the table).")
+    return [part for ln in L for part in ("", ln)]
+
+
 def _rule_lines(runs: list[dict[str, Any]]) -> list[str]:
     """The scoring rule (from score.json), K and verify_candidates; loud when runs differ."""
     rules: dict[tuple[str, Any, Any], list[str]] = {}
@@ -362,6 +392,7 @@ def _rule_lines(runs: list[dict[str, Any]]) -> list[str]:
         L.append(f"**Scoring rule**{where}: {text}. K = {k} homotopy steps, verify_candidates = {cands}.")
     if len(rules) > 1:
         L.append("**The runs were scored by different rules: their costs are not comparable.**")
+    L += _reference_rule_lines(runs)
     return L + ["", "Every strategy's final design is scored by this same rule (`codesign rescore`, score.json), "
                 "whatever the strategy did during its search.", ""]
 
