@@ -109,9 +109,10 @@ def test_evaluate_json_gives_both_models(tmp_path):
     assert "phi_reference" not in json.loads(plain.stdout) and json.loads(plain.stdout)["cost"] == pytest.approx(d["cost"])
 
 
-# the Kulfan-dict form through the CLI runs under `make test-slow`; the dict's parsing is
-# tested in-process (test_geometry::test_load_list_and_kulfan_forms)
-@pytest.mark.parametrize("form", ["list", pytest.param("kulfan", marks=pytest.mark.slow)])
+# the dict's parsing is tested in-process (test_geometry::test_load_list_and_kulfan_forms)
+# both forms run under `make test-slow` (test_evaluate_json keeps a real `codesign evaluate` subprocess in
+# the default suite; the design file's parsing and refusals are tested in-process)
+@pytest.mark.parametrize("form", [pytest.param("list", marks=pytest.mark.slow), pytest.param("kulfan", marks=pytest.mark.slow)])
 def test_evaluate_design_file(task_file, tmp_path, short_evaluator, perturbed_design, form):
     """--design with 18 numbers or a Kulfan dict evaluates THAT design (not NACA 4412)."""
     if form == "list":
@@ -207,7 +208,7 @@ def test_bad_task_file_in_run_is_refused_before_anything_is_written(tmp_path, ta
     bad = tmp_path / "typo.toml"
     bad.write_text(task_file.read_text().replace("max_cpu_time = ", "max_cpu_tim = "))
     out = tmp_path / "out"
-    assert_clean_error(codesign("run", "--strategy", "fixed", "--task", bad, "--out", out),
+    assert_clean_error(codesign_here("run", "--strategy", "fixed", "--task", bad, "--out", out),
                        str(bad), "[ocp]", "unknown key 'max_cpu_tim'; did you mean 'max_cpu_time'?")
     assert not out.exists()
 

@@ -329,6 +329,7 @@ def test_heartbeat_writes_the_clock_while_running(tmp_path):
     assert runner.last_heartbeat(tmp_path / "missing.json") == 0.0
 
 
+@pytest.mark.slow  # end to end, tens of CPU s: `make test-slow` (README, "Tests")
 def test_gradient_machinery_is_built_before_the_clock(tmp_path, short_task):
     """The nested method's one-off gradient build (like the solvers' build) is not charged to its budget."""
     from codesign.evaluator import Evaluator
