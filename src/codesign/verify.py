@@ -142,7 +142,9 @@ def wing_inputs(p: GliderParams, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 
 def neuralfoil_wing(task: Task, design: np.ndarray) -> Callable[[float, float], tuple[float, float, float]]:
     """The reference model (NeuralFoil with the surrogate's gate, `codesign.aerodynamics`) as
-    wing(alpha, Re), one jitted point at a time (about 1 ms a call): what the integrator flies
+    wing(alpha, Re), one jitted point at a time (about 0.5 ms a call; z goes in as a NumPy array,
+    which halves the call against building it with jnp.array: 0.9 against 1.96 ms side by side on
+    a loaded machine, the same numbers): what the integrator flies
     when the wing is NeuralFoil. Where a solution is the reference model's own, its collocation
     points' coefficients are also checked against the `neuralfoil` package itself (`model_audit`)."""
     import jax.numpy as jnp
@@ -151,7 +153,7 @@ def neuralfoil_wing(task: Task, design: np.ndarray) -> Callable[[float, float], 
     d = jnp.asarray(design, dtype=jnp.float64)
 
     def wing(alpha: float, re: float) -> tuple[float, float, float]:
-        c = np.asarray(point(d, jnp.array([alpha, math.log10(re)])))
+        c = np.asarray(point(d, np.array([alpha, math.log10(re)])))
         return float(c[0]), float(c[1]), float(c[2])
 
     return wing
