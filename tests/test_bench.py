@@ -88,7 +88,7 @@ def test_a_failing_cell_is_recorded_and_the_others_finish(tmp_path, short_quick)
     with open(d / runner.LOCK, "a") as fh:
         fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         s = bench.bench(tmp_path, budget_cpu_s=5.0, tasks=["perching"], strategies=["fixed", "cmaes"],
-                        quick=True, jobs=1, seeds=1, log=None)
+                        quick=True, jobs=1, seeds=1, log=None, refine=False)  # no 2x-mesh audit: not the point here
     status = {c["strategy"]: c for c in s["cells"]}
     assert status["cmaes"]["status"] == "failed" and "RunLocked" in status["cmaes"]["error"]
     assert status["fixed"]["status"] == "done"

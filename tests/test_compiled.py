@@ -75,6 +75,7 @@ def test_the_cache_directory_follows_the_environment(tmp_path, monkeypatch):
     assert compiled.cache_dir() == tmp_path / "xdg" / "codesign-bench" / "compiled"
 
 
+@pytest.mark.slow  # tens of CPU s: `make test-slow` (README, "Tests")
 def test_the_persistent_jax_cache_changes_no_number(tmp_path):
     """NeuralFoil's maps compiled afresh, compiled into an empty on-disk cache and loaded from
     it give the same bits (the surrogate coefficients and constraints of a design)."""

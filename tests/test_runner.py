@@ -146,6 +146,7 @@ def test_finished_cell_is_not_recomputed(complete_run, short_evaluator):
     assert short_evaluator.n_evaluations == n and (src / "evaluations.jsonl").read_bytes() == before
 
 
+@pytest.mark.slow  # tens of CPU s: `make test-slow` (README, "Tests")
 def test_changed_configuration_or_fresh_recomputes(tmp_path, short_evaluator):
     out = tmp_path / "fixed"
     runner.run("fixed", "perching", 5.0, 0, out, evaluator=short_evaluator)

@@ -49,8 +49,14 @@ def _check_rule(state, verify_candidates):
         assert len(audited) == min(verify_candidates, len(good))
 
 
-def test_score_follows_the_rule(scorer, far_design, short_evaluator):
-    sc = scorer.score(far_design)
+@pytest.fixture(scope="module")
+def far_score(scorer, far_design):
+    """The far design scored by the rule on the short task (no reference stage)."""
+    return scorer.score(far_design)
+
+
+def test_score_follows_the_rule(far_score, far_design, short_evaluator):
+    sc = far_score
     k = short_evaluator.task.score.verify_candidates
     assert [c.source for c in sc.states[0].candidates][:2] == list(COLD)
     assert any(c.source == "homotopy" for c in sc.states[0].candidates)
@@ -166,7 +172,7 @@ def test_distinct_keeps_the_first_of_each_local_solution(naca_record):
     assert [c.source for c in out] == ["x", "z"]
 
 
-def test_the_reference_stage_scores_under_neuralfoil(short_evaluator, far_design):
+def test_the_reference_stage_scores_under_neuralfoil(short_evaluator, far_design, far_score):
     """The reference stage (module docstring of codesign.scoring): every distinct converged task
     candidate screened, the best `reference_solves` solved under NeuralFoil, the lowest audited
     objective wins; Phi_reference is the mean terminal cost of those winners, with the gap."""
@@ -195,7 +201,7 @@ def test_the_reference_stage_scores_under_neuralfoil(short_evaluator, far_design
     assert d["phi_reference"] == pytest.approx(sc.phi_reference) and "rule" in d["reference"]
     assert d["reference"]["screen"]["degree"] == [40, 12] and len(d["reference"]["states"]) == 2
     # without the stage (the short task's default) there is no reference number
-    plain = Scorer(short_evaluator).score(far_design)
+    plain = far_score
     assert plain.reference_states is None and "phi_reference" not in plain.to_dict()
     assert plain.phi == pytest.approx(sc.phi, rel=1e-12)
 

@@ -58,6 +58,7 @@ def test_dphi_dw_matches_finite_differences_along_random_directions(solved):
         assert grad @ d == pytest.approx(fd, rel=1e-3, abs=1e-6)
 
 
+@pytest.mark.slow  # tens of CPU s: `make test-slow` (README, "Tests")
 def test_gradcheck_all_18_parameters_short_horizon(short_task):
     r = gradcheck(Evaluator(short_task))
     assert len(r["grad"]) == len(r["fd"]) == len(r["rel_err"]) == 18

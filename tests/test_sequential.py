@@ -216,6 +216,7 @@ def test_mission_proxy_gradient_matches_finite_differences(landing_task, landing
 
 
 # ------------------------------------------------------------------ stage 1
+@pytest.mark.slow  # tens of CPU s: `make test-slow` (README, "Tests")
 def test_mission_lift_to_drag_improves_and_is_feasible(naca_record):
     task = short_perching(**SMALL_ENVELOPE)
     mission = seq.mission_points(task, naca_record.solutions, "mission_lift_to_drag")

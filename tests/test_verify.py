@@ -199,6 +199,7 @@ def test_the_short_mesh_is_uniform_and_sequenced(short_audit):
 
 
 # ------------------------------------------------------------------ the aerodynamic checks
+@pytest.mark.slow  # tens of CPU s: `make test-slow` (README, "Tests")
 def test_the_reference_check_catches_a_biased_surrogate(short_evaluator, naca_record):
     """A surrogate whose CL is 0.5 too high and CD half (a deliberately biased fit of NACA 4412)
     flies its manoeuvres on lift NeuralFoil does not give: re-solved under NeuralFoil itself
