@@ -300,3 +300,13 @@ def test_verify_run_audits_saved_solutions_and_refuses_a_missing_run(tmp_path, t
     (run_dir / "final_solutions.npz").unlink()
     gone = codesign("verify", "--run", run_dir, "--task", task_file)
     assert gone.returncode == 2 and "final_solutions.npz is missing" in gone.stderr
+
+
+def test_rescore_refuses_an_unknown_cell_before_any_work(tmp_path, task_file):
+    """`codesign rescore --cell` naming no finished cell: exit 2, the selector named, nothing written."""
+    d = tmp_path / "runs" / "perching" / "fixed" / "seed0"
+    d.mkdir(parents=True)
+    (d / runner.RESULT).write_text(json.dumps({"task": "perching"}))
+    p = codesign_here("rescore", "--out", tmp_path, "--cell", "perching/nested")
+    assert_clean_error(p, "--cell perching/nested: no finished cell matches", "perching/fixed/seed0")
+    assert sorted(x.name for x in d.iterdir()) == [runner.RESULT]

@@ -7,7 +7,7 @@ import shutil
 
 import numpy as np
 import pytest
-from conftest import SHORT, short_perching
+from conftest import SHORT, short_perching, write_short_task_file
 
 from codesign import geometry, journal, rescore, runner
 from codesign.scoring import COLD, STANDALONE, Scorer, homotopy_designs
@@ -228,3 +228,32 @@ def test_pooled_score_under_neuralfoil(tiny_bench, tmp_path):
     assert all(r.get("kept") for r in rescore.rescore_bench(out, overrides=over, log=None, refine=False))
     changed = rescore.rescore_bench(out, overrides={**over, "reference_solves": 1}, log=None, refine=False)
     assert not any(r.get("kept") for r in changed)
+
+
+def test_the_pool_key_follows_the_task_values_not_its_comments(tmp_path):
+    """A score.json is kept while its pool_key matches: a comment edited in the task file keeps
+    the key (and every score), a value of the rule changes it."""
+    from codesign.rescore import pool_key
+
+    text = write_short_task_file(tmp_path / "a.toml").read_text()
+    (tmp_path / "b.toml").write_text(text.replace("[score]", "# a comment\n[score]\n# another", 1))
+    (tmp_path / "c.toml").write_text(text.replace("reference_solves = 3", "reference_solves = 2", 1))
+    assert "reference_solves = 3" in text
+    keys = [pool_key([], str(tmp_path / f"{n}.toml")) for n in "abc"]
+    assert keys[0] == keys[1] != keys[2]
+    assert pool_key([], str(tmp_path / "a.toml"), refine=False) != keys[0]
+
+
+def test_cells_are_selected_by_task_strategy_and_seed(tmp_path):
+    """`codesign rescore --cell`: task/strategy takes every seed, task/strategy/seedK one; a
+    selector that matches nothing is refused before any work, naming it."""
+    from codesign.rescore import select_cells
+
+    cells = [tmp_path / "runs" / t / s / f"seed{k}" for t, s, k in
+             [("landing", "cmaes", 0), ("landing", "cmaes", 1), ("landing", "fixed", 0), ("perching", "nested", 0)]]
+    assert select_cells(cells, None) == cells
+    assert select_cells(cells, ["landing/cmaes"]) == cells[:2]
+    assert select_cells(cells, ["perching/nested/seed0", "landing/fixed"]) == [cells[2], cells[3]]
+    # a prefix of a strategy's name is no match
+    with pytest.raises(ValueError, match="--cell landing/cma: no finished cell matches"):
+        select_cells(cells, ["landing/cma"])

@@ -311,7 +311,8 @@ def _rescore(a: argparse.Namespace) -> int:
     from . import report, rescore, runner
 
     try:
-        lines = rescore.rescore_bench(a.out, jobs=a.jobs or 1, log=_log, fresh=a.fresh, refine=not a.no_refine)
+        lines = rescore.rescore_bench(a.out, jobs=a.jobs or 1, log=_log, fresh=a.fresh, refine=not a.no_refine,
+                                      only=a.cell)
     except (runner.RunLocked, runner.ResumeError, OSError, ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -441,6 +442,9 @@ def build_parser() -> argparse.ArgumentParser:
     rs.add_argument("--fresh", action="store_true", help="re-score cells whose score.json is up to date too")
     rs.add_argument("--no-refine", action="store_true",
                     help="audit the winners without the 2x-mesh re-solve (the report names that check as not run)")
+    rs.add_argument("--cell", action="append", default=None, metavar="TASK/STRATEGY[/seedK]",
+                    help="score only these cells (repeatable; the pool is still every finished cell, so a "
+                         "cell's score is the one a whole re-score gives); the report covers every cell")
     rs.set_defaults(func=_rescore)
     va = sub.add_parser("validate", help="score every scored cell's final design on its task's [validation] "
                                          "states (codesign.validation), then the report")

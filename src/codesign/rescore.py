@@ -25,6 +25,7 @@ import json
 import multiprocessing as mp
 import time
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Callable
 
@@ -65,14 +66,19 @@ def task_pool(cells: list[Path]) -> dict[str, list[tuple[str, list[OCPSolution |
 
 
 def pool_key(cells: list[Path], task: str, refine: bool = True, overrides: dict[str, Any] | None = None) -> str:
-    """A hash of what a task's pooled scores depend on: the task file's text, the overrides the
-    bench ran with (a rule's key among them changes the score), and every finished cell's
-    result.json and final_solutions.npz bytes. A score.json with the same key is up to date."""
+    """A hash of what a task's pooled scores depend on: the task as read (every section's values,
+    the platform's included; not its comments, path, paper numbers or validation states, so a
+    comment edited in a task file keeps every score), the overrides the bench ran with (a rule's
+    key among them changes the score), and every finished cell's result.json and
+    final_solutions.npz bytes. A score.json with the same key is up to date."""
     h = hashlib.sha256(b"refined" if refine else b"not refined")
     if overrides:
         h.update(json.dumps(overrides, sort_keys=True).encode())
     from .task import load_task  # noqa: PLC0415
-    h.update(Path(load_task(task).path).read_bytes())
+    values = asdict(load_task(task))
+    for key in ("path", "paper", "validation_states"):
+        values.pop(key)
+    h.update(json.dumps(values, sort_keys=True, default=str).encode())
     for cell in cells:
         if json.loads((cell / runner.RESULT).read_text())["task"] != task:
             continue
@@ -198,21 +204,41 @@ def up_to_date(cell: Path, key: str) -> dict[str, Any] | None:
             "error": None, "kept": True}
 
 
+def select_cells(cells: list[Path], only: list[str] | None) -> list[Path]:
+    """The cells named by `only` (each ``task/strategy`` or ``task/strategy/seedK``), in the
+    order of `cells`; all of them when `only` is empty. Raises ValueError naming a selector that
+    matches no finished cell, before any work."""
+    if not only:
+        return list(cells)
+    labels = [cell_label(c) for c in cells]
+    for sel in only:
+        if not any(lab == sel or lab.startswith(sel.rstrip("/") + "/") for lab in labels):
+            raise ValueError(f"--cell {sel}: no finished cell matches (cells are task/strategy/seedK: "
+                             f"{', '.join(labels[:3])}, ...)")
+    return [c for c, lab in zip(cells, labels)
+            if any(lab == sel or lab.startswith(sel.rstrip("/") + "/") for sel in only)]
+
+
 def rescore_bench(out: str | Path, jobs: int = 1, log: Log | None = print, fresh: bool = False,
-                  overrides: dict[str, Any] | None = None, refine: bool = True) -> list[dict[str, Any]]:
+                  overrides: dict[str, Any] | None = None, refine: bool = True,
+                  only: list[str] | None = None) -> list[dict[str, Any]]:
     """Pooled score of every finished cell under `out` (`jobs` worker processes, landing's
     heavier cells first); a cell whose score.json was made from the same data (`pool_key`) is
     kept unless `fresh`. `overrides`: the task overrides the cells ran with (default: the
-    bench.json's in `out`); `refine=False`: audits without the 2x-mesh re-solve. Returns one line per cell: cell, phi, phi_run, error. Raises
-    FileNotFoundError (naming the file) before any solve when a cell's data is missing."""
+    bench.json's in `out`); `refine=False`: audits without the 2x-mesh re-solve; `only`: score
+    just these cells (`select_cells`; the pool is still every finished cell, so their scores are
+    the ones a whole re-score gives). Returns one line per cell: cell, phi, phi_run, error.
+    Raises FileNotFoundError (naming the file) before any solve when a cell's data is missing,
+    ValueError when a selector matches no cell."""
     cells = finished_cells(out)
     if not cells:
         raise FileNotFoundError(f"{Path(out) / 'runs'}: no finished run (result.json) to score")
+    chosen = select_cells(cells, only)
     overrides = bench_overrides(out) if overrides is None else dict(overrides)
     pools = task_pool(cells)
     keys = {t: pool_key(cells, t, refine, overrides) for t in pools}
     lines, todo = [], []
-    for c in cells:
+    for c in chosen:
         task = json.loads((c / runner.RESULT).read_text())["task"]
         key = keys.get(task, "")
         kept = None if fresh else up_to_date(c, key)
