@@ -210,13 +210,17 @@ def select_cells(cells: list[Path], only: list[str] | None) -> list[Path]:
     matches no finished cell, before any work."""
     if not only:
         return list(cells)
+
+    def matches(lab: str, sel: str) -> bool:
+        return lab == sel or lab.startswith(sel.rstrip("/") + "/")
+
     labels = [cell_label(c) for c in cells]
     for sel in only:
-        if not any(lab == sel or lab.startswith(sel.rstrip("/") + "/") for lab in labels):
+        if not any(matches(lab, sel) for lab in labels):
             raise ValueError(f"--cell {sel}: no finished cell matches (cells are task/strategy/seedK: "
                              f"{', '.join(labels[:3])}, ...)")
     return [c for c, lab in zip(cells, labels)
-            if any(lab == sel or lab.startswith(sel.rstrip("/") + "/") for sel in only)]
+            if any(matches(lab, sel) for sel in only)]
 
 
 def rescore_bench(out: str | Path, jobs: int = 1, log: Log | None = print, fresh: bool = False,
