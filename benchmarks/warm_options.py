@@ -1,14 +1,17 @@
 """IPOPT options for the nested method's warm solves: iterations and CPU over real design steps.
 
-    .venv/bin/python -P benchmarks/warm_options.py [--task perching] [--steps 6]
+    .venv/bin/python -P benchmarks/warm_options.py [--task perching] [--steps 6] [--substeps 1]
         [--variants base mu1e-3 monotone ...] [--ipopt-log DIR]
 
 Replays the first `--steps` upper iterations of the committed nested run
 (reports/runs/<task>/nested/seed0/evaluations.jsonl): for each initial state, a cold solve
 at the first design, then warm solves from design k to k+1, each from the last converged
-solution, under the task file's IPOPT options changed by one variant. Prints per state the
-warm iteration counts, then the total warm CPU, iterations, ms per iteration and the last
-terminal costs. Variants run one per process (`--variants` runs them one after the other).
+solution (`--substeps m`: the same path in m times smaller design steps), under the task
+file's IPOPT options changed by one variant. Prints per state the
+warm iteration counts and terminal costs (a "~" marks a capped solve whose last iterate was
+kept), then the total warm CPU, iterations, ms per iteration and the last terminal costs.
+Variants run one per process (`--variants` runs them one after the other). The `stall*` and
+`cap*` variants end the warm solves early (`STOPS`, issue #23), as `nested-inexact` does.
 
 `--ipopt-log DIR` also writes IPOPT's iteration log of every warm solve (DIR/<variant>.txt, in
 solve order) and prints, per solve, where its iterations went: the iteration after which the
@@ -28,6 +31,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from codesign.ocp import WarmStop
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -51,6 +56,18 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "primal": {},  # no option: the previous primal only, solved with the cold options (no multipliers)
 }
 LINEAR_SOLVER = ("pivot_amd", "pivot_metis")
+#: Issue #23, levers 3 and 4: warm solves ended early (`codesign.ocp.WarmStop`, passed to each
+#: solve as the inexact strategy does). "stall<level>": once the objective's relative change per
+#: iteration stays below the level for 3 iterations on a point feasible to 1e-6; "stall-loose":
+#: the same at 1e-5 feasibility and 1e-3 complementarity; "cap<k>": after k iterations, the last
+#: iterate kept when feasible to 1e-6 (a tracked inner solution); the replay goes on from a capped iterate
+#: whether feasible or not, and prints its constraint violation (does tracking close the gap?).
+STOPS: dict[str, WarmStop] = {
+    **{f"stall{lvl}": WarmStop(obj_change=float(lvl)) for lvl in ("1e-4", "1e-6")},
+    "stall-loose": WarmStop(obj_change=1e-5, constr_viol=1e-5, compl=1e-3),
+    **{f"cap{k}": WarmStop(max_iter=k) for k in (4, 8, 16)},
+}
+VARIANTS.update({name: {} for name in STOPS})
 
 
 #: A solve's objective is "settled" once it stays within this relative distance of its final value.
@@ -82,7 +99,7 @@ def log_summary(path: Path) -> list[dict[str, int]]:
     return out
 
 
-def replay(task_name: str, variant: str, steps: int, log_dir: Path | None = None) -> None:
+def replay(task_name: str, variant: str, steps: int, log_dir: Path | None = None, substeps: int = 1) -> None:
     from codesign import aerodynamics
     from codesign import ocp as ocpmod
     from codesign.ocp import GliderOCP
@@ -94,6 +111,10 @@ def replay(task_name: str, variant: str, steps: int, log_dir: Path | None = None
     if len(rows) <= steps:
         raise SystemExit(f"error: {path} has {len(rows)} evaluations, fewer than --steps + 1 = {steps + 1}")
     designs = [np.array(json.loads(r["row"]["design"])) for r in rows[:steps + 1]]
+    if substeps > 1:  # the same path in smaller steps: each upper step split into `substeps` equal parts
+        designs = [designs[0]] + [a + (b - a) * j / substeps for a, b in zip(designs, designs[1:])
+                                  for j in range(1, substeps + 1)]
+        steps *= substeps
     Ws = [np.asarray(aerodynamics.task_maps(d, task)[0]).ravel() for d in designs]
     ocpmod.IPOPT_WARM = {**ocpmod.IPOPT_WARM, **VARIANTS[variant]}
     if log_dir is not None:
@@ -107,16 +128,24 @@ def replay(task_name: str, variant: str, steps: int, log_dir: Path | None = None
     iterations, cpu, last = 0, 0.0, []
     for i, x0 in enumerate(task.ocp.initial_states):
         sol = ocp.solve(Ws[0], x0)
-        counts = []
+        counts, costs, viol = [], [], []
         for k in range(1, steps + 1):
             start = dataclasses.replace(sol, primal=ocp.fill_lifted(sol.primal, Ws[k])) if variant == "fill" else sol
-            new = ocp.solve(Ws[k], x0, start, warm=variant != "primal")
-            counts.append(new.iterations if new.success else f"{new.iterations} failed")
+            new = ocp.solve(Ws[k], x0, start, warm=variant != "primal", stop=STOPS.get(variant))
+            tracked = "~" if new.extras.get("capped") else ""
+            counts.append(f"{new.iterations}{tracked}" if new.success else f"{new.iterations} failed")
+            costs.append(round(new.terminal_cost, 4) if new.success else None)
             iterations += new.iterations
             cpu += new.cpu_s
-            sol = new if new.success else sol
+            if variant.startswith("cap") and new.status == ocpmod.CAPPED:
+                # tracking: the next step goes on from the capped iterate, feasible or not
+                viol.append(float(f"{ocp.violation(new.primal, np.concatenate([Ws[k], ocp.target(x0)]), *ocp.bounds(x0)):.1e}"))
+                sol = dataclasses.replace(new, success=True)
+            else:
+                sol = new if new.success else sol
         last.append(round(sol.terminal_cost, 3))
-        print(f"{variant}: state {i + 1} warm iterations {counts}", flush=True)
+        print(f"{variant}: state {i + 1} warm iterations {counts}, terminal costs {costs}"
+              + (f", capped iterates' constraint violation {viol}" if viol else ""), flush=True)
     print(f"{task_name} {variant}: warm solves {cpu:.2f} CPU s, {iterations} iterations, "
           f"{1000 * cpu / max(iterations, 1):.1f} ms / iteration, last terminal costs {last}", flush=True)
     if log_dir is not None:
@@ -134,6 +163,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--task", default="perching")
     ap.add_argument("--steps", type=int, default=6)
+    ap.add_argument("--substeps", type=int, default=1,
+                    help="split each of the run's upper steps into this many equal design steps (issue #23)")
     ap.add_argument("--variants", nargs="+", default=["base"], choices=sorted(VARIANTS))
     ap.add_argument("--ipopt-log", type=Path, default=None, metavar="DIR",
                     help="write the warm solves' IPOPT logs here and summarise where their iterations went")
@@ -142,11 +173,12 @@ def main() -> None:
     if a.ipopt_log is not None and "primal" in a.variants:
         ap.error("--ipopt-log logs the warm solver's solves; the 'primal' variant solves with the cold one")
     if a.one:
-        replay(a.task, a.one, a.steps, a.ipopt_log)
+        replay(a.task, a.one, a.steps, a.ipopt_log, a.substeps)
         return
     log = ["--ipopt-log", str(a.ipopt_log)] if a.ipopt_log is not None else []
     for v in a.variants:  # one process each: the module-level option tables stay clean
-        subprocess.run([sys.executable, "-P", __file__, "--task", a.task, "--steps", str(a.steps), "--one", v, *log],
+        subprocess.run([sys.executable, "-P", __file__, "--task", a.task, "--steps", str(a.steps),
+                        "--substeps", str(a.substeps), "--one", v, *log],
                        check=True)
 
 

@@ -74,7 +74,7 @@ RULES = [
      HARNESS | {"codesign.strategies"}, "the evaluator does not own the clock"),
     (["codesign.ocp", "codesign.model_ocp"], {"codesign.aerodynamics", "codesign.constraints", "codesign.evaluator"},
      "the OCPs know nothing about designs or NeuralFoil: the wing model is an argument"),
-    (["codesign.strategies", "codesign.strategies.nested", "codesign.strategies.nested_sqp",
+    (["codesign.strategies", "codesign.strategies.nested", "codesign.strategies.nested_sqp", "codesign.strategies.nested_inexact",
       "codesign.strategies.penalty"],
      HARNESS, "a strategy knows nothing of the runner that drives it"),
 ]

@@ -11,7 +11,7 @@ import pytest
 from codesign import geometry
 from codesign import surrogate as sg
 from codesign.evaluator import Evaluator
-from codesign.ocp import SUCCESS, GliderOCP, refine_primal
+from codesign.ocp import SUCCESS, GliderOCP, WarmStop, refine_primal
 from codesign.runner import status_of
 
 from conftest import PERCHING_STATES, short_perching
@@ -161,6 +161,23 @@ def test_warm_path_other_design(short_evaluator, naca_record, perturbed_design):
     assert all(s.path.startswith("warm") for s in warm.states)
     assert warm.design == perturbed_design.tolist()
     assert warm.cost == pytest.approx(float(np.mean(warm.costs)))
+
+
+def test_warm_stop_makes_an_inexact_record(short_evaluator, naca_record, perturbed_design):
+    """Warm solves capped at 1 iteration: a record in mode "inexact", each state tracked (warm,
+    one iteration, its last iterate feasible) or, not yet feasible, continued at the task's
+    tolerance ("warm+", converged to the uncapped solve's optimum); the same request without
+    the stop takes more than one iteration somewhere, so the cap acted."""
+    rec = short_evaluator.evaluate(perturbed_design, start=naca_record, warm_stop=WarmStop(max_iter=1))
+    full = short_evaluator.evaluate(perturbed_design, start=naca_record)
+    assert rec.mode == "inexact" and full.mode == "warm" and rec.ok
+    assert max(s.iterations for s in full.states) > 1 and all(s.path == "warm" for s in full.states)
+    for s, sol, ref in zip(rec.states, rec.solutions, full.solutions):
+        assert s.path in ("warm", "warm+"), s.path
+        if s.path == "warm":
+            assert s.iterations == 1 and sol.extras["capped"] and sol.success
+        else:
+            assert sol.success and sol.objective == pytest.approx(ref.objective, rel=1e-6)
 
 
 def test_start_without_converged_solutions_is_cold(short_evaluator, naca_record, failed_record):

@@ -15,7 +15,7 @@ from codesign import aerodynamics as aero
 from codesign import geometry
 from codesign import glider as gl
 from codesign import surrogate as sg
-from codesign.ocp import SUCCESS, GliderOCP
+from codesign.ocp import CAPPED, SUCCESS, GliderOCP, WarmStop
 from codesign.task import load_task
 
 from conftest import PERCHING_STATES, PLAIN, short_perching
@@ -330,3 +330,50 @@ def test_an_ungraded_task_keeps_its_fingerprint():
     graded = task.with_overrides(start_steps=[0.5])
     assert graded.fingerprint() != task.fingerprint()
     assert task.with_overrides(start_steps=[]).fingerprint() == task.fingerprint()
+
+
+# ------------------------------------------------------------------ early stop (issue #23)
+def test_warm_stop_refuses_bad_settings():
+    with pytest.raises(ValueError, match="positive"):
+        WarmStop(obj_change=0.0)
+    with pytest.raises(ValueError, match="at least 1"):
+        WarmStop(max_iter=0)
+
+
+def test_a_capped_warm_solve_is_accepted_only_when_feasible(hs_task, hs_ocp, hs_solutions):
+    """A warm solve capped at a few iterations ends at IPOPT's last iterate: accepted (a tracked
+    inner solution) when it satisfies every constraint to the stop's tolerance, refused
+    otherwise; the uncapped solve of the same problem converges, and a cold solve ignores the
+    stop."""
+    d = geometry.NACA4412 + 0.004 * np.random.default_rng(5).standard_normal(18)
+    d[17] = geometry.NACA4412[17]
+    W2 = np.asarray(aero.task_maps(d, hs_task)[0]).ravel()
+    x0 = np.array(PERCHING_STATES[1])
+    base = hs_solutions[1]
+    full = hs_ocp.solve(W2, x0, base, warm=True)
+    assert full.success and full.iterations > 3, (full.status, full.iterations)
+    capped = hs_ocp.solve(W2, x0, base, warm=True, stop=WarmStop(max_iter=2))
+    assert capped.iterations == 2 and capped.status == CAPPED
+    viol = hs_ocp.violation(capped.primal, np.concatenate([W2, hs_ocp.target(x0)]), *hs_ocp.bounds(x0))
+    assert capped.success == (viol <= 1e-6) == capped.extras["capped"], viol
+    strict = hs_ocp.solve(W2, x0, base, warm=True, stop=WarmStop(max_iter=2, constr_viol=viol / 10))
+    assert not strict.success and strict.extras["capped"] is False
+    cold = hs_ocp.solve(W2, x0, None, stop=WarmStop(max_iter=2))
+    assert cold.success and cold.iterations > 2 and "capped" not in cold.extras
+
+
+def test_a_stalled_warm_solve_stops_on_a_feasible_point_near_the_optimum(hs_task, hs_ocp, hs_solutions):
+    """The stall rule: no more iterations than the full solve, success, feasible, and an
+    objective within a loose multiple of the stall level of the converged one."""
+    d = geometry.NACA4412 + 0.004 * np.random.default_rng(6).standard_normal(18)
+    d[17] = geometry.NACA4412[17]
+    W2 = np.asarray(aero.task_maps(d, hs_task)[0]).ravel()
+    for i in (0,):  # one state: the rule is the same on each
+        x0 = np.array(PERCHING_STATES[i])
+        full = hs_ocp.solve(W2, x0, hs_solutions[i], warm=True)
+        early = hs_ocp.solve(W2, x0, hs_solutions[i], warm=True, stop=WarmStop(obj_change=1e-4))
+        assert full.success and early.success, (full.status, early.status)
+        assert early.iterations <= full.iterations
+        p = np.concatenate([W2, hs_ocp.target(x0)])
+        assert hs_ocp.violation(early.primal, p, *hs_ocp.bounds(x0)) <= 1e-6
+        assert early.objective == pytest.approx(full.objective, rel=1e-2)

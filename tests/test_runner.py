@@ -17,6 +17,7 @@ import pytest
 
 from codesign import geometry, journal, runner
 from codesign import strategies as strat
+from codesign.ocp import WarmStop
 
 from conftest import write_short_task_file
 
@@ -170,6 +171,17 @@ def test_resume_refuses_a_journal_that_disagrees(tmp_path, complete_run, short_e
     with pytest.raises(runner.ResumeError, match="--fresh"):
         runner.run("cmaes", "perching", 6.0, 1, dst, evaluator=short_evaluator, **CMAES)
     assert (dst / "evaluations.jsonl").read_bytes() == before  # nothing lost
+
+
+def test_resume_refuses_a_saved_row_solved_with_another_warm_stop(complete_run):
+    """A saved evaluation answers a request only if it was solved the same way: the same
+    design asked with an early-stopped inner solve (`Request.warm_stop`) is refused."""
+    src, _ = complete_run
+    entry = journal.read_json_lines(src / "evaluations.jsonl")[0]
+    design = np.asarray(entry["record"]["design"])
+    assert runner._replayed(entry, strat.Request(design), src).design == entry["record"]["design"]
+    with pytest.raises(runner.ResumeError, match="different"):
+        runner._replayed(entry, strat.Request(design, warm_stop=WarmStop(max_iter=5)), src)
 
 
 def test_a_running_cell_is_locked(tmp_path, short_evaluator):

@@ -27,7 +27,8 @@ from . import aerodynamics as aero
 from . import constraints as cons
 from . import geometry, interrupt
 from . import surrogate as sg
-from .ocp import GliderOCP, OCPSolution, refine_primal
+from .ocp import CAPPED, GliderOCP, OCPSolution, refine_primal
+from .ocp import WarmStop  # part of the interface: a strategy asks for it (Request.warm_stop), never imports the solver
 from .task import Task, load_task
 
 
@@ -232,10 +233,14 @@ class Evaluator:
         return np.asarray(W).ravel(), np.asarray(g), cons.constraint_report(g, summary, psi)
 
     def evaluate(self, design: Any, start: EvaluationRecord | None = None,
-                 use_cache: bool = True, gradient: bool = False) -> EvaluationRecord:
+                 use_cache: bool = True, gradient: bool = False,
+                 warm_stop: WarmStop | None = None) -> EvaluationRecord:
         """Evaluate one design; `start` (a previous record) asks for warm-started OCPs;
         `gradient` also computes dPhi/dpsi (implicit differentiation of every converged OCP,
-        then the chain rule through the fit) and dg/dpsi.
+        then the chain rule through the fit) and dg/dpsi. `warm_stop` ends the warm solves
+        early (`codesign.ocp.WarmStop`: an inexact strategy's tracked inner solutions; the
+        record's mode is then "inexact"); a cold solve, and a warm one that fails and falls
+        back to the cold starts, keep the task's tolerance.
 
         A final design's score (every kind of start, the lowest objective among verified
         solutions) is `codesign.scoring`'s job, not this method's.
@@ -269,14 +274,14 @@ class Evaluator:
         for i, x0 in enumerate(self.task.ocp.initial_states):
             prev = start.solutions[i] if warm and i < len(start.solutions) else None
             prev = prev if (prev and prev.success) else None
-            sol, path = self._solve_state(W, np.asarray(x0), prev)
+            sol, path = self._solve_state(W, np.asarray(x0), prev, warm_stop)
             sols.append(sol)
             states.append(StateResult(i, sol.status, sol.success, sol.terminal_cost if sol.success else np.nan,
                                       sol.objective if sol.success else np.nan, sol.iterations,
                                       sol.cpu_s, path, sol.duration if sol.success else np.nan))
         costs = [s.cost for s in states]
         phi = float(np.mean(costs)) if all(s.converged for s in states) else np.nan
-        mode = "warm" if warm else "cold"
+        mode = ("inexact" if warm_stop is not None else "warm") if warm else "cold"
         rec = EvaluationRecord(cost=phi, states=states, cpu_s=0.0, mode=mode, solutions=sols, W=W, **base)
         if gradient:
             self.attach_gradient(rec, psi)
@@ -320,18 +325,26 @@ class Evaluator:
                 self._cache.popitem(last=False)
         return rec
 
-    def _solve_state(self, W: np.ndarray, x0: np.ndarray,
-                     prev: OCPSolution | None) -> tuple[OCPSolution, str]:
+    def _solve_state(self, W: np.ndarray, x0: np.ndarray, prev: OCPSolution | None,
+                     warm_stop: WarmStop | None = None) -> tuple[OCPSolution, str]:
         """Warm: from `prev`, falling back to cold. Cold: of the two deterministic starts
         (`cold_candidates`) the converged one with the lower OCP objective, what the planner
         minimises (`pick_lowest_objective`); different starts reach different local optima,
-        so one fixed rule decides for every design."""
+        so one fixed rule decides for every design. A warm solve capped by `warm_stop` before
+        it was feasible goes on from its last iterate at the task's tolerance (path
+        "warm+") before any cold start."""
         cpu = 0.0
         if prev is not None:
-            sol = self.ocp.solve(W, x0, prev, warm=True)
+            sol = self.ocp.solve(W, x0, prev, warm=True, stop=warm_stop)
             cpu += sol.cpu_s
             if sol.success:
                 return sol, "warm"
+            if warm_stop is not None and sol.status == CAPPED:
+                sol = self.ocp.solve(W, x0, sol, warm=True)
+                cpu += sol.cpu_s
+                if sol.success:
+                    sol.cpu_s = cpu
+                    return sol, "warm+"
         candidates = self.cold_candidates(W, x0)
         cpu += sum(c.cpu_s for c, _ in candidates)
         sol, path = pick_lowest_objective(candidates)

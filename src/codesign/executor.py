@@ -62,7 +62,9 @@ OnRecord = Callable[[int, "EvaluationRecord"], None] | None
 
 
 def _evaluate(ev: "Evaluator", req: "Request") -> "EvaluationRecord":
-    kwargs = {"gradient": True} if getattr(req, "gradient", False) else {}
+    kwargs: dict[str, Any] = {"gradient": True} if getattr(req, "gradient", False) else {}
+    if getattr(req, "warm_stop", None) is not None:
+        kwargs["warm_stop"] = req.warm_stop
     return ev.evaluate(req.design, start=req.start, **kwargs)
 
 

@@ -58,6 +58,45 @@ IPOPT_WARM = {
     "mu_strategy": "adaptive",
 }
 SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+#: IPOPT's status when a solve ran out of iterations (a `WarmStop` may accept its last iterate)
+CAPPED = "Maximum_Iterations_Exceeded"
+
+
+@dataclass(frozen=True)
+class WarmStop:
+    """An early end for a strategy's warm solve (issue #23; never the scoring rule's solves,
+    which keep the task's tolerance).
+
+    IPOPT stops at a feasible point (constraint violation <= `constr_viol`, complementarity
+    <= `compl`) once the objective's relative change per iteration has stayed below
+    `obj_change` for `iterations` iterations running, whatever the dual infeasibility
+    ("Solved_To_Acceptable_Level", a success); the task's `tol` still ends a solve that
+    converges first. With `max_iter`, a solve also ends after that many iterations, and its
+    last iterate is accepted when it is feasible to `constr_viol` (the solution's
+    `extras["capped"]` says so): the inner solution is then tracked, not converged, which is
+    what an inexact bilevel method asks for."""
+
+    obj_change: float = 1e-5
+    iterations: int = 3
+    constr_viol: float = 1e-6
+    compl: float = 1e-4
+    max_iter: int | None = None
+
+    def __post_init__(self) -> None:
+        if not (self.obj_change > 0 and self.constr_viol > 0 and self.compl > 0):
+            raise ValueError(f"WarmStop: tolerances must be positive ({self})")
+        if self.iterations < 1 or (self.max_iter is not None and self.max_iter < 1):
+            raise ValueError(f"WarmStop: iterations and max_iter must be at least 1 ({self})")
+
+    def ipopt(self) -> dict[str, Any]:
+        """The IPOPT options over the warm solver's."""
+        opts: dict[str, Any] = {"acceptable_obj_change_tol": self.obj_change, "acceptable_iter": self.iterations,
+                                "acceptable_tol": 1e10, "acceptable_dual_inf_tol": 1e10,
+                                "acceptable_constr_viol_tol": self.constr_viol,
+                                "acceptable_compl_inf_tol": self.compl}
+        if self.max_iter is not None:
+            opts["max_iter"] = self.max_iter
+        return opts
 
 
 #: Environment switch: CODESIGN_COMPILE=0 solves with the interpreted SX graph only.
@@ -147,7 +186,7 @@ class GliderOCP:
         self.fit_env, self.spec = task.fit_grid()
         self.n_w = self.spec.n_coefficients
         self._build()
-        self._solvers: dict[tuple[bool, float | None], Any] = {}
+        self._solvers: dict[tuple[bool, float | None, WarmStop | None], Any] = {}
 
     # ----------------------------------------------------------------- layout
     def _index(self) -> None:
@@ -293,14 +332,16 @@ class GliderOCP:
         "nlp_jac_g": (v, p) -> (g, dg/dv)): the implicit gradient reuses them."""
         return self._solver(True).get_function(name)
 
-    def _solver(self, warm: bool, tol: float | None = None) -> Any:
-        key = (warm, tol)
+    def _solver(self, warm: bool, tol: float | None = None, stop: WarmStop | None = None) -> Any:
+        key = (warm, tol, stop)
         if key not in self._solvers:
             o = self.task.ocp
             ipopt = {"print_level": 0, "sb": "yes", "max_iter": o.max_iter, "tol": tol or o.tol,
                      "max_cpu_time": o.max_cpu_time, **(IPOPT_WARM if warm else IPOPT_COLD)}
             if tol is not None:  # a precise solve (finite differences): tight acceptance too
                 ipopt.update({"acceptable_tol": tol, "acceptable_iter": 0})
+            if stop is not None:
+                ipopt.update(stop.ipopt())
             self._solvers[key] = ca.nlpsol("ocp", "ipopt", self.nlp,
                                            {"ipopt": ipopt, "print_time": False, "error_on_fail": False})
         return self._solvers[key]
@@ -376,12 +417,13 @@ class GliderOCP:
 
     # ------------------------------------------------------------------ solve
     def solve(self, w: np.ndarray, x0: np.ndarray, start: OCPSolution | np.ndarray | None = None,
-              warm: bool = True, tol: float | None = None) -> OCPSolution:
+              warm: bool = True, tol: float | None = None, stop: WarmStop | None = None) -> OCPSolution:
         """Solve for surrogate coefficients w (n_w,) from initial state x0 (7,).
 
         `start`: a previous solution (warm start: primal and multipliers, IPOPT's warm-start
         options), a primal vector (cold options), or None (the simulated glide). `tol`
-        overrides the task's IPOPT tolerance (finite-difference checks)."""
+        overrides the task's IPOPT tolerance (finite-difference checks). `stop` ends a warm
+        solve early (`WarmStop`; ignored by a cold one)."""
         w = np.asarray(w, dtype=float).ravel()
         x0 = np.asarray(x0, dtype=float).ravel()
         if w.shape != (self.n_w,) or not np.all(np.isfinite(w)):
@@ -389,10 +431,10 @@ class GliderOCP:
         if x0.shape != (7,) or not np.all(np.isfinite(x0)):
             raise ValueError("initial state must be 7 finite numbers")
         with interrupt.surfaced():  # Ctrl-C while the guess is built is the user's, not an error
-            return self._solve(w, x0, start, warm, tol)
+            return self._solve(w, x0, start, warm, tol, stop)
 
     def _solve(self, w: np.ndarray, x0: np.ndarray, start: OCPSolution | np.ndarray | None, warm: bool,
-               tol: float | None) -> OCPSolution:
+               tol: float | None, stop: WarmStop | None = None) -> OCPSolution:
         lb, ub = self.bounds(x0)
         args: dict[str, Any] = {"p": np.concatenate([w, self.target(x0)]), "lbx": lb, "ubx": ub,
                                 "lbg": self.lbg, "ubg": self.ubg}
@@ -407,7 +449,8 @@ class GliderOCP:
             args["x0"] = np.clip(np.asarray(start, dtype=float), lb, ub)
         else:
             args["x0"] = self.simulated_guess(w, x0)
-        solver = self._solver(use_warm, tol)
+        stop = stop if use_warm else None
+        solver = self._solver(use_warm, tol, stop)
         t0 = time.process_time()
         try:
             res = solver(**args)
@@ -421,16 +464,28 @@ class GliderOCP:
         v = np.asarray(res["x"]).ravel()
         if not np.all(np.isfinite(v)):
             return self._failed(x0, f"{status} (non-finite solution)", cpu)
-        return self._solution(v, res, status, stats, cpu, x0, use_warm)
+        capped = (stop is not None and stop.max_iter is not None and status == CAPPED
+                  and self.violation(v, args["p"], lb, ub) <= stop.constr_viol)
+        sol = self._solution(v, res, status, stats, cpu, x0, use_warm, accept=capped)
+        if stop is not None:
+            sol.extras["capped"] = capped
+        return sol
+
+    def violation(self, v: np.ndarray, p: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> float:
+        """The largest violation of a primal point v's constraints g and bounds (max norm, unscaled)."""
+        g = np.asarray(self.constraint_fn(v, p)).ravel()
+        return float(max(np.max(np.maximum(self.lbg - g, 0.0), initial=0.0),
+                         np.max(np.maximum(g - self.ubg, 0.0), initial=0.0),
+                         np.max(np.maximum(lb - v, 0.0), initial=0.0), np.max(np.maximum(v - ub, 0.0), initial=0.0)))
 
     def _solution(self, v: np.ndarray, res: Any, status: str, stats: dict, cpu: float,
-                  x0: np.ndarray, warm: bool) -> OCPSolution:
+                  x0: np.ndarray, warm: bool, accept: bool = False) -> OCPSolution:
         N = self.N
         X = np.stack([v[i:i + 7] for i in self.node0])
         Xm = np.stack([v[i:i + 7] for i in self.mid0])
         term = float(self.terminal_fn(v, self.target(x0)))
         return OCPSolution(
-            status=status, success=status in SUCCESS, iterations=int(stats.get("iter_count", -1)),
+            status=status, success=accept or status in SUCCESS, iterations=int(stats.get("iter_count", -1)),
             cpu_s=cpu, objective=float(res["f"]), terminal_cost=term, X=X, U=v[self.node0 + 7],
             Xm=Xm, Um=v[self.mid0 + 7], h=v[self.h_idx][self.step_of] / self.segments, primal=v,
             lam_g=np.asarray(res["lam_g"]).ravel(), lam_x=np.asarray(res["lam_x"]).ravel(),

@@ -34,6 +34,7 @@ cell (an flock, released by the kernel when its holder dies).
 from __future__ import annotations
 
 import csv
+import dataclasses
 import fcntl
 import io
 import json
@@ -470,8 +471,10 @@ class Search:
         cpu = self.clock.elapsed()
         row = _row(self.strategy, self.ev.task.name, self.seed, self.n, cpu, rec, self.best_phi)
         journal.save_solutions(_solutions_path(self.out, self.n), rec.solutions)  # before its journal line
-        journal.append_json(self.out / JOURNAL, {"eval": self.n, "cpu_s": cpu, "gradient": bool(req.gradient),
-                                                 "row": row, "record": journal.record_to_json(rec)})
+        entry = {"eval": self.n, "cpu_s": cpu, "gradient": bool(req.gradient)}
+        if req.warm_stop is not None:
+            entry["warm_stop"] = dataclasses.asdict(req.warm_stop)
+        journal.append_json(self.out / JOURNAL, {**entry, "row": row, "record": journal.record_to_json(rec)})
         journal.append_line(self.out / TRACE, _csv_text([row], header=False))
         if self.log:
             self.log(f"[{self.label}] eval {self.n:4d}  cpu {cpu:7.1f}/{self.budget:g} s  "
@@ -657,7 +660,9 @@ def _replayed(entry: dict[str, Any], req: strat.Request, out: Path) -> Evaluatio
     rec = journal.record_from_json(entry["record"])
     rec.solutions = journal.load_solutions(_solutions_path(out, int(entry["eval"])))
     asked = geometry.validate_design(req.design)
-    if not np.array_equal(asked, np.asarray(rec.design)) or bool(req.gradient) != bool(entry["gradient"]):
+    stop = None if req.warm_stop is None else dataclasses.asdict(req.warm_stop)
+    if (not np.array_equal(asked, np.asarray(rec.design)) or bool(req.gradient) != bool(entry["gradient"])
+            or stop != entry.get("warm_stop")):
         raise ResumeError(
             f"{out}: cannot resume: evaluation {entry['eval']} of the saved run was of a different "
             f"design than the strategy asks for now (is the strategy deterministic given its seed?). "

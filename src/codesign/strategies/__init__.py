@@ -28,7 +28,7 @@ from typing import Any, Callable, ClassVar
 import numpy as np
 
 from .. import STRATEGY_ENTRY_POINTS, geometry
-from ..evaluator import EvaluationRecord
+from ..evaluator import EvaluationRecord, WarmStop
 from ..task import Task
 
 ENTRY_POINT_GROUP = STRATEGY_ENTRY_POINTS
@@ -37,11 +37,13 @@ ENTRY_POINT_GROUP = STRATEGY_ENTRY_POINTS
 @dataclass
 class Request:
     """Evaluate `design`; warm-start its OCPs from `start` (a previous record) if given;
-    `gradient=True` also asks for dPhi/dpsi (gradient-based strategies)."""
+    `gradient=True` also asks for dPhi/dpsi (gradient-based strategies); `warm_stop` ends the
+    warm solves early (`codesign.ocp.WarmStop`: an inexact method's tracked inner solutions)."""
 
     design: np.ndarray
     start: EvaluationRecord | None = None
     gradient: bool = False
+    warm_stop: WarmStop | None = None
 
 
 def best_of(records: list[EvaluationRecord],
