@@ -9,7 +9,7 @@ at the first design, then warm solves from design k to k+1, each from the last c
 solution (`--substeps m`: the same path in m times smaller design steps), under the task
 file's IPOPT options changed by one variant. Prints per state the
 warm iteration counts and terminal costs (a "~" marks a capped solve whose last iterate was
-kept), then the total warm CPU, iterations, ms per iteration and the last terminal costs.
+kept, "N" a Newton-tracked one), then the total warm CPU, iterations, ms per iteration and the last terminal costs.
 Variants run one per process (`--variants` runs them one after the other). The `stall*` and
 `cap*` variants end the warm solves early (`STOPS`, issue #23), as `nested-inexact` does.
 
@@ -60,12 +60,17 @@ LINEAR_SOLVER = ("pivot_amd", "pivot_metis")
 #: solve as the inexact strategy does). "stall<level>": once the objective's relative change per
 #: iteration stays below the level for 3 iterations on a point feasible to 1e-6; "stall-loose":
 #: the same at 1e-5 feasibility and 1e-3 complementarity; "cap<k>": after k iterations, the last
-#: iterate kept when feasible to 1e-6 (a tracked inner solution); the replay goes on from a capped iterate
-#: whether feasible or not, and prints its constraint violation (does tracking close the gap?).
+#: iterate kept when feasible to 1e-6, and the replay goes on from a capped iterate whether
+#: feasible or not, printing its constraint violation (does tracking close the gap?);
+#: "newton<k>": k proximal Newton steps of the KKT system first ("N": they reached a point
+#: feasible to 1e-5, each step counted as an iteration), then IPOPT capped at 8, then, as the
+#: Evaluator's "warm+" path, on to convergence ("8 failed+k").
 STOPS: dict[str, WarmStop] = {
     **{f"stall{lvl}": WarmStop(obj_change=float(lvl)) for lvl in ("1e-4", "1e-6")},
     "stall-loose": WarmStop(obj_change=1e-5, constr_viol=1e-5, compl=1e-3),
     **{f"cap{k}": WarmStop(max_iter=k) for k in (4, 8, 16)},
+    # Newton steps of the KKT system first (the tracker nested-inexact uses), then IPOPT capped at 8
+    **{f"newton{k}": WarmStop(max_iter=8, newton=k, constr_viol=1e-5) for k in (2, 4)},
 }
 VARIANTS.update({name: {} for name in STOPS})
 
@@ -125,18 +130,33 @@ def replay(task_name: str, variant: str, steps: int, log_dir: Path | None = None
     if variant in LINEAR_SOLVER:
         ocpmod.IPOPT_COLD = {**ocpmod.IPOPT_COLD, **VARIANTS[variant]}
     ocp = GliderOCP(task)
+    sens = None
+    if variant in STOPS and STOPS[variant].newton:
+        from codesign.sensitivity import OCPSensitivity
+        sens = OCPSensitivity(ocp)
     iterations, cpu, last = 0, 0.0, []
     for i, x0 in enumerate(task.ocp.initial_states):
         sol = ocp.solve(Ws[0], x0)
         counts, costs, viol = [], [], []
         for k in range(1, steps + 1):
             start = dataclasses.replace(sol, primal=ocp.fill_lifted(sol.primal, Ws[k])) if variant == "fill" else sol
-            new = ocp.solve(Ws[k], x0, start, warm=variant != "primal", stop=STOPS.get(variant))
-            tracked = "~" if new.extras.get("capped") else ""
+            stop = STOPS.get(variant)
+            tracked = (sens.track(start, Ws[k], stop.newton, stop.prox, stop.constr_viol)[0]
+                       if stop is not None and stop.newton else None)
+            new = tracked or ocp.solve(Ws[k], x0, start, warm=variant != "primal", stop=stop)
+            tracked = "N" if new.extras.get("newton") else "~" if new.extras.get("capped") else ""
             counts.append(f"{new.iterations}{tracked}" if new.success else f"{new.iterations} failed")
             costs.append(round(new.terminal_cost, 4) if new.success else None)
             iterations += new.iterations
             cpu += new.cpu_s
+            if variant.startswith("newton") and not new.success:
+                # as the Evaluator does ("warm+"): an infeasible capped solve goes on to convergence
+                more = ocp.solve(Ws[k], x0, new if new.status == ocpmod.CAPPED else start, warm=True)
+                counts[-1] += f"+{more.iterations}"
+                iterations += more.iterations
+                cpu += more.cpu_s
+                new = more
+                costs[-1] = round(new.terminal_cost, 4) if new.success else None
             if variant.startswith("cap") and new.status == ocpmod.CAPPED:
                 # tracking: the next step goes on from the capped iterate, feasible or not
                 viol.append(float(f"{ocp.violation(new.primal, np.concatenate([Ws[k], ocp.target(x0)]), *ocp.bounds(x0)):.1e}"))

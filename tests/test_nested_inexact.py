@@ -24,11 +24,12 @@ def test_first_iterate_is_exact_then_every_step_is_tracked(short_task, short_eva
     s.tell(first, [rec])
     n.tell(n.ask(), [rec])
     second = s.ask()
-    assert second[0].start is rec and second[0].warm_stop == WarmStop(obj_change=1e-4, max_iter=5)
+    assert second[0].start is rec and second[0].warm_stop == WarmStop(obj_change=1e-4, max_iter=5, newton=3, constr_viol=1e-5)
     np.testing.assert_array_equal(second[0].design, n.ask()[0].design)
     tracked = short_evaluator.evaluate(second[0].design, start=rec, gradient=True, warm_stop=second[0].warm_stop)
     assert tracked.mode == "inexact" and tracked.grad is not None
     assert all(st.iterations <= 5 for st in tracked.states if st.path == "warm")
+    assert all(st.path in ("newton", "warm", "warm+") for st in tracked.states), [st.path for st in tracked.states]
 
 
 def test_refuses_a_bad_inner_setting(short_task):

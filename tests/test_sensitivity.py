@@ -146,3 +146,4 @@ def test_dphi_dw_on_the_task_mesh_where_the_active_set_threshold_mattered():
         assert hi.success and lo.success
         fd = (hi.terminal_cost - lo.terminal_cost) / 2e-6
         assert grad @ d == pytest.approx(fd, rel=1e-4)
+

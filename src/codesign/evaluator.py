@@ -330,14 +330,21 @@ class Evaluator:
         """Warm: from `prev`, falling back to cold. Cold: of the two deterministic starts
         (`cold_candidates`) the converged one with the lower OCP objective, what the planner
         minimises (`pick_lowest_objective`); different starts reach different local optima,
-        so one fixed rule decides for every design. A warm solve capped by `warm_stop` before
-        it was feasible goes on from its last iterate at the task's tolerance (path
-        "warm+") before any cold start."""
+        so one fixed rule decides for every design. With `warm_stop.newton`, Newton steps of
+        the KKT system track `prev` first (path "newton" when they reach a feasible point). A
+        warm solve capped by `warm_stop` before it was feasible goes on from its last iterate
+        at the task's tolerance (path "warm+") before any cold start."""
         cpu = 0.0
         if prev is not None:
+            if warm_stop is not None and warm_stop.newton:
+                self.prepare_gradient()  # the tracker is the implicit gradient's KKT system
+                tracked, cpu = self._sensitivity.track(prev, W, warm_stop.newton, warm_stop.prox, warm_stop.constr_viol)
+                if tracked is not None:
+                    return tracked, "newton"
             sol = self.ocp.solve(W, x0, prev, warm=True, stop=warm_stop)
             cpu += sol.cpu_s
             if sol.success:
+                sol.cpu_s = cpu
                 return sol, "warm"
             if warm_stop is not None and sol.status == CAPPED:
                 sol = self.ocp.solve(W, x0, sol, warm=True)

@@ -74,18 +74,25 @@ class WarmStop:
     converges first. With `max_iter`, a solve also ends after that many iterations, and its
     last iterate is accepted when it is feasible to `constr_viol` (the solution's
     `extras["capped"]` says so): the inner solution is then tracked, not converged, which is
-    what an inexact bilevel method asks for."""
+    what an inexact bilevel method asks for. With `newton` > 0 the Evaluator first tries that
+    many Newton steps of the KKT system on the previous solution's active set (a real-time
+    iteration), and solves with IPOPT only when they do not reach a feasible point."""
 
     obj_change: float = 1e-5
     iterations: int = 3
     constr_viol: float = 1e-6
     compl: float = 1e-4
     max_iter: int | None = None
+    #: Newton steps of the KKT system tried before IPOPT (the Evaluator's tracker,
+    #: `sensitivity.OCPSensitivity.track`, proximal weight `prox`); the first point feasible
+    #: to `constr_viol` is kept
+    newton: int = 0
+    prox: float = 1.0
 
     def __post_init__(self) -> None:
-        if not (self.obj_change > 0 and self.constr_viol > 0 and self.compl > 0):
+        if not (self.obj_change > 0 and self.constr_viol > 0 and self.compl > 0 and self.prox >= 0):
             raise ValueError(f"WarmStop: tolerances must be positive ({self})")
-        if self.iterations < 1 or (self.max_iter is not None and self.max_iter < 1):
+        if self.iterations < 1 or (self.max_iter is not None and self.max_iter < 1) or self.newton < 0:
             raise ValueError(f"WarmStop: iterations and max_iter must be at least 1 ({self})")
 
     def ipopt(self) -> dict[str, Any]:

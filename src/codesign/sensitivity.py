@@ -24,12 +24,18 @@ the sparse LU takes 0.07 CPU s per state against the banded LU's 0.22 s (measure
 side on perching, NACA 4412), so it is the default; both agree to 1e-10.
 
 Only the lifting constraints c = A(z; w) depend on w; s^T dF/dw is one reverse-mode product.
+
+The same K, at new coefficients, gives the **tracker** of an inexact nested method
+(`OCPSensitivity.newton_step` / `track`, issue #23): proximal Newton steps of F from the last
+KKT point towards the new design's, kept once the point is feasible, instead of an IPOPT
+re-solve (which, restarted from a point the design change made infeasible, needs tens of
+iterations to regain feasibility on two of perching's states).
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
@@ -130,6 +136,7 @@ class OCPSensitivity:
         v, p, f, g = nlp["x"], nlp["p"], nlp["f"], nlp["g"]
         self._hess = SparseFunction(ocp.nlp_function("nlp_hess_l"))  # (v, p, lam_f, lam_g) -> triu(H)
         self._jac_g = SparseFunction(ocp.nlp_function("nlp_jac_g"))  # (v, p) -> (g, dg/dv)
+        self._grad_f = SparseFunction(ocp.nlp_function("nlp_grad_f"))  # (v, p) -> (f, df/dv)
         self._terminal_grad = ca.Function("terminal_grad", [v, p], [ca.densify(ca.gradient(ocp.terminal, v))])
         lam = ca.SX.sym("lam", g.shape[0])
         a, b = ca.SX.sym("a", v.shape[0]), ca.SX.sym("b", g.shape[0])
@@ -194,6 +201,89 @@ class OCPSensitivity:
         grad = -np.asarray(self._residual_vjp(sol.primal, p, sol.lam_g, s[:o.n_x], b)).ravel()
         return Sensitivity(grad, time.process_time() - t0, int(K.shape[0] - o.n_x - rows_g.size),
                            int(K.shape[0]), method)
+
+
+    # ------------------------------------------------------------------ tracking
+    def newton_step(self, sol: OCPSolution, w: np.ndarray, prox: float = 0.0,
+                    feasible_to: float | None = None) -> OCPSolution:
+        """One Newton step of the KKT system from the KKT point `sol` (of other coefficients)
+        towards the solution for coefficients w (n_w,), on `sol`'s active set: the tracker of
+        an inexact nested method (issue #23), the predictor-corrector of parametric NLP
+        path-following (one real-time iteration). With r = [grad_v L; g_A - b_A] at (v, lambda;
+        w), L = f + lam_g^T g + lam_x^T v, the same K as the adjoint's (H with the weak
+        bounds' barrier curvature, A the active constraints' and bounds' rows):
+
+            K [dv; dlambda_A] = -r,   v <- v + dv,  lambda_A <- lambda_A + dlambda_A,
+
+        then v clipped into the bounds. `prox` > 0 adds prox I to H (a proximal step: along
+        the objective's flat valley, where K is nearly singular, a plain Newton step jumps by
+        metres and diverges; measured in NOTES "Evaluations cheaper (issue #23)"). The
+        returned solution (status "Newton_Step") has success True when every constraint and
+        bound holds to `feasible_to` (default: the task's `tol`) at the new point
+        (`GliderOCP.violation`), so a caller knows whether it tracks; its objective and
+        terminal cost are the new point's. Raises ValueError from a failed `sol`."""
+        if not sol.success:
+            raise ValueError(f"no Newton step from a failed solve ({sol.status})")
+        t0 = time.process_time()
+        o = self.ocp
+        w = np.asarray(w, dtype=float).ravel()
+        p = np.concatenate([w, o.target(sol.x0)])
+        v = sol.primal
+        K, _, rows_g = self._system(sol, p)
+        if prox:  # a proximal term on the primal block: short steps along the objective's flat valley
+            K = (K + sp.diags(np.concatenate([np.full(o.n_x, prox), np.zeros(K.shape[0] - o.n_x)]))).tocsc()
+        g_val, J = self._jac_g(v, p)
+        g_val = g_val.toarray().ravel()
+        f_val, grad_f = self._grad_f(v, p)
+        grad_f = grad_f.toarray().ravel()
+        lb, ub = o.bounds(sol.x0)
+        n_bounds = K.shape[0] - o.n_x - rows_g.size
+        rows_x = self._active_bounds(sol, lb, ub)
+        assert rows_x.size == n_bounds
+        # each active row's target: its bound (an equality's lbg = ubg; an active inequality's nearer side)
+        b_g = np.where(np.abs(g_val - o.lbg) <= np.abs(o.ubg - g_val), o.lbg, o.ubg)[rows_g]
+        b_x = np.where(np.abs(v - lb) <= np.abs(ub - v), lb, ub)[rows_x]
+        r = np.concatenate([grad_f + J.T @ sol.lam_g + sol.lam_x, g_val[rows_g] - b_g, v[rows_x] - b_x])
+        step = spla.splu(K, permc_spec="COLAMD").solve(-r)
+        v_step = v + step[:o.n_x]
+        v_new = np.clip(v_step, lb, ub)
+        lam_g, lam_x = sol.lam_g.copy(), sol.lam_x.copy()
+        lam_g[rows_g] += step[o.n_x:o.n_x + rows_g.size]
+        lam_x[rows_x] += step[o.n_x + rows_g.size:]
+        # a bound the step crossed joins the active set of the next step (a tiny multiplier of
+        # the blocking side's sign, as the KKT conditions give it: grad f + ... + lam_x = 0)
+        crossed = (v_step < lb) & (np.abs(lam_x) < 1e-8)
+        lam_x[crossed] = -1e-8
+        crossed = (v_step > ub) & (np.abs(lam_x) < 1e-8)
+        lam_x[crossed] = 1e-8
+        f_new = float(self._grad_f(v_new, p)[0].toarray().ravel()[0])
+        res = {"f": f_new, "lam_g": lam_g, "lam_x": lam_x}
+        feasible = o.violation(v_new, p, lb, ub) <= (o.task.ocp.tol if feasible_to is None else feasible_to)
+        out = o._solution(v_new, res, "Newton_Step", {"iter_count": 1}, time.process_time() - t0, sol.x0,
+                          True, accept=feasible)
+        out.extras["newton"] = True
+        return out
+
+    def track(self, sol: OCPSolution, w: np.ndarray, steps: int, prox: float = 1.0,
+              feasible_to: float | None = None) -> tuple[OCPSolution | None, float]:
+        """Up to `steps` Newton steps (`newton_step`, proximal weight `prox`) from `sol` towards
+        coefficients w, each from the last; the first point feasible to `feasible_to`, or None
+        (the steps diverge or run out), and the CPU s spent either way."""
+        cpu, cur = 0.0, sol
+        for k in range(steps):
+            nxt = self.newton_step(cur if cur.success else replace(cur, success=True), w, prox, feasible_to)
+            cpu += nxt.cpu_s
+            if nxt.success:
+                nxt.cpu_s, nxt.iterations = cpu, k + 1
+                return nxt, cpu
+            if not np.all(np.isfinite(nxt.primal)):
+                break
+            cur = nxt
+        return None, cpu
+
+    def _active_bounds(self, sol: OCPSolution, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
+        """The variable bounds `_system` treats as equalities (fixed ones and clearly active ones)."""
+        return np.flatnonzero(np.isclose(lb, ub) | strictly_active(sol.lam_x, sol.primal, lb, ub))
 
 
 def banded_solve(K: sp.csc_matrix, rhs: np.ndarray) -> np.ndarray:
