@@ -43,22 +43,7 @@ class UnliftedOCP(O.GliderOCP):
     """The task's OCP with the wing's coefficients composed, c = A(Z(x); W), at every point:
     the same layout as `GliderOCP` with the z and c slots removed (8 variables a point)."""
 
-    def _index(self) -> None:
-        N, m = self.N, self.segments
-        self.block = 1 + 2 * N_POINT * m
-        self.n_x = N * self.block + N_POINT
-        node0, mid0 = [], []
-        for k in range(N):
-            b = k * self.block
-            node0.append(b)
-            mid0.append(b + N_POINT + 1)
-            for s in range(1, m):
-                node0.append(b + 1 + 2 * N_POINT * s)
-                mid0.append(node0[-1] + N_POINT)
-        node0.append(N * self.block)
-        self.node0, self.mid0 = np.array(node0), np.array(mid0)
-        self.h_idx = np.arange(N) * self.block + N_POINT
-        self.step_of = np.repeat(np.arange(N), m)
+    n_point = N_POINT
 
     def _graph(self, V: Any, W: Any, xt: Any, aero: Any) -> tuple[Any, Any, np.ndarray, np.ndarray, Any]:
         p, o = self.task.glider, self.task.ocp

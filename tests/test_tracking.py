@@ -38,6 +38,7 @@ def test_newton_steps_track_a_small_design_change(short_evaluator, naca_record):
         assert prox.terminal_cost == pytest.approx(ref.terminal_cost, rel=1e-3)
 
 
+@pytest.mark.slow  # an evaluation with gradient; the tracker itself is the test above
 def test_an_evaluation_with_newton_tracking(short_evaluator, naca_record):
     """Request-level: a warm evaluation asking for Newton tracking solves every state by it
     (path "newton") at a small design change, in mode "inexact"."""

@@ -182,6 +182,9 @@ class OCPSolution:
 class GliderOCP:
     """The parametric NLP of one task. Build once; call `solve(w, x0, ...)` per design/state."""
 
+    #: variables per collocation point in the layout (`_index`): x, u, z, c
+    n_point: int = N_POINT
+
     def __init__(self, task: Task):
         self.task = task
         self.N = task.ocp.horizon
@@ -198,25 +201,25 @@ class GliderOCP:
     # ----------------------------------------------------------------- layout
     def _index(self) -> None:
         """Variable layout. Free step k (one h_k, the paper's h_t) spans `segments` = m
-        Hermite-Simpson intervals of length h_k / m. Step k's block is: its first node (13),
-        h_k (1), that interval's midpoint (13), then (node, midpoint) for the other m - 1
-        intervals; the last node (13) closes the vector. With m = 1 this is the plain layout
+        Hermite-Simpson intervals of length h_k / m. Step k's block is: its first node
+        (`n_point` = 13 variables), h_k (1), that interval's midpoint (13), then (node,
+        midpoint) for the other m - 1 intervals; the last node (13) closes the vector. With m = 1 this is the plain layout
         node, h, midpoint per interval."""
-        N, m = self.N, self.segments
-        self.block = 1 + 2 * N_POINT * m
-        self.n_x = N * self.block + N_POINT
+        N, m, n = self.N, self.segments, self.n_point
+        self.block = 1 + 2 * n * m
+        self.n_x = N * self.block + n
         node0, mid0 = [], []
         for k in range(N):
             b = k * self.block
             node0.append(b)
-            mid0.append(b + N_POINT + 1)
+            mid0.append(b + n + 1)
             for s in range(1, m):
-                node0.append(b + 1 + 2 * N_POINT * s)
-                mid0.append(node0[-1] + N_POINT)
+                node0.append(b + 1 + 2 * n * s)
+                mid0.append(node0[-1] + n)
         node0.append(N * self.block)
         self.node0 = np.array(node0)
         self.mid0 = np.array(mid0)
-        self.h_idx = np.arange(N) * self.block + N_POINT
+        self.h_idx = np.arange(N) * self.block + n
         #: free step of each collocation interval, shape (N m,)
         self.step_of = np.repeat(np.arange(N), m)
 
