@@ -137,6 +137,7 @@ class OCPSensitivity:
         self._hess = SparseFunction(ocp.nlp_function("nlp_hess_l"))  # (v, p, lam_f, lam_g) -> triu(H)
         self._jac_g = SparseFunction(ocp.nlp_function("nlp_jac_g"))  # (v, p) -> (g, dg/dv)
         self._grad_f = SparseFunction(ocp.nlp_function("nlp_grad_f"))  # (v, p) -> (f, df/dv)
+        self._last_g: tuple[np.ndarray, sp.csc_matrix] | None = None  # (g, dg/dv) of the last `_system`
         self._terminal_grad = ca.Function("terminal_grad", [v, p], [ca.densify(ca.gradient(ocp.terminal, v))])
         lam = ca.SX.sym("lam", g.shape[0])
         a, b = ca.SX.sym("a", v.shape[0]), ca.SX.sym("b", g.shape[0])
@@ -152,6 +153,7 @@ class OCPSensitivity:
         H = triu + sp.triu(triu, k=1).T
         g_val, J = self._jac_g(sol.primal, p)
         g_val = g_val.toarray().ravel()
+        self._last_g = (g_val, J)  # the Newton step's residual reuses them
         gphi = np.asarray(self._terminal_grad(sol.primal, p)).ravel()
         eq = np.isclose(o.lbg, o.ubg)
         active_g = eq | strictly_active(sol.lam_g, g_val, o.lbg, o.ubg)
@@ -232,8 +234,7 @@ class OCPSensitivity:
         K, _, rows_g = self._system(sol, p)
         if prox:  # a proximal term on the primal block: short steps along the objective's flat valley
             K = (K + sp.diags(np.concatenate([np.full(o.n_x, prox), np.zeros(K.shape[0] - o.n_x)]))).tocsc()
-        g_val, J = self._jac_g(v, p)
-        g_val = g_val.toarray().ravel()
+        g_val, J = self._last_g  # g and dg/dv at (v, p), evaluated by `_system`
         f_val, grad_f = self._grad_f(v, p)
         grad_f = grad_f.toarray().ravel()
         lb, ub = o.bounds(sol.x0)
