@@ -642,3 +642,14 @@ def test_the_table_ranks_by_neuralfoil_and_marks_the_model_gap(tmp_path):
     rows = {r["strategy"]: r for r in csv.DictReader(open(tmp_path / "results.csv"))}
     assert float(rows["nested"]["phi_reference"]) == pytest.approx(20.8) and rows["nested"]["reference_marked"] == "True"
     assert rows["cmaes"]["reference_marked"] == "False" and rows["sequential"]["phi_reference"] == ""
+
+
+def test_the_ranking_says_when_neuralfoil_covers_fewer_seeds(tmp_path):
+    """While a re-score is under way, a strategy ranked on fewer seeds under NeuralFoil than under
+    the task surrogate says how many: its median is not yet the whole strategy's."""
+    make_run(tmp_path, "perching", "fixed", used=40.0, phis=(17.4,), pooled=20.0)
+    for seed, gap in ((0, 0.01), (1, None), (2, None)):
+        make_run(tmp_path, "perching", "cmaes", seed=seed, pooled=18.0 + seed, reference_gap=gap)
+    ranked = report.make_report(tmp_path).read_text().split("### Ranked by Phi under NeuralFoil")[1]
+    assert table_row(ranked, "1")[1:3] == ["cmaes", "18.18 (1 of 3 seeds)"]
+    assert table_row(ranked, "2")[1:3] == ["fixed", "20.00"]

@@ -456,10 +456,14 @@ def _ranking_lines(runs: list[dict[str, Any]]) -> list[str]:
               "the task surrogate | over Fixed (NeuralFoil) | over Fixed (task surrogate) |",
               "| ---: | --- | ---: | ---: | ---: | ---: | ---: |"]
         kept, lost = [], []
+        n_ref, n_task = ref.loc[t]["n"], task.loc[t]["n"]
         for i, (s, v) in enumerate(r_t.items(), 1):
             sv = s_t.get(s)
             imp = lambda a, f: "n/a" if a is None or f is None or not np.isfinite(a) else f"{100 * (1 - a / f):+.1f} %"  # noqa: E731
-            L.append(f"| {i} | {s} | {fmt(v)} | {fmt(sv)} | {task_rank.get(s, 'n/a')} | {imp(v, fixed_r)} | "
+            # a median over fewer seeds than the task surrogate's says so (a re-score under way)
+            part = (f" ({int(n_ref[s])} of {int(n_task[s])} seeds)" if s in n_task.index and n_ref[s] < n_task[s]
+                    else "")
+            L.append(f"| {i} | {s} | {fmt(v)}{part} | {fmt(sv)} | {task_rank.get(s, 'n/a')} | {imp(v, fixed_r)} | "
                      f"{imp(sv, fixed_s)} |")
             if s != "fixed" and fixed_r is not None and fixed_s is not None and sv is not None and sv < fixed_s:
                 (kept if v < fixed_r else lost).append(s)
