@@ -91,9 +91,9 @@ class WarmStop:
 
     def __post_init__(self) -> None:
         if not (self.obj_change > 0 and self.constr_viol > 0 and self.compl > 0 and self.prox >= 0):
-            raise ValueError(f"WarmStop: tolerances must be positive ({self})")
+            raise ValueError(f"WarmStop: tolerances must be positive, prox non-negative ({self})")
         if self.iterations < 1 or (self.max_iter is not None and self.max_iter < 1) or self.newton < 0:
-            raise ValueError(f"WarmStop: iterations and max_iter must be at least 1 ({self})")
+            raise ValueError(f"WarmStop: iterations and max_iter must be at least 1, newton at least 0 ({self})")
 
     def ipopt(self) -> dict[str, Any]:
         """The IPOPT options over the warm solver's."""

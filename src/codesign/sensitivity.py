@@ -137,7 +137,8 @@ class OCPSensitivity:
         self._hess = SparseFunction(ocp.nlp_function("nlp_hess_l"))  # (v, p, lam_f, lam_g) -> triu(H)
         self._jac_g = SparseFunction(ocp.nlp_function("nlp_jac_g"))  # (v, p) -> (g, dg/dv)
         self._grad_f = SparseFunction(ocp.nlp_function("nlp_grad_f"))  # (v, p) -> (f, df/dv)
-        self._last_g: tuple[np.ndarray, sp.csc_matrix] | None = None  # (g, dg/dv) of the last `_system`
+        #: (g, dg/dv, active bound indices) of the last `_system`: the Newton step's residual reuses them
+        self._last: tuple[np.ndarray, sp.csc_matrix, np.ndarray] | None = None
         self._terminal_grad = ca.Function("terminal_grad", [v, p], [ca.densify(ca.gradient(ocp.terminal, v))])
         lam = ca.SX.sym("lam", g.shape[0])
         a, b = ca.SX.sym("a", v.shape[0]), ca.SX.sym("b", g.shape[0])
@@ -153,7 +154,6 @@ class OCPSensitivity:
         H = triu + sp.triu(triu, k=1).T
         g_val, J = self._jac_g(sol.primal, p)
         g_val = g_val.toarray().ravel()
-        self._last_g = (g_val, J)  # the Newton step's residual reuses them
         gphi = np.asarray(self._terminal_grad(sol.primal, p)).ravel()
         eq = np.isclose(o.lbg, o.ubg)
         active_g = eq | strictly_active(sol.lam_g, g_val, o.lbg, o.ubg)
@@ -168,6 +168,7 @@ class OCPSensitivity:
         H = H.tocsc()
         rows_g = np.flatnonzero(active_g)
         rows_x = np.flatnonzero(active_x)
+        self._last = (g_val, J, rows_x)
         E = sp.csc_matrix((np.ones(rows_x.size), (np.arange(rows_x.size), rows_x)), shape=(rows_x.size, o.n_x))
         A = sp.vstack([J[rows_g], E]).tocsc()
         # -delta on the dual block, as IPOPT regularises its own KKT systems: it keeps K
@@ -204,7 +205,6 @@ class OCPSensitivity:
         return Sensitivity(grad, time.process_time() - t0, int(K.shape[0] - o.n_x - rows_g.size),
                            int(K.shape[0]), method)
 
-
     # ------------------------------------------------------------------ tracking
     def newton_step(self, sol: OCPSolution, w: np.ndarray, prox: float = 0.0,
                     feasible_to: float | None = None) -> OCPSolution:
@@ -234,13 +234,9 @@ class OCPSensitivity:
         K, _, rows_g = self._system(sol, p)
         if prox:  # a proximal term on the primal block: short steps along the objective's flat valley
             K = (K + sp.diags(np.concatenate([np.full(o.n_x, prox), np.zeros(K.shape[0] - o.n_x)]))).tocsc()
-        g_val, J = self._last_g  # g and dg/dv at (v, p), evaluated by `_system`
-        f_val, grad_f = self._grad_f(v, p)
-        grad_f = grad_f.toarray().ravel()
+        g_val, J, rows_x = self._last  # at (v, p), evaluated by `_system`
+        grad_f = self._grad_f(v, p)[1].toarray().ravel()
         lb, ub = o.bounds(sol.x0)
-        n_bounds = K.shape[0] - o.n_x - rows_g.size
-        rows_x = self._active_bounds(sol, lb, ub)
-        assert rows_x.size == n_bounds
         # each active row's target: its bound (an equality's lbg = ubg; an active inequality's nearer side)
         b_g = np.where(np.abs(g_val - o.lbg) <= np.abs(o.ubg - g_val), o.lbg, o.ubg)[rows_g]
         b_x = np.where(np.abs(v - lb) <= np.abs(ub - v), lb, ub)[rows_x]
@@ -281,10 +277,6 @@ class OCPSensitivity:
                 break
             cur = nxt
         return None, cpu
-
-    def _active_bounds(self, sol: OCPSolution, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
-        """The variable bounds `_system` treats as equalities (fixed ones and clearly active ones)."""
-        return np.flatnonzero(np.isclose(lb, ub) | strictly_active(sol.lam_x, sol.primal, lb, ub))
 
 
 def banded_solve(K: sp.csc_matrix, rhs: np.ndarray) -> np.ndarray:
