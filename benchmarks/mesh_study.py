@@ -10,6 +10,8 @@ is evaluated warm from that record, and the cold solutions are audited by
     .venv/bin/python -P benchmarks/mesh_study.py --tasks perching --meshes 50x1:0.1 50x2:0.1 --states 0
     .venv/bin/python -P benchmarks/mesh_study.py --tasks perching --meshes 50x4u/3:0.1@0.25,0.5 \
         --design reports/runs/perching/sequential/seed0/best_design.json
+    .venv/bin/python -P benchmarks/mesh_study.py --tasks perching --meshes 60x4u/3:0.1@0.25,0.25,0.5,0.5 \
+        60x1u:0.1@0.25,0.25,0.5,0.5+radau3 --out reports --name radau_mesh.md   # issue #23, lever 2
 """
 
 from __future__ import annotations
@@ -29,9 +31,16 @@ DEFAULT_MESHES = ["50x1:0.1", "50x2:0.1", "50x4:0.1", "50x2u/2:0.1", "50x4u/3:0.
 
 
 def parse_mesh(text: str) -> dict:
-    """'NxS[u][/L]:HMAX[@R1,R2,...]' -> task overrides: horizon N free steps, S segments each,
-    'u' for uniform steps (one free duration), L cold-start levels (mesh sequencing), h_max
-    HMAX s, and the first steps' relative lengths R1, R2, ... (`start_steps`: a graded start)."""
+    """'NxS[u][/L]:HMAX[@R1,R2,...][+radauD]' -> task overrides: horizon N free steps, S
+    segments each, 'u' for uniform steps (one free duration), L cold-start levels (mesh
+    sequencing), h_max HMAX s, the first steps' relative lengths R1, R2, ... (`start_steps`: a
+    graded start), and '+radauD' for Radau collocation of degree D (default Hermite-Simpson)."""
+    text, _, scheme = text.partition("+")
+    radau = {}
+    if scheme:
+        if not scheme.startswith("radau") or not scheme[5:].isdigit():
+            raise SystemExit(f"mesh {text}+{scheme}: the transcription suffix is +radauD (D the degree)")
+        radau = {"transcription": "radau", "degree": int(scheme[5:])}
     text, _, grading = text.partition("@")
     steps, rest = text.split("x")
     rest, h_max = rest.split(":")
@@ -39,7 +48,7 @@ def parse_mesh(text: str) -> dict:
     uniform = rest.endswith("u")
     return {"horizon": int(steps), "segments": int(rest.rstrip("u")), "h_max": float(h_max),
             "uniform_steps": uniform, "cold_levels": int(levels or 1),
-            "start_steps": [float(r) for r in grading.split(",")] if grading else []}
+            "start_steps": [float(r) for r in grading.split(",")] if grading else [], **radau}
 
 
 def nearby(design: np.ndarray, seed: int = 0, scale: float = 0.005) -> np.ndarray:
@@ -65,7 +74,13 @@ def study(task_name: str, mesh: str, states: list[int] | None, design: np.ndarra
     def worst(key):
         vals = [getattr(a, key) for a in s]
         return None if any(v is None for v in vals) else max(abs(v) for v in vals)
-    return {"task": task_name, "mesh": mesh, "intervals": task.ocp.horizon * task.ocp.segments,
+    jac, hess = ev.ocp.nlp_function("nlp_jac_g"), ev.ocp.nlp_function("nlp_hess_l")
+    size = {"variables": ev.ocp.n_x, "constraints": len(ev.ocp.lbg),
+            "kkt_nnz": jac.sparsity_out(1).nnz() + hess.sparsity_out(0).nnz(),
+            "points": len(ev.ocp.node0) + len(ev.ocp.mid0),
+            "cold_iterations": sum(x.iterations for x in rec.solutions if x.success),
+            "warm_iterations": sum(x.iterations for x in warm_rec.solutions if x is not None and x.success)}
+    return {**size, "task": task_name, "mesh": mesh, "intervals": task.ocp.horizon * task.ocp.segments,
             "phi": rec.cost, "cold_s": cold, "warm_s": warm_rec.cpu_s, "warm_ok": warm_rec.ok,
             "compile_s": ev.compile_cpu_s, "local": worst("local_error_max"),
             "replay": worst("replay_change"), "refined": report.phi_change, "passed": report.passed,
@@ -85,28 +100,33 @@ def main() -> None:
     ap.add_argument("--states", nargs="*", type=int, default=None, help="initial-state indices (default all)")
     ap.add_argument("--design", default=None, help="design file (default NACA 4412)")
     ap.add_argument("--out", default=None)
+    ap.add_argument("--name", default="mesh_study.md", help="file written in --out")
     a = ap.parse_args()
     design = geometry.NACA4412 if a.design is None else geometry.load_design(a.design)
     name = "NACA 4412" if a.design is None else a.design
-    head = (f"| task | mesh N x segments : h_max @ start steps | intervals | Phi ({name}) | max local error | "
-            "max replay change | Phi change 2x | passed | cold eval s | warm eval s | verify s | durations s |")
+    head = (f"| task | mesh N x segments : h_max @ start steps + transcription | intervals | points | variables | "
+            f"constraints | KKT nnz | Phi ({name}) | max local error | "
+            "max replay change | Phi change 2x | passed | cold eval s | cold its | warm eval s | warm its | verify s | "
+            "durations s |")
     lines = ["# Mesh study: accuracy and CPU time of candidate transcriptions", "",
              f"`benchmarks/mesh_study.py`, {name}, {time.strftime('%Y-%m-%d %H:%M %Z')}, CPU seconds, one thread.",
              "Local error: one-interval gap scaled by max(1, max |x_i|) (target <= 1e-3); replay: relative change",
              "of a terminal cost flown open loop (target 5 %); refinement: relative change of Phi with twice the",
              "segments per step (target 1 %). Warm eval: a design 0.005 away, from NACA 4412's solutions.", "",
-             head, "| " + " | ".join(["---"] * 2 + ["---:"] * 10) + " |"]
+             head, "| " + " | ".join(["---"] * 2 + ["---:"] * 16) + " |"]
     print(head, flush=True)
     for t in a.tasks:
         for m in a.meshes:
             r = study(t, m, a.states, design)
-            row = (f"| {t} | {m} | {r['intervals']} | {fmt(r['phi'], '.3f')} | {fmt(r['local'])} | "
+            row = (f"| {t} | {m} | {r['intervals']} | {r['points']} | {r['variables']} | {r['constraints']} | "
+                   f"{r['kkt_nnz']} | {fmt(r['phi'], '.3f')} | {fmt(r['local'])} | "
                    f"{fmt(r['replay'])} | {fmt(r['refined'])} | {r['passed']} | {r['cold_s']:.1f} | "
-                   f"{r['warm_s']:.2f}{'' if r['warm_ok'] else ' (failed)'} | {r['verify_s']:.1f} | {r['duration']} |")
+                   f"{r['cold_iterations']} | {r['warm_s']:.2f}{'' if r['warm_ok'] else ' (failed)'} | "
+                   f"{r['warm_iterations']} | {r['verify_s']:.1f} | {r['duration']} |")
             lines.append(row)
             print(row, "per-state local:", [fmt(v) for v in r["per_state_local"]], flush=True)
     if a.out:
-        path = Path(a.out) / "mesh_study.md"
+        path = Path(a.out) / a.name
         path.write_text("\n".join(lines) + "\n")
         print(path)
 

@@ -43,14 +43,18 @@ def hs_trajectory(A: np.ndarray, x0: np.ndarray, h: float, n: int) -> np.ndarray
     return np.array(X)
 
 
+def no_control(n):
+    """Zero control on n Hermite-Simpson intervals, as `OCPSolution.control_points` gives it."""
+    return np.array([0.0, 0.5, 1.0]), np.zeros((n, 3))
+
+
 # ------------------------------------------------------------------ closed-form checks
 @pytest.mark.parametrize("h", [0.02, 0.1, 0.25])
 def test_local_error_is_the_exact_hermite_simpson_defect(h):
     """On x' = A x the gap after one interval is |(expm(hA) - R(hA)) x_k| exactly."""
     A, n = oscillator(), 8
     X = hs_trajectory(A, np.array([1.0, 0.5]), h, n)
-    zeros = np.zeros(n + 1)
-    gaps = vf.local_errors(lambda x, u: A @ x, X, zeros, zeros[:-1], np.full(n, h))
+    gaps = vf.local_errors(lambda x, u: A @ x, X, no_control(n), np.full(n, h))
     exact = np.abs((X[:-1] @ (expm(h * A) - hermite_simpson_map(A, h)).T))
     np.testing.assert_allclose(gaps, exact, rtol=1e-6, atol=1e-12)
 
@@ -60,8 +64,7 @@ def test_a_coarse_transcription_fails_and_a_fine_one_passes():
     scaled = {}
     for n in (8, 200):
         X = hs_trajectory(A, x0, T / n, n)
-        zeros = np.zeros(n + 1)
-        gaps = vf.local_errors(lambda x, u: A @ x, X, zeros, zeros[:-1], np.full(n, T / n))
+        gaps = vf.local_errors(lambda x, u: A @ x, X, no_control(n), np.full(n, T / n))
         scaled[n] = float((gaps / vf.state_scale(X)).max())
     assert scaled[8] > 1e-3, "omega h = 1.5: Hermite-Simpson is far from the exact map"
     assert scaled[200] < 1e-6
@@ -74,11 +77,10 @@ def test_exact_nodes_have_no_local_error_and_a_moved_node_is_found():
     for _ in range(n):
         X.append(E @ X[-1])
     X = np.array(X)
-    zeros = np.zeros(n + 1)
-    gaps = vf.local_errors(lambda x, u: A @ x, X, zeros, zeros[:-1], np.full(n, h))
+    gaps = vf.local_errors(lambda x, u: A @ x, X, no_control(n), np.full(n, h))
     assert gaps.max() < 1e-9
     X[6, 1] += 1e-3
-    gaps = vf.local_errors(lambda x, u: A @ x, X, zeros, zeros[:-1], np.full(n, h))
+    gaps = vf.local_errors(lambda x, u: A @ x, X, no_control(n), np.full(n, h))
     k, i = np.unravel_index(gaps.argmax(), gaps.shape)
     assert (k, i) == (5, 1) and gaps[k, i] == pytest.approx(1e-3, rel=1e-6)
 
@@ -104,8 +106,7 @@ def test_the_control_is_the_transcriptions_quadratic():
 
 def test_replay_chains_the_intervals():
     A, h, n = oscillator(), 0.1, 12
-    zeros = np.zeros(n + 1)
-    xs = vf.replay(lambda x, u: A @ x, np.array([1.0, 0.0]), zeros, zeros[:-1], np.full(n, h))
+    xs = vf.replay(lambda x, u: A @ x, np.array([1.0, 0.0]), no_control(n), np.full(n, h))
     np.testing.assert_allclose(xs[-1], expm(n * h * A) @ np.array([1.0, 0.0]), rtol=1e-8, atol=1e-9)
 
 

@@ -24,10 +24,13 @@ from typing import Any
 import numpy as np
 
 from .evaluator import EvaluationRecord, StateResult
-from .ocp import OCPSolution
+from .ocp import HERMITE_SIMPSON, OCPSolution
 
 _SOLUTION_ARRAYS = ("X", "U", "Xm", "Um", "h", "primal", "lam_g", "lam_x", "x0")
 _SOLUTION_SCALARS = ("status", "success", "iterations", "cpu_s", "objective", "terminal_cost", "warm")
+#: written for a transcription other than Hermite-Simpson; a file without them holds Hermite-Simpson
+#: solutions (and reads byte for byte as before the keys existed)
+_TRANSCRIPTION_KEYS = ("transcription", "tau")
 
 
 def json_safe(x: Any) -> Any:
@@ -148,7 +151,7 @@ def save_solutions(path: Path, solutions: list[OCPSolution | None]) -> None:
             continue
         for k in _SOLUTION_ARRAYS:
             arrays[f"{i}.{k}"] = np.asarray(getattr(sol, k))
-        for k in _SOLUTION_SCALARS:
+        for k in _SOLUTION_SCALARS + (_TRANSCRIPTION_KEYS if sol.transcription != HERMITE_SIMPSON else ()):
             arrays[f"{i}.{k}"] = np.asarray(getattr(sol, k))
     tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.npz")
     np.savez_compressed(tmp, **arrays)
@@ -168,5 +171,7 @@ def load_solutions(path: Path) -> list[OCPSolution | None]:
             kw = {k: z[f"{i}.{k}"].copy() for k in _SOLUTION_ARRAYS}
             kw.update({k: z[f"{i}.{k}"].item() for k in _SOLUTION_SCALARS})
             kw["status"] = str(kw["status"])
+            if f"{i}.transcription" in z:
+                kw.update(transcription=str(z[f"{i}.transcription"].item()), tau=z[f"{i}.tau"].copy())
             out.append(OCPSolution(**kw))
     return out

@@ -1,10 +1,14 @@
 """The inner optimal-control problem: one parametric NLP per task, solved by IPOPT (CasADi).
 
-Transcription: Hermite-Simpson collocation in separated form (states and controls at the
-nodes and interval midpoints are decision variables), with N free time steps h_k (the
-paper's h_t), each split into `segments` equal collocation intervals (M = N x segments in
-all). Fourth-order accurate like the paper code's RK4, with the wing aerodynamics evaluated
-at 2M+1 collocation points. Refining the mesh (more segments) keeps the decision space of
+Transcription (the task's `transcription`): Hermite-Simpson collocation in separated form
+(states and controls at the nodes and interval midpoints are decision variables), or
+Legendre-Gauss-Radau collocation of degree d (Radau IIA: states and controls at the d Radau
+points of each interval, the last of them the next interval's node; the state a degree-d
+polynomial through the interval's start node and its d points, the control the degree d-1
+polynomial through the d points), with N free time steps h_k (the paper's h_t), each split
+into `segments` equal collocation intervals (M = N x segments in all). Hermite-Simpson is
+fourth-order accurate like the paper code's RK4, with the wing aerodynamics at 2M+1 points;
+Radau of degree d is of order 2d - 1 at the nodes, with M d + 1 points. Refining the mesh (more segments) keeps the decision space of
 the free steps: the same OCP, resolved more finely. With `uniform_steps` every step is equal
 (h_k+1 = h_k), so the mesh is uniform and its one free quantity is the manoeuvre's duration
 (the paper code's single free dt); without, each h_k is free (the paper's h_t). `start_steps`
@@ -18,8 +22,9 @@ only, so the exact Hessian of the Lagrangian touches its ~10^3-term polynomial i
 directions instead of one per coloured decision variable.
 
 Cost: the paper's sum over mesh steps h of h (|x - x_target|_Q^2 + R u^2) + S h^2, with
-the running term integrated by Simpson's rule on each collocation interval (nodes and
-midpoint), plus the terminal cost |x_M - x_target|_Q^2.
+the running term integrated by the transcription's quadrature on each collocation interval
+(Simpson's rule on nodes and midpoint; Radau's weights on its d points), plus the terminal
+cost |x_M - x_target|_Q^2.
 
 Parameters p = [w (the three flattened coefficient matrices), x_target (7)]; the initial
 state enters through the bounds of X_0. The NLP is built once per task; each design only
@@ -48,6 +53,56 @@ CASADI = Ops(ca.sin, ca.cos, ca.tanh, ca.sqrt, ca.atan2, ca.log10, ca.fmin, ca.f
 
 # Per collocation point: x (7), u (1), z (2), c (3).
 N_POINT = 13
+HERMITE_SIMPSON, RADAU = "hermite-simpson", "radau"
+TRANSCRIPTIONS = (HERMITE_SIMPSON, RADAU)
+
+
+def interval_points(transcription: str, degree: int = 3) -> np.ndarray:
+    """Positions s = (t - t_j) / h_j in [0, 1] of one collocation interval's points, its start
+    node first and its end node last: (0, 1/2, 1) for Hermite-Simpson, (0, s_1, ..., s_d = 1)
+    with the d Legendre-Gauss-Radau points (Radau IIA's abscissae) for Radau."""
+    if transcription == HERMITE_SIMPSON:
+        return np.array([0.0, 0.5, 1.0])
+    if transcription == RADAU:
+        return np.concatenate([[0.0], np.asarray(ca.collocation_points(degree, "radau"), dtype=float)])
+    raise ValueError(f"unknown transcription {transcription!r} (known: {', '.join(TRANSCRIPTIONS)})")
+
+
+def lagrange_basis(tau: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Values of the Lagrange basis polynomials on the nodes tau (q,) at the positions s (n,):
+    shape (n, q), so that B @ y interpolates values y (q, ...) given at tau."""
+    tau, s = np.asarray(tau, dtype=float), np.atleast_1d(np.asarray(s, dtype=float))
+    B = np.ones((len(s), len(tau)))
+    for i, ti in enumerate(tau):
+        for j, tj in enumerate(tau):
+            if j != i:
+                B[:, i] *= (s - tj) / (ti - tj)
+    return B
+
+
+def radau_matrices(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Radau collocation on one interval of unit length with points tau = (0, s_1, .., s_d):
+    D (d, d+1), the derivative of the state polynomial through all d+1 points at s_1..s_d
+    (so D @ X = h f(X_1..d) are the collocation equations), and w (d,), the quadrature weights
+    of s_1..s_d (the integrals over [0, 1] of their Lagrange basis), which sum to 1."""
+    tau = np.asarray(tau, dtype=float)
+    d = len(tau) - 1
+    D = np.zeros((d, d + 1))
+    for i in range(d + 1):
+        c = np.poly1d([1.0])
+        for j in range(d + 1):
+            if j != i:
+                c *= np.poly1d([1.0, -tau[j]]) / (tau[i] - tau[j])
+        D[:, i] = np.polyder(c)(tau[1:])
+    w = np.zeros(d)
+    for k in range(d):
+        c = np.poly1d([1.0])
+        for j in range(1, d + 1):
+            if j != k + 1:
+                c *= np.poly1d([1.0, -tau[j]]) / (tau[k + 1] - tau[j])
+        P = np.polyint(c)
+        w[k] = P(1.0) - P(0.0)
+    return D, w
 IPOPT_COLD = {"mu_strategy": "adaptive"}
 IPOPT_WARM = {
     "warm_start_init_point": "yes",
@@ -139,9 +194,12 @@ def compiled_point_aero(fn: ca.Function) -> ca.Function | None:
 @dataclass
 class OCPSolution:
     """One IPOPT solve. Arrays over the M = N x segments collocation intervals: X (M+1, 7)
-    node states, U (M+1,) node controls, Xm (M, 7) / Um (M,) midpoints, h (M,) interval
-    lengths (s; each free step h_k split evenly over its segments). `primal`, `lam_g`, `lam_x` are the
-    raw NLP vectors, kept for warm starts and implicit differentiation."""
+    node states, U (M+1,) node controls, Xm (M q, 7) / Um (M q,) the q interior points of each
+    interval in order (Hermite-Simpson: q = 1, the midpoints; Radau of degree d: q = d - 1),
+    h (M,) interval lengths (s; each free step h_k split evenly over its segments). `primal`,
+    `lam_g`, `lam_x` are the raw NLP vectors, kept for warm starts and implicit
+    differentiation. `transcription` and `tau` (the interval's point positions,
+    `interval_points`) say how the points make a trajectory (`control_points`)."""
 
     status: str
     success: bool
@@ -160,6 +218,8 @@ class OCPSolution:
     x0: np.ndarray
     warm: bool = False
     extras: dict[str, Any] = field(default_factory=dict)
+    transcription: str = HERMITE_SIMPSON
+    tau: np.ndarray = field(default_factory=lambda: interval_points(HERMITE_SIMPSON))
 
     @property
     def duration(self) -> float:
@@ -170,13 +230,30 @@ class OCPSolution:
         return np.concatenate([[0.0], np.cumsum(self.h)])
 
     def time_weights(self) -> tuple[np.ndarray, np.ndarray]:
-        """Simpson time weights (s) of the nodes (M+1,) and the interval midpoints (M,): the
-        quadrature the Hermite-Simpson transcription integrates with (they sum to the duration)."""
+        """Time weights (s) of the nodes (M+1,) and the interior points (M q,): the quadrature
+        the transcription integrates with (Simpson's rule; Radau's weights, nothing on the
+        first node), summing to the duration."""
         h = np.asarray(self.h, dtype=float)
         wn = np.zeros(len(h) + 1)
-        wn[:-1] += h / 6.0
-        wn[1:] += h / 6.0
-        return wn, 4.0 * h / 6.0
+        if self.transcription == HERMITE_SIMPSON:
+            wn[:-1] += h / 6.0
+            wn[1:] += h / 6.0
+            return wn, 4.0 * h / 6.0
+        _, w = radau_matrices(self.tau)
+        wn[1:] = h * w[-1]
+        return wn, (h[:, None] * w[None, :-1]).ravel()
+
+    def control_points(self) -> tuple[np.ndarray, np.ndarray]:
+        """The control interpolant of each interval as positions s (c,) in [0, 1] and values
+        (M, c) at them: the polynomial through those points is the transcription's control.
+        Hermite-Simpson: the quadratic through node, midpoint and node; Radau: the degree d-1
+        polynomial through the d Radau points (the interval's start node is not one of them)."""
+        M, q = len(self.h), len(self.tau) - 2
+        inner = np.asarray(self.Um, dtype=float).reshape(M, q)
+        U = np.asarray(self.U, dtype=float)
+        if self.transcription == HERMITE_SIMPSON:
+            return self.tau, np.column_stack([U[:-1], inner, U[1:]])
+        return self.tau[1:], np.column_stack([inner, U[1:]])
 
 
 class GliderOCP:
@@ -190,6 +267,11 @@ class GliderOCP:
         self.N = task.ocp.horizon
         self.segments = task.ocp.segments
         self.M = self.N * self.segments  # collocation intervals
+        self.transcription = task.ocp.transcription
+        #: one interval's point positions in [0, 1], start and end nodes included (`interval_points`)
+        self.tau = interval_points(self.transcription, task.ocp.degree)
+        #: interior points per interval (Hermite-Simpson 1, Radau d - 1)
+        self.n_inner = len(self.tau) - 2
         #: each step's length relative to a regular one (N,): 1 but for the graded start
         self.ratios = task.ocp.step_ratios()
         #: the task surrogate's grid and spec (`Task.fit_grid`): what W is fitted on and evaluated with
@@ -201,27 +283,35 @@ class GliderOCP:
     # ----------------------------------------------------------------- layout
     def _index(self) -> None:
         """Variable layout. Free step k (one h_k, the paper's h_t) spans `segments` = m
-        Hermite-Simpson intervals of length h_k / m. Step k's block is: its first node
-        (`n_point` = 13 variables), h_k (1), that interval's midpoint (13), then (node,
-        midpoint) for the other m - 1 intervals; the last node (13) closes the vector. With m = 1 this is the plain layout
-        node, h, midpoint per interval."""
-        N, m, n = self.N, self.segments, self.n_point
-        self.block = 1 + 2 * n * m
+        collocation intervals of length h_k / m, each with q = `n_inner` interior points. Step
+        k's block is: its first node (`n_point` = 13 variables), h_k (1), that interval's q
+        interior points (13 each), then (node, q interior points) for the other m - 1
+        intervals; the last node (13) closes the vector. Hermite-Simpson with m = 1 is the plain
+        layout node, h, midpoint per interval."""
+        N, m, n, q = self.N, self.segments, self.n_point, self.n_inner
+        self.block = 1 + n * m * (q + 1)
         self.n_x = N * self.block + n
         node0, mid0 = [], []
         for k in range(N):
-            b = k * self.block
-            node0.append(b)
-            mid0.append(b + n + 1)
-            for s in range(1, m):
-                node0.append(b + 1 + 2 * n * s)
-                mid0.append(node0[-1] + n)
+            pos = k * self.block
+            for s in range(m):
+                node0.append(pos)
+                pos += n + (1 if s == 0 else 0)  # the step's h_k follows its first node
+                for _ in range(q):
+                    mid0.append(pos)
+                    pos += n
         node0.append(N * self.block)
         self.node0 = np.array(node0)
-        self.mid0 = np.array(mid0)
+        #: interior points' starts (M q,), interval by interval
+        self.mid0 = np.array(mid0, dtype=int)
         self.h_idx = np.arange(N) * self.block + n
         #: free step of each collocation interval, shape (N m,)
         self.step_of = np.repeat(np.arange(N), m)
+
+    def interval_starts(self, j: int) -> list[int]:
+        """Variable offsets of collocation interval j's points, start node to end node (q + 2)."""
+        q = self.n_inner
+        return [int(self.node0[j])] + [int(i) for i in self.mid0[j * q:(j + 1) * q]] + [int(self.node0[j + 1])]
 
     # ------------------------------------------------------------------ build
     def _build(self) -> None:
@@ -303,9 +393,20 @@ class GliderOCP:
             e = V[i0:i0 + 7] - xt
             return ca.bilin(Qd, e, e) + o.R * V[i0 + 7] ** 2
 
+        if self.transcription == RADAU:
+            D, wq = radau_matrices(self.tau)
         for j in range(self.M):
-            a, b, m = int(self.node0[j]), int(self.node0[j + 1]), int(self.mid0[j])
             h = V[int(self.h_idx[self.step_of[j]])] / self.segments
+            if self.transcription == RADAU:
+                P = self.interval_starts(j)
+                Xs = [V[i:i + 7] for i in P]
+                for k in range(1, len(P)):
+                    # d/ds of the state polynomial at Radau point k = h f there
+                    add("radau", sum(D[k - 1, i] * Xs[i] for i in range(len(P))) - h * f_at[P[k]], 0.0, 0.0)
+                # running cost by Radau quadrature on the d points (the start node carries no weight)
+                J += h * sum(wq[k - 1] * run_cost(P[k]) for k in range(1, len(P)))
+                continue
+            a, b, m = int(self.node0[j]), int(self.node0[j + 1]), int(self.mid0[j])
             xa, xb, xm = V[a:a + 7], V[b:b + 7], V[m:m + 7]
             fa, fb, fm = f_at[a], f_at[b], f_at[m]
             add("hs_mid", xm - (0.5 * (xa + xb) + h / 8.0 * (fa - fb)), 0.0, 0.0)
@@ -370,6 +471,9 @@ class GliderOCP:
             lb[pts + 2], ub[pts + 2] = -o.theta_max, o.theta_max
         lb[self.h_idx], ub[self.h_idx] = o.h_min * self.ratios, o.h_max * self.ratios
         lb[:7] = ub[:7] = x0
+        if self.transcription == RADAU:
+            # the first node's control enters nothing (Radau collocates at s_1..s_d): fixed, not free
+            lb[7] = ub[7] = 0.0
         if o.touchdown:
             lb[self.node0[-1] + 1] = ub[self.node0[-1] + 1] = 0.0
         return lb, ub
@@ -401,16 +505,14 @@ class GliderOCP:
         v = np.zeros(self.n_x)
         x = np.array(x0, dtype=float)
         v[self.h_idx] = steps
-        for j in range(self.M + 1):
-            v[self.node0[j]:self.node0[j] + 7] = x
-            if j == self.M:
-                break
+        v[:7] = x
+        for j in range(self.M):
             h = steps[self.step_of[j]] / self.segments
-            # sub-steps of at most 5 ms keep explicit RK4 stable whatever the interval length
-            sub = max(1, int(np.ceil(h / 2 / 0.005)))
-            xm = rk4(x, h / 2 / sub, sub)
-            v[self.mid0[j]:self.mid0[j] + 7] = xm
-            x = rk4(xm, h / 2 / sub, sub)
+            for i0, ds in zip(self.interval_starts(j)[1:], np.diff(self.tau)):
+                # sub-steps of at most 5 ms keep explicit RK4 stable whatever the interval length
+                sub = max(1, int(np.ceil(h * ds / 0.005)))
+                x = rk4(x, h * ds / sub, sub)
+                v[i0:i0 + 7] = x
         return self.fill_lifted(np.clip(v, lb, ub), w)
 
     def fill_lifted(self, v: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -499,7 +601,7 @@ class GliderOCP:
             cpu_s=cpu, objective=float(res["f"]), terminal_cost=term, X=X, U=v[self.node0 + 7],
             Xm=Xm, Um=v[self.mid0 + 7], h=v[self.h_idx][self.step_of] / self.segments, primal=v,
             lam_g=np.asarray(res["lam_g"]).ravel(), lam_x=np.asarray(res["lam_x"]).ravel(),
-            x0=x0, warm=warm,
+            x0=x0, warm=warm, transcription=self.transcription, tau=self.tau.copy(),
             extras={"z": np.stack([v[i + 8:i + 10] for i in self.node0]),
                     "c": np.stack([v[i + 10:i + 13] for i in self.node0]), "N": N,
                     "segments": self.segments},
@@ -509,25 +611,32 @@ class GliderOCP:
         nan = np.full(1, np.nan)
         return OCPSolution(status=status, success=False, iterations=-1, cpu_s=cpu, objective=np.nan,
                            terminal_cost=np.nan, X=np.full((self.M + 1, 7), np.nan), U=nan, Xm=nan,
-                           Um=nan, h=nan, primal=np.full(self.n_x, np.nan), lam_g=nan, lam_x=nan, x0=x0)
+                           Um=nan, h=nan, primal=np.full(self.n_x, np.nan), lam_g=nan, lam_x=nan, x0=x0,
+                           transcription=self.transcription, tau=self.tau.copy())
 
 
 def refine_primal(coarse: GliderOCP, fine: GliderOCP, primal: np.ndarray) -> np.ndarray:
-    """Primal start for `fine` (twice the segments of `coarse`) from a coarse primal vector: each
-    interval's midpoint becomes a node; the new midpoints (s = 1/4, 3/4) take the quadratic
-    through the interval's node, midpoint and node (states and controls); the free steps
-    are the same. Lifted variables are left for `GliderOCP.fill_lifted`."""
+    """Primal start for `fine` (twice the segments of `coarse`, the same steps, any
+    transcription) from a coarse primal vector: each coarse interval's states and controls
+    are interpolated by the polynomial through its points (start node to end node) at the
+    points of the two fine intervals that halve it. For Hermite-Simpson on both sides the
+    midpoint becomes a node and the new midpoints (s = 1/4, 3/4) take the quadratic through
+    node, midpoint and node. The free steps are the same; lifted variables are left for
+    `GliderOCP.fill_lifted`."""
     if fine.segments != 2 * coarse.segments or fine.N != coarse.N:
         raise ValueError("the fine OCP must have twice the coarse one's segments, same steps")
     v = np.zeros(fine.n_x)
     v[fine.h_idx] = primal[coarse.h_idx]
-    P = lambda i: primal[i:i + 8]  # noqa: E731 - state and control of one point
+    halves = np.concatenate([0.5 * fine.tau, 0.5 + 0.5 * fine.tau[1:]])  # the fine points in coarse s
+    B = lagrange_basis(coarse.tau, halves)
     for j in range(coarse.M):
-        a, m, b = P(coarse.node0[j]), P(coarse.mid0[j]), P(coarse.node0[j + 1])
-        q1 = 0.375 * a + 0.75 * m - 0.125 * b
-        q3 = -0.125 * a + 0.75 * m + 0.375 * b
-        for i0, val in ((fine.node0[2 * j], a), (fine.mid0[2 * j], q1), (fine.node0[2 * j + 1], m),
-                        (fine.mid0[2 * j + 1], q3)):
+        values = np.stack([primal[i:i + 8] for i in coarse.interval_starts(j)])  # state and control
+        if coarse.transcription == RADAU:  # the control polynomial runs through the Radau points only
+            values[0, 7] = lagrange_basis(coarse.tau[1:], [0.0])[0] @ values[1:, 7]
+        new = B @ values
+        starts = fine.interval_starts(2 * j) + fine.interval_starts(2 * j + 1)[1:]
+        for i0, val in zip(starts, new):
             v[i0:i0 + 8] = val
-    v[fine.node0[-1]:fine.node0[-1] + 8] = P(coarse.node0[-1])
+    if fine.transcription == RADAU:
+        v[7] = 0.0
     return v

@@ -57,6 +57,9 @@ class OCPSpec:
     tol: float = 1e-6
     max_cpu_time: float = 60.0
     start_steps: tuple[float, ...] = ()
+    #: "hermite-simpson" or "radau" (`ocp.TRANSCRIPTIONS`); `degree`: Radau's points per interval
+    transcription: str = "hermite-simpson"
+    degree: int = 3
 
     def step_ratios(self) -> np.ndarray:
         """Each step's length relative to a regular step, shape (horizon,): `start_steps`
@@ -236,6 +239,9 @@ class Task:
         d.pop("validation_states")  # scored after the runs, on a task of their own (validation_task)
         if not d["ocp"]["start_steps"]:  # an ungraded mesh hashes as before the key existed
             d["ocp"].pop("start_steps")
+        if d["ocp"]["transcription"] == "hermite-simpson":  # hashes as before the keys existed
+            d["ocp"].pop("transcription")
+            d["ocp"].pop("degree")
         for key in ("fit_alpha_deg", "fit_n_alpha"):  # a fit over the envelope hashes as before the keys existed
             if not d["surrogate"][key]:
                 d["surrogate"].pop(key)
@@ -303,7 +309,9 @@ OCP_KEYS = {
     "theta_max": optional("number", float("inf"), positive=True), "target_x_is_start": optional("bool", False),
     "max_iter": optional("int", 1000, least=1), "tol": optional("number", 1e-6, positive=True),
     "max_cpu_time": optional("number", 60.0, positive=True),
-    "start_steps": optional("numbers", (), positive=True)}
+    "start_steps": optional("numbers", (), positive=True),
+    "transcription": optional("str", "hermite-simpson", choices=("hermite-simpson", "radau")),
+    "degree": optional("int", 3, least=1)}
 CONSTRAINT_KEYS = {"confidence_min": optional("number", 0.6), "lift_to_drag_min": optional("number", 2.5),
                    "thickness_min": optional("number", 0.05), "aggregate": optional("str", "mean", choices=("mean", "min"))}
 DESIGN_BOX_KEYS = {k: Key("number") for ks in DESIGN_KEYS.values() for k in ks}

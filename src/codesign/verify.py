@@ -188,6 +188,29 @@ def quadratic_control(u_a: float, u_m: float, u_b: float) -> Callable[[float], f
     return u
 
 
+def polynomial_control(s_points: np.ndarray, values: np.ndarray) -> Callable[[float], float]:
+    """The control interpolant on one interval: the polynomial through (s_i, values_i), in
+    Newton's divided-difference form (written here, not the transcription's Lagrange basis),
+    as a function of s = (t - t_k) / h in [0, 1]. Three points at 0, 1/2, 1 give
+    `quadratic_control`."""
+    s_pts = [float(x) for x in s_points]
+    coef = [float(x) for x in values]
+    n = len(s_pts)
+    for j in range(1, n):
+        for i in range(n - 1, j - 1, -1):
+            coef[i] = (coef[i] - coef[i - 1]) / (s_pts[i] - s_pts[i - j])
+
+    def u(s: float) -> float:
+        out = coef[-1]
+        for i in range(n - 2, -1, -1):
+            out = out * (s - s_pts[i]) + coef[i]
+        return out
+    return u
+
+
+Controls = tuple[np.ndarray, np.ndarray]  # (positions s (c,) in [0, 1], values (M, c)): `OCPSolution.control_points`
+
+
 def integrate_interval(rhs: Rhs, x: np.ndarray, h: float, u: Callable[[float], float],
                        rtol: float, atol: float) -> np.ndarray:
     """State after one interval of length h (s) from x under control u(s), by DOP853."""
@@ -203,23 +226,26 @@ def state_scale(X: np.ndarray) -> np.ndarray:
     return np.maximum(1.0, np.max(np.abs(X), axis=0))
 
 
-def local_errors(rhs: Rhs, X: np.ndarray, U: np.ndarray, Um: np.ndarray, h: np.ndarray,
+def local_errors(rhs: Rhs, X: np.ndarray, controls: Controls, h: np.ndarray,
                  rtol: float = 1e-10, atol: float = 1e-10) -> np.ndarray:
     """Unscaled one-interval gaps |x(t_k+1; X_k) - X_k+1|, shape (M, n), for node states X
-    (M+1, n), node / midpoint controls U (M+1,) / Um (M,) and interval lengths h (M,)."""
+    (M+1, n), each interval's control polynomial through `controls` = (s (c,), values (M, c))
+    and interval lengths h (M,)."""
+    s_pts, values = controls
     out = np.empty((len(h), X.shape[1]))
     for k, hk in enumerate(h):
-        end = integrate_interval(rhs, X[k], float(hk), quadratic_control(U[k], Um[k], U[k + 1]), rtol, atol)
+        end = integrate_interval(rhs, X[k], float(hk), polynomial_control(s_pts, values[k]), rtol, atol)
         out[k] = np.abs(end - X[k + 1])
     return out
 
 
-def replay(rhs: Rhs, x0: np.ndarray, U: np.ndarray, Um: np.ndarray, h: np.ndarray,
+def replay(rhs: Rhs, x0: np.ndarray, controls: Controls, h: np.ndarray,
            rtol: float = 1e-10, atol: float = 1e-10) -> np.ndarray:
     """Open-loop flight of the whole control history from x0: node states (M+1, n)."""
+    s_pts, values = controls
     xs = [np.asarray(x0, dtype=float)]
     for k, hk in enumerate(h):
-        xs.append(integrate_interval(rhs, xs[-1], float(hk), quadratic_control(U[k], Um[k], U[k + 1]), rtol, atol))
+        xs.append(integrate_interval(rhs, xs[-1], float(hk), polynomial_control(s_pts, values[k]), rtol, atol))
     return np.array(xs)
 
 
@@ -238,7 +264,7 @@ def surrogate_audit(task: Task, design: np.ndarray, W: np.ndarray, sol: OCPSolut
 
     env, spec = task.envelope, task.surrogate
     X = np.concatenate([sol.X, sol.Xm])
-    wn, wm = collocation_weights(sol.h)
+    wn, wm = sol.time_weights()
     weights = np.concatenate([wn, wm])
     alpha, re = wing_inputs(task.glider, X)
     beyond = (alpha < env.alpha_min) | (alpha > env.alpha_max)
@@ -293,7 +319,7 @@ def model_audit(task: Task, design: np.ndarray, coefficients: np.ndarray, sol: O
     NeuralFoil, not the plate, dominates). Same keys as `surrogate_audit`."""
     env, spec = task.envelope, task.surrogate
     X = np.concatenate([sol.X, sol.Xm])
-    wn, wm = collocation_weights(sol.h)
+    wn, wm = sol.time_weights()
     weights = np.concatenate([wn, wm])
     alpha, re = wing_inputs(task.glider, X)
     edge = np.deg2rad(max(abs(env.alpha_min_deg), env.alpha_max_deg) + spec.gate_margin_deg)
@@ -456,13 +482,13 @@ class Verifier:
         a = StateAudit(index, sol.status, float(sol.terminal_cost), intervals=len(sol.h), model=model)
         try:
             scale = state_scale(sol.X)
-            gaps = local_errors(rhs, sol.X, sol.U, sol.Um, sol.h, vs.rtol, vs.atol) / scale
+            gaps = local_errors(rhs, sol.X, sol.control_points(), sol.h, vs.rtol, vs.atol) / scale
             k, i = np.unravel_index(int(gaps.argmax()), gaps.shape)
             a.local_error_max = float(gaps.max())
             a.local_error_by_state = dict(zip(STATE_NAMES, gaps.max(axis=0).tolist()))
             a.local_error_worst_interval, a.local_error_worst_h = int(k), float(sol.h[k])
             a.scale = dict(zip(STATE_NAMES, scale.tolist()))
-            xs = replay(rhs, sol.x0, sol.U, sol.Um, sol.h, vs.rtol, vs.atol)
+            xs = replay(rhs, sol.x0, sol.control_points(), sol.h, vs.rtol, vs.atol)
             a.replay_terminal_cost = self.terminal_cost(xs[-1], sol.x0)
             a.replay_change = _rel(a.replay_terminal_cost, sol.terminal_cost)
         except RuntimeError as exc:
@@ -483,7 +509,7 @@ class Verifier:
                 a.reference_terminal_cost = float(rs.terminal_cost)
                 a.reference_change = _rel(rs.terminal_cost, sol.terminal_cost)
             try:
-                xs = replay(rigid_body_rhs(p, neuralfoil_wing(self.task, design)), sol.x0, sol.U, sol.Um, sol.h,
+                xs = replay(rigid_body_rhs(p, neuralfoil_wing(self.task, design)), sol.x0, sol.control_points(), sol.h,
                             vs.rtol, vs.atol)
                 a.neuralfoil_replay_terminal_cost = self.terminal_cost(xs[-1], sol.x0)
                 a.neuralfoil_replay_change = _rel(a.neuralfoil_replay_terminal_cost, sol.terminal_cost)
