@@ -188,3 +188,18 @@ def test_hermite_simpson_tasks_keep_their_fingerprint_and_files():
     assert task.with_overrides(**RADAU).fingerprint() != task.fingerprint()
     with pytest.raises(Exception, match="transcription"):
         task.with_overrides(transcription="gauss")
+
+
+def test_a_degree_change_on_the_same_mesh_keeps_the_trajectory(radau_case):
+    """refine_primal from degree 3 to degree 5 on the same intervals (p-refinement): the nodes
+    are kept and the new points lie on the degree-3 polynomials; the same mesh and points are
+    refused (nothing to refine)."""
+    task, ocp, W, sols = radau_case
+    p5 = GliderOCP(task.with_overrides(degree=5, duration_guess=task.ocp.duration_guess))
+    v = refine_primal(ocp, p5, sols[0].primal)
+    np.testing.assert_allclose(v[p5.node0[:, None] + np.arange(7)], sols[0].X, atol=1e-12)
+    j, s = 5, p5.tau[2]
+    on_poly = lagrange_basis(ocp.tau, [s])[0] @ np.stack([sols[0].primal[i:i + 7] for i in ocp.interval_starts(j)])
+    np.testing.assert_allclose(v[p5.interval_starts(j)[2]:][:7], on_poly, atol=1e-12)
+    with pytest.raises(ValueError, match="other collocation points"):
+        refine_primal(ocp, ocp, sols[0].primal)

@@ -616,26 +616,29 @@ class GliderOCP:
 
 
 def refine_primal(coarse: GliderOCP, fine: GliderOCP, primal: np.ndarray) -> np.ndarray:
-    """Primal start for `fine` (twice the segments of `coarse`, the same steps, any
-    transcription) from a coarse primal vector: each coarse interval's states and controls
-    are interpolated by the polynomial through its points (start node to end node) at the
-    points of the two fine intervals that halve it. For Hermite-Simpson on both sides the
-    midpoint becomes a node and the new midpoints (s = 1/4, 3/4) take the quadratic through
-    node, midpoint and node. The free steps are the same; lifted variables are left for
-    `GliderOCP.fill_lifted`."""
-    if fine.segments != 2 * coarse.segments or fine.N != coarse.N:
-        raise ValueError("the fine OCP must have twice the coarse one's segments, same steps")
+    """Primal start for `fine` from a coarse primal vector, both with the same steps: `fine`
+    has twice the segments of `coarse` (each coarse interval halved) or the same segments
+    with other points (another degree or transcription). Each coarse interval's states and
+    controls are interpolated by the polynomial through its points (start node to end node)
+    at the fine points it contains. For Hermite-Simpson halved, the midpoint becomes a node and
+    the new midpoints (s = 1/4, 3/4) take the quadratic through node, midpoint and node. The
+    free steps are the same; lifted variables are left for `GliderOCP.fill_lifted`."""
+    if fine.N != coarse.N or fine.segments not in (coarse.segments, 2 * coarse.segments):
+        raise ValueError("the fine OCP must have the coarse one's steps and the same or twice its segments")
+    r = fine.segments // coarse.segments
+    if r == 1 and fine.transcription == coarse.transcription and np.array_equal(fine.tau, coarse.tau):
+        raise ValueError("the fine OCP must have twice the coarse one's segments or other collocation points")
     v = np.zeros(fine.n_x)
     v[fine.h_idx] = primal[coarse.h_idx]
-    halves = np.concatenate([0.5 * fine.tau, 0.5 + 0.5 * fine.tau[1:]])  # the fine points in coarse s
-    B = lagrange_basis(coarse.tau, halves)
+    # the fine points of the r intervals in one coarse interval, in the coarse interval's s
+    inside = np.concatenate([[0.0]] + [(i + fine.tau[1:]) / r for i in range(r)])
+    B = lagrange_basis(coarse.tau, inside)
     for j in range(coarse.M):
         values = np.stack([primal[i:i + 8] for i in coarse.interval_starts(j)])  # state and control
         if coarse.transcription == RADAU:  # the control polynomial runs through the Radau points only
             values[0, 7] = lagrange_basis(coarse.tau[1:], [0.0])[0] @ values[1:, 7]
-        new = B @ values
-        starts = fine.interval_starts(2 * j) + fine.interval_starts(2 * j + 1)[1:]
-        for i0, val in zip(starts, new):
+        starts = fine.interval_starts(r * j) + [i for k in range(1, r) for i in fine.interval_starts(r * j + k)[1:]]
+        for i0, val in zip(starts, B @ values):
             v[i0:i0 + 8] = val
     if fine.transcription == RADAU:
         v[7] = 0.0
