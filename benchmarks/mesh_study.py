@@ -86,7 +86,8 @@ def study(task_name: str, mesh: str, states: list[int] | None, design: np.ndarra
             "replay": worst("replay_change"), "refined": report.phi_change, "passed": report.passed,
             "verify_s": report.cpu_s, "h_max_used": max(float(np.max(x.h)) for x in rec.solutions if x.success),
             "duration": [round(float(x.duration), 3) for x in rec.solutions if x.success],
-            "per_state_local": [a.local_error_max for a in s]}
+            "per_state_local": [a.local_error_max for a in s],
+            "refined_status": [f"{a.refined_status} ({a.refined_iterations} its)" for a in s]}
 
 
 def fmt(v, spec=".3g"):
@@ -124,7 +125,7 @@ def main() -> None:
                    f"{r['cold_iterations']} | {r['warm_s']:.2f}{'' if r['warm_ok'] else ' (failed)'} | "
                    f"{r['warm_iterations']} | {r['verify_s']:.1f} | {r['duration']} |")
             lines.append(row)
-            print(row, "per-state local:", [fmt(v) for v in r["per_state_local"]], flush=True)
+            print(row, "per-state local:", [fmt(v) for v in r["per_state_local"]], "refined:", r["refined_status"], flush=True)
     if a.out:
         path = Path(a.out) / a.name
         path.write_text("\n".join(lines) + "\n")
