@@ -34,13 +34,16 @@ def parse_mesh(text: str) -> dict:
     """'NxS[u][/L]:HMAX[@R1,R2,...][+radauD]' -> task overrides: horizon N free steps, S
     segments each, 'u' for uniform steps (one free duration), L cold-start levels (mesh
     sequencing), h_max HMAX s, the first steps' relative lengths R1, R2, ... (`start_steps`: a
-    graded start), and '+radauD' for Radau collocation of degree D (default Hermite-Simpson)."""
+    graded start), and '+radauD[/C]' for Radau collocation of degree D (default Hermite-Simpson),
+    its cold starts solved at degree C first (`cold_degree`)."""
     text, _, scheme = text.partition("+")
     radau = {}
     if scheme:
-        if not scheme.startswith("radau") or not scheme[5:].isdigit():
-            raise SystemExit(f"mesh {text}+{scheme}: the transcription suffix is +radauD (D the degree)")
-        radau = {"transcription": "radau", "degree": int(scheme[5:])}
+        degree, _, cold = scheme[5:].partition("/")
+        if not scheme.startswith("radau") or not degree.isdigit() or not (cold.isdigit() or not cold):
+            raise SystemExit(f"mesh {text}+{scheme}: the transcription suffix is +radauD[/C] (D the degree, "
+                             "C the cold path's first degree)")
+        radau = {"transcription": "radau", "degree": int(degree), "cold_degree": int(cold or 0)}
     text, _, grading = text.partition("@")
     steps, rest = text.split("x")
     rest, h_max = rest.split(":")

@@ -203,3 +203,25 @@ def test_a_degree_change_on_the_same_mesh_keeps_the_trajectory(radau_case):
     np.testing.assert_allclose(v[p5.interval_starts(j)[2]:][:7], on_poly, atol=1e-12)
     with pytest.raises(ValueError, match="other collocation points"):
         refine_primal(ocp, ocp, sols[0].primal)
+
+
+def test_the_cold_path_sequenced_by_degree():
+    """cold_degree = 3 under degree 5: the Evaluator's ladder solves degree 3 first, then
+    degree 5 on the same mesh, and the cold record converges; the key is refused outside
+    Radau or at or above the degree, and an unset key leaves the fingerprint alone."""
+    from codesign import geometry
+    from codesign.evaluator import Evaluator
+    from codesign.task import TaskError
+    task = short_perching(horizon=16, h_max=0.05, duration_guess=0.48, **PLAIN, transcription="radau",
+                          degree=5, cold_degree=3,
+                          initial_states=[PERCHING_STATES[0]])
+    ev = Evaluator(task)
+    assert [(o.segments, o.task.ocp.degree) for o in ev.ladder] == [(1, 3), (1, 5)]
+    rec = ev.evaluate(geometry.NACA4412)
+    assert rec.ok and rec.solutions[0].transcription == "radau" and len(rec.solutions[0].tau) == 6
+    with pytest.raises(TaskError, match="cold_degree"):
+        short_perching(cold_degree=2)
+    with pytest.raises(TaskError, match="cold_degree"):
+        short_perching(transcription="radau", degree=3, cold_degree=3)
+    plain = short_perching(transcription="radau", degree=5)
+    assert plain.with_overrides(cold_degree=0).fingerprint() == plain.fingerprint()

@@ -8,7 +8,8 @@ glide and the flat-plate solution (continuation), the converged one with the low
 objective counting (what the planner minimises). Each
 cold start is mesh-sequenced (the task's `cold_levels`): solved on a mesh with
 2^(levels-1) times fewer segments per step, then refined level by level to the task's
-mesh, each level started from the one before (`ocp.refine_primal`). Warm
+mesh, each level started from the one before (`ocp.refine_primal`); a Radau task's
+`cold_degree` adds a first level at that lower degree on the coarsest mesh. Warm
 evaluation starts each OCP from a previous record's solution (primal and multipliers) and
 falls back to the cold path on failure. A failed OCP is recorded (status, NaN cost), never
 raised; Phi is NaN unless every OCP converged, so a failure can never pass for a cost.
@@ -141,6 +142,10 @@ class Evaluator:
         self.ladder = [GliderOCP(self.task.with_overrides(segments=o.segments >> (o.cold_levels - 1 - level),
                                                           cold_levels=1, duration_guess=o.duration_guess))
                        for level in range(o.cold_levels - 1)] + [self.ocp]
+        if o.cold_degree:  # Radau: the coarsest mesh first at a lower degree (p-sequencing)
+            self.ladder.insert(0, GliderOCP(self.task.with_overrides(
+                segments=self.ladder[0].segments, degree=o.cold_degree, cold_degree=0, cold_levels=1,
+                duration_guess=o.duration_guess)))
         self._W_flat_plate = sg.fit_flat_plate(*self.task.fit_grid()).ravel()
         self._flat_plate_solutions: dict[bytes, OCPSolution] = {}
         self._cache: OrderedDict[tuple[bytes, str], EvaluationRecord] = OrderedDict()

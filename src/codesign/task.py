@@ -60,6 +60,8 @@ class OCPSpec:
     #: "hermite-simpson" or "radau" (`ocp.TRANSCRIPTIONS`); `degree`: Radau's points per interval
     transcription: str = "hermite-simpson"
     degree: int = 3
+    #: Radau only: the cold path first solves the coarsest mesh at this lower degree (0: no such level)
+    cold_degree: int = 0
 
     def step_ratios(self) -> np.ndarray:
         """Each step's length relative to a regular step, shape (horizon,): `start_steps`
@@ -242,6 +244,8 @@ class Task:
         if d["ocp"]["transcription"] == "hermite-simpson":  # hashes as before the keys existed
             d["ocp"].pop("transcription")
             d["ocp"].pop("degree")
+        if not d["ocp"]["cold_degree"]:
+            d["ocp"].pop("cold_degree")
         for key in ("fit_alpha_deg", "fit_n_alpha"):  # a fit over the envelope hashes as before the keys existed
             if not d["surrogate"][key]:
                 d["surrogate"].pop(key)
@@ -311,7 +315,7 @@ OCP_KEYS = {
     "max_cpu_time": optional("number", 60.0, positive=True),
     "start_steps": optional("numbers", (), positive=True),
     "transcription": optional("str", "hermite-simpson", choices=("hermite-simpson", "radau")),
-    "degree": optional("int", 3, least=1)}
+    "degree": optional("int", 3, least=1), "cold_degree": optional("int", 0, least=0)}
 CONSTRAINT_KEYS = {"confidence_min": optional("number", 0.6), "lift_to_drag_min": optional("number", 2.5),
                    "thickness_min": optional("number", 0.05), "aggregate": optional("str", "mean", choices=("mean", "min"))}
 DESIGN_BOX_KEYS = {k: Key("number") for ks in DESIGN_KEYS.values() for k in ks}
@@ -500,6 +504,9 @@ def _check(o: OCPSpec, c: ConstraintSpec, where: str) -> None:
     if o.cold_levels < 1 or o.segments % 2 ** (o.cold_levels - 1):
         raise TaskError(f"{w}: 'cold_levels' must be >= 1 and 2^(cold_levels - 1) must divide "
                         f"'segments', got cold_levels {o.cold_levels}, segments {o.segments}")
+    if o.cold_degree and not (o.transcription == "radau" and o.cold_degree < o.degree):
+        raise TaskError(f"{w}: 'cold_degree' needs transcription = \"radau\" and a value below 'degree' "
+                        f"({o.degree}), got {o.cold_degree} with transcription = \"{o.transcription}\"")
     if min(o.Q) < 0 or o.R < 0 or o.S < 0:
         raise TaskError(f"{w}: 'Q', 'R', 'S' must be >= 0")
     if not o.phi_min < o.phi_max:
