@@ -160,6 +160,8 @@ def test_refinement_interpolates_the_coarse_polynomials(radau_case):
     sol = sols[0]
     v = refine_primal(ocp, fine, sol.primal)
     np.testing.assert_allclose(v[fine.node0[::2][:, None] + np.arange(7)], sol.X, atol=1e-12)  # coarse nodes kept
+    # and their controls: a node's control is the interval's that ends there (it jumps at nodes)
+    np.testing.assert_array_equal(v[fine.node0[::2] + 7], sol.U)
     # a fine point inside coarse interval 3 lies on that interval's state polynomial
     j, s = 3, 0.5 * fine.tau[1]
     on_poly = lagrange_basis(ocp.tau, [s])[0] @ np.stack([sol.primal[i:i + 7] for i in ocp.interval_starts(j)])

@@ -638,7 +638,10 @@ def refine_primal(coarse: GliderOCP, fine: GliderOCP, primal: np.ndarray) -> np.
         if coarse.transcription == RADAU:  # the control polynomial runs through the Radau points only
             values[0, 7] = lagrange_basis(coarse.tau[1:], [0.0])[0] @ values[1:, 7]
         starts = fine.interval_starts(r * j) + [i for k in range(1, r) for i in fine.interval_starts(r * j + k)[1:]]
-        for i0, val in zip(starts, B @ values):
+        # the start node was written by the interval before, whose end point it is (with Radau its
+        # control is that interval's, not this one's polynomial at s = 0: the control jumps at nodes)
+        first = 0 if j == 0 else 1
+        for i0, val in zip(starts[first:], (B @ values)[first:]):
             v[i0:i0 + 8] = val
     if fine.transcription == RADAU:
         v[7] = 0.0
