@@ -1,7 +1,7 @@
 """Where one nested upper iteration's CPU goes, at the task files' (verified) mesh.
 
     .venv/bin/python -P benchmarks/iteration_profile.py [--tasks perching landing] [--iterations 6]
-        [--variant NAME KEY=VALUE ...] [--out reports]
+        [--variant NAME KEY=VALUE ...] [--no-score] [--out reports]
 
 For each task and each variant (the task file as it is, "task file", plus every `--variant`:
 a name and task overrides, e.g. `--variant float32 nf_precision=float32`), one fresh
@@ -79,7 +79,8 @@ def nested_iterations(ev: Evaluator, iterations: int) -> list[dict[str, float]]:
     return rows
 
 
-def profile(task_name: str, variant: str, overrides: dict[str, Any], iterations: int) -> dict[str, Any]:
+def profile(task_name: str, variant: str, overrides: dict[str, Any], iterations: int,
+            score: bool = True) -> dict[str, Any]:
     """Every figure of one (task, variant)."""
     task = load_task(task_name)
     task = task.with_overrides(**overrides) if overrides else task
@@ -91,7 +92,7 @@ def profile(task_name: str, variant: str, overrides: dict[str, Any], iterations:
     cold = ev.evaluate(geometry.NACA4412, use_cache=False)
     cold_s = time.process_time() - t0
     t0 = time.process_time()
-    score = Scorer(ev).score(geometry.NACA4412, own=None, homotopy=True)
+    scored = Scorer(ev).score(geometry.NACA4412, own=None, homotopy=True) if score else None
     score_s = time.process_time() - t0
     rows = nested_iterations(ev, iterations)
     warm = rows[1:] or rows
@@ -99,7 +100,7 @@ def profile(task_name: str, variant: str, overrides: dict[str, Any], iterations:
                                                     "warm_eval", "ipopt_iters")}
     return {"task": task_name, "variant": variant, "overrides": overrides, "setup": setup,
             "gradient_build": gradient_build, "cold": cold_s, "cold_phi": cold.cost,
-            "cold_iters": [s.iterations for s in cold.states], "score": score_s, "score_phi": score.phi,
+            "cold_iters": [s.iterations for s in cold.states], "score": score_s if score else None, "score_phi": scored.phi if scored else None,
             "first": rows[0], "median": med, "phis": [r["phi"] for r in rows], "n": len(warm),
             "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
 
@@ -112,7 +113,8 @@ def block(r: dict[str, Any]) -> list[str]:
             f"- one-off: Evaluator build {r['setup']:.1f} s, gradient build {r['gradient_build']:.1f} s",
             f"- cold evaluation of NACA 4412: {r['cold']:.1f} s (target {TARGETS['cold']:.0f} s), Phi {r['cold_phi']:.3f}, "
             f"IPOPT iterations per state {r['cold_iters']}",
-            f"- standalone score (cold + homotopy): {r['score']:.1f} s (target {TARGETS['score']:.0f} s), Phi {r['score_phi']:.3f}",
+            (f"- standalone score (cold + homotopy): {r['score']:.1f} s (target {TARGETS['score']:.0f} s), Phi {r['score_phi']:.3f}"
+             if r["score"] is not None else "- standalone score: not run (--no-score)"),
             f"- iteration 0 (cold start + gradient): {r['first']['total']:.1f} s",
             f"- peak RSS {r['rss_mb']:.0f} MB; Phi over the iterations {[round(p, 3) for p in r['phis']]}", "",
             f"Median of {r['n']} warm upper iterations (CPU s):", "",
@@ -130,6 +132,7 @@ def main() -> None:
     ap.add_argument("--variant", nargs="+", action="append", default=[], metavar="NAME KEY=VALUE",
                     help="a named set of task overrides, run after the task file's own settings")
     ap.add_argument("--no-base", action="store_true", help="leave out the task file's own settings")
+    ap.add_argument("--no-score", action="store_true", help="leave out the standalone score (its reference stage is minutes)")
     ap.add_argument("--out", default=None, help="write iteration_profile.md here")
     a = ap.parse_args()
     variants = [] if a.no_base else [("task file", {})]
@@ -143,13 +146,14 @@ def main() -> None:
             load_task(t).with_overrides(**ov)
     command = "benchmarks/iteration_profile.py " + " ".join(
         [f"--tasks {' '.join(a.tasks)}", f"--iterations {a.iterations}"]
-        + [f"--variant {' '.join(v)}" for v in a.variant] + (["--no-base"] if a.no_base else []))
+        + [f"--variant {' '.join(v)}" for v in a.variant] + (["--no-base"] if a.no_base else [])
+        + (["--no-score"] if a.no_score else []))
     lines = ["# Upper-iteration profile", "", f"`{command}`, {time.strftime('%Y-%m-%d %H:%M %Z')}, "
              "CPU seconds (time.process_time), one process; the variants of a task ran one after the other "
              "in the same process.", ""]
     for t in a.tasks:
         for name, ov in variants:
-            r = profile(t, name, ov, a.iterations)
+            r = profile(t, name, ov, a.iterations, score=not a.no_score)
             text = block(r)
             print("\n".join(text), flush=True)
             lines += text
