@@ -39,7 +39,7 @@ from codesign import journal  # noqa: E402
 from codesign.evaluator import Evaluator  # noqa: E402
 from codesign.model_ocp import ModelOCP  # noqa: E402
 from codesign.ocp import GliderOCP  # noqa: E402
-from codesign.verify import collocation_weights, wing_inputs  # noqa: E402
+from codesign.verify import wing_inputs  # noqa: E402
 
 REMEDY = dict(fit_alpha_deg=35.0, fit_n_alpha=56, degree_alpha=28)
 LOW_RE = 2e4
@@ -53,7 +53,7 @@ def remedy_task(task):
 def regions(task, sol):
     """Per collocation point (nodes then midpoints): alpha (rad), Re, Simpson time weight and region name."""
     X = np.concatenate([sol.X, sol.Xm])
-    wn, wm = collocation_weights(sol.h)
+    wn, wm = sol.time_weights()
     alpha, re = wing_inputs(task.glider, X)
     a = np.abs(np.rad2deg(alpha))
     edge = task.envelope.alpha_max_deg + task.surrogate.gate_margin_deg

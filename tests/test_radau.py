@@ -89,7 +89,7 @@ def test_verify_measures_the_exact_radau_defect(d, h):
 def test_the_verifiers_polynomial_is_the_lagrange_interpolant():
     s = np.array([0.0, 0.5, 1.0])
     u = vf.polynomial_control(s, [1.0, -2.0, 0.5])
-    q = vf.quadratic_control(1.0, -2.0, 0.5)
+    q = lambda t: 1.0 * (1 - t) * (1 - 2 * t) - 2.0 * 4 * t * (1 - t) + 0.5 * t * (2 * t - 1)  # noqa: E731
     for t in np.linspace(0, 1, 7):
         assert u(t) == pytest.approx(q(t), abs=1e-14)
     tau = interval_points("radau", 4)[1:]

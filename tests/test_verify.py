@@ -100,7 +100,8 @@ def test_the_control_is_the_transcriptions_quadratic():
     x0 = np.array([0.2, 0.1])
     z_end = expm(h * Aug) @ np.concatenate([x0, [ua, du0, ddu]])
     assert z_end[2] == pytest.approx(ub)  # the quadratic does end at u_b
-    end = vf.integrate_interval(lambda x, u: A @ x + B * u, x0, h, vf.quadratic_control(ua, um, ub), 1e-12, 1e-12)
+    end = vf.integrate_interval(lambda x, u: A @ x + B * u, x0, h,
+                              vf.polynomial_control([0.0, 0.5, 1.0], [ua, um, ub]), 1e-12, 1e-12)
     np.testing.assert_allclose(end, z_end[:2], rtol=1e-9, atol=1e-12)
 
 
@@ -111,12 +112,17 @@ def test_replay_chains_the_intervals():
 
 
 def test_collocation_weights_sum_to_the_duration(naca_record):
-    h = np.array([0.1, 0.05, 0.2])
-    wn, wm = vf.collocation_weights(h)
+    """A Hermite-Simpson solution's time weights are Simpson's rule: h/6 on each node of an
+    interval, 4h/6 on its midpoint; they sum to the duration."""
+    sol = naca_record.solutions[0]
+    h = sol.h
+    wn, wm = sol.time_weights()
     assert wn.sum() + wm.sum() == pytest.approx(h.sum())
-    sol = naca_record.solutions[0]  # the solution's own weights (what a strategy reads) are the same
-    for a, b in zip(sol.time_weights(), vf.collocation_weights(sol.h)):
-        np.testing.assert_allclose(a, b, rtol=1e-15)
+    simpson_n = np.zeros(len(h) + 1)
+    simpson_n[:-1] += h / 6.0
+    simpson_n[1:] += h / 6.0
+    np.testing.assert_allclose(wn, simpson_n, rtol=1e-15)
+    np.testing.assert_allclose(wm, 4.0 * h / 6.0, rtol=1e-15)
 
 
 # ------------------------------------------------------------------ the glider

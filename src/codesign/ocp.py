@@ -80,6 +80,15 @@ def lagrange_basis(tau: np.ndarray, s: np.ndarray) -> np.ndarray:
     return B
 
 
+def _lagrange_polynomial(nodes: np.ndarray, i: int) -> np.poly1d:
+    """The Lagrange basis polynomial of node i on `nodes`: 1 there, 0 at the others."""
+    c = np.poly1d([1.0])
+    for j, tj in enumerate(nodes):
+        if j != i:
+            c *= np.poly1d([1.0, -tj]) / (nodes[i] - tj)
+    return c
+
+
 def radau_matrices(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Radau collocation on one interval of unit length with points tau = (0, s_1, .., s_d):
     D (d, d+1), the derivative of the state polynomial through all d+1 points at s_1..s_d
@@ -87,22 +96,11 @@ def radau_matrices(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     of s_1..s_d (the integrals over [0, 1] of their Lagrange basis), which sum to 1."""
     tau = np.asarray(tau, dtype=float)
     d = len(tau) - 1
-    D = np.zeros((d, d + 1))
-    for i in range(d + 1):
-        c = np.poly1d([1.0])
-        for j in range(d + 1):
-            if j != i:
-                c *= np.poly1d([1.0, -tau[j]]) / (tau[i] - tau[j])
-        D[:, i] = np.polyder(c)(tau[1:])
-    w = np.zeros(d)
-    for k in range(d):
-        c = np.poly1d([1.0])
-        for j in range(1, d + 1):
-            if j != k + 1:
-                c *= np.poly1d([1.0, -tau[j]]) / (tau[k + 1] - tau[j])
-        P = np.polyint(c)
-        w[k] = P(1.0) - P(0.0)
+    D = np.column_stack([np.polyder(_lagrange_polynomial(tau, i))(tau[1:]) for i in range(d + 1)])
+    w = np.array([np.polyint(_lagrange_polynomial(tau[1:], k))(1.0) for k in range(d)])
     return D, w
+
+
 IPOPT_COLD = {"mu_strategy": "adaptive"}
 IPOPT_WARM = {
     "warm_start_init_point": "yes",

@@ -180,19 +180,11 @@ def surrogate_wing(task: Task, W: np.ndarray) -> Callable[[float, float], tuple[
 
 
 # ------------------------------------------------------------------ transcription checks
-def quadratic_control(u_a: float, u_m: float, u_b: float) -> Callable[[float], float]:
-    """The Hermite-Simpson control interpolant on one interval: the quadratic through
-    (0, u_a), (1/2, u_m), (1, u_b), as a function of s = (t - t_k) / h in [0, 1]."""
-    def u(s: float) -> float:
-        return u_a * (1 - s) * (1 - 2 * s) + 4 * u_m * s * (1 - s) + u_b * s * (2 * s - 1)
-    return u
-
-
 def polynomial_control(s_points: np.ndarray, values: np.ndarray) -> Callable[[float], float]:
     """The control interpolant on one interval: the polynomial through (s_i, values_i), in
     Newton's divided-difference form (written here, not the transcription's Lagrange basis),
-    as a function of s = (t - t_k) / h in [0, 1]. Three points at 0, 1/2, 1 give
-    `quadratic_control`."""
+    as a function of s = (t - t_k) / h in [0, 1]. Hermite-Simpson's control is the one
+    through (0, 1/2, 1): the quadratic through node, midpoint and node."""
     s_pts = [float(x) for x in s_points]
     coef = [float(x) for x in values]
     n = len(s_pts)
@@ -250,14 +242,6 @@ def replay(rhs: Rhs, x0: np.ndarray, controls: Controls, h: np.ndarray,
 
 
 # ------------------------------------------------------------------ surrogate audit
-def collocation_weights(h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Simpson time weights (s) of the nodes (M+1,) and midpoints (M,): they sum to the duration."""
-    wn = np.zeros(len(h) + 1)
-    wn[:-1] += h / 6.0
-    wn[1:] += h / 6.0
-    return wn, 4.0 * h / 6.0
-
-
 def surrogate_audit(task: Task, design: np.ndarray, W: np.ndarray, sol: OCPSolution) -> dict[str, Any]:
     """The surrogate beside NeuralFoil direct at the collocation points inside the envelope."""
     import neuralfoil  # the package itself: the independent reference
