@@ -3,8 +3,9 @@
 For each task and each candidate mesh (free steps N, Hermite-Simpson segments per step,
 h_max), NACA 4412 is evaluated cold (the Evaluator's two starts per state), a nearby design
 is evaluated warm from that record, and the cold solutions are audited by
-`codesign.verify` (local error, open-loop replay, 2x refinement). Prints one row per
-(task, mesh) and writes <out>/mesh_study.md.
+`codesign.verify` (local error, open-loop replay, 2x refinement; a Radau mesh also by degree
++ 2 on the same intervals, `Verifier(refinement="degree")`). Prints one row per (task, mesh),
+with each state's refined solve (status, IPOPT iterations), and writes <out>/mesh_study.md.
 
     .venv/bin/python -P benchmarks/mesh_study.py --out reports
     .venv/bin/python -P benchmarks/mesh_study.py --tasks perching --meshes 50x1:0.1 50x2:0.1 --states 0
@@ -74,6 +75,8 @@ def study(task_name: str, mesh: str, states: list[int] | None, design: np.ndarra
     warm_rec = ev.evaluate(nearby(design), start=rec)
     report = Verifier(task, ev.ocp).audit(rec.design, rec.W, rec.solutions)
     s = report.states
+    by_degree = (Verifier(task, ev.ocp, refinement="degree").audit(rec.design, rec.W, rec.solutions)
+                 if task.ocp.transcription == "radau" else None)
     def worst(key):
         vals = [getattr(a, key) for a in s]
         return None if any(v is None for v in vals) else max(abs(v) for v in vals)
@@ -90,7 +93,17 @@ def study(task_name: str, mesh: str, states: list[int] | None, design: np.ndarra
             "verify_s": report.cpu_s, "h_max_used": max(float(np.max(x.h)) for x in rec.solutions if x.success),
             "duration": [round(float(x.duration), 3) for x in rec.solutions if x.success],
             "per_state_local": [a.local_error_max for a in s],
-            "refined_status": [f"{a.refined_status} ({a.refined_iterations} its)" for a in s]}
+            "refined_status": [solves(a) for a in s],
+            "degree_refined": by_degree.phi_change if by_degree else None,
+            "degree_passed": by_degree.passed if by_degree else None,
+            "degree_status": [solves(a) for a in by_degree.states] if by_degree else []}
+
+
+def solves(a) -> str:
+    """One state's refined solve: IPOPT iterations, its status when not a success, its change."""
+    ok = a.refined_status == "Solve_Succeeded"
+    change = f" {a.refined_change:+.1e}" if a.refined_change is not None else ""
+    return f"{a.refined_iterations}{'' if ok else ' ' + str(a.refined_status)}{change}"
 
 
 def fmt(v, spec=".3g"):
@@ -110,25 +123,30 @@ def main() -> None:
     name = "NACA 4412" if a.design is None else a.design
     head = (f"| task | mesh N x segments : h_max @ start steps + transcription | intervals | points | variables | "
             f"constraints | KKT nnz | Phi ({name}) | max local error | "
-            "max replay change | Phi change 2x | passed | cold eval s | cold its | warm eval s | warm its | verify s | "
-            "durations s |")
+            "max replay change | Phi change 2x | passed | refined solves 2x (its, change) | Phi change degree + 2 | "
+            "passed, degree + 2 | refined solves degree + 2 | cold eval s | cold its | warm eval s | warm its | "
+            "verify s | durations s |")
     lines = ["# Mesh study: accuracy and CPU time of candidate transcriptions", "",
              f"`benchmarks/mesh_study.py`, {name}, {time.strftime('%Y-%m-%d %H:%M %Z')}, CPU seconds, one thread.",
              "Local error: one-interval gap scaled by max(1, max |x_i|) (target <= 1e-3); replay: relative change",
              "of a terminal cost flown open loop (target 5 %); refinement: relative change of Phi with twice the",
-             "segments per step (target 1 %). Warm eval: a design 0.005 away, from NACA 4412's solutions.", "",
-             head, "| " + " | ".join(["---"] * 2 + ["---:"] * 16) + " |"]
+             "segments per step (target 1 %); a Radau mesh also with its degree raised by 2 on the same intervals",
+             "(p-refinement, not the check's rule: measured beside it). Warm eval: a design 0.005 away, from",
+             "NACA 4412's solutions. Verify s: the audit with 2x refinement.", "",
+             head, "| " + " | ".join(["---"] * 2 + ["---:"] * 10 + ["---"] + ["---:", "---", "---"] + ["---:"] * 6) + " |"]
     print(head, flush=True)
     for t in a.tasks:
         for m in a.meshes:
             r = study(t, m, a.states, design)
             row = (f"| {t} | {m} | {r['intervals']} | {r['points']} | {r['variables']} | {r['constraints']} | "
                    f"{r['kkt_nnz']} | {fmt(r['phi'], '.3f')} | {fmt(r['local'])} | "
-                   f"{fmt(r['replay'])} | {fmt(r['refined'])} | {r['passed']} | {r['cold_s']:.1f} | "
+                   f"{fmt(r['replay'])} | {fmt(r['refined'])} | {r['passed']} | {'; '.join(r['refined_status'])} | "
+                   f"{fmt(r['degree_refined'])} | {fmt(r['degree_passed'], '')} | {'; '.join(r['degree_status']) or 'n/a'} | "
+                   f"{r['cold_s']:.1f} | "
                    f"{r['cold_iterations']} | {r['warm_s']:.2f}{'' if r['warm_ok'] else ' (failed)'} | "
                    f"{r['warm_iterations']} | {r['verify_s']:.1f} | {r['duration']} |")
             lines.append(row)
-            print(row, "per-state local:", [fmt(v) for v in r["per_state_local"]], "refined:", r["refined_status"], flush=True)
+            print(row, "per-state local:", [fmt(v) for v in r["per_state_local"]], flush=True)
     if a.out:
         path = Path(a.out) / a.name
         path.write_text("\n".join(lines) + "\n")

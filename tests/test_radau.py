@@ -227,3 +227,31 @@ def test_the_cold_path_sequenced_by_degree():
         short_perching(transcription="radau", degree=3, cold_degree=3)
     plain = short_perching(transcription="radau", degree=5)
     assert plain.with_overrides(cold_degree=0).fingerprint() == plain.fingerprint()
+
+
+def test_the_degree_refinement_raises_a_radau_degree_on_the_same_mesh(radau_case):
+    """The p-refinement a Radau audit can ask for: degree d + 2 on the same intervals (the
+    refined OCP solved from the interpolated solution converges near the coarse optimum), and
+    the audit's mesh record says so in words; the rule stays 2x the segments, with the keys
+    every earlier audit has, and a degree refinement of Hermite-Simpson is refused."""
+    from codesign.report import mesh_text
+    task, ocp, W, sols = radau_case
+    assert vf.refined_task(task).ocp.segments == 2 * task.ocp.segments
+    fine = vf.refined_task(task, "degree").ocp
+    assert (fine.transcription, fine.degree, fine.segments, fine.cold_degree) == ("radau", 5, task.ocp.segments, 0)
+    assert fine.max_cpu_time == 2 * task.ocp.max_cpu_time
+    v = vf.Verifier(task, ocp, refinement="degree")  # the whole audit is the verify suite's; here the refined solve alone
+    start = v.fine.fill_lifted(refine_primal(ocp, v.fine, sols[0].primal), W)
+    ref = v.fine.solve(W, sols[0].x0, start)
+    assert ref.success and len(ref.tau) == 6
+    assert ref.terminal_cost == pytest.approx(sols[0].terminal_cost, rel=0.02)
+    mesh = vf.refined_mesh(task, "degree")
+    assert mesh["refined_segments"] == mesh["segments"] and (mesh["degree"], mesh["refined_degree"]) == (3, 5)
+    assert "Radau degree 3" in mesh_text(mesh) and "refined to degree 5 on the same intervals" in mesh_text(mesh)
+    hs = short_perching()
+    assert vf.refined_task(hs).ocp.segments == 2 * hs.ocp.segments
+    assert set(vf.refined_mesh(hs)) == {"horizon", "segments", "intervals", "refined_segments", "h_min",
+                                         "h_max", "start_steps"}
+    assert "Hermite-Simpson" in mesh_text(vf.refined_mesh(hs))
+    with pytest.raises(ValueError, match="radau"):
+        vf.Verifier(hs, refinement="degree")

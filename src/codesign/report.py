@@ -619,22 +619,28 @@ def _thresholds_text(t: dict[str, Any]) -> str:
         return "n/a" if x is None else (f"{100 * x:g}%" if pct else f"{x:g}")
 
     return (f"local error <= {th('local_error_max')}; |replay change| <= {th('replay_change_max', True)}; "
-            f"|Phi change| under 2x mesh refinement <= {th('refinement_change_max', True)}; surrogate against "
+            f"|Phi change| under mesh refinement <= {th('refinement_change_max', True)}; surrogate against "
             f"NeuralFoil along the path: CL RMS <= {th('cl_rms_max')}, CD relative RMS <= {th('cd_rel_rms_max')}, "
             f"CM RMS <= {th('cm_rms_max')}; integrator rtol {th('rtol')}, atol {th('atol')}")
 
 
 def mesh_text(m: dict[str, Any]) -> str:
     """The collocation mesh of one audit (VerifyReport.mesh) and its refinement, in words; keys
-    missing from an older audit read 'n/a'."""
+    missing from an older audit read 'n/a' (an audit without 'transcription' is Hermite-Simpson's)."""
     n, seg, fine = m.get("horizon"), m.get("segments"), m.get("refined_segments")
-    refined = f" ({n * fine} intervals)" if isinstance(n, int) and isinstance(fine, int) else ""
     start = m.get("start_steps") or []
     graded = (f", graded start: the first {len(start)} steps {', '.join(f'{r:g}' for r in start)} of a regular one"
               if start else "")
-    return (f"{n if n is not None else 'n/a'} free steps x {seg if seg is not None else 'n/a'} Hermite-Simpson "
+    radau = m.get("transcription") == "radau"
+    scheme = f"Radau degree {m.get('degree', 'n/a')}" if radau else "Hermite-Simpson"
+    if radau:
+        refined = f"refined to degree {m.get('refined_degree', 'n/a')} on the same intervals"
+    else:
+        total = f" ({n * fine} intervals)" if isinstance(n, int) and isinstance(fine, int) else ""
+        refined = f"refined to {fine if fine is not None else 'n/a'} segments per step{total}"
+    return (f"{n if n is not None else 'n/a'} free steps x {seg if seg is not None else 'n/a'} {scheme} "
             f"segments = {m.get('intervals', 'n/a')} intervals{graded}, h in [{m.get('h_min', 'n/a')}, "
-            f"{m.get('h_max', 'n/a')}] s; refined to {fine if fine is not None else 'n/a'} segments per step{refined}")
+            f"{m.get('h_max', 'n/a')}] s; {refined}")
 
 
 def _verify_paragraph(out: Path, audited: list[dict[str, Any]]) -> list[str]:

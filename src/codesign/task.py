@@ -87,7 +87,7 @@ class VerifySpec:
     """Acceptance thresholds of `codesign verify` (the task file's `[verify]` section).
 
     local_error_max: largest one-interval gap, scaled per state component by
-    max(1, max_t |x_i|); refinement_change_max: relative change of Phi under 2x refinement;
+    max(1, max_t |x_i|); refinement_change_max: relative change of Phi under 2x refinement (`verify.refined_task`);
     replay_change_max: relative change of a terminal cost when the controls are flown open
     loop; cl_rms_max / cd_rel_rms_max / cm_rms_max: the surrogate against NeuralFoil along
     the path (CD relative); rtol / atol: the adaptive integrator's tolerances;

@@ -10,9 +10,13 @@ reads solutions and never changes a cost. Four checks per initial state:
    node, per state component, is divided by max(1, max_t |x_i(t)|) over the trajectory.
 2. **Open-loop replay.** The whole control history is flown from x0 with the same
    integrator. The replayed terminal cost is compared with the solver's.
-3. **Mesh convergence.** The same OCP (same free steps, same cost) is re-solved with twice
-   the collocation intervals per step, from the interpolated solution. The relative changes
-   of each terminal cost and of Phi are reported.
+3. **Mesh convergence.** The same OCP (same free steps, same cost) is re-solved on a finer
+   transcription, from the interpolated solution (`refined_task`): twice the collocation
+   intervals per step (h-refinement, the check's rule for every transcription); a Radau
+   mesh can instead be raised from degree d to d + 2 on the same intervals (p-refinement,
+   `Verifier(refinement="degree")`, measured beside it by benchmarks/mesh_study.py, not yet
+   a rule: NOTES, "The refinement check for Radau"). The relative changes of each terminal
+   cost and of Phi are reported.
 4. **Surrogate along the path.** At every collocation point where the wing is inside the
    envelope, the surrogate's (CL, CD, CM) are compared with the `neuralfoil` package itself
    (direct, not the fit, not our JAX port). Also reported: the lowest NeuralFoil confidence
@@ -384,6 +388,39 @@ class VerifyReport:
         return asdict(self)
 
 
+#: The refinement kinds of the mesh-convergence check: "segments" (2x, the rule), "degree" (Radau, + 2).
+REFINEMENTS = ("segments", "degree")
+#: The p-refinement's degree step (Radau collocation on the same mesh).
+RADAU_REFINED_DEGREE_STEP = 2
+
+
+def refined_task(task: Task, refinement: str = "segments") -> Task:
+    """The task of the mesh-convergence check (3): twice the segments per step ("segments"),
+    or, for Radau of degree d, degree d + `RADAU_REFINED_DEGREE_STEP` on the same intervals
+    ("degree"). Either way the refined NLP is larger: twice the CPU cap."""
+    if refinement not in REFINEMENTS:
+        raise ValueError(f"refinement must be one of {REFINEMENTS}, got {refinement!r}")
+    o = task.ocp
+    common = {"duration_guess": o.duration_guess, "max_cpu_time": 2 * o.max_cpu_time}
+    if refinement == "degree":
+        if o.transcription != "radau":
+            raise ValueError(f"a degree refinement needs transcription = \"radau\", got {o.transcription!r}")
+        return task.with_overrides(degree=o.degree + RADAU_REFINED_DEGREE_STEP, cold_degree=0, **common)
+    return task.with_overrides(segments=2 * o.segments, **common)
+
+
+def refined_mesh(task: Task, refinement: str = "segments") -> dict[str, Any]:
+    """The audit's mesh record (VerifyReport.mesh): the task's mesh and its refinement.
+    Hermite-Simpson's keys are those of every earlier audit; Radau adds its degrees."""
+    o, f = task.ocp, refined_task(task, refinement).ocp
+    mesh = {"horizon": o.horizon, "segments": o.segments, "intervals": o.horizon * o.segments,
+            "refined_segments": f.segments, "h_min": o.h_min, "h_max": o.h_max,
+            "start_steps": list(o.start_steps)}
+    if o.transcription == "radau":
+        mesh.update({"transcription": o.transcription, "degree": o.degree, "refined_degree": f.degree})
+    return mesh
+
+
 def _num(x: float) -> float | None:
     return float(x) if x is not None and np.isfinite(x) else None
 
@@ -404,8 +441,11 @@ class Verifier:
     """Audits solutions of one task. Builds the refined OCP and the OCP under NeuralFoil once
     (on first use; `model_ocp` may be given, or a function returning it: an Evaluator's)."""
 
-    def __init__(self, task: Task, ocp: GliderOCP | None = None, model_ocp: Any = None):
+    def __init__(self, task: Task, ocp: GliderOCP | None = None, model_ocp: Any = None,
+                 refinement: str = "segments"):
+        refined_task(task, refinement)  # a refinement the task cannot take is refused here, before any solve
         self.task = task
+        self.refinement = refinement
         self.spec: VerifySpec = task.verify
         self.ocp = ocp if ocp is not None else GliderOCP(task)
         self._fine: GliderOCP | None = None
@@ -414,10 +454,7 @@ class Verifier:
     @property
     def fine(self) -> GliderOCP:
         if self._fine is None:
-            o = self.task.ocp
-            # twice the intervals make each IPOPT iteration twice as long: twice the CPU cap
-            self._fine = GliderOCP(self.task.with_overrides(segments=2 * o.segments, duration_guess=o.duration_guess,
-                                                            max_cpu_time=2 * o.max_cpu_time))
+            self._fine = GliderOCP(refined_task(self.task, self.refinement))
         return self._fine
 
     @property
@@ -543,12 +580,8 @@ class Verifier:
         phi_aero = _mean_or_none([s.reference_terminal_cost for s in states]) if check_reference else None
         aero_change = _rel(phi_aero, phi) if phi is not None and phi_aero is not None else None
         aero_ok = aero_change is not None and abs(aero_change) <= vs.reference_change_max
-        o = self.task.ocp
-        mesh = {"horizon": o.horizon, "segments": o.segments, "intervals": o.horizon * o.segments,
-                "refined_segments": 2 * o.segments, "h_min": o.h_min, "h_max": o.h_max,
-                "start_steps": list(o.start_steps)}
         return VerifyReport(self.task.name, psi.tolist(), states, _num(phi), _num(phi_ref), _num(change),
-                            _num(phi_replay), asdict(vs), mesh,
+                            _num(phi_replay), asdict(vs), refined_mesh(self.task, self.refinement),
                             bool(states and all(s.passed for s in states) and (phi_ok or not refine)
                                  and (aero_ok or not check_reference)),
                             time.process_time() - t0, model=model, reference_checked=check_reference,
