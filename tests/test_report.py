@@ -653,3 +653,17 @@ def test_the_ranking_says_when_neuralfoil_covers_fewer_seeds(tmp_path):
     ranked = report.make_report(tmp_path).read_text().split("### Ranked by Phi under NeuralFoil")[1]
     assert table_row(ranked, "1")[1:3] == ["cmaes", "18.18 (1 of 3 seeds)"]
     assert table_row(ranked, "2")[1:3] == ["fixed", "20.00"]
+
+
+def test_flat_from_finds_where_a_best_so_far_curve_stops_falling():
+    """A curve that falls 1 %, 1 %, then by 1e-4 a row: flat (fall <= 1e-3 over the last 30 %)
+    from the first row whose window no longer holds a 1 % drop; still falling at its end: NaN."""
+    cpu = np.arange(1.0, 101.0)
+    best = np.where(cpu < 40, 20.0 - 0.2 * (cpu >= 20) - 0.2 * (cpu >= 30), 19.6) - 1e-5 * cpu
+    got = rundata.flat_from(cpu, best)
+    # the last drop is at 30 s: a window [0.7 B, B] holds it while 0.7 B < 30, i.e. B < 42.86
+    assert got == 43.0
+    # drops of 1.0 % (0.2 / 20, 0.2 / 19.8) pass a 2 % rule; the first row falls from no design at all
+    assert rundata.flat_from(cpu, best, fall=2e-2) == 2.0
+    assert np.isnan(rundata.flat_from(cpu, 20.0 - 0.01 * cpu))  # 0.05 % a row: over 30 % it falls >0.1 %
+    assert np.isnan(rundata.flat_from(np.array([]), np.array([])))

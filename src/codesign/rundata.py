@@ -427,6 +427,24 @@ def first_reach(cpu: np.ndarray, best: np.ndarray, target: float) -> float:
     return float(cpu[hit[0]]) if len(hit) else float("nan")
 
 
+def flat_from(cpu: np.ndarray, best: np.ndarray, fall: float = 1e-3, window: float = 0.3) -> float:
+    """The budget B (CPU s, one of the curve's rows) from which a best-so-far curve has stopped
+    falling: the smallest B such that at B and at every later row B' the best-so-far fell by
+    at most `fall` (relative) over the last `window` of [0, B'], i.e.
+    best(B' (1 - window)) - best(B') <= fall |best(B')|. NaN for an empty curve, or when the
+    curve is still falling at its last row. A run's end beyond its last improvement does not
+    count: the answer is at most the curve's last row."""
+    cpu, best = np.asarray(cpu, dtype=float), np.asarray(best, dtype=float)
+    if not len(cpu):
+        return float("nan")
+    before = best_at(cpu, best, cpu * (1.0 - window))
+    flat = np.isfinite(best) & (before - best <= fall * np.abs(best))
+    if not flat[-1]:
+        return float("nan")
+    falling = np.flatnonzero(~flat)
+    return float(cpu[falling[-1] + 1] if len(falling) else cpu[0])
+
+
 def _complete(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """The runs with a result.json (the anytime view leaves runs in progress out)."""
     return [r for r in runs if r["status"] == "complete"]
