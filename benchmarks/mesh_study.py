@@ -18,6 +18,8 @@ with each state's refined solve (status, IPOPT iterations), and writes <out>/mes
 from __future__ import annotations
 
 import argparse
+import shlex
+import sys
 import time
 from pathlib import Path
 
@@ -106,6 +108,11 @@ def solves(a) -> str:
     return f"{a.refined_iterations}{'' if ok else ' ' + str(a.refined_status)}{change}"
 
 
+def command() -> str:
+    """This invocation's command line, as a user would type it from the repository's root."""
+    return " ".join([".venv/bin/python -P benchmarks/mesh_study.py"] + [shlex.quote(x) for x in sys.argv[1:]])
+
+
 def fmt(v, spec=".3g"):
     return "n/a" if v is None else format(v, spec)
 
@@ -127,7 +134,8 @@ def main() -> None:
             "passed, degree + 2 | refined solves degree + 2 | cold eval s | cold its | warm eval s | warm its | "
             "verify s | durations s |")
     lines = ["# Mesh study: accuracy and CPU time of candidate transcriptions", "",
-             f"`benchmarks/mesh_study.py`, {name}, {time.strftime('%Y-%m-%d %H:%M %Z')}, CPU seconds, one thread.",
+             f"`{command()}`", "",
+             f"{name}, {time.strftime('%Y-%m-%d %H:%M %Z')}, CPU seconds, one thread.",
              "Local error: one-interval gap scaled by max(1, max |x_i|) (target <= 1e-3); replay: relative change",
              "of a terminal cost flown open loop (target 5 %); refinement: relative change of Phi with twice the",
              "segments per step (target 1 %); a Radau mesh also with its degree raised by 2 on the same intervals",
