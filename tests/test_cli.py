@@ -310,3 +310,10 @@ def test_rescore_refuses_an_unknown_cell_before_any_work(tmp_path, task_file):
     p = codesign_here("rescore", "--out", tmp_path, "--cell", "perching/nested")
     assert_clean_error(p, "--cell perching/nested: no finished cell matches", "perching/fixed/seed0")
     assert sorted(x.name for x in d.iterdir()) == [runner.RESULT]
+
+
+def test_verify_refuses_a_degree_refinement_of_a_hermite_simpson_task_before_any_work(task_file):
+    """`codesign verify --refinement degree` on a Hermite-Simpson task: exit 2 with the reason,
+    before the design is evaluated (a p-refinement needs a Radau task)."""
+    p = codesign_here("verify", "--task", task_file, "--refinement", "degree")
+    assert_clean_error(p, "degree refinement needs transcription", "radau")

@@ -158,7 +158,7 @@ def _verify(a: argparse.Namespace) -> int:
     from . import runner
     from .evaluator import Evaluator
     from .task import TaskError, load_task
-    from .verify import Verifier
+    from .verify import Verifier, refined_task
 
     try:
         if a.run:
@@ -173,6 +173,7 @@ def _verify(a: argparse.Namespace) -> int:
                 raise TaskError(f"{a.run} was run on another definition of task '{task_name}' than "
                                 f"{task.path} (fingerprints {fingerprint} and {task.fingerprint()}): "
                                 f"pass that run's task file with --task")
+            refined_task(task, a.refinement)  # a refinement the task cannot take: refused before any work
             W, ocp = aero.task_maps(task.check_design(design), task)[0], None
             label = f"{a.run} (the final design; " + (f"the bench's pooled score, {rescore.SCORED_SOLUTIONS})"
                                                       if pooled else f"the run's own score, {runner.FINAL_SOLUTIONS})")
@@ -181,14 +182,16 @@ def _verify(a: argparse.Namespace) -> int:
                 raise TaskError("--task is needed unless --run names a run")
             design = geometry.load_design(a.design) if a.design else geometry.NACA4412
             from .scoring import Scorer
-            ev = Evaluator(a.task)
+            task = load_task(a.task)
+            refined_task(task, a.refinement)
+            ev = Evaluator(task)
             rec = Scorer(ev).score(design, reference=False).record()  # what `codesign evaluate` reports (its task stage)
             task, W, solutions, ocp = ev.task, rec.W, rec.solutions, ev.ocp
             label = (a.design or "NACA 4412") + " (scored by the scoring rule)"
     except (geometry.DesignError, TaskError, FileNotFoundError, ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    report = Verifier(task, ocp).audit(design, W, solutions, refine=not a.no_refine,
+    report = Verifier(task, ocp, refinement=a.refinement).audit(design, W, solutions, refine=not a.no_refine,
                                        reference=not a.no_reference and task.score.uses_reference)
     if a.json:
         print(json.dumps(report.to_dict()))
@@ -385,7 +388,10 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--design", help="JSON design file (default NACA 4412), evaluated as `evaluate` does")
     src.add_argument("--run", help="a run directory: audit its final design's saved solutions")
     v.add_argument("--json", action="store_true", help="print one JSON object")
-    v.add_argument("--no-refine", action="store_true", help="skip the 2x mesh-refinement re-solve")
+    v.add_argument("--no-refine", action="store_true", help="skip the mesh-refinement re-solve")
+    v.add_argument("--refinement", choices=("segments", "degree"), default="segments",
+                   help="the refinement re-solve: twice the segments per step (default, the check's rule) or, "
+                        "for a Radau task, its degree + 2 on the same intervals (p-refinement)")
     v.add_argument("--no-reference", action="store_true",
                    help="skip the two aerodynamic checks (the re-solve under NeuralFoil itself, the replay under it)")
     v.set_defaults(func=_verify)
