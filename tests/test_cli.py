@@ -317,3 +317,90 @@ def test_verify_refuses_a_degree_refinement_of_a_hermite_simpson_task_before_any
     before the design is evaluated (a p-refinement needs a Radau task)."""
     p = codesign_here("verify", "--task", task_file, "--refinement", "degree")
     assert_clean_error(p, "degree refinement needs transcription", "radau")
+
+
+# ------------------------------------------------------------------ --plugin (issue #24)
+def readme_plugin_example() -> str:
+    """The README's `my_strategies/random_search.py` block, as written there."""
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    start = text.index("# my_strategies/random_search.py")
+    return text[start:text.index("```", start)]
+
+
+@pytest.fixture
+def clean_registry(monkeypatch):
+    """The registry and the loaded plug-ins restored after the test (a plug-in's strategy must
+    not leak into tests that list every registered strategy)."""
+    from codesign import strategies as strat
+    strat.available()
+    monkeypatch.setattr(strat, "_REGISTRY", dict(strat._REGISTRY))
+    monkeypatch.setattr(strat, "_PLUGINS", dict(strat._PLUGINS))
+    return strat
+
+
+def test_the_readme_strategy_loads_from_a_file_as_written(tmp_path, clean_registry, short_task):
+    """`--plugin` on the README's example file registers `random-search`, a working strategy;
+    loading it again is a no-op; a module name works the same."""
+    strat = clean_registry
+    f = tmp_path / "my_strategies" / "random_search.py"
+    f.parent.mkdir()
+    f.write_text(readme_plugin_example())
+    assert strat.load_plugins([str(f)]) == {str(f): ["random-search"]}
+    assert strat.load_plugins([str(f)]) == {str(f): ["random-search"]}
+    s = strat.create("random-search", short_task, seed=1)
+    (req,) = s.ask()
+    assert np.asarray(req.design).shape == (18,)
+    assert strat.load_plugins(["baselines.ngopt"]) == {"baselines.ngopt": ["ngopt"]}
+
+
+def test_run_and_bench_refuse_a_bad_plugin_before_any_work(tmp_path, task_file, clean_registry):
+    """A plug-in file that does not exist, fails to import, or registers nothing: exit 2 with
+    the plug-in named and why; nothing is written."""
+    missing = tmp_path / "nowhere.py"
+    broken = tmp_path / "broken.py"
+    broken.write_text("raise RuntimeError('boom')\n")
+    empty = tmp_path / "empty.py"
+    empty.write_text("X = 1\n")
+    out = tmp_path / "out"
+    for path, why in ((missing, "no such file"), (broken, "import failed: RuntimeError: boom"),
+                      (empty, "registers no strategy")):
+        p = codesign_here("run", "--plugin", path, "--strategy", "random-search", "--task", task_file,
+                          "--out", out)
+        assert_clean_error(p, f"--plugin {path}", why)
+        b = codesign_here("bench", "--plugin", path, "--tasks", task_file, "--out", out)
+        assert_clean_error(b, f"--plugin {path}", why)
+    assert_clean_error(codesign_here("run", "--plugin", "no_such_module_xyz", "--strategy", "x", "--task",
+                                     task_file, "--out", out), "import failed: ModuleNotFoundError")
+    assert not out.exists()
+
+
+@pytest.mark.slow  # a real run of the short task (tens of CPU s): `make test-slow`
+def test_codesign_run_runs_the_readme_strategy_from_a_file(tmp_path, task_file):
+    """The README's example, unpackaged, run by `codesign run --plugin FILE` as a user would."""
+    f = tmp_path / "my_strategies" / "random_search.py"
+    f.parent.mkdir()
+    f.write_text(readme_plugin_example())
+    out = tmp_path / "runs" / "random-search"
+    p = codesign("run", "--plugin", f, "--strategy", "random-search", "--task", task_file,
+                 "--budget-cpu", "15", "--out", out, "--quiet")
+    assert p.returncode == 0, p.stderr[-3000:]
+    summary = json.loads(p.stdout)
+    assert summary["strategy"] == "random-search" and summary["n_evaluations"] >= 1
+    assert json.loads((out / "result.json").read_text())["strategy"] == "random-search"
+
+
+@pytest.mark.slow  # a bench cell in a spawned worker (tens of CPU s): `make test-slow`
+def test_a_bench_worker_loads_the_plugin_itself(tmp_path, task_file):
+    """`codesign bench --plugin`: each cell runs in a spawned process, which has none of the
+    parent's imports; `run_cell` loads the plug-in there and the cell runs the strategy."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    from codesign import bench
+    f = tmp_path / "random_search.py"
+    f.write_text(readme_plugin_example())
+    with ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) as pool:
+        cell = pool.submit(bench.run_cell, str(task_file), "random-search", {}, 10.0, 0,
+                           str(tmp_path / "cell"), 1, "process", None, False, [str(f)]).result()
+    assert cell["status"] == "done" and cell["error"] is None, cell
+    assert json.loads((tmp_path / "cell" / "result.json").read_text())["strategy"] == "random-search"

@@ -31,7 +31,7 @@ import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 from . import interrupt, journal, rescore, rundata, runner, validation
 from . import strategies as strat
@@ -71,9 +71,10 @@ _EVALUATORS: dict[str, Any] = {}
 
 def run_cell(task_name: str, strategy: str, overrides: dict[str, Any], budget_cpu_s: float,
              seed: int, out: str, workers: int, executor: str, scheduler: str | None,
-             fresh: bool) -> dict[str, Any]:
-    """One cell, in a bench worker; its final score is not audited here (the bench audits
-    the pooled score, `codesign.rescore`)."""
+             fresh: bool, plugins: Sequence[str] = ()) -> dict[str, Any]:
+    """One cell, in a bench worker (a spawned process: it loads the command line's `plugins`
+    itself); its final score is not audited here (the bench audits the pooled score,
+    `codesign.rescore`)."""
     from .evaluator import Evaluator
 
     t0 = time.time()
@@ -81,6 +82,7 @@ def run_cell(task_name: str, strategy: str, overrides: dict[str, Any], budget_cp
     if interrupt.requested():  # queued before the user's Ctrl-C reached this worker: not started
         return {**cell, "status": "interrupted", "wall_s": 0.0, "error": "interrupted before it started"}
     try:
+        strat.load_plugins(plugins)
         task = load_task(task_name)
         if overrides:
             task = task.with_overrides(**overrides)
@@ -122,11 +124,12 @@ def bench(out: str | Path, budget_cpu_s: float = 300.0, seed: int = 0, seeds: in
           tasks: list[str] | None = None, strategies: list[str] | None = None, quick: bool = False,
           jobs: int | None = None, workers: int = 1, executor: str = "process",
           scheduler: str | None = None, fresh: bool = False, progress_s: float = 30.0,
-          log: Log | None = print, refine: bool = True) -> dict[str, Any]:
+          log: Log | None = print, refine: bool = True, plugins: Sequence[str] = ()) -> dict[str, Any]:
     """Run every (task, strategy, seed) cell under `budget_cpu_s` CPU seconds each (seeds
     `seed` .. `seed + seeds - 1` for stochastic strategies, `seed` for deterministic ones),
     then the pooled score of every final design (`codesign.rescore`; `refine=False` audits
-    the winners without the 2x-mesh re-solve), then the report.
+    the winners without the 2x-mesh re-solve), then the report. `plugins` (files or modules,
+    `strategies.load_plugins`) are loaded here and in every cell's worker process.
 
     Returns the bench summary (also written to `<out>/bench.json`)."""
     from . import report
@@ -134,6 +137,8 @@ def bench(out: str | Path, budget_cpu_s: float = 300.0, seed: int = 0, seeds: in
     runner.check_budget(budget_cpu_s)
     for name, v in (("seeds", seeds), ("jobs", 1 if jobs is None else jobs), ("workers", workers)):
         runner.check_count(name, v)
+    plugins = list(plugins)
+    strat.load_plugins(plugins)  # a missing or empty plug-in is refused before any cell starts
     tasks, names = _checked(tasks, strategies)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -152,7 +157,7 @@ def bench(out: str | Path, budget_cpu_s: float = 300.0, seed: int = 0, seeds: in
         f"stochastic strategies), {budget:g} CPU s each, "
         f"{jobs} at a time{', quick' if quick else ''} -> {out}")
     results = _run_cells(out, cells, overrides, budget, jobs, workers, executor, scheduler, fresh,
-                         progress_s, say, t_wall)
+                         progress_s, say, t_wall, plugins)
     say("[bench] pooled score of every final design (codesign rescore)")
     scores = rescore.rescore_bench(out, jobs=jobs, log=say, fresh=fresh, overrides=overrides, refine=refine)
     if any(load_task(t).validation_states for t in tasks):
@@ -164,7 +169,8 @@ def bench(out: str | Path, budget_cpu_s: float = 300.0, seed: int = 0, seeds: in
         "started": started, "finished": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
         "wall_s": round(time.time() - t_wall, 1), "cpu_s": round(clock.elapsed(), 1),
         "machine": runner.machine_info(), "refined_audits": refine,
-        "command": "codesign bench " + _argline(budget, seed, seeds, quick, jobs) + ("" if refine else " --no-refine"),
+        "command": "codesign bench " + _argline(budget, seed, seeds, quick, jobs) + ("" if refine else " --no-refine")
+                   + "".join(f" --plugin {p}" for p in plugins),
         "cells": [_with_score(results[c], scores) for c in cells],
     }
     summary.update(_totals(out / "bench.json", summary))
@@ -209,7 +215,8 @@ def _with_score(cell: dict[str, Any], scores: list[dict[str, Any]]) -> dict[str,
 
 def _run_cells(out: Path, cells: list[tuple[str, str, int]], overrides: dict[str, Any], budget: float,
                jobs: int, workers: int, executor: str, scheduler: str | None, fresh: bool,
-               progress_s: float, say: Log, t_wall: float) -> dict[tuple[str, str, int], dict[str, Any]]:
+               progress_s: float, say: Log, t_wall: float,
+               plugins: Sequence[str] = ()) -> dict[tuple[str, str, int], dict[str, Any]]:
     """Every cell in `jobs` spawned worker processes; one summary dict per cell (a failure
     is a summary with its error), with a progress line every `progress_s` seconds."""
     from .executor import die_with_parent, environ_set, stop_children, worker_env
@@ -218,7 +225,7 @@ def _run_cells(out: Path, cells: list[tuple[str, str, int]], overrides: dict[str
     ctx = mp.get_context("spawn")
     with environ_set(worker_env()), ProcessPoolExecutor(jobs, mp_context=ctx, initializer=die_with_parent) as pool:
         futures = {pool.submit(run_cell, t, s, overrides, budget, k, str(cell_dir(out, t, s, k)),
-                               workers, executor, scheduler, fresh): (t, s, k) for t, s, k in cells}
+                               workers, executor, scheduler, fresh, list(plugins)): (t, s, k) for t, s, k in cells}
         pending = set(futures)
         try:
             _collect(futures, pending, results, cells, out, budget, progress_s, say, t_wall)

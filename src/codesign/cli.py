@@ -243,11 +243,19 @@ def _log(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
+def _plugin_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--plugin", action="append", default=[], metavar="PATH_OR_MODULE",
+                   help="a .py file or an importable module whose @register strategies join the registry "
+                        "(repeatable); refused when it does not exist, does not import or registers nothing")
+
+
 def _run(a: argparse.Namespace) -> int:
     from . import runner
+    from . import strategies
     from .task import TaskError
 
     try:
+        strategies.load_plugins(a.plugin)  # before the name is checked: a plug-in's strategy is then registered
         res = runner.run(a.strategy, a.task, a.budget_cpu, a.seed, a.out, workers=a.workers,
                          executor=a.executor, scheduler=a.scheduler, fresh=a.fresh,
                          log=None if a.quiet else _log, search_degree=a.search_degree)
@@ -269,7 +277,7 @@ def _bench(a: argparse.Namespace) -> int:
         summary = bench.bench(a.out, budget_cpu_s=a.budget_cpu, seed=a.seed, seeds=a.seeds, tasks=a.tasks,
                               strategies=a.strategies, quick=a.quick, jobs=a.jobs, workers=a.workers,
                               executor=a.executor, scheduler=a.scheduler, fresh=a.fresh,
-                              progress_s=a.progress_s, log=_log, refine=not a.no_refine)
+                              progress_s=a.progress_s, log=_log, refine=not a.no_refine, plugins=a.plugin)
     except (KeyError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -411,6 +419,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--search-degree", type=degree_pair, default=None, metavar="DAxDR",
                    help="search with a finer task surrogate of these degrees (e.g. 30x20, on the task's envelope "
                         "nodes), charged to the budget; the final score uses the task file's models as for every run")
+    _plugin_arg(r)
     r.set_defaults(func=_run)
     b = sub.add_parser("bench", epilog=EXIT_HELP["bench"], help="run every strategy on every task, then write the report")
     b.add_argument("--budget-cpu", type=cpu_budget, default=300.0, help="CPU seconds per run > 0 (default 300)")
@@ -430,6 +439,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--progress-s", type=float, default=30.0, help="seconds between progress lines")
     b.add_argument("--no-refine", action="store_true",
                    help="audit the pooled winners without the 2x-mesh re-solve (about 40 %% of the scoring's CPU)")
+    _plugin_arg(b)
     b.set_defaults(func=_bench)
     gc = sub.add_parser("gradcheck", help="implicit gradient vs central finite differences")
     gc.add_argument("--task", required=True)

@@ -14,16 +14,23 @@ a new strategy is one class:
         def tell(self, requests, records):
             self.observe(records)
 
-Registering is the decorator above, or an entry point in the group ``codesign.strategies``
-(how the baselines in ``baselines/`` are registered).
+Registering is the decorator above, run by importing the module: from the command line,
+``codesign run|bench --plugin my_strategies/random_search.py`` (a file or an importable module,
+`load_plugins`), or, for an installed package, an entry point in the group
+``codesign.strategies`` (how the baselines in ``baselines/`` are registered).
 """
 
 from __future__ import annotations
 
+import hashlib
+import importlib
 import importlib.metadata
+import importlib.util
+import sys
 from abc import ABC, abstractmethod
+from pathlib import Path
 from dataclasses import dataclass
-from typing import Any, Callable, ClassVar
+from typing import Any, Callable, ClassVar, Sequence
 
 import numpy as np
 
@@ -144,6 +151,59 @@ def _load_entry_points() -> None:
             continue
         if ep.name not in _REGISTRY:
             register(ep.name)(cls)
+
+
+class PluginError(ValueError):
+    """A `--plugin` that cannot be used: missing file, failed import, or no strategy registered."""
+
+
+#: Plug-ins loaded in this process: the resolved file (or module name) -> the strategies it registered.
+_PLUGINS: dict[str, list[str]] = {}
+
+
+def load_plugins(specs: Sequence[str]) -> dict[str, list[str]]:
+    """Import each plug-in of `specs` (a path to a ``.py`` file, or an importable module name) so
+    that its ``@register`` classes join the registry; -> {spec: the names it registered}.
+    Raises `PluginError` naming the plug-in when the file does not exist, the import fails (with
+    the exception), or it registers no strategy. Loading the same plug-in again is a no-op (its
+    names are returned again), so a bench worker can load what the command line named."""
+    _load_entry_points()
+    out: dict[str, list[str]] = {}
+    for spec in specs:
+        path = Path(spec)
+        as_file = spec.endswith(".py") or path.parent != Path(".")
+        key = str(path.resolve()) if as_file else spec
+        if key in _PLUGINS:
+            out[spec] = _PLUGINS[key]
+            continue
+        if as_file and not path.is_file():
+            raise PluginError(f"--plugin {spec}: no such file")
+        try:
+            if as_file:
+                name = f"codesign_plugin_{path.stem}_{hashlib.sha256(key.encode()).hexdigest()[:12]}"
+                module_spec = importlib.util.spec_from_file_location(name, path)
+                if module_spec is None or module_spec.loader is None:
+                    raise PluginError(f"--plugin {spec}: not an importable Python file")
+                module = importlib.util.module_from_spec(module_spec)
+                sys.modules[name] = module  # dataclasses and pickling look the module up by name
+                try:
+                    module_spec.loader.exec_module(module)
+                except BaseException:
+                    sys.modules.pop(name, None)
+                    raise
+            else:
+                module = importlib.import_module(spec)
+        except PluginError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - the user's code: reported with its own error
+            raise PluginError(f"--plugin {spec}: import failed: {type(exc).__name__}: {exc}") from exc
+        # what the module's own classes registered (also when an entry point imported it first)
+        added = sorted(n for n, cls in _REGISTRY.items() if cls.__module__ == module.__name__)
+        if not added:
+            raise PluginError(f"--plugin {spec}: registers no strategy (no class decorated with "
+                              "@codesign.strategies.register)")
+        _PLUGINS[key] = out[spec] = added
+    return out
 
 
 def available() -> dict[str, type[Strategy]]:
