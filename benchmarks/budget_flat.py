@@ -25,12 +25,16 @@ from codesign import rundata
 
 def summary(run: Path, falls: list[float], window: float) -> dict:
     cpu, best = rundata.best_curve(rundata.read_trace(run / "trace.csv"))
-    row = {"run": str(run), "evaluations": len(cpu), "cpu_end": float(cpu[-1]) if len(cpu) else math.nan,
-           "best_300": float(rundata.best_at(cpu, best, [300.0])[0]) if len(cpu) else math.nan,
-           "best_end": float(best[-1]) if len(best) else math.nan}
+    fall = f"fall over the last {window:.0%}"
+    if not len(cpu):
+        return {"run": str(run), "evaluations": 0, "cpu_end": math.nan, "best_300": math.nan, "best_end": math.nan,
+                fall: math.nan, **{f"flat from (fall <= {f:g})": math.nan for f in falls}}
+    end = float(best[-1])
     # how much it still fell over the run's last window (relative to its end value)
-    last = float(rundata.best_at(cpu, best, [cpu[-1] * (1.0 - window)])[0]) if len(cpu) else math.nan
-    row[f"fall over the last {window:.0%}"] = (last - row["best_end"]) / abs(row["best_end"]) if len(cpu) else math.nan
+    before = float(rundata.best_at(cpu, best, [cpu[-1] * (1.0 - window)])[0])
+    row = {"run": str(run), "evaluations": len(cpu), "cpu_end": float(cpu[-1]),
+           "best_300": float(rundata.best_at(cpu, best, [300.0])[0]), "best_end": end,
+           fall: (before - end) / abs(end)}
     for f in falls:
         row[f"flat from (fall <= {f:g})"] = rundata.flat_from(cpu, best, f, window)
     return row
@@ -48,10 +52,10 @@ def main() -> None:
     frame = pd.DataFrame([summary(r, a.fall, a.window) for r in a.runs])
     flat = [c for c in frame.columns if c.startswith("flat")]
     frame[flat] = frame[flat].map(lambda v: "still falling" if np.isnan(v) else f"{v:.0f}")
-    for c in ("cpu_end", "best_300", "best_end"):
-        frame[c] = frame[c].map(lambda v: f"{v:.1f}" if c == "cpu_end" else f"{v:.4g}")
+    frame["cpu_end"] = frame["cpu_end"].map(lambda v: rundata.fmt(v, 1))
+    frame[["best_300", "best_end"]] = frame[["best_300", "best_end"]].map(lambda v: rundata.fmt(v, 2))
     fall = f"fall over the last {a.window:.0%}"
-    frame[fall] = frame[fall].map(lambda v: f"{100 * v:.2f} %")
+    frame[fall] = frame[fall].map(lambda v: f"{rundata.fmt(100 * v)} %")
     print("| " + " | ".join(frame.columns) + " |")
     print("| --- | " + " | ".join(["---:"] * (len(frame.columns) - 1)) + " |")
     for row in frame.astype(str).itertuples(index=False):

@@ -15,8 +15,8 @@ reads solutions and never changes a cost. Four checks per initial state:
    intervals per step (h-refinement, the check's rule for every transcription); a Radau
    mesh can instead be raised from degree d to d + 2 on the same intervals (p-refinement,
    `Verifier(refinement="degree")`, measured beside it by benchmarks/mesh_study.py, not yet
-   a rule: NOTES, "The refinement check for Radau"). The relative changes of each terminal
-   cost and of Phi are reported.
+   a rule: reports/NOTES.md, "Radau on a quiet machine"). The relative changes of each
+   terminal cost and of Phi are reported.
 4. **Surrogate along the path.** At every collocation point where the wing is inside the
    envelope, the surrogate's (CL, CD, CM) are compared with the `neuralfoil` package itself
    (direct, not the fit, not our JAX port). Also reported: the lowest NeuralFoil confidence

@@ -167,43 +167,46 @@ def load_plugins(specs: Sequence[str]) -> dict[str, list[str]]:
     Raises `PluginError` naming the plug-in when the file does not exist, the import fails (with
     the exception), or it registers no strategy. Loading the same plug-in again is a no-op (its
     names are returned again), so a bench worker can load what the command line named."""
-    _load_entry_points()
+    _load_entry_points()  # an entry point's module registers through it, not through @register
     out: dict[str, list[str]] = {}
     for spec in specs:
         path = Path(spec)
         as_file = spec.endswith(".py") or path.parent != Path(".")
         key = str(path.resolve()) if as_file else spec
-        if key in _PLUGINS:
-            out[spec] = _PLUGINS[key]
-            continue
-        if as_file and not path.is_file():
-            raise PluginError(f"--plugin {spec}: no such file")
-        try:
-            if as_file:
-                name = f"codesign_plugin_{path.stem}_{hashlib.sha256(key.encode()).hexdigest()[:12]}"
-                module_spec = importlib.util.spec_from_file_location(name, path)
-                if module_spec is None or module_spec.loader is None:
-                    raise PluginError(f"--plugin {spec}: not an importable Python file")
-                module = importlib.util.module_from_spec(module_spec)
-                sys.modules[name] = module  # dataclasses and pickling look the module up by name
-                try:
-                    module_spec.loader.exec_module(module)
-                except BaseException:
-                    sys.modules.pop(name, None)
-                    raise
-            else:
-                module = importlib.import_module(spec)
-        except PluginError:
-            raise
-        except Exception as exc:  # noqa: BLE001 - the user's code: reported with its own error
-            raise PluginError(f"--plugin {spec}: import failed: {type(exc).__name__}: {exc}") from exc
-        # what the module's own classes registered (also when an entry point imported it first)
-        added = sorted(n for n, cls in _REGISTRY.items() if cls.__module__ == module.__name__)
-        if not added:
-            raise PluginError(f"--plugin {spec}: registers no strategy (no class decorated with "
-                              "@codesign.strategies.register)")
-        _PLUGINS[key] = out[spec] = added
+        if key not in _PLUGINS:
+            module = _import_plugin(spec, path, key) if as_file else _import_plugin(spec)
+            # what the module's own classes registered (also when an entry point imported it first)
+            added = sorted(n for n, cls in _REGISTRY.items() if cls.__module__ == module.__name__)
+            if not added:
+                raise PluginError(f"--plugin {spec}: registers no strategy (no class decorated with "
+                                  "@codesign.strategies.register)")
+            _PLUGINS[key] = added
+        out[spec] = _PLUGINS[key]
     return out
+
+
+def _import_plugin(spec: str, path: Path | None = None, key: str = "") -> Any:
+    """The plug-in's module: a file `path` executed under a name of its own (`key`, its resolved
+    path, makes the name unique), or the importable module `spec`; `PluginError` otherwise."""
+    if path is not None and not path.is_file():
+        raise PluginError(f"--plugin {spec}: no such file")
+    try:
+        if path is None:
+            return importlib.import_module(spec)
+        name = f"codesign_plugin_{path.stem}_{hashlib.sha256(key.encode()).hexdigest()[:12]}"
+        module_spec = importlib.util.spec_from_file_location(name, path)
+        if module_spec is None or module_spec.loader is None:
+            raise ImportError("not an importable Python file")
+        module = importlib.util.module_from_spec(module_spec)
+        sys.modules[name] = module  # dataclasses and pickling look the module up by name
+        try:
+            module_spec.loader.exec_module(module)
+        except BaseException:
+            sys.modules.pop(name, None)
+            raise
+        return module
+    except Exception as exc:  # noqa: BLE001 - the user's code: reported with its own error
+        raise PluginError(f"--plugin {spec}: import failed: {type(exc).__name__}: {exc}") from exc
 
 
 def available() -> dict[str, type[Strategy]]:
