@@ -94,12 +94,18 @@ def real_runs_scored() -> bool:
     return any(REAL_RUNS.glob("*/*/seed*/score.json"))
 
 
-def trace_row(strategy, task, k, cpu, phi, best, feasible=True, d=None, seed=0) -> dict:
+def trace_row(strategy, task, k, cpu, phi, best, feasible=True, d=None, seed=0, objective=None) -> dict:
     return {"strategy": strategy, "task": task, "seed": seed, "eval": k, "cpu_s": f"{cpu:.4f}",
             "phi": "" if phi is None else f"{phi:.10g}", "best_phi": "" if best is None else f"{best:.10g}",
+            **({} if objective is None else {"objective": f"{objective:.10g}"}),
             "feasible": int(feasible), "ok": int(phi is not None), "status": "ok" if feasible else "infeasible",
             "error": "", "max_violation": "0", "n_converged": 4, "eval_cpu_s": "5.0", "mode": "warm",
             "design": json.dumps(d if d is not None else design(k))}
+
+
+#: a synthetic final record's state i has OCP objective OBJECTIVE + Phi + i (under the task
+#: surrogate) and REFERENCE_OBJECTIVE + Phi + i under NeuralFoil: mean objective = that + Phi + 1.5
+OBJECTIVE, REFERENCE_OBJECTIVE = 600.0, 610.0
 
 
 def score_dict(phi: float | None, sources: list[str], run_sources: list[str] | None = None) -> dict | None:
@@ -115,23 +121,27 @@ def score_dict(phi: float | None, sources: list[str], run_sources: list[str] | N
 def make_run(root: Path, task: str, strategy: str, *, budget=600.0, used=100.0, stop="finished",
              phis=(17.4, 16.0, 16.5, 15.0), final=True, result=True, seed=0, verify="pass",
              pooled=None, phi_run=None, standalone=None, sources=None, score=True,
-             peak_rss={"process": 1400.0, "children": 650.0}, reference_gap: float | None = 0.0) -> Path:
+             peak_rss={"process": 1400.0, "children": 650.0}, reference_gap: float | None = 0.0,
+             objectives=None) -> Path:
     """A run directory: trace with the given search Phis (all feasible, at CPU s used*(k+1)/n),
     result.json (the run's own score `phi_run`, "verify" null as in bench cells) and, with
     `score`, score.json: the pooled Phi `pooled` (default min(phis) + 0.1), `standalone`
     (default the pooled Phi), the winning `sources` (default "run" for each state) and
     `verify`: "pass" (a passing audit of the final design, null without one), a verify dict,
     or None (no "verify" key); its Phi under NeuralFoil is the pooled Phi x (1 + `reference_gap`)
-    (None: scored without the reference stage)."""
+    (None: scored without the reference stage). `objectives`: the trace's mean OCP objective per
+    row (None: a trace written before that column existed)."""
     d = root / "runs" / task / strategy / f"seed{seed}"
     d.mkdir(parents=True)
     rows, best = [], np.inf
     for k, phi in enumerate(phis):
         best = min(best, phi)
         rows.append(trace_row(strategy, task, k + 1, used * (k + 1) / len(phis), phi, best,
-                              d=design(0) if k == 0 else design(k), seed=seed))
+                              d=design(0) if k == 0 else design(k), seed=seed,
+                              objective=objectives[k] if objectives else None))
     with open(d / "trace.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, TRACE_COLUMNS)
+        # the trace of a run made before the objective column existed, unless objectives are given
+        w = csv.DictWriter(fh, TRACE_COLUMNS + (["objective"] if objectives else []))
         w.writeheader()
         w.writerows(rows)
     if not result:
@@ -142,6 +152,7 @@ def make_run(root: Path, task: str, strategy: str, *, budget=600.0, used=100.0, 
     fr = None if phi is None else {
         "task": task, "design": design(k_best), "cost": phi, "costs": [phi] * 4, "ok": True,
         "feasible": True, "statuses": ["Solve_Succeeded"] * 4,
+        "states": [{"index": i, "cost": phi, "objective": OBJECTIVE + phi + i} for i in range(4)],
         "constraints": {"confidence_mean": 0.75, "lift_to_drag_mean": 2.9, "thickness_margin_min": 0.2,
                         "te_thickness": 0.00257, "max_violation": 0.0},
         "trajectories": trajectories(task)}
@@ -178,6 +189,8 @@ def write_score(d: Path, res: dict, phi: float | None, standalone: float | None,
             out["phi_reference"], out["reference_gap"] = phi * (1 + reference_gap), reference_gap
             out["score"]["phi_reference"] = out["phi_reference"]
             out["score"]["reference"] = {"rule": "test reference rule", "verified": True, "states": []}
+            out["reference_record"] = {"states": [{"index": i, "cost": out["phi_reference"],
+                                                   "objective": REFERENCE_OBJECTIVE + phi + i} for i in range(4)]}
     (d / "score.json").write_text(json.dumps(out))
 
 
@@ -327,9 +340,9 @@ def test_failed_and_missing_verification(tmp_path):
     text = report.make_report(tmp_path).read_text()
     runs = text.split("## Runs")[1].split("\n## ")[0]
     nested = table_row(runs, "perching | nested")
-    assert nested[17:22] == ["FAILED (local_error, replay)", "4.0e-03", "-0.20%", "8.00%", "ok"]
-    assert table_row(runs, "perching | fixed")[17] == "not verified"
-    assert table_row(runs, "landing | fixed")[17:20] == ["passed", "2.0e-05", "-0.20%"]
+    assert nested[18:23] == ["FAILED (local_error, replay)", "4.0e-03", "-0.20%", "8.00%", "ok"]
+    assert table_row(runs, "perching | fixed")[18] == "not verified"
+    assert table_row(runs, "landing | fixed")[18:21] == ["passed", "2.0e-05", "-0.20%"]
     cost = text.split("## Runs")[0]
     assert table_row(cost, "nested")[1] == "15.10 (verify FAILED)"
     assert table_row(cost, "fixed")[1] == "17.50 (not verified)" and table_row(cost, "fixed")[5] == "18.80"
@@ -364,7 +377,7 @@ def test_refinement_failure_is_named(tmp_path):
     assert not v["passed"]
     make_run(tmp_path, "perching", "nested", verify=v)
     text = report.make_report(tmp_path).read_text()
-    assert table_row(text, "perching | nested")[17:20] == ["FAILED (refinement)", "2.0e-05", "-3.00%"]
+    assert table_row(text, "perching | nested")[18:21] == ["FAILED (refinement)", "2.0e-05", "-3.00%"]
 
 
 def test_unconverged_state_and_no_final_design(tmp_path):
@@ -381,8 +394,8 @@ def test_unconverged_state_and_no_final_design(tmp_path):
     make_run(tmp_path, "perching", "nested", verify=v)
     make_run(tmp_path, "perching", "cmaes", final=False, phis=())
     text = report.make_report(tmp_path).read_text()
-    assert table_row(text, "perching | nested")[17:19] == ["FAILED (converged)", "2.0e-05"]
-    assert table_row(text, "perching | cmaes")[17] == "n/a (no final design)"
+    assert table_row(text, "perching | nested")[18:20] == ["FAILED (converged)", "2.0e-05"]
+    assert table_row(text, "perching | cmaes")[18] == "n/a (no final design)"
     section = text.split("## Verification")[1]
     row = next(ln for ln in section.splitlines() if ln.startswith("| perching | nested | 0 | 3 |"))
     cells = table_row(row, "perching | nested")
@@ -460,7 +473,8 @@ def test_median_and_range_over_seeds(seeds):
     stats = rundata.seed_stats(rundata.runs_frame(rundata.load_runs(root)))
     assert stats.loc[("perching", "cmaes")].tolist() == [15.0, 13.0, 16.0, 3]
     runs = section(md, "Runs")
-    assert table_row(runs, "perching | cmaes | 1")[4:9] == ["16.00", "16.00", "+0.0 %", "16.30", "16.48"]
+    # Phi under NeuralFoil, its winners' mean OCP objective under NeuralFoil (610 + 16 + 1.5), Phi, gap, ...
+    assert table_row(runs, "perching | cmaes | 1")[4:10] == ["16.00", "627.50", "16.00", "+0.0 %", "16.30", "16.48"]
     assert table_row(runs, "perching | cmaes | 1")[-1] == "run,pool:nested/seed0,run,run"
     rows = {(r["strategy"], r["seed"]): r for r in csv.DictReader(open(root / "results.csv"))}
     assert float(rows["cmaes", "1"]["standalone_gap"]) == pytest.approx(0.03)
@@ -613,6 +627,32 @@ def test_head_to_head_cpu_to_the_same_phi(tmp_path):
     assert rundata.head_to_head(rundata.load_runs(tmp_path), "nested-sqp", "cmaes").empty
 
 
+
+def test_head_to_head_cpu_to_the_same_mean_objective(tmp_path):
+    """On the mean OCP objective (the trace's objective column, feasible rows only): nested 700,
+    690, 680, 670 at 75, 150, 225, 300 s; simultaneous 700, 675, 668, 669 at 25, 50, 75, 100 s:
+    its best-so-far 668 from 75 s reaches nested's final 670 at 75 s (75/300 = 0.25, the 1/5
+    target missed); nested never reaches 668. A trace without the column (a run made before
+    it existed) gives no row; Phi's head-to-head is unchanged by the column."""
+    make_run(tmp_path, "perching", "fixed", used=40.0, phis=(20.5,), pooled=20.0)
+    make_run(tmp_path, "perching", "nested", budget=300.0, used=300.0, phis=(19.0, 18.0, 17.0, 16.0),
+             objectives=(700.0, 690.0, 680.0, 670.0))
+    make_run(tmp_path, "perching", "simultaneous", budget=300.0, used=100.0, phis=(19.0, 18.5, 18.2, 18.1),
+             objectives=(700.0, 675.0, 668.0, 669.0))
+    frame = rundata.head_to_head(rundata.load_runs(tmp_path), "simultaneous", "nested", "objective")
+    row = frame.iloc[0]
+    assert (row["ref_final"], row["chal_final"], row["ref_cpu"], row["chal_cpu"]) == (670.0, 668.0, 300.0, 75.0)
+    assert row["chal_to_ref"] == 75.0 and np.isnan(row["ref_to_chal"])
+    table = section(report.make_report(tmp_path).read_text(), "simultaneous against nested")
+    assert "CPU s to the same mean OCP objective" in table and "at most a fifth" in table
+    assert table_row(table, "perching")[1:] == ["0", "670.00 (300.0 s)", "668.00 (75.0 s)", "75.0 s", "0.25",
+                                               "not reached"]
+    old = tmp_path / "old"
+    make_run(old, "perching", "nested", phis=(19.0, 16.0))
+    make_run(old, "perching", "simultaneous", phis=(19.0, 18.0))
+    assert rundata.head_to_head(rundata.load_runs(old), "simultaneous", "nested", "objective").empty
+    assert len(rundata.head_to_head(rundata.load_runs(old), "simultaneous", "nested")) == 1
+
 def test_the_table_ranks_by_neuralfoil_and_marks_the_model_gap(tmp_path):
     """Phi under NeuralFoil first, the task surrogate's beside it and the gap; a cell whose gap
     exceeds the task's [verify] reference_change_max (2 %) is marked, one with no NeuralFoil
@@ -638,7 +678,7 @@ def test_the_table_ranks_by_neuralfoil_and_marks_the_model_gap(tmp_path):
     assert table_row(ranked, "3")[1:5] == ["nested", "20.80", "16.00", "1"]  # first under the surrogate
     assert "under NeuralFoil cmaes still do; nested no longer does." in ranked
     runs = section(md, "Runs")
-    assert table_row(runs, "perching | nested | 0")[4:7] == ["20.80", "16.00", "+30.0 % (marked)"]
+    assert table_row(runs, "perching | nested | 0")[4:8] == ["20.80", "627.50", "16.00", "+30.0 % (marked)"]
     rows = {r["strategy"]: r for r in csv.DictReader(open(tmp_path / "results.csv"))}
     assert float(rows["nested"]["phi_reference"]) == pytest.approx(20.8) and rows["nested"]["reference_marked"] == "True"
     assert rows["cmaes"]["reference_marked"] == "False" and rows["sequential"]["phi_reference"] == ""

@@ -120,6 +120,30 @@ def design_gradients(design: Any, task: Task, dphi_dW: Any,
                             task.surrogate, task.constraints, fit_env, fit_spec)
 
 
+@partial(jax.jit, static_argnums=(2, 3, 4, 5, 6))
+def _design_linearisation(design: jnp.ndarray, model: neuralfoil_jax.NeuralFoilModel, env: Envelope,
+                          spec: SurrogateSpec, c: ConstraintSpec, fit_env: Envelope,
+                          fit_spec: SurrogateSpec) -> tuple[jnp.ndarray, ...]:
+    def w_and_g(d: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
+        W, g, _ = _task_maps(d, model, env, spec, c, fit_env, fit_spec)
+        return W.ravel(), g
+
+    (W, g), lin = jax.linearize(w_and_g, design)
+    J, G = jax.vmap(lin, out_axes=1)(jnp.eye(design.shape[0], dtype=design.dtype))
+    return W, J, g, G
+
+
+def design_linearisation(design: Any, task: Task) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The design -> (task surrogate, upper constraints) map and its Jacobians at one design:
+    (W (n_w,) flat as `task_maps` ravels it, dW/dpsi (n_w, 18), g (11,), dg/dpsi (11, 18)),
+    in float64 (forward mode: one NeuralFoil pass over the envelope with 18 tangents). The
+    simultaneous strategy's joint NLP is linear in the design step through these."""
+    model = neuralfoil_jax.load_model(task.surrogate.model_size)
+    out = _design_linearisation(jnp.asarray(design, dtype=jnp.float64), model, task.envelope, task.surrogate,
+                                task.constraints, *task.fit_grid())
+    return tuple(np.asarray(a, dtype=float) for a in out)  # type: ignore[return-value]
+
+
 # ------------------------------------------------------------------ the reference model
 def reference_point(model: neuralfoil_jax.NeuralFoilModel, design: jnp.ndarray, z: jnp.ndarray,
                     env: Envelope, spec: SurrogateSpec) -> jnp.ndarray:

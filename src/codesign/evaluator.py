@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import time
 from collections import OrderedDict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -30,6 +30,7 @@ from . import geometry, interrupt
 from . import surrogate as sg
 from .ocp import CAPPED, GliderOCP, OCPSolution, refine_primal
 from .ocp import WarmStop  # part of the interface: a strategy asks for it (Request.warm_stop), never imports the solver
+from .joint_nlp import JointStep  # likewise (Request.joint): the simultaneous strategy's joint solve
 from .task import Task, load_task
 
 
@@ -76,6 +77,9 @@ class EvaluationRecord:
     grad_errors: list[str] = field(default_factory=list)
     cpu_grad_s: float = 0.0  # the gradient's CPU s: the adjoints plus the chain rule through the fit
     cpu_adjoint_s: float = 0.0  # of which the OCPs' adjoint solves
+    #: a joint step's account (mode "joint", `Evaluator.evaluate(..., joint=)`): the design it
+    #: stepped from ("origin"), the trust region, the joint NLP's status and the step's model
+    joint: dict[str, Any] | None = None
 
     @property
     def ok(self) -> bool:
@@ -108,6 +112,8 @@ class EvaluationRecord:
         }
         if self.mode == "score":
             d["cold_cost"] = _num(self.cold_cost)
+        if self.joint is not None:
+            d["joint"] = self.joint
         if self.grad is not None:
             d.update(grad=self.grad.tolist(), grad_states=self.grad_states, cpu_grad_s=self.cpu_grad_s,
                      cpu_adjoint_s=self.cpu_adjoint_s, grad_errors=self.grad_errors)
@@ -151,6 +157,7 @@ class Evaluator:
         self._cache: OrderedDict[tuple[bytes, str], EvaluationRecord] = OrderedDict()
         self._cache_size = cache_size
         self._sensitivity: Any = None
+        self._joint: Any = None
         self._model_ocp: Any = None
         self._models: OrderedDict[bytes, dict[str, Any]] = OrderedDict()
         self.compile_cpu_s = self._warmup()
@@ -181,6 +188,20 @@ class Evaluator:
         t0 = time.process_time()
         from .sensitivity import OCPSensitivity
         self._sensitivity = OCPSensitivity(self.ocp)
+        return time.process_time() - t0
+
+    def prepare_joint(self) -> float:
+        """Build the simultaneous strategy's joint NLP (`codesign.joint_nlp.JointNLP`: the
+        design step and the task's 4 trajectories, the surrogate inlined and linear in the
+        step; IPOPT generating its derivatives) once, off the clock like `prepare_gradient`.
+        Returns the CPU seconds spent (0 when already built)."""
+        if self._joint is not None:
+            return 0.0
+        t0 = time.process_time()
+        from .joint_nlp import JointNLP
+        self._joint = JointNLP(self.ocp, len(self.task.ocp.initial_states), geometry.N_PARAMS,
+                               len(cons.CONSTRAINT_NAMES))
+        self._joint.prepare()
         return time.process_time() - t0
 
     # ------------------------------------------------------------ the reference model
@@ -239,7 +260,7 @@ class Evaluator:
 
     def evaluate(self, design: Any, start: EvaluationRecord | None = None,
                  use_cache: bool = True, gradient: bool = False,
-                 warm_stop: WarmStop | None = None) -> EvaluationRecord:
+                 warm_stop: WarmStop | None = None, joint: JointStep | None = None) -> EvaluationRecord:
         """Evaluate one design; `start` (a previous record) asks for warm-started OCPs;
         `gradient` also computes dPhi/dpsi (implicit differentiation of every converged OCP,
         then the chain rule through the fit) and dg/dpsi. `warm_stop` ends the warm solves
@@ -253,8 +274,13 @@ class Evaluator:
         Raises geometry.DesignError for an invalid design vector or one outside the task's
         design box (`Task.check_design`), before any work; every solver problem is recorded
         in the returned record instead. A state whose OCP failed is left out of the gradient
-        (`grad_states` lists the states used)."""
+        (`grad_states` lists the states used).
+
+        With `joint` (a `JointStep`), `design` is the point a simultaneous step starts from and
+        the record is of the design the step reaches (`joint_step`)."""
         psi = self.task.check_design(design)
+        if joint is not None:
+            return self.joint_step(psi, start, joint)
         warm = start is not None and any(s is not None and s.success for s in start.solutions)
         # Only cold records are cached: a warm result depends on the record it started from.
         key = (psi.tobytes(), "cold" + ("+grad" if gradient else ""))
@@ -293,6 +319,56 @@ class Evaluator:
         rec.cpu_s = time.process_time() - t0
         self.n_evaluations += 1
         return self._store(key, rec, use_cache)
+
+    def joint_step(self, design: Any, start: EvaluationRecord | None, step: JointStep) -> EvaluationRecord:
+        """One simultaneous step from psi_k = `design`: linearise the fit and the upper
+        constraints there (`aerodynamics.design_linearisation`), solve the joint NLP over the
+        design step and the 4 trajectories (`codesign.joint_nlp`) warm from `start`'s
+        solutions (a record of psi_k with every state converged: primal and multipliers)
+        inside the trust region `step.radius` x `geometry.SEARCH_SPREAD` and the design box,
+        then evaluate the design psi_k + d warm from the joint trajectories (a fresh fit and
+        4 warm solves: the step's actual outcome). The record is that evaluation's, mode
+        "joint", its `joint` dict the step's account (origin psi_k, the model's predicted
+        mean objective and l1 merit, the joint solve's status, iterations and CPU s); its
+        `cpu_s` includes the linearisation and the joint solve. A joint NLP that fails gives
+        a record of psi_k with the error and no states (never a cost)."""
+        psi = self.task.check_design(design)
+        t0 = time.process_time()
+        self.prepare_joint()  # outside a run's clock the runner has built it already
+        info: dict[str, Any] = {"origin": psi.tolist(), "radius": float(step.radius), "rho": float(step.rho)}
+        starts = [] if start is None else list(start.solutions)
+        n = len(self.task.ocp.initial_states)
+        if len(starts) != n or not all(s is not None and s.success for s in starts):
+            raise ValueError("a joint step needs a start record of its design with every state converged")
+        W, J, g, G = aero.design_linearisation(psi, self.task)
+        cpu_lin = time.process_time() - t0
+        lower, upper = self.task.design_box()
+        spread = step.radius * geometry.SEARCH_SPREAD
+        # the box as the step's bounds (never a step outside it), the trust region inside it
+        d_lo, d_hi = np.maximum(lower - psi, -spread), np.minimum(upper - psi, spread)
+        d_lo, d_hi = np.minimum(d_lo, 0.0), np.maximum(d_hi, 0.0)
+        js = self._joint.solve(W, J, g, G, starts, d_lo, d_hi, step.rho, max_cpu_s=step.max_cpu_s)
+        js.d = np.clip(js.d, d_lo, d_hi)  # IPOPT relaxes its bounds by 1e-8 relative
+        viol_model = np.maximum(g + G @ js.d, 0.0)
+        start_objective = float(np.mean([s.objective for s in starts]))
+        info.update(status=js.status, success=js.success, iterations=js.iterations, cpu_s=js.cpu_s,
+                    cpu_linearise_s=cpu_lin, start_objective=start_objective,
+                    start_merit=start_objective + step.rho * float(np.sum(np.maximum(g, 0.0))),
+                    model_objective=js.model, model_objectives=js.objectives.tolist(),
+                    model_merit=js.model + step.rho * float(np.sum(viol_model)),
+                    step_radius=float(np.max(np.abs(js.d) / geometry.SEARCH_SPREAD)),
+                    slack_max=float(np.max(js.slack, initial=0.0)))
+        if not js.success:
+            report = cons.constraint_report(g, aero.task_maps(psi, self.task)[2], psi)
+            return EvaluationRecord(task=self.task.name, fingerprint=self.task.fingerprint(), design=psi.tolist(),
+                                    cost=np.nan, states=[], constraints=report, g=g.tolist(),
+                                    feasible=bool(np.all(g <= 0.0)), cpu_s=time.process_time() - t0,
+                                    cpu_fit_s=cpu_lin, mode="joint", error=f"joint NLP: {js.status}", joint=info)
+        new = psi + js.d
+        rec = self.evaluate(new, start=replace(start, solutions=js.solutions), use_cache=False)
+        rec.mode, rec.joint = "joint", info
+        rec.cpu_s = time.process_time() - t0
+        return rec
 
     def attach_gradient(self, rec: EvaluationRecord, psi: np.ndarray) -> None:
         """Set rec.grad (18,) and rec.g_jac from its solutions (the implicit gradient of Phi

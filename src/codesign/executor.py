@@ -65,6 +65,8 @@ def _evaluate(ev: "Evaluator", req: "Request") -> "EvaluationRecord":
     kwargs: dict[str, Any] = {"gradient": True} if getattr(req, "gradient", False) else {}
     if getattr(req, "warm_stop", None) is not None:
         kwargs["warm_stop"] = req.warm_stop
+    if getattr(req, "joint", None) is not None:
+        kwargs["joint"] = req.joint
     return ev.evaluate(req.design, start=req.start, **kwargs)
 
 

@@ -62,6 +62,7 @@ def record_to_json(rec: EvaluationRecord) -> dict[str, Any]:
         "feasible": rec.feasible, "cpu_s": rec.cpu_s, "cpu_fit_s": rec.cpu_fit_s, "mode": rec.mode,
         "error": rec.error, "grad": rec.grad, "g_jac": rec.g_jac, "grad_states": rec.grad_states,
         "grad_errors": rec.grad_errors, "cpu_grad_s": rec.cpu_grad_s,
+        **({"joint": rec.joint} if rec.joint is not None else {}),
     })
 
 
@@ -83,7 +84,7 @@ def record_from_json(d: dict[str, Any]) -> EvaluationRecord:
         grad=None if d.get("grad") is None else np.asarray(d["grad"], dtype=float),
         g_jac=None if d.get("g_jac") is None else np.asarray(d["g_jac"], dtype=float),
         grad_states=list(d.get("grad_states", [])), grad_errors=list(d.get("grad_errors", [])),
-        cpu_grad_s=_float(d.get("cpu_grad_s", 0.0)),
+        cpu_grad_s=_float(d.get("cpu_grad_s", 0.0)), joint=d.get("joint"),
     )
 
 

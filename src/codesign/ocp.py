@@ -323,6 +323,8 @@ class GliderOCP:
         self.aero_fn = self._point_aero()
         compiled = compiled_point_aero(self.aero_fn)
         self.compiled_surrogate = compiled is not None
+        #: the point surrogate (z, W) -> (3,) as the NLP calls it: compiled, or `aero_fn` inlined
+        self.point_aero = compiled if compiled is not None else self.aero_fn
         point = (lambda zv: compiled(zv, W)) if compiled is not None else (lambda zv: self.aero_fn(zv, W))
         f, g, self.lbg, self.ubg, self.terminal = self._graph(V, W, xt, point)
         self.nlp = {"x": V, "p": ca.vertcat(W, xt), "f": f, "g": g}
@@ -352,6 +354,14 @@ class GliderOCP:
         tr = ca.vertcat(*sg.chebyshev_vector(sr, spec.degree_re))
         poly = tuple(ca.mtimes(ta.T, ca.mtimes(Wk, tr)) for Wk in Wm)
         return ca.Function("aero", [z, W], [ca.vertcat(*sg.blend(poly, z[0], env, spec, CASADI))])
+
+    def graph(self, V: Any, W: Any, xt: Any,
+              aero: Callable[[Any], Any]) -> tuple[Any, Any, np.ndarray, np.ndarray, Any]:
+        """This task's transcription over other symbols: (objective, g, lbg, ubg, terminal cost)
+        in the variables V (n_x), coefficients W (n_w, any expression) and target xt (7), the
+        surrogate at a point given by `aero(z)` (3,). The joint NLP (`codesign.joint_nlp`)
+        builds one per state with W an expression of the design step."""
+        return self._graph(V, W, xt, aero)
 
     def _graph(self, V: Any, W: Any, xt: Any,
                aero: Callable[[Any], Any]) -> tuple[Any, Any, np.ndarray, np.ndarray, Any]:
@@ -604,6 +614,15 @@ class GliderOCP:
                     "c": np.stack([v[i + 10:i + 13] for i in self.node0]), "N": N,
                     "segments": self.segments},
         )
+
+    def solution_of(self, v: np.ndarray, objective: float, lam_g: np.ndarray, lam_x: np.ndarray,
+                    x0: np.ndarray, status: str, success: bool, iterations: int, cpu_s: float) -> OCPSolution:
+        """An `OCPSolution` of this OCP from a primal point v (n_x,) and its multipliers found
+        by another NLP that contains this one (the joint NLP, `codesign.joint_nlp`)."""
+        sol = self._solution(np.asarray(v, dtype=float), {"f": objective, "lam_g": lam_g, "lam_x": lam_x},
+                             status, {"iter_count": iterations}, cpu_s, np.asarray(x0, dtype=float), True)
+        sol.success = bool(success)
+        return sol
 
     def _failed(self, x0: np.ndarray, status: str, cpu: float) -> OCPSolution:
         nan = np.full(1, np.nan)

@@ -25,7 +25,7 @@ import pandas as pd
 
 from . import figures
 from .rundata import (BUDGET_FRACTIONS, DETERMINISTIC, HEAD_TO_HEAD, TARGET_LEVELS, TASKS, best_at_fractions,
-                      final_phi, final_phi_reference, fixed_targets, fmt, generalisation_frame, head_to_head,
+                      final_phi, final_phi_reference, fixed_targets, ranked_objective, fmt, generalisation_frame, head_to_head,
                       load_bench, load_runs, reference_marked, reference_threshold,
                       paper_numbers, run_winning_sources, runs_frame,
                       seed_stats, standalone_gap, strategies_in, tasks_in, time_to_target, to_float, verify_states,
@@ -512,7 +512,8 @@ def _run_cells(r: dict[str, Any]) -> list[str]:
     gap = to_float(r.get("reference_gap"))
     ref = (r.get("score") or {}).get("reference") or {}
     ref_cell = fmt(r.get("phi_reference")) + ("" if not ref else "" if ref.get("verified") else " (not all verified)")
-    return [r["task"], r["strategy"], str(r["seed"]), f"{r['status']}{note}", ref_cell, fmt(r.get("phi")),
+    return [r["task"], r["strategy"], str(r["seed"]), f"{r['status']}{note}", ref_cell,
+            fmt(ranked_objective(r)), fmt(r.get("phi")),
             "n/a" if gap is None else f"{100 * gap:+.1f} %" + (" (marked)" if reference_marked(r) else ""),
             fmt(r.get("phi_run")), fmt(r.get("phi_standalone")), fmt(r.get("phi_cold")), fmt(r.get("phi_own")),
             fmt(r["search_best_phi"]), str(r.get("feasible") if r.get("feasible") is not None else "n/a"), costs,
@@ -522,15 +523,19 @@ def _run_cells(r: dict[str, Any]) -> list[str]:
 def _runs_lines(runs: list[dict[str, Any]]) -> list[str]:
     """One row per run (every seed): the pooled Phi and the values beside it, the search,
     its verification and the winning sources."""
-    L = ["## Runs", "", "| task | strategy | seed | status | Phi under NeuralFoil (pooled) | Phi (pooled) | gap | "
+    L = ["## Runs", "", "| task | strategy | seed | status | Phi under NeuralFoil (pooled) | "
+         "mean OCP objective (pooled, ranked model) | Phi (pooled) | gap | "
          "run's own score | standalone | "
          "cold only | own start | search best | feasible | per-state costs | evaluations | CPU s | stop | "
          "verified | local error max | Phi change (2x mesh) | max abs replay change | surrogate | winning sources |",
-         "| --- | --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- | ---: | ---: | --- "
+         "| --- | --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- | ---: | ---: | --- "
          "| --- | ---: | ---: | ---: | --- | --- |"]
     L += ["| " + " | ".join(_run_cells(r) + _verify_row_cells(r) + [_sources_cell(r)]) + " |" for r in runs]
     return L + ["", "Phi under NeuralFoil (pooled): score.json's phi_reference, the reference stage's Phi (what the "
-                "cost table ranks by; '(not all verified)' when a state's NeuralFoil winner failed its audit). Phi "
+                "cost table ranks by; '(not all verified)' when a state's NeuralFoil winner failed its audit). Mean "
+                "OCP objective: the same winners' mean over the states of the OCP objective (terminal plus running "
+                "cost, what the planner minimises and the simultaneous strategy's own objective; under NeuralFoil "
+                "when the run was scored so, else under the task surrogate). Phi "
                 "(pooled): score.json's Phi under the task surrogate. Gap: the first over the second, - 1 ('(marked)' "
                 "beyond the task's [verify] reference_change_max). Run's own score: the run's "
                 "result.json (its own starts only). Standalone: cold starts + design homotopy, what `codesign "
@@ -740,19 +745,22 @@ def _anytime_lines(runs: list[dict[str, Any]]) -> list[str]:
 
 
 def _head_to_head_lines(runs: list[dict[str, Any]]) -> list[str]:
-    """Per `HEAD_TO_HEAD` pair present: each run's final best-so-far Phi and the CPU s at
-    which the other strategy reaches it (issue #13: nested-sqp against nested-Adam)."""
+    """Per `HEAD_TO_HEAD` pair present: each run's final best-so-far Phi (or mean OCP objective)
+    and the CPU s at which the other strategy reaches it (issue #13: nested-sqp against
+    nested-Adam; issue #24: simultaneous against nested, on the mean OCP objective)."""
     L = []
-    for chal, ref in HEAD_TO_HEAD:
-        frame = head_to_head(runs, chal, ref)
+    for chal, ref, value, target in HEAD_TO_HEAD:
+        frame = head_to_head(runs, chal, ref, value)
         if frame.empty:
             continue
-        L += [f"## {chal} against {ref}: CPU s to the same Phi", "",
-              f"From the two runs' traces (each run's own best-so-far feasible Phi, not the pooled score). "
-              f"Target: {chal} reaches {ref}'s final Phi in at most a third of the CPU s {ref} took to reach it. "
-              f"'not reached': never within the run's budget.", "",
-              f"| task | seed | {ref}'s final Phi (reached at) | {chal}'s final Phi (reached at) | "
-              f"{chal} reaches {ref}'s final at | {chal}'s time / {ref}'s (target <= 0.33) | "
+        what = "Phi" if value == "phi" else "mean OCP objective"
+        L += [f"## {chal} against {ref}: CPU s to the same {what}", "",
+              f"From the two runs' traces (each run's own best-so-far feasible {what} under the task surrogate, "
+              f"not the pooled score). Target: {chal} reaches {ref}'s final {what} in at most "
+              f"{'a third' if abs(target - 1 / 3) < 1e-12 else 'a fifth' if abs(target - 0.2) < 1e-12 else f'{target:g} x'} "
+              f"of the CPU s {ref} took to reach it. 'not reached': never within the run's budget.", "",
+              f"| task | seed | {ref}'s final {what} (reached at) | {chal}'s final {what} (reached at) | "
+              f"{chal} reaches {ref}'s final at | {chal}'s time / {ref}'s (target <= {target:.2f}) | "
               f"{ref} reaches {chal}'s final at |", "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
         for _, r in frame.iterrows():
             ratio = r["chal_to_ref"] / r["ref_cpu"] if r["ref_cpu"] > 0 else float("nan")

@@ -39,7 +39,7 @@ VALIDATION = "validation.json"
 SCORE_KEYS = ("phi", "phi_reference", "reference_gap", "phi_run", "phi_cold", "phi_standalone", "phi_own",
               "feasible", "pool", "score", "verify", "final_record", "reference_record", "scored", "note")
 #: the strategies whose result does not depend on the seed (each is run once, seed 0)
-DETERMINISTIC = ("fixed", "sequential", "nested", "nested-sqp")
+DETERMINISTIC = ("fixed", "sequential", "nested", "nested-sqp", "simultaneous")
 #: the anytime targets: fractions below Fixed's pooled Phi
 TARGET_LEVELS = (0.05, 0.10, 0.20)
 #: the fractions of the budget at which the anytime view reads the best-so-far Phi
@@ -214,6 +214,20 @@ def ranked_phi(r: dict[str, Any]) -> float | None:
     return ref if ref is not None else final_phi(r)
 
 
+def mean_objective(record: dict[str, Any] | None) -> float | None:
+    """The mean over the states of a saved record's OCP objective (None unless every state has one)."""
+    values = [to_float(s.get("objective")) for s in (record or {}).get("states") or []]
+    return float(np.mean(values)) if values and all(v is not None for v in values) else None
+
+
+def ranked_objective(r: dict[str, Any]) -> float | None:
+    """The pooled winners' mean OCP objective under the model the run is ranked by (`ranked_phi`):
+    score.json's reference_record when the run was scored under NeuralFoil, else its final_record."""
+    if final_phi_reference(r) is not None:
+        return mean_objective(r.get("reference_record"))
+    return mean_objective(r.get("final_record")) if final_phi(r) is not None else None
+
+
 def shown_record(r: dict[str, Any]) -> tuple[dict[str, Any] | None, str]:
     """The record whose trajectories a figure draws, and its model: the reference stage's winners
     (score.json's reference_record) when saved, else the task surrogate's (final_record)."""
@@ -361,17 +375,18 @@ def standalone_gap(r: dict[str, Any]) -> float | None:
 
 # ------------------------------------------------------------------ tidy frames and seed statistics
 #: the numeric columns of `runs_frame`
-RUN_VALUES = ("phi", "phi_reference", "reference_gap", "phi_run", "phi_standalone", "phi_cold", "phi_own",
-              "search_best_phi", "n_evaluations", "cpu_used_s", "budget_cpu_s")
+RUN_VALUES = ("phi", "phi_reference", "objective", "reference_gap", "phi_run", "phi_standalone", "phi_cold",
+              "phi_own", "search_best_phi", "n_evaluations", "cpu_used_s", "budget_cpu_s")
 
 
 def runs_frame(runs: list[dict[str, Any]]) -> pd.DataFrame:
     """The tidy table of runs: one row per (task, strategy, seed), its status and
     `RUN_VALUES` (``phi`` / ``phi_reference`` are the pooled Phi of a complete run's feasible
-    final design under the task surrogate / NeuralFoil, else NaN)."""
+    final design under the task surrogate / NeuralFoil, else NaN; ``objective`` its pooled
+    winners' mean OCP objective under the ranked model, `ranked_objective`)."""
     rows = [{"task": r["task"], "strategy": r["strategy"], "seed": r["seed"], "status": r["status"],
              **{k: to_float(r.get(k)) for k in RUN_VALUES}, "phi": final_phi(r),
-             "phi_reference": final_phi_reference(r)} for r in runs]
+             "phi_reference": final_phi_reference(r), "objective": ranked_objective(r)} for r in runs]
     frame = pd.DataFrame(rows, columns=["task", "strategy", "seed", "status", *RUN_VALUES])
     return frame.astype({k: float for k in RUN_VALUES})
 
@@ -412,6 +427,16 @@ def best_curve(trace: list[dict[str, str]]) -> tuple[np.ndarray, np.ndarray]:
     pts = [(to_float(row.get("cpu_s")), to_float(row.get("best_phi"))) for row in trace]
     pts = [(c, b) for c, b in pts if c is not None and b is not None]
     return np.array([c for c, _ in pts], dtype=float), np.array([b for _, b in pts], dtype=float)
+
+
+def objective_curve(trace: list[dict[str, str]]) -> tuple[np.ndarray, np.ndarray]:
+    """(CPU s, best-so-far mean OCP objective) over a trace's converged feasible rows (empty for a
+    trace written before the objective column existed)."""
+    pts = [(to_float(row.get("cpu_s")), to_float(row.get("objective"))) for row in trace
+           if row.get("feasible") == "1" and row.get("ok") == "1"]
+    pts = [(c, v) for c, v in pts if c is not None and v is not None]
+    cpu = np.array([c for c, _ in pts], dtype=float)
+    return cpu, np.minimum.accumulate(np.array([v for _, v in pts], dtype=float)) if pts else np.array([])
 
 
 def best_at(cpu: np.ndarray, best: np.ndarray, at: np.ndarray) -> np.ndarray:
@@ -467,16 +492,22 @@ def time_to_target(runs: list[dict[str, Any]], targets: dict[str, dict[float, fl
 #: (challenger, reference) pairs of the head-to-head table: the second-order upper level against
 #: Adam on the same implicit gradients (issue #13's target: the challenger reaches the
 #: reference's final Phi in at most a third of the reference's CPU time)
-HEAD_TO_HEAD = (("nested-sqp", "nested"),)
+#: (challenger, reference, value, target): the head-to-head sections, the challenger's CPU s to the
+#: reference's final best-so-far `value` ("phi" or "objective", the mean OCP objective) at most
+#: `target` times the reference's own (issue #13: nested-sqp; issue #24: simultaneous)
+HEAD_TO_HEAD = (("nested-sqp", "nested", "phi", 1 / 3), ("simultaneous", "nested", "objective", 1 / 5))
+CURVES = {"phi": best_curve, "objective": objective_curve}
 
 
-def head_to_head(runs: list[dict[str, Any]], challenger: str, reference: str) -> pd.DataFrame:
+def head_to_head(runs: list[dict[str, Any]], challenger: str, reference: str, value: str = "phi") -> pd.DataFrame:
     """Per (task, seed) where both strategies have a complete run, from their traces (each run's
-    own best-so-far feasible Phi, not the pooled score): ``ref_final`` and ``chal_final`` (the
-    final best-so-far), ``ref_cpu`` and ``chal_cpu`` (the CPU s at which each first reached
-    its own final), ``chal_to_ref`` (CPU s at which the challenger first reached the
-    reference's final; NaN if never) and ``ref_to_chal`` (the other way round)."""
-    done = {(r["task"], r["strategy"], r["seed"]): best_curve(r["trace"]) for r in _complete(runs)}
+    own best-so-far feasible `value`, Phi or the mean OCP objective, not the pooled score):
+    ``ref_final`` and ``chal_final`` (the final best-so-far), ``ref_cpu`` and ``chal_cpu`` (the
+    CPU s at which each first reached its own final), ``chal_to_ref`` (CPU s at which the
+    challenger first reached the reference's final; NaN if never) and ``ref_to_chal`` (the
+    other way round)."""
+    curve = CURVES[value]
+    done = {(r["task"], r["strategy"], r["seed"]): curve(r["trace"]) for r in _complete(runs)}
     rows = []
     for (task, strategy, seed), (ref_c, ref_b) in done.items():
         if strategy != reference or (task, challenger, seed) not in done or not len(ref_b):

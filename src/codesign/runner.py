@@ -61,7 +61,7 @@ from .scoring import Scorer
 from .task import load_task
 from .verify import Verifier
 
-TRACE_COLUMNS = ["strategy", "task", "seed", "eval", "cpu_s", "phi", "best_phi", "feasible", "ok",
+TRACE_COLUMNS = ["strategy", "task", "seed", "eval", "cpu_s", "phi", "best_phi", "objective", "feasible", "ok",
                  "status", "error", "max_violation", "n_converged", "eval_cpu_s", "mode", "design"]
 
 
@@ -474,6 +474,8 @@ class Search:
         entry = {"eval": self.n, "cpu_s": cpu, "gradient": bool(req.gradient)}
         if req.warm_stop is not None:
             entry["warm_stop"] = dataclasses.asdict(req.warm_stop)
+        if req.joint is not None:
+            entry["joint"] = dataclasses.asdict(req.joint)
         journal.append_json(self.out / JOURNAL, {**entry, "row": row, "record": journal.record_to_json(rec)})
         journal.append_line(self.out / TRACE, _csv_text([row], header=False))
         if self.log:
@@ -536,6 +538,7 @@ def _run(strategy: str, ev: Evaluator, budget_cpu_s: float, seed: int, out: Path
     s = strat.create(strategy, ev.task, seed=seed, **options)
     # one-off builds stay off the clock for every strategy alike (the solvers: Evaluator._warmup)
     gradient_setup = ev.prepare_gradient() if type(s).uses_gradient else 0.0
+    joint_setup = ev.prepare_joint() if type(s).uses_joint else 0.0
     serial = SerialExecutor(ev)
     remote = None
     if executor == "dask":
@@ -568,6 +571,7 @@ def _run(strategy: str, ev: Evaluator, budget_cpu_s: float, seed: int, out: Path
     payload = {**result.summary(), "machine": machine_info(), "task_fingerprint": scoring_ev.task.fingerprint(),
                **({"search_surrogate": searched} if searched else {}),
                "compile_cpu_s": scoring_ev.compile_cpu_s, "gradient_setup_cpu_s": round(gradient_setup, 3),
+               **({"joint_setup_cpu_s": round(joint_setup, 3)} if type(s).uses_joint else {}),
                "workers": workers, "executor": executor, "replayed_evaluations": len(saved.entries),
                "charged_after_last_row_s": round(saved.offset - saved.last_row, 3),
                "uncharged_bound": f"a kill loses at most {HEARTBEAT_S:g} s of wall time of work (the heartbeat "
@@ -661,8 +665,11 @@ def _replayed(entry: dict[str, Any], req: strat.Request, out: Path) -> Evaluatio
     rec.solutions = journal.load_solutions(_solutions_path(out, int(entry["eval"])))
     asked = geometry.validate_design(req.design)
     stop = None if req.warm_stop is None else dataclasses.asdict(req.warm_stop)
-    if (not np.array_equal(asked, np.asarray(rec.design)) or bool(req.gradient) != bool(entry["gradient"])
-            or stop != entry.get("warm_stop")):
+    joint = None if req.joint is None else dataclasses.asdict(req.joint)
+    # a joint step's record is of the design it reached; the request names where it started
+    answered = rec.joint["origin"] if joint is not None and rec.joint is not None else rec.design
+    if (not np.array_equal(asked, np.asarray(answered)) or bool(req.gradient) != bool(entry["gradient"])
+            or stop != entry.get("warm_stop") or joint != entry.get("joint")):
         raise ResumeError(
             f"{out}: cannot resume: evaluation {entry['eval']} of the saved run was of a different "
             f"design than the strategy asks for now (is the strategy deterministic given its seed?). "
@@ -695,6 +702,8 @@ def _row(strategy: str, task: str, seed: int, n: int, cpu: float, rec: Evaluatio
     return {"strategy": strategy, "task": task, "seed": seed, "eval": n, "cpu_s": f"{cpu:.4f}",
             "phi": "" if not rec.ok else f"{rec.cost:.10g}",
             "best_phi": "" if not np.isfinite(best_phi) else f"{best_phi:.10g}",
+            # the mean OCP objective (what the planner minimises; the simultaneous strategy's own objective)
+            "objective": "" if not rec.ok else f"{np.mean([s.objective for s in rec.states]):.10g}",
             "feasible": int(rec.feasible), "ok": int(rec.ok), "status": status_of(rec),
             "error": rec.error or ";".join(s.status for s in rec.states if not s.converged),
             "max_violation": f"{rec.constraints.get('max_violation', float('nan')):.6g}",

@@ -35,7 +35,7 @@ from typing import Any, Callable, ClassVar, Sequence
 import numpy as np
 
 from .. import STRATEGY_ENTRY_POINTS, geometry
-from ..evaluator import EvaluationRecord, WarmStop
+from ..evaluator import EvaluationRecord, JointStep, WarmStop
 from ..task import Task
 
 ENTRY_POINT_GROUP = STRATEGY_ENTRY_POINTS
@@ -45,12 +45,16 @@ ENTRY_POINT_GROUP = STRATEGY_ENTRY_POINTS
 class Request:
     """Evaluate `design`; warm-start its OCPs from `start` (a previous record) if given;
     `gradient=True` also asks for dPhi/dpsi (gradient-based strategies); `warm_stop` ends the
-    warm solves early (`codesign.ocp.WarmStop`: an inexact method's tracked inner solutions)."""
+    warm solves early (`codesign.ocp.WarmStop`: an inexact method's tracked inner solutions);
+    `joint` asks for one simultaneous step from `design` (`codesign.joint_nlp.JointStep`,
+    `Evaluator.joint_step`: `start` must then be a record of `design` with every state
+    converged, and the answer is the record of the design the step reaches)."""
 
     design: np.ndarray
     start: EvaluationRecord | None = None
     gradient: bool = False
     warm_stop: WarmStop | None = None
+    joint: JointStep | None = None
 
 
 def best_of(records: list[EvaluationRecord],
@@ -84,6 +88,9 @@ class Strategy(ABC):
     #: True when the strategy asks for gradients: the runner then builds the Evaluator's
     #: one-off gradient machinery before its clock starts (`Evaluator.prepare_gradient`).
     uses_gradient: ClassVar[bool] = False
+    #: True when the strategy asks for joint steps (`Request.joint`): the runner then builds the
+    #: Evaluator's joint NLP before its clock starts (`Evaluator.prepare_joint`).
+    uses_joint: ClassVar[bool] = False
 
     def __init__(self, task: Task, seed: int = 0, **options: Any):
         self.task = task
