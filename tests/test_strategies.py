@@ -306,6 +306,10 @@ def test_a_killed_run_resumes_from_its_journal(run_output, short_evaluator, tmp_
     shutil.copy(src / runner.META, dst / runner.META)
     shutil.copytree(src / runner.SOLUTIONS, dst / runner.SOLUTIONS)
     (dst / runner.JOURNAL).write_text("".join(lines[:keep]))
+    if (src / runner.BUDGET_ANSWERS).is_file():
+        # a kill leaves the budget answers the strategy was given (one per joint step for
+        # simultaneous): the replay gives them again, so its asks are the saved ones
+        shutil.copy(src / runner.BUDGET_ANSWERS, dst / runner.BUDGET_ANSWERS)
     res = runner.run(run_output.name, "perching", budget_for(run_output.name), SEED, dst, evaluator=short_evaluator)
     assert res.resumed == "resumed"
     rows = list(csv.DictReader(open(dst / "trace.csv", newline="")))

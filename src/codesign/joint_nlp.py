@@ -20,20 +20,25 @@ collocation point with flow z
     A(z; W_k + J_k d) = A(z; W_k) + B(z) d,    B(z)[:, j] = A(z; J_k[:, j]) - A(z; 0)  (3 x n_d),
 
 exactly. A(z; W_k) is the task's compiled point surrogate (`GliderOCP.point_aero`); the
-design-step basis B is expanded to first order about the start trajectory's flow z_k at that
-point, B(z) ~ B(z_k) + B'(z_k)(z - z_k), its values and slopes computed numerically before
-each solve (`step_basis_function`). So d enters the NLP bilinearly with the flow and the
-Hessian's design rows are the multipliers times constants: an IPOPT iteration costs about that of the S separate
-OCPs. (Inlining A(z; W_k + J_k d) instead, 819 coefficients per point each a function of d,
-took 11 GB and minutes to build the perching NLP's Hessian; lifting B(z) as variables made
-the constraint Jacobian 5x slower per iteration on the short task, 135 against 16 ms.) The
-neglected term is of order |z - z_k|^2 |d|; the strategy's trust-region ratio measures it with
-everything else. The elastic slacks s keep the NLP feasible when psi_k violates a linearised
+design-step basis B is taken at the start trajectory's flow z_k at that point, B(z) ~ B(z_k)
+(computed numerically before each solve, `step_basis_function`), and the step's change of
+(CL, CD, CM) there is lifted as 3 variables q = B(z_k) d, so that d enters the NLP linearly,
+in those rows only: the Hessian is the S separate OCPs' and only MUMPS pays for the coupling.
+The neglected term, (B(z) - B(z_k)) d, is of order |z - z_k| |d|; the strategy's trust-region
+ratio measures it with everything else. Measured at NACA 4412 (`benchmarks/joint_nlp.py`,
+reports/joint_nlp.md): perching, radius 0.25 / 1, 24.9 / 37.1 CPU s a joint solve, actual
+decrease 1.71 / 4.39 (ratios 0.63 / 0.52), against `first_order=True` (B expanded to first
+order about z_k: bilinear in z and d) 40.0 / 47.9 s, 1.52 / 1.22 (0.37 / 0.06), its Hessian
+4x the cost; landing, 28.3 / 33.6 s, 5.31 / 6.01 against 48.5 / 57.7 s, 5.31 / 7.80. Writing
+A(z; W_k + J_k d) inline at each point (819 coefficients a point, each a function of d) took
+11 GB and minutes to build the perching NLP's Hessian; lifting B(z) itself (54 variables a
+point) made the constraint Jacobian 5x slower per iteration (short task, 135 against 16 ms).
+The elastic slacks s keep the NLP feasible when psi_k violates a linearised
 constraint (Fletcher's S-l1-QP, here on the full NLP); rho is the l1 merit's weight. At d = 0
 (r = 0) the NLP splits into the S separate OCPs at W_k.
 
 The NLP is built once per task (its parameters are W_k, g_k, G_k, the targets, each state's
-expansion of B and rho);
+B at its start's flow, and rho);
 nothing here knows about designs, NeuralFoil, the Evaluator or the clock.
 """
 
@@ -149,8 +154,10 @@ class JointNLP:
     `n_design` design parameters, `n_upper` upper constraints. Build once; `solve` per outer
     iteration."""
 
-    def __init__(self, ocp: GliderOCP, n_states: int, n_design: int, n_upper: int):
+    def __init__(self, ocp: GliderOCP, n_states: int, n_design: int, n_upper: int, lift_step: bool = True,
+                 first_order: bool = False):
         self.ocp, self.S, self.n_d, self.n_g = ocp, int(n_states), int(n_design), int(n_upper)
+        self.lift_step, self.first_order = lift_step, first_order
         n_w, S, n_d = ocp.n_w, self.S, self.n_d
         #: the collocation points in the order the transcription visits them (`GliderOCP.graph`)
         self.points = np.array(sorted(int(i) for i in np.concatenate([ocp.node0, ocp.mid0])))
@@ -173,6 +180,7 @@ class JointNLP:
         for i, (xt, E) in enumerate(zip(xts, Es)):
             V = ca.SX.sym(f"v{i}", ocp.n_x)
             seen = [0]
+            steps: list[tuple[Any, Any]] = []
 
             def aero(zv: Any) -> Any:
                 # A(z; W_k + J_k d) = A(z; W_k) + B(z) d (the surrogate is affine in W), with the
@@ -180,8 +188,15 @@ class JointNLP:
                 e = E[:, seen[0]]
                 seen[0] += 1
                 dz = zv - e[0:2]
-                Bz = e[2:2 + 3 * n_d] + e[2 + 3 * n_d:2 + 6 * n_d] * dz[0] + e[2 + 6 * n_d:2 + 9 * n_d] * dz[1]
-                return ocp.point_aero(zv, Wk) + ca.mtimes(ca.reshape(Bz, 3, n_d), d)
+                Bz = e[2:2 + 3 * n_d]
+                if self.first_order:
+                    Bz = Bz + e[2 + 3 * n_d:2 + 6 * n_d] * dz[0] + e[2 + 6 * n_d:2 + 9 * n_d] * dz[1]
+                change = ca.mtimes(ca.reshape(Bz, 3, n_d), d)
+                if not self.lift_step:
+                    return ocp.point_aero(zv, Wk) + change
+                q = ca.SX.sym(f"q{i}_{len(steps)}", 3)  # the step's change of (CL, CD, CM) here, lifted
+                steps.append((q, change))
+                return ocp.point_aero(zv, Wk) + q
 
             f_i, g_i, lo, hi, _ = ocp.graph(V, Wk, xt, aero)
             if seen[0] != n_pts:
@@ -191,6 +206,12 @@ class JointNLP:
             gs.append(g_i)
             lbg.append(lo)
             ubg.append(hi)
+            if self.lift_step:
+                Q = ca.vertcat(*[q for q, _ in steps])
+                xs.append(Q)
+                gs.append(Q - ca.vertcat(*[c for _, c in steps]))
+                lbg.append(np.zeros(Q.shape[0]))
+                ubg.append(np.zeros(Q.shape[0]))
         gs.append(gk + ca.mtimes(Gk, d) - s)
         lbg.append(np.full(self.n_g, -np.inf))
         ubg.append(np.zeros(self.n_g))
@@ -200,9 +221,10 @@ class JointNLP:
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
         self.parts_fn = ca.Function("joint_parts", [x, p], [ca.vertcat(*fs)])
         n_c = len(ocp.lbg)
-        #: offsets of each state's variables in x, and of its rows in g
-        self.x_off = n_d + self.n_g + np.arange(S) * ocp.n_x
-        self.g_off = np.arange(S) * n_c
+        self.n_q = 3 * n_pts if self.lift_step else 0
+        #: offsets of each state's variables in x (V_i, then its lifted changes), and of its rows in g
+        self.x_off = n_d + self.n_g + np.arange(S) * (ocp.n_x + self.n_q)
+        self.g_off = np.arange(S) * (n_c + self.n_q)
         self._solvers: dict[float | None, Any] = {}
         self._deadline = _Deadline(x.shape[0], len(self.lbg), p.shape[0])
 
@@ -254,13 +276,14 @@ class JointNLP:
         lb, ub = [np.asarray(d_lower, dtype=float), np.zeros(self.n_g)], [np.asarray(d_upper, dtype=float),
                                                                           np.full(self.n_g, np.inf)]
         v0, lam_g0, lam_x0 = [np.zeros(self.n_d), np.maximum(np.asarray(g, dtype=float), 0.0)], [], [np.zeros(self.n_d + self.n_g)]
+        q0 = np.zeros(self.n_q)  # d = 0 at the start: no change
         for sol in starts:
             lo, hi = self.ocp.bounds(sol.x0)
-            lb.append(lo)
-            ub.append(hi)
-            v0.append(sol.primal)
-            lam_g0.append(sol.lam_g)
-            lam_x0.append(sol.lam_x)
+            lb += [lo, q0 - np.inf]
+            ub += [hi, q0 + np.inf]
+            v0 += [sol.primal, q0]
+            lam_g0 += [sol.lam_g, q0]
+            lam_x0 += [sol.lam_x, q0]
         lam_g0.append(np.zeros(self.n_g))
         args = {"x0": np.concatenate(v0), "p": p, "lbx": np.concatenate(lb), "ubx": np.concatenate(ub),
                 "lbg": self.lbg, "ubg": self.ubg, "lam_g0": np.concatenate(lam_g0),
@@ -293,4 +316,4 @@ class JointNLP:
                                      cpu / self.S)
                 for i, (a, b) in enumerate(zip(self.x_off, self.g_off))]
         return JointSolution(status, success, int(stats.get("iter_count", -1)), cpu, d, slack, objectives,
-                             float(np.mean(objectives)), sols, lam_g[self.S * n_c:])
+                             float(np.mean(objectives)), sols, lam_g[self.S * (n_c + self.n_q):])
