@@ -12,6 +12,7 @@ import pytest
 from codesign import aerodynamics as aero
 from codesign import geometry, journal
 from codesign.evaluator import JointStep
+from codesign.task import load_task
 from codesign.strategies.simultaneous import SimultaneousStrategy, mean_objective, merit, trust_region_update
 
 
@@ -36,8 +37,16 @@ def test_design_linearisation_matches_central_differences_of_the_fit(short_task,
         assert np.allclose(G[:, j], dg, rtol=1e-5, atol=1e-8 * np.abs(dg).max()), j
 
 
-def test_joint_nlp_at_zero_radius_reproduces_the_separate_ocps(short_evaluator, naca_record, linearisation):
-    ev, W, (_, J, g, G) = short_evaluator, naca_record.W, linearisation
+def test_joint_nlp_at_zero_radius_reproduces_the_4_separate_ocps(linearisation):
+    """The short mesh with the perching task's 4 initial states (the short task has 2)."""
+    from conftest import short_perching
+    from codesign.evaluator import Evaluator
+
+    ev = Evaluator(short_perching(initial_states=load_task("perching").ocp.initial_states))
+    naca_record = ev.evaluate(geometry.NACA4412)
+    assert naca_record.ok and len(naca_record.solutions) == 4
+    W, (_, J, g, G) = naca_record.W, linearisation  # the fit does not depend on the states
+    assert np.array_equal(W, linearisation[0])
     ev.prepare_joint()
     tol = 1e-10
     separate = [ev.ocp.solve(W, s.x0, s, warm=True, tol=tol) for s in naca_record.solutions]
@@ -106,6 +115,9 @@ def test_trust_region_update_rules():
 def test_a_joint_step_needs_a_converged_start(short_evaluator, naca_record):
     with pytest.raises(ValueError, match="start record"):
         short_evaluator.evaluate(geometry.NACA4412, start=None, joint=JointStep(0.5))
+    other = np.asarray(naca_record.design) + 0.01 * geometry.SEARCH_SPREAD
+    with pytest.raises(ValueError, match="start record of its design"):
+        short_evaluator.evaluate(other, start=naca_record, joint=JointStep(0.5))
     with pytest.raises(ValueError, match="radius"):
         JointStep(-1.0)
 

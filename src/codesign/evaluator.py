@@ -192,8 +192,9 @@ class Evaluator:
 
     def prepare_joint(self) -> float:
         """Build the simultaneous strategy's joint NLP (`codesign.joint_nlp.JointNLP`: the
-        design step and the task's 4 trajectories, the surrogate inlined and linear in the
-        step; IPOPT generating its derivatives) once, off the clock like `prepare_gradient`.
+        design step and the task's 4 trajectories, the surrogate linear in the step; IPOPT
+        generating its derivatives: about 50 CPU s on perching) once, off the clock like
+        `prepare_gradient`.
         Returns the CPU seconds spent (0 when already built)."""
         if self._joint is not None:
             return 0.0
@@ -338,7 +339,8 @@ class Evaluator:
         info: dict[str, Any] = {"origin": psi.tolist(), "radius": float(step.radius), "rho": float(step.rho)}
         starts = [] if start is None else list(start.solutions)
         n = len(self.task.ocp.initial_states)
-        if len(starts) != n or not all(s is not None and s.success for s in starts):
+        if (len(starts) != n or not all(s is not None and s.success for s in starts)
+                or not np.array_equal(np.asarray(start.design), psi)):
             raise ValueError("a joint step needs a start record of its design with every state converged")
         W, J, g, G = aero.design_linearisation(psi, self.task)
         cpu_lin = time.process_time() - t0
@@ -364,7 +366,7 @@ class Evaluator:
                                     cost=np.nan, states=[], constraints=report, g=g.tolist(),
                                     feasible=bool(np.all(g <= 0.0)), cpu_s=time.process_time() - t0,
                                     cpu_fit_s=cpu_lin, mode="joint", error=f"joint NLP: {js.status}", joint=info)
-        new = psi + js.d
+        new = np.clip(psi + js.d, lower, upper)  # psi + (bound - psi) can round past the bound
         rec = self.evaluate(new, start=replace(start, solutions=js.solutions), use_cache=False)
         rec.mode, rec.joint = "joint", info
         rec.cpu_s = time.process_time() - t0
