@@ -130,3 +130,31 @@ def test_a_joint_solve_stops_at_its_cpu_cap_as_a_recorded_failure(short_evaluato
     s.tell([], [naca_record])
     s.tell([s.ask()[0]], [rec])
     assert s.accepted is naca_record and not s.trace_info[-1]["accepted"] and s.radius == 0.125
+
+
+def test_a_step_rejected_for_its_constraints_is_retried_with_a_second_order_correction(
+        short_evaluator, short_task):
+    """The same step's outcome made to violate the L/D margin by 0.05 more than its linearisation
+    said: rejected, the radius kept, the next step asks for the observed error as a shift of the
+    linearised constraints (and the Evaluator applies it); a second rejection then shrinks."""
+    s = SimultaneousStrategy(short_task, radius=0.5)
+    _, cold = _step(short_evaluator, s)
+    req = s.ask()[0]
+    rec = short_evaluator.evaluate(req.design, start=req.start, joint=req.joint)
+    g = np.asarray(rec.joint["model_g"])
+    g[1] = 0.05  # the L/D margin violated
+    bad = replace(rec, g=g.tolist())
+    s.tell([req], [bad])
+    info = s.trace_info[-1]
+    assert not info["accepted"] and info["second_order_correction"] and s.radius == 0.5
+    shift = np.asarray(s.g_shift)
+    assert shift == pytest.approx(g - np.asarray(rec.joint["model_g"]), abs=1e-12) and shift[1] > 0
+    retry = s.ask()[0]
+    assert retry.joint.g_shift == s.g_shift and retry.joint.radius == 0.5 and retry.start is cold
+    again = short_evaluator.evaluate(retry.design, start=retry.start, joint=retry.joint)
+    assert again.joint["g_shift"] == list(s.g_shift)
+    assert np.asarray(again.joint["model_g"])[1] <= 1e-6  # the corrected linearisation is satisfied
+    worse = replace(again, states=[replace(st, objective=st.objective + 100.0) for st in again.states])
+    s.tell([retry], [worse])
+    assert not s.trace_info[-1]["accepted"] and not s.trace_info[-1]["second_order_correction"]
+    assert s.radius < 0.5 and s.g_shift is None

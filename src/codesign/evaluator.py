@@ -349,15 +349,18 @@ class Evaluator:
         # the box as the step's bounds (never a step outside it), the trust region inside it
         d_lo, d_hi = np.maximum(lower - psi, -spread), np.minimum(upper - psi, spread)
         d_lo, d_hi = np.minimum(d_lo, 0.0), np.maximum(d_hi, 0.0)
-        js = self._joint.solve(W, J, g, G, starts, d_lo, d_hi, step.rho, max_cpu_s=step.max_cpu_s)
+        g_model = g if step.g_shift is None else g + np.asarray(step.g_shift, dtype=float)
+        js = self._joint.solve(W, J, g_model, G, starts, d_lo, d_hi, step.rho, max_cpu_s=step.max_cpu_s)
         js.d = np.clip(js.d, d_lo, d_hi)  # IPOPT relaxes its bounds by 1e-8 relative
-        viol_model = np.maximum(g + G @ js.d, 0.0)
+        viol_model = np.maximum(g_model + G @ js.d, 0.0)
         start_objective = float(np.mean([s.objective for s in starts]))
         info.update(status=js.status, success=js.success, iterations=js.iterations, cpu_s=js.cpu_s,
                     cpu_linearise_s=cpu_lin, start_objective=start_objective,
                     start_merit=start_objective + step.rho * float(np.sum(np.maximum(g, 0.0))),
                     model_objective=js.model, model_objectives=js.objectives.tolist(),
                     model_merit=js.model + step.rho * float(np.sum(viol_model)),
+                    model_g=(g_model + G @ js.d).tolist(),
+                    g_shift=None if step.g_shift is None else list(step.g_shift),
                     step_radius=float(np.max(np.abs(js.d) / geometry.SEARCH_SPREAD)),
                     slack_max=float(np.max(js.slack, initial=0.0)))
         if not js.success:

@@ -86,11 +86,14 @@ class JointStep:
     step d obeys |d_j| <= radius x spread_j, and the design box) and the l1 merit's weight
     `rho` (objective units per unit of constraint violation); `max_cpu_s` caps the joint solve's
     CPU seconds (a strategy passes what is left of its budget: a solve cut there is a failed
-    step, never a longer run; None: the task's `max_cpu_time` per state)."""
+    step, never a longer run; None: the task's `max_cpu_time` per state); `g_shift` (n_g,)
+    is added to the linearised upper constraints, g_k + g_shift + G_k d <= s (a second-order
+    correction: the linearisation's error observed at a rejected step)."""
 
     radius: float
     rho: float = 1e4
     max_cpu_s: float | None = None
+    g_shift: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.radius) and self.radius >= 0 and np.isfinite(self.rho) and self.rho >= 0):

@@ -475,7 +475,7 @@ class Search:
         if req.warm_stop is not None:
             entry["warm_stop"] = dataclasses.asdict(req.warm_stop)
         if req.joint is not None:
-            entry["joint"] = dataclasses.asdict(req.joint)
+            entry["joint"] = journal.json_safe(dataclasses.asdict(req.joint))
         journal.append_json(self.out / JOURNAL, {**entry, "row": row, "record": journal.record_to_json(rec)})
         journal.append_line(self.out / TRACE, _csv_text([row], header=False))
         if self.log:
@@ -665,7 +665,7 @@ def _replayed(entry: dict[str, Any], req: strat.Request, out: Path) -> Evaluatio
     rec.solutions = journal.load_solutions(_solutions_path(out, int(entry["eval"])))
     asked = geometry.validate_design(req.design)
     stop = None if req.warm_stop is None else dataclasses.asdict(req.warm_stop)
-    joint = None if req.joint is None else dataclasses.asdict(req.joint)
+    joint = None if req.joint is None else journal.json_safe(dataclasses.asdict(req.joint))
     # a joint step's record is of the design it reached; the request names where it started
     answered = rec.joint["origin"] if joint is not None and rec.joint is not None else rec.design
     if (not np.array_equal(asked, np.asarray(answered)) or bool(req.gradient) != bool(entry["gradient"])

@@ -16,8 +16,13 @@ With the predicted decrease pred = M(psi_k) - m_k(d) and the actual one
 ared = M(psi_k) - M(psi_k + d), the ratio q = ared / pred decides (Nocedal & Wright,
 Algorithm 4.1): the step is accepted when q > eta; r shrinks to a quarter of the step when
 q < 1/4 (or the step failed), and doubles (up to `radius_max`) when q > 3/4 and the step
-reached the boundary. The search ends when r < `radius_min`, when the predicted decrease is
-below `ftol` relative to M, or after `iterations` joint steps.
+reached the boundary. A step rejected because the upper constraints came out more violated
+than their linearisation said (the L/D margin, NeuralFoil's, is the one that does) is first
+tried again from the same design at the same radius with a second-order correction: the
+linearisation's observed error e = g(psi_k + d) - (g_k + G_k d) added to it, g_k + e + G_k d <= s
+(Nocedal & Wright, section 18.3; once per rejection); only when that step fails too does r
+shrink. The search ends when r < `radius_min`, when the predicted decrease is below `ftol`
+relative to M, or after `iterations` joint steps.
 
 The joint solve is work inside an evaluation request (`Request.joint`), so the runner's
 clock, journal and resume charge and replay it like any evaluation; it is capped by what is
@@ -78,6 +83,8 @@ class SimultaneousStrategy(Strategy):
         self.radius, self.radius_min, self.radius_max = float(radius), float(radius_min), float(radius_max)
         self.eta, self.rho, self.ftol, self.iterations = float(eta), float(rho), float(ftol), int(iterations)
         self.accepted: EvaluationRecord | None = None
+        #: the second-order correction of the next step's linearised constraints (None: none)
+        self.g_shift: tuple[float, ...] | None = None
         self.k = 0
         self.done = False
         self.trace_info: list[dict[str, Any]] = []
@@ -93,7 +100,8 @@ class SimultaneousStrategy(Strategy):
         if left <= 0:
             return None
         return [Request(np.asarray(self.accepted.design), start=self.accepted,
-                        joint=JointStep(self.radius, self.rho, None if not np.isfinite(left) else float(left)))]
+                        joint=JointStep(self.radius, self.rho, None if not np.isfinite(left) else float(left),
+                                        self.g_shift))]
 
     def observe(self, records: list[EvaluationRecord]) -> None:
         """Keep the feasible, converged record of lowest mean OCP objective (this strategy's
@@ -126,11 +134,22 @@ class SimultaneousStrategy(Strategy):
         ratio = ared / pred if np.isfinite(ared) and np.isfinite(pred) and pred > 0 else float("nan")
         step = float(joint.get("step_radius", 0.0))
         accept, new_radius = trust_region_update(ratio, self.radius, step, self.eta, self.radius_max)
+        correct = False
+        if not accept and rec.ok and self.g_shift is None and joint.get("model_g") is not None:
+            g_new, g_lin = np.asarray(rec.g, dtype=float), np.asarray(joint["model_g"], dtype=float)
+            # the constraints, not the objective, were mispredicted: correct them, keep the radius
+            correct = bool(np.sum(np.maximum(g_new, 0.0)) > np.sum(np.maximum(g_lin, 0.0)) + 1e-9)
+            if correct:
+                new_radius = self.radius
+                self.g_shift = tuple(float(v) for v in g_new - g_lin)
+        if not correct:
+            self.g_shift = None
         self._log({"iteration": self.k, "radius": self.radius, "step": step, "predicted": pred,
                                 "actual": ared, "ratio": ratio, "accepted": accept, "objective": mean_objective(rec),
                                 "merit": merit(rec, self.rho) if rec.ok else None, "phi": rec.cost,
                                 "joint_status": joint.get("status"), "joint_iterations": joint.get("iterations"),
-                                "joint_cpu_s": joint.get("cpu_s"), "next_radius": new_radius})
+                                "joint_cpu_s": joint.get("cpu_s"), "next_radius": new_radius,
+                                "second_order_correction": correct})
         # converged: the model predicts (next to) nothing from the accepted design
         if np.isfinite(pred) and pred <= self.ftol * max(1.0, abs(m_k)) and joint.get("success"):
             self.done = True
