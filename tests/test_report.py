@@ -478,6 +478,7 @@ def test_median_and_range_over_seeds(seeds):
     assert table_row(runs, "perching | cmaes | 1")[-1] == "run,pool:nested/seed0,run,run"
     rows = {(r["strategy"], r["seed"]): r for r in csv.DictReader(open(root / "results.csv"))}
     assert float(rows["cmaes", "1"]["standalone_gap"]) == pytest.approx(0.03)
+    assert float(rows["cmaes", "1"]["objective"]) == pytest.approx(627.5)  # under NeuralFoil, as ranked
     assert float(rows["cmaes", "1"]["phi_run"]) == pytest.approx(16.3)
     assert rows["cmaes", "1"]["sources"] == "run,pool:nested/seed0,run,run"
     assert {"phi_standalone", "phi_own"} <= set(rows["cmaes", "1"])

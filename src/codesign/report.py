@@ -36,7 +36,8 @@ RATIO_TARGET = 1.05
 #: package versions the runs should record; read at report time if they did not
 VERSION_KEYS = ["codesign", "python", "casadi", "jax", "neuralfoil", "numpy", "scipy", "deap", "cma"]
 #: results.csv's columns, one row per run
-RESULT_COLUMNS = ["task", "strategy", "seed", "status", "phi_reference", "phi", "reference_gap", "reference_marked",
+RESULT_COLUMNS = ["task", "strategy", "seed", "status", "phi_reference", "objective", "phi", "reference_gap",
+                  "reference_marked",
                   "phi_run", "phi_standalone", "phi_cold", "phi_own",
                   "standalone_gap", "sources", "feasible", "search_best_phi", "budget_cpu_s", "cpu_used_s",
                   "cpu_ratio", "overshoot_s", "n_evaluations", "stop_reason", "paper_phi", "verified",
@@ -306,6 +307,7 @@ def _write_results_csv(out: Path, runs: list[dict[str, Any]], paper: dict[str, d
         for r in runs:
             w.writerow({**r, "cpu_ratio": "" if r["cpu_ratio"] is None else f"{r['cpu_ratio']:.4f}",
                         "paper_phi": paper.get(r["task"], {}).get(r["strategy"]), **_score_csv(r),
+                        "objective": ranked_objective(r),
                         **_verify_csv(r), **dict(zip(("peak_rss_process_mb", "peak_rss_children_mb"), peak_rss(r)))})
 
 
