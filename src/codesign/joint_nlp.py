@@ -53,7 +53,7 @@ import numpy as np
 
 from . import interrupt
 from . import surrogate as sg
-from .ocp import CASADI, IPOPT_WARM, SUCCESS, GliderOCP, OCPSolution
+from .ocp import CASADI, IPOPT_WARM, SUCCESS, GliderOCP, OCPSolution, call_solver
 
 
 def step_basis_function(ocp: GliderOCP, n_design: int) -> ca.Function:
@@ -292,17 +292,8 @@ class JointNLP:
                 "lbg": self.lbg, "ubg": self.ubg, "lam_g0": np.concatenate(lam_g0),
                 "lam_x0": np.concatenate(lam_x0)}
         with interrupt.surfaced():
-            t0 = time.process_time()
-            self._deadline.deadline = t0 + (np.inf if max_cpu_s is None else float(max_cpu_s))
-            try:
-                res = solver(**args)
-                stats = solver.stats()
-                status = str(stats.get("return_status", "unknown"))
-            except RuntimeError as exc:  # CasADi raises on evaluation errors (NaN, etc.)
-                interrupt.check()
-                res, stats, status = None, {}, f"exception: {exc}"
-            interrupt.check()
-            cpu = time.process_time() - t0
+            self._deadline.deadline = time.process_time() + (np.inf if max_cpu_s is None else float(max_cpu_s))
+            res, stats, status, cpu = call_solver(solver, args)
         if res is None or not np.all(np.isfinite(np.asarray(res["x"]))):
             nan = np.full(self.S, np.nan)
             return JointSolution(status if res is None else f"{status} (non-finite solution)", False,

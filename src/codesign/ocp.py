@@ -570,17 +570,9 @@ class GliderOCP:
         else:
             args["x0"] = self.simulated_guess(w, x0)
         stop = stop if use_warm else None
-        solver = self._solver(use_warm, tol, stop)
-        t0 = time.process_time()
-        try:
-            res = solver(**args)
-            stats = solver.stats()
-            status = str(stats.get("return_status", "unknown"))
-        except RuntimeError as exc:  # CasADi raises on evaluation errors (NaN, etc.)
-            interrupt.check()
-            return self._failed(x0, f"exception: {exc}", time.process_time() - t0)
-        interrupt.check()  # Ctrl-C during the solve: CasADi stopped IPOPT and swallowed it; never a recorded failure
-        cpu = time.process_time() - t0
+        res, stats, status, cpu = call_solver(self._solver(use_warm, tol, stop), args)
+        if res is None:
+            return self._failed(x0, status, cpu)
         v = np.asarray(res["x"]).ravel()
         if not np.all(np.isfinite(v)):
             return self._failed(x0, f"{status} (non-finite solution)", cpu)
@@ -630,6 +622,23 @@ class GliderOCP:
                            terminal_cost=np.nan, X=np.full((self.M + 1, 7), np.nan), U=nan, Xm=nan,
                            Um=nan, h=nan, primal=np.full(self.n_x, np.nan), lam_g=nan, lam_x=nan, x0=x0,
                            transcription=self.transcription, tau=self.tau.copy())
+
+
+def call_solver(solver: Any, args: dict[str, Any]) -> tuple[Any, dict[str, Any], str, float]:
+    """One call of a CasADi nlpsol: (result or None, stats, IPOPT's status, CPU s). CasADi's
+    RuntimeError on an evaluation error (NaN, ...) is a failure ("exception: ..."), never raised;
+    Ctrl-C, which CasADi turns into a stopped solve, is raised (`interrupt.check`): it is the
+    user's, never a recorded failure."""
+    t0 = time.process_time()
+    try:
+        res = solver(**args)
+        stats = solver.stats()
+        status = str(stats.get("return_status", "unknown"))
+    except RuntimeError as exc:
+        interrupt.check()
+        return None, {}, f"exception: {exc}", time.process_time() - t0
+    interrupt.check()
+    return res, stats, status, time.process_time() - t0
 
 
 def refine_primal(coarse: GliderOCP, fine: GliderOCP, primal: np.ndarray) -> np.ndarray:
