@@ -26,10 +26,10 @@ design-step basis B is taken at the start trajectory's flow z_k at that point, B
 in those rows only: the Hessian is the S separate OCPs' and only MUMPS pays for the coupling.
 The neglected term, (B(z) - B(z_k)) d, is of order |z - z_k| |d|; the strategy's trust-region
 ratio measures it with everything else. Measured at NACA 4412 (`benchmarks/joint_nlp.py`,
-reports/joint_nlp.md): perching, radius 0.25 / 1, 24.9 / 37.1 CPU s a joint solve, actual
+reports/joint_nlp.md): perching, radius 0.25 / 1, 24.2 / 36.3 CPU s a joint solve, actual
 decrease 1.71 / 4.39 (ratios 0.63 / 0.52), against `first_order=True` (B expanded to first
-order about z_k: bilinear in z and d) 40.0 / 47.9 s, 1.52 / 1.22 (0.37 / 0.06), its Hessian
-4x the cost; landing, 28.3 / 33.6 s, 5.31 / 6.01 against 48.5 / 57.7 s, 5.31 / 7.80. Writing
+order about z_k: bilinear in z and d) 47.0 / 44.0 s, 1.52 / 1.22 (0.37 / 0.06), its Hessian
+5x the cost; landing, 29.1 / 32.8 s, 5.31 / 6.01 against 48.9 / 54.3 s, 5.31 / 7.80. Writing
 A(z; W_k + J_k d) inline at each point (819 coefficients a point, each a function of d) took
 11 GB and minutes to build the perching NLP's Hessian; lifting B(z) itself (54 variables a
 point) made the constraint Jacobian 5x slower per iteration (short task, 135 against 16 ms).
