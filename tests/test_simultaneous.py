@@ -132,6 +132,7 @@ def test_a_joint_solve_stops_at_its_cpu_cap_as_a_recorded_failure(short_evaluato
     assert s.accepted is naca_record and not s.trace_info[-1]["accepted"] and s.radius == 0.125
 
 
+@pytest.mark.slow  # 5-9 CPU s; the default suite is near its 5-minute limit on this machine
 def test_a_step_rejected_for_its_constraints_is_retried_with_a_second_order_correction(
         short_evaluator, short_task):
     """The same step's outcome made to violate the L/D margin by 0.05 more than its linearisation
