@@ -37,9 +37,9 @@ The elastic slacks s keep the NLP feasible when psi_k violates a linearised
 constraint (Fletcher's S-l1-QP, here on the full NLP); rho is the l1 merit's weight. At d = 0
 (r = 0) the NLP splits into the S separate OCPs at W_k.
 
-The NLP is built once per task (its parameters are W_k, g_k, G_k, the targets, each state's
-B at its start's flow, and rho);
-nothing here knows about designs, NeuralFoil, the Evaluator or the clock.
+The NLP is built once per task (its parameters are W_k, g_k, G_k, the targets, each state's B
+at its start's flow, and rho); nothing here knows about designs, NeuralFoil, the Evaluator or
+the clock.
 """
 
 from __future__ import annotations
@@ -155,7 +155,10 @@ class JointNLP:
     """The joint NLP over a design step and `n_states` trajectories of `ocp`'s task.
 
     `n_design` design parameters, `n_upper` upper constraints. Build once; `solve` per outer
-    iteration."""
+    iteration. `lift_step`: the step's change of (CL, CD, CM) at each point as 3 variables
+    (default) or written into the point's lifting constraint; `first_order`: the step basis
+    expanded to first order in the flow about the start's (bilinear in z and d) instead of taken
+    at the start's flow (default; the module docstring gives the figures)."""
 
     def __init__(self, ocp: GliderOCP, n_states: int, n_design: int, n_upper: int, lift_step: bool = True,
                  first_order: bool = False):
@@ -276,9 +279,11 @@ class JointNLP:
         solver = self._ipopt(tol)
         x0s = [s.x0 for s in starts]
         p = self.parameters(W, J, g, G, starts, rho)
-        lb, ub = [np.asarray(d_lower, dtype=float), np.zeros(self.n_g)], [np.asarray(d_upper, dtype=float),
-                                                                          np.full(self.n_g, np.inf)]
-        v0, lam_g0, lam_x0 = [np.zeros(self.n_d), np.maximum(np.asarray(g, dtype=float), 0.0)], [], [np.zeros(self.n_d + self.n_g)]
+        # the step and the slacks first: d from 0 (the trust region's centre), s from the violation
+        lb = [np.asarray(d_lower, dtype=float), np.zeros(self.n_g)]
+        ub = [np.asarray(d_upper, dtype=float), np.full(self.n_g, np.inf)]
+        v0 = [np.zeros(self.n_d), np.maximum(np.asarray(g, dtype=float), 0.0)]
+        lam_g0, lam_x0 = [], [np.zeros(self.n_d + self.n_g)]
         q0 = np.zeros(self.n_q)  # d = 0 at the start: no change
         for sol in starts:
             lo, hi = self.ocp.bounds(sol.x0)
