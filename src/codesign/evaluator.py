@@ -350,7 +350,9 @@ class Evaluator:
         d_lo, d_hi = np.maximum(lower - psi, -spread), np.minimum(upper - psi, spread)
         d_lo, d_hi = np.minimum(d_lo, 0.0), np.maximum(d_hi, 0.0)
         g_model = g if step.g_shift is None else g + np.asarray(step.g_shift, dtype=float)
-        js = self._joint.solve(W, J, g_model, G, starts, d_lo, d_hi, step.rho, max_cpu_s=step.max_cpu_s)
+        # the cap is the request's: what the linearisation took already counts against it
+        cap = None if step.max_cpu_s is None else max(step.max_cpu_s - (time.process_time() - t0), 1e-6)
+        js = self._joint.solve(W, J, g_model, G, starts, d_lo, d_hi, step.rho, max_cpu_s=cap)
         js.d = np.clip(js.d, d_lo, d_hi)  # IPOPT relaxes its bounds by 1e-8 relative
         viol_model = np.maximum(g_model + G @ js.d, 0.0)
         start_objective = float(np.mean([s.objective for s in starts]))

@@ -84,9 +84,10 @@ class JointStep:
     """A simultaneous strategy's request for one joint solve (`Evaluator.evaluate(...,
     joint=)`): the trust region's radius `radius` in units of `geometry.SEARCH_SPREAD` (the
     step d obeys |d_j| <= radius x spread_j, and the design box) and the l1 merit's weight
-    `rho` (objective units per unit of constraint violation); `max_cpu_s` caps the joint solve's
-    CPU seconds (a strategy passes what is left of its budget: a solve cut there is a failed
-    step, never a longer run; None: the task's `max_cpu_time` per state); `g_shift` (n_g,)
+    `rho` (objective units per unit of constraint violation); `max_cpu_s` caps the CPU seconds
+    of the linearisation and the joint solve together (a strategy passes what is left of its
+    budget: a solve cut there is a failed step, never a longer run; only the step's warm
+    evaluation can run past it; None: the task's `max_cpu_time` per state); `g_shift` (n_g,)
     is added to the linearised upper constraints, g_k + g_shift + G_k d <= s (a second-order
     correction: the linearisation's error observed at a rejected step)."""
 
