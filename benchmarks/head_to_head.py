@@ -13,24 +13,20 @@ which each reaches the other's, and the challenger's time over the reference's.
 from __future__ import annotations
 
 import argparse
-import csv
-import json
 from pathlib import Path
 
 import numpy as np
 
-from codesign import rundata
+from codesign import journal, rundata
 
 
 def trace(run: Path) -> list[dict[str, str]]:
     """The run's trace rows, with the mean OCP objective filled in from its journal if missing."""
-    with open(run / "trace.csv", newline="") as fh:
-        rows = list(csv.DictReader(fh))
+    rows = rundata.read_trace(run / "trace.csv")
     if rows and "objective" in rows[0]:
         return rows
     objectives = {}
-    for line in (run / "evaluations.jsonl").read_text().splitlines():
-        entry = json.loads(line)
+    for entry in journal.read_json_lines(run / "evaluations.jsonl"):
         states = entry["record"]["states"]
         ok = states and all(s["converged"] and s["objective"] is not None for s in states)
         objectives[str(entry["eval"])] = f"{np.mean([s['objective'] for s in states]):.10g}" if ok else ""

@@ -43,16 +43,12 @@ VARIANTS = {"frozen": {"lift_step": True, "first_order": False},
             "first-order-inline": {"lift_step": False, "first_order": True}}
 
 
-def mean_objective(rec) -> float:
-    return float(np.mean([s.objective for s in rec.states])) if rec.ok else float("nan")
-
-
 def task_rows(name: str, radii: list[float], variants: list[str]) -> list[str]:
     task = load_task(name)
     ev = Evaluator(task)
     psi = geometry.NACA4412
     cold = ev.evaluate(psi)
-    m0 = mean_objective(cold)
+    m0 = cold.objective
     t0 = time.process_time()
     W, J, g, G = aero.design_linearisation(psi, task)
     cpu_lin = time.process_time() - t0
@@ -79,7 +75,7 @@ def task_rows(name: str, radii: list[float], variants: list[str]) -> list[str]:
             new = np.clip(psi + np.clip(js.d, lo, hi), lower, upper)
             step = ev.evaluate(new, start=replace(cold, solutions=js.solutions), use_cache=False)
             nested = ev.evaluate(new, start=cold, use_cache=False)
-            actual = m0 - mean_objective(step)
+            actual = m0 - step.objective
             pred = m0 - js.model
             line = (f"| {variant} | {build:.1f} | {r:g} | {js.iterations} ({js.status}) | {js.cpu_s:.1f} | {hess:.1f} | "
                     f"{jac:.1f} | {js.cpu_s - hess - jac:.1f} | {pred:.3f} | {step.cpu_s:.1f} | {actual:.3f} | "

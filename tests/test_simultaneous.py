@@ -13,7 +13,7 @@ from codesign import aerodynamics as aero
 from codesign import geometry, journal
 from codesign.evaluator import JointStep
 from codesign.task import load_task
-from codesign.strategies.simultaneous import SimultaneousStrategy, mean_objective, merit, trust_region_update
+from codesign.strategies.simultaneous import SimultaneousStrategy, merit, trust_region_update
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +79,7 @@ def test_one_accepted_step_lowers_the_mean_objective(short_evaluator, short_task
     assert np.max(np.abs(np.asarray(rec.design) - cold.design) / geometry.SEARCH_SPREAD) <= 0.5 + 1e-9
     info = s.trace_info[-1]
     assert info["accepted"] and info["ratio"] > s.eta and s.accepted is rec
-    assert mean_objective(rec) < mean_objective(cold)
+    assert rec.objective < cold.objective
     assert rec.joint["model_merit"] < merit(cold, s.rho)  # the model predicted the decrease
     # the record travels through the journal with its account (a resumed run checks "origin")
     assert journal.record_from_json(journal.record_to_json(rec)).joint == journal.json_safe(rec.joint)

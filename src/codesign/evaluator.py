@@ -87,6 +87,12 @@ class EvaluationRecord:
         return bool(self.error is None and all(s.converged for s in self.states) and np.isfinite(self.cost))
 
     @property
+    def objective(self) -> float:
+        """The mean over the states of the OCP objective (terminal plus running cost, what the
+        planner minimises); NaN unless the record is `ok`."""
+        return float(np.mean([s.objective for s in self.states])) if self.ok else float("nan")
+
+    @property
     def cold_cost(self) -> float:
         """Phi from the cold starts alone (a score's record, mode "score"; NaN otherwise or if
         any state failed)."""
@@ -355,7 +361,7 @@ class Evaluator:
         js = self._joint.solve(W, J, g_model, G, starts, d_lo, d_hi, step.rho, max_cpu_s=cap)
         js.d = np.clip(js.d, d_lo, d_hi)  # IPOPT relaxes its bounds by 1e-8 relative
         viol_model = np.maximum(g_model + G @ js.d, 0.0)
-        start_objective = float(np.mean([s.objective for s in starts]))
+        start_objective = start.objective
         info.update(status=js.status, success=js.success, iterations=js.iterations, cpu_s=js.cpu_s,
                     cpu_linearise_s=cpu_lin, start_objective=start_objective,
                     start_merit=start_objective + step.rho * float(np.sum(np.maximum(g, 0.0))),

@@ -703,7 +703,7 @@ def _row(strategy: str, task: str, seed: int, n: int, cpu: float, rec: Evaluatio
             "phi": "" if not rec.ok else f"{rec.cost:.10g}",
             "best_phi": "" if not np.isfinite(best_phi) else f"{best_phi:.10g}",
             # the mean OCP objective (what the planner minimises; the simultaneous strategy's own objective)
-            "objective": "" if not rec.ok else f"{np.mean([s.objective for s in rec.states]):.10g}",
+            "objective": "" if not rec.ok else f"{rec.objective:.10g}",
             "feasible": int(rec.feasible), "ok": int(rec.ok), "status": status_of(rec),
             "error": rec.error or ";".join(s.status for s in rec.states if not s.converged),
             "max_violation": f"{rec.constraints.get('max_violation', float('nan')):.6g}",

@@ -42,14 +42,9 @@ from ..evaluator import EvaluationRecord, JointStep
 from . import Request, Strategy
 
 
-def mean_objective(rec: EvaluationRecord) -> float:
-    """The mean over the states of the OCP objective (NaN unless every state converged)."""
-    return float(np.mean([s.objective for s in rec.states])) if rec.ok else float("nan")
-
-
 def merit(rec: EvaluationRecord, rho: float) -> float:
     """The l1 merit: mean OCP objective + rho x the summed violation of the upper constraints."""
-    return mean_objective(rec) + rho * float(np.sum(np.maximum(np.asarray(rec.g, dtype=float), 0.0)))
+    return rec.objective + rho * float(np.sum(np.maximum(np.asarray(rec.g, dtype=float), 0.0)))
 
 
 def trust_region_update(ratio: float, radius: float, step: float, eta: float = 0.1,
@@ -108,7 +103,7 @@ class SimultaneousStrategy(Strategy):
         objective; ties keep the earlier)."""
         for r in records:
             if r.ok and r.feasible and (self.best_record is None
-                                        or mean_objective(r) < mean_objective(self.best_record)):
+                                        or r.objective < self.best_record.objective):
                 self.best_record = r
 
     def _log(self, entry: dict[str, Any]) -> None:
@@ -123,7 +118,7 @@ class SimultaneousStrategy(Strategy):
             self.k = 1
             if rec.ok:
                 self.accepted = rec
-            self._log({"iteration": 0, "accepted": rec.ok, "objective": mean_objective(rec),
+            self._log({"iteration": 0, "accepted": rec.ok, "objective": rec.objective,
                                     "merit": merit(rec, self.rho) if rec.ok else None, "phi": rec.cost,
                                     "radius": self.radius})
             return
@@ -145,7 +140,7 @@ class SimultaneousStrategy(Strategy):
         if not correct:
             self.g_shift = None
         self._log({"iteration": self.k, "radius": self.radius, "step": step, "predicted": pred,
-                                "actual": ared, "ratio": ratio, "accepted": accept, "objective": mean_objective(rec),
+                                "actual": ared, "ratio": ratio, "accepted": accept, "objective": rec.objective,
                                 "merit": merit(rec, self.rho) if rec.ok else None, "phi": rec.cost,
                                 "joint_status": joint.get("status"), "joint_iterations": joint.get("iterations"),
                                 "joint_cpu_s": joint.get("cpu_s"), "next_radius": new_radius,
