@@ -169,13 +169,14 @@ class JointNLP:
         #: the collocation points in the order the transcription visits them (`GliderOCP.graph`)
         self.points = np.array(sorted(int(i) for i in np.concatenate([ocp.node0, ocp.mid0])))
         n_pts = len(self.points)
-        #: per point: z_k (2), B(z_k) (3 n_d), dB/dz(z_k) (3 n_d x 2), column-major
-        self.n_expansion = 2 + 9 * n_d
+        #: per point: B(z_k) (3 n_d), then with `first_order` z_k (2) and dB/dz(z_k) (3 n_d x 2),
+        #: column-major
+        self.n_expansion = 3 * n_d + (2 + 6 * n_d if first_order else 0)
         B = step_basis_function(ocp, n_d)
         z, Jf = ca.MX.sym("z", 2), ca.MX.sym("J", n_w * n_d)
         b = B(z, Jf)
-        self._expansion = ca.Function("step_basis_expansion", [z, Jf], [ca.vertcat(z, b, ca.vec(ca.jacobian(b, z)))]
-                                      ).map(n_pts)
+        parts = [b, z, ca.vec(ca.jacobian(b, z))] if first_order else [b]
+        self._expansion = ca.Function("step_basis_expansion", [z, Jf], [ca.vertcat(*parts)]).map(n_pts)
         d = ca.SX.sym("d", n_d)
         s = ca.SX.sym("s", self.n_g)
         Wk = ca.SX.sym("w", n_w)
@@ -194,10 +195,10 @@ class JointNLP:
                 # design-step basis B expanded to first order about the start's flow z_k at this point
                 e = E[:, seen[0]]
                 seen[0] += 1
-                dz = zv - e[0:2]
-                Bz = e[2:2 + 3 * n_d]
+                Bz = e[:3 * n_d]
                 if self.first_order:
-                    Bz = Bz + e[2 + 3 * n_d:2 + 6 * n_d] * dz[0] + e[2 + 6 * n_d:2 + 9 * n_d] * dz[1]
+                    dz = zv - e[3 * n_d:3 * n_d + 2]
+                    Bz = Bz + e[3 * n_d + 2:6 * n_d + 2] * dz[0] + e[6 * n_d + 2:] * dz[1]
                 change = ca.mtimes(ca.reshape(Bz, 3, n_d), d)
                 if not self.lift_step:
                     return ocp.point_aero(zv, Wk) + change
