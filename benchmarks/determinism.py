@@ -1,7 +1,9 @@
 """Deterministic strategies give the same numbers twice: each run twice, compared bit for bit.
 
-The bench runs a strategy marked `deterministic` (fixed, sequential, nested: the seed is
-unused) on one seed only. This shows why that is enough: for each task, each such strategy is
+The bench runs a strategy marked `deterministic` (fixed, sequential: the seed is unused) on
+one seed only. (The nested family, nested, nested-sqp, nested-inexact and simultaneous, takes a
+seeded start since issue #25, `geometry.seeded_start`, and runs on every seed: seeds 0 and 1
+differ there by design.) This shows why that is enough: for each task, each such strategy is
 driven twice through ask/tell (seeds 0 and 1, two fresh instances, one Evaluator whose record
 cache is emptied in between, so the second run solves everything again) for up to
 `--requests` evaluations, and every asked design and every returned Phi are compared exactly.
@@ -24,7 +26,7 @@ from codesign import strategies as strat
 from codesign.evaluator import Evaluator
 from codesign.executor import SerialExecutor
 
-DEFAULT = ("fixed", "sequential", "nested")
+DEFAULT = ("fixed", "sequential")
 
 
 def drive(name: str, ev: Evaluator, seed: int, requests: int) -> list[tuple[np.ndarray, float]]:

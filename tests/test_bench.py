@@ -25,12 +25,27 @@ def short_quick(monkeypatch):
 
 
 def test_plan_starts_whole_budget_strategies_first():
-    """Deterministic strategies run on the first seed only, stochastic ones on every seed."""
+    """Deterministic strategies run on the first seed only, stochastic ones (and the nested
+    family, whose seed perturbs its start) on every seed."""
     cells = bench.plan(["perching", "landing"], ["fixed", "nested", "sequential", "cmaes"], [4, 5, 6])
-    assert len(cells) == 2 * (1 + 1 + 1 + 3) and len(set(cells)) == len(cells)
-    assert [(s, k) for _, s, k in cells[:8]] == [("nested", 4)] * 2 + [("cmaes", 4)] * 2 + [("cmaes", 5)] * 2 \
-        + [("cmaes", 6)] * 2
-    assert {(s, k) for _, s, k in cells[8:]} == {("fixed", 4), ("sequential", 4)}
+    assert len(cells) == 2 * (1 + 3 + 1 + 3) and len(set(cells)) == len(cells)
+    assert [(s, k) for _, s, k in cells[:12]] == [(s, k) for s in ("nested", "cmaes") for k in (4, 5, 6)
+                                                  for _ in range(2)]
+    assert {(s, k) for _, s, k in cells[12:]} == {("fixed", 4), ("sequential", 4)}
+
+
+SEEDED_START = ("nested", "nested-sqp", "nested-inexact", "simultaneous")
+
+
+def test_plan_runs_the_seeded_start_strategies_on_every_seed():
+    """Issue #25: the rounding-sensitive gradient methods take a seeded start
+    (`geometry.seeded_start`), so the bench samples them on every seed like cmaes."""
+    seeds = [0, 1, 2]
+    cells = bench.plan(["perching", "landing"], [*SEEDED_START, "fixed", "cmaes"], seeds)
+    for name in (*SEEDED_START, "cmaes"):
+        assert sorted((t, k) for t, s, k in cells if s == name) == sorted(
+            (t, k) for t in ("perching", "landing") for k in seeds), name
+    assert sorted((t, k) for t, s, k in cells if s == "fixed") == [("landing", 0), ("perching", 0)]
 
 
 def test_unknown_strategy_fails_before_anything_runs(tmp_path):

@@ -216,3 +216,55 @@ def test_check_in_box_names_parameter_value_bound_and_source() -> None:
     x[g.TE_INDEX], x[3] = 0.01, lower[3] - 0.1                    # the bound itself is inside
     with pytest.raises(g.DesignError, match=r"upper_3 = .* is below the task's design bound .* \(lo-src\)"):
         g.check_in_box(x, lower, upper, where)
+
+
+# ------------------------------------------------------------------ seeded_start
+def test_seeded_start_seed_zero_is_naca4412_bit_for_bit() -> None:
+    lower, upper = load_task("perching").design_box()
+    for x in (g.seeded_start(0), g.seeded_start(0, lower, upper), g.seeded_start(np.int64(0), lower, upper)):
+        assert np.array_equal(x, g.NACA4412) and x.dtype == np.float64
+        assert x is not g.NACA4412 and not np.shares_memory(x, g.NACA4412)  # a copy
+    x[0] = 0.9
+    assert g.NACA4412[0] != 0.9
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3, 17, 2**31])
+def test_seeded_start_is_a_small_perturbation_inside_the_box(seed: int) -> None:
+    task = load_task("perching")
+    lower, upper = task.design_box()
+    x = g.seeded_start(seed, lower, upper)
+    delta = x - g.NACA4412
+    assert np.all(delta != 0)                                                # every parameter moved
+    assert np.all(np.abs(delta) <= 6 * g.SEEDED_START_SCALE * g.SEARCH_SPREAD)  # within 6 sigma
+    assert g.SEEDED_START_SCALE == 1e-3
+    assert np.all(x >= lower) and np.all(x <= upper)
+    np.testing.assert_array_equal(task.check_design(x), x)
+    # the formula: NACA 4412 + 1e-3 x SEARCH_SPREAD x z, z from default_rng(seed)
+    z = np.random.default_rng(seed).standard_normal(g.N_PARAMS)
+    np.testing.assert_array_equal(x, g.NACA4412 + 1e-3 * g.SEARCH_SPREAD * z)
+
+
+def test_seeded_start_same_seed_same_start_different_seeds_differ() -> None:
+    lower, upper = load_task("perching").design_box()
+    starts = [g.seeded_start(k, lower, upper) for k in range(6)]
+    np.testing.assert_array_equal(g.seeded_start(3, lower, upper), starts[3])
+    for i in range(len(starts)):
+        for j in range(i + 1, len(starts)):
+            assert not np.array_equal(starts[i], starts[j]), (i, j)
+
+
+def test_seeded_start_is_clipped_into_the_box_and_checks_seed_zero() -> None:
+    lower, upper = g.LOWER_BOUNDS.copy(), g.UPPER_BOUNDS.copy()
+    lower[0] = upper[0] = g.NACA4412[0]          # a box pinned at NACA 4412's first weight
+    lower[1] = g.NACA4412[1]                      # and closed below at its second
+    for seed in range(1, 8):
+        x = g.seeded_start(seed, lower, upper)
+        assert x[0] == g.NACA4412[0] and x[1] >= g.NACA4412[1]
+        assert np.all(x >= lower) and np.all(x <= upper)
+    # a large scale is clipped too (the TE thickness at its lower bound 0)
+    x = g.seeded_start(1, scale=1e3)
+    assert np.all(x >= g.LOWER_BOUNDS) and np.all(x <= g.UPPER_BOUNDS)
+    # seed 0 is never clipped: NACA 4412 outside the box is an error, not a silent move
+    upper[g.TE_INDEX] = 0.001
+    with pytest.raises(g.DesignError, match="TE_thickness"):
+        g.seeded_start(0, lower, upper)

@@ -22,7 +22,9 @@ from codesign.strategies import Request, Strategy
 
 #: The conformance suite runs in the default suite for one deterministic strategy (fixed) and
 #: one stochastic one (cmaes: seeded, batched asks); every other registered strategy runs it
-#: under `make test-slow` (about 80 s each on 2 cores).
+#: under `make test-slow` (about 80 s each on 2 cores). It runs at SEED 0, where the nested
+#: family's seeded start is NACA 4412 itself; that another seed gives its own start, the same
+#: every time, is checked without a run (test_seeded_start_is_the_first_request).
 DEFAULT_CONFORMANCE = ("fixed", "cmaes")
 STRATEGIES = [name if name in DEFAULT_CONFORMANCE else pytest.param(name, marks=pytest.mark.slow)
               for name in sorted(strat.available())]
@@ -114,6 +116,44 @@ def test_fixed_protocol(short_task, naca_record):
     s.tell(reqs, [naca_record])
     assert s.ask() is None
     np.testing.assert_array_equal(s.best(), geometry.NACA4412)
+
+
+#: The rounding-sensitive gradient methods: the seed perturbs their start (issue #25).
+SEEDED_START = ("nested", "nested-sqp", "nested-inexact", "simultaneous")
+
+
+def test_which_strategies_take_a_seeded_start():
+    av = strat.available()
+    for name in SEEDED_START:
+        assert av[name].perturbed_start and not av[name].deterministic, name
+    for name in ("fixed", "sequential", "cmaes", "evolutionary"):
+        assert not av[name].perturbed_start, name
+    assert not Strategy.perturbed_start
+
+
+@pytest.mark.parametrize("name", SEEDED_START)
+def test_seeded_start_is_the_first_request(name, short_task):
+    """The first design asked for is `geometry.seeded_start(seed, box)`: NACA 4412 bit for bit on
+    seed 0, the same start for the same seed, another for another seed (no evaluation)."""
+    def first(seed):
+        s = strat.create(name, short_task, seed=seed)
+        np.testing.assert_array_equal(s.start, geometry.seeded_start(seed, s.lower, s.upper))
+        reqs = s.ask()
+        assert len(reqs) == 1 and reqs[0].start is None   # the first evaluation is cold
+        return np.asarray(reqs[0].design)
+
+    zero, one, one_again, two = first(0), first(1), first(1), first(2)
+    assert np.array_equal(zero, geometry.NACA4412)
+    assert np.array_equal(one, one_again) and not np.array_equal(one, two)
+    delta = one - geometry.NACA4412
+    assert np.all(delta != 0) and np.all(np.abs(delta) <= 6e-3 * geometry.SEARCH_SPREAD)
+    short_task.check_design(one)
+
+
+def test_a_strategy_without_a_seeded_start_starts_at_naca4412_on_every_seed(short_task):
+    for seed in (0, 5):
+        assert np.array_equal(strat.create("fixed", short_task, seed=seed).start, geometry.NACA4412)
+        assert np.array_equal(_Minimal(short_task, seed=seed).start, geometry.NACA4412)
 
 
 def test_observe_keeps_best_feasible_converged(short_task, naca_record, perturbed_design):

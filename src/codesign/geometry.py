@@ -75,6 +75,10 @@ TE_INDEX: int = N_PARAMS - 1
 SEARCH_SPREAD: np.ndarray = np.array([0.02] * (N_PARAMS - 1) + [0.002])
 SEARCH_SPREAD.setflags(write=False)
 
+#: The seeded start's standard deviation per parameter, as a fraction of `SEARCH_SPREAD`
+#: (`seeded_start`): 2e-5 chord per CST weight and the LE weight, 2e-6 chord for the TE thickness.
+SEEDED_START_SCALE: float = 1e-3
+
 
 class DesignError(ValueError):
     """A design vector, Kulfan dict or design file is malformed or out of bounds."""
@@ -145,6 +149,35 @@ def check_in_box(x: Any, lower: np.ndarray, upper: np.ndarray,
             raise DesignError(f"{PARAM_NAMES[i]} = {v!r} is above the task's design bound {hi!r} "
                               f"({where[i][1]})")
     return vec
+
+
+def seeded_start(seed: int, lower: np.ndarray | None = None, upper: np.ndarray | None = None,
+                 scale: float = SEEDED_START_SCALE) -> np.ndarray:
+    """The starting design (18,) of seed `seed`: NACA 4412, perturbed unless the seed is 0.
+
+        x = clip(NACA4412 + scale * SEARCH_SPREAD * z, lower, upper),
+        z ~ N(0, I_18) drawn by ``numpy.random.default_rng(seed).standard_normal(18)``,
+
+    so parameter i moves by a Gaussian of standard deviation ``scale * SEARCH_SPREAD[i]``
+    (default 1e-3: 2e-5 chord per weight, 2e-6 chord for the TE thickness). **Seed 0 is NACA
+    4412 itself, bit for bit** (no draw, no clip). The same seed gives the same start; the
+    draw uses a generator of its own, so a strategy's `rng` is not advanced. Rounding-sensitive
+    strategies (the nested family) start here, so the bench's seeds sample their path
+    (reports/NOTES.md, "The nested path is sensitive to rounding").
+
+    `lower`, `upper` (18,) are the design box (chord units; a strategy passes its task's,
+    `Task.design_box()`), default the sanity box. Returns a float64 copy inside the sanity box
+    and ``[lower, upper]``; raises ``DesignError`` when NACA 4412 (seed 0) lies outside them.
+    """
+    lower = LOWER_BOUNDS if lower is None else np.asarray(lower, dtype=np.float64)
+    upper = UPPER_BOUNDS if upper is None else np.asarray(upper, dtype=np.float64)
+    where = [("the design box's lower bound", "the design box's upper bound")] * N_PARAMS
+    if seed == 0:
+        x = NACA4412.copy()
+    else:
+        z = np.random.default_rng(seed).standard_normal(N_PARAMS)
+        x = np.clip(NACA4412 + scale * SEARCH_SPREAD * z, lower, upper)
+    return check_in_box(validate_design(x), lower, upper, where)
 
 
 def from_kulfan_dict(d: Mapping[str, Any]) -> np.ndarray:

@@ -79,12 +79,18 @@ class Strategy(ABC):
     `observe` keeps the best feasible design seen, which `best()` reports.
 
     `lower`, `upper` (18,) are the task's design box (`Task.design_box()`, chord units): every
-    requested design must lie inside it (the Evaluator refuses anything outside)."""
+    requested design must lie inside it (the Evaluator refuses anything outside). `start` (18,)
+    is where the search starts: NACA 4412, or the seed's perturbation of it (`perturbed_start`)."""
 
     name: ClassVar[str] = ""
     #: True when the seed changes nothing (the bench then runs one seed; stochastic
     #: strategies, and plug-ins that do not say, run on every bench seed).
     deterministic: ClassVar[bool] = False
+    #: True when the seed perturbs the start: `start` is then `geometry.seeded_start(seed,
+    #: lower, upper)`, NACA 4412 plus a Gaussian of 1e-3 x `geometry.SEARCH_SPREAD` per
+    #: parameter (seed 0: NACA 4412 itself, bit for bit). For the rounding-sensitive gradient
+    #: methods, whose bench seeds are then samples of their path; False: NACA 4412 on every seed.
+    perturbed_start: ClassVar[bool] = False
     #: True when the strategy asks for gradients: the runner then builds the Evaluator's
     #: one-off gradient machinery before its clock starts (`Evaluator.prepare_gradient`).
     uses_gradient: ClassVar[bool] = False
@@ -98,7 +104,8 @@ class Strategy(ABC):
         self.options = options
         self.rng = np.random.default_rng(seed)
         self.lower, self.upper = task.design_box()
-        self.start = geometry.NACA4412.copy()
+        self.start = (geometry.seeded_start(seed, self.lower, self.upper) if self.perturbed_start
+                      else geometry.NACA4412.copy())
         self.best_record: EvaluationRecord | None = None
         self.budget_left: Callable[[], float] = lambda: float("inf")
 

@@ -1,5 +1,10 @@
 """Nested: the paper's gradient-based co-design (Adam on the augmented Lagrangian).
 
+The search starts at the seed's start (`Strategy.perturbed_start`, `geometry.seeded_start`:
+NACA 4412 plus a Gaussian of 1e-3 x `geometry.SEARCH_SPREAD`; seed 0 is NACA 4412 itself). The
+path is sensitive to rounding (reports/NOTES.md), so the bench runs it on every seed, as a
+sample, like a stochastic strategy's.
+
 Each upper iteration asks for one evaluation of the current design with its gradient
 (implicit differentiation of every OCP, chain rule through the surrogate fit), warm-started
 from the previous iterate's OCP solutions. With g(psi) <= 0 the upper constraints and
@@ -30,7 +35,8 @@ from . import Request, Strategy
 class NestedStrategy(Strategy):
     """Adam on the augmented Lagrangian with implicit gradients through the OCPs."""
 
-    deterministic = True
+    deterministic = False  # the seed perturbs the start: each seed is one sample of the path
+    perturbed_start = True
     uses_gradient = True
 
     def __init__(self, *args: Any, lr: float = 0.01, decay: float = 0.99, mu: float = 10.0,

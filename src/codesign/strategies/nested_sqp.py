@@ -8,6 +8,9 @@ Lagrangian's curvature chooses the step, with SLSQP's own line search. Every poi
 for (iterates and line-search trials) is one request through the Evaluator, on the runner's
 clock, like any other strategy's.
 
+* Start: the seed's (`Strategy.perturbed_start`, `geometry.seeded_start`: NACA 4412 plus a
+  Gaussian of 1e-3 x `geometry.SEARCH_SPREAD`, seed 0 NACA 4412 itself), as the nested method's,
+  whose path is as sensitive to rounding: the bench runs it on every seed.
 * Scaling: SLSQP works in y = (psi - psi_start) / s, s the CMA-ES baseline's initial spread
   (0.02 per CST weight and the LE weight, 0.002 chord for the TE thickness). Its first step
   with the identity Hessian is then s^2 dPhi/dpsi, about 0.015 in psi on perching (|dPhi/dpsi|
@@ -127,7 +130,8 @@ class NestedSQPStrategy(Strategy):
     maxiter (30, SLSQP iterations per run before a restart), ftol (1e-4, SLSQP's tolerance on
     Phi: below the OCPs' own noise of about 1e-3 relative, so it stops on a real plateau)."""
 
-    deterministic = True
+    deterministic = False  # the seed perturbs the start: each seed is one sample of the path
+    perturbed_start = True
     uses_gradient = True
 
     def __init__(self, *args: Any, evaluations: int = 80, maxiter: int = 30, ftol: float = 1e-4, **kwargs: Any):
@@ -145,7 +149,7 @@ class NestedSQPStrategy(Strategy):
 
     # ------------------------------------------------------------------ SLSQP runs
     def _start_run(self) -> None:
-        """A new SLSQP run (thread) from the best feasible design so far (NACA 4412 at first)."""
+        """A new SLSQP run (thread) from the best feasible design so far (the seed's start at first)."""
         best = self.best()
         self._origin = self.start.copy() if best is None else best.copy()
         self._run_best = None if self.best_record is None else self.best_record.cost

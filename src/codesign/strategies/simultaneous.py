@@ -24,6 +24,11 @@ linearisation's observed error e = g(psi_k + d) - (g_k + G_k d) added to it, g_k
 shrink. The search ends when r < `radius_min`, when the predicted decrease is below `ftol`
 relative to M, or after `iterations` joint steps.
 
+The first design is the seed's start (`Strategy.perturbed_start`, `geometry.seeded_start`:
+NACA 4412 plus a Gaussian of 1e-3 x `geometry.SEARCH_SPREAD`, seed 0 NACA 4412 itself),
+evaluated cold; like the nested method's, the path is sensitive to rounding, so the bench runs
+it on every seed.
+
 The joint solve is work inside an evaluation request (`Request.joint`), so the runner's
 clock, journal and resume charge and replay it like any evaluation; it is capped by what is
 left of the budget (`budget_left()`, `JointStep.max_cpu_s`), so a step never runs the budget
@@ -64,7 +69,8 @@ def trust_region_update(ratio: float, radius: float, step: float, eta: float = 0
 class SimultaneousStrategy(Strategy):
     """Trust-region steps of the joint NLP over the design and the 4 trajectories."""
 
-    deterministic = True
+    deterministic = False  # the seed perturbs the start: each seed is one sample of the path
+    perturbed_start = True
     uses_joint = True
 
     def __init__(self, *args: Any, radius: float = 1.0, radius_min: float = 1e-3, radius_max: float = 8.0,
@@ -114,7 +120,7 @@ class SimultaneousStrategy(Strategy):
     def tell(self, requests: list[Request], records: list[EvaluationRecord]) -> None:
         rec = records[0]
         self.observe([rec])
-        if self.accepted is None:  # the cold start at NACA 4412
+        if self.accepted is None:  # the cold start at the seed's start (seed 0: NACA 4412)
             self.k = 1
             if rec.ok:
                 self.accepted = rec
