@@ -22,8 +22,12 @@ PERCHING_STATES = [[-8.5, 1.0, 0.0, 0.0, 6.0, 3.0, 0.0], [-10.0, 0.0, 0.0, 0.0, 
 #: 6 uniform steps x 2 Hermite-Simpson segments = 12 intervals, cold starts sequenced over 2
 #: levels (6 x 1, then 6 x 2): the task files' kind of mesh, small, without perching's graded start
 #: (test_ocp checks the grading on its own).
+#: It keeps the Hermite-Simpson transcription and the envelope fit the task files had before
+#: issue #25 switched perching to Radau 5 and a fit over +-35 deg (test_radau tests Radau; the
+#: short mesh's numbers and CPU are those every test here was written against).
 SHORT = dict(horizon=6, segments=2, uniform_steps=True, cold_levels=2, initial_states=PERCHING_STATES,
-             duration_guess=0.36, start_steps=[], reference="none")
+             duration_guess=0.36, start_steps=[], reference="none", transcription="hermite-simpson",
+             cold_degree=0, fit_alpha_deg=0.0, fit_n_alpha=0, degree_alpha=20)
 #: The scoring rule's reference stage on the short task (tests that exercise it): NeuralFoil itself
 #: for the final solves, a small screening fit (its degree only ranks the starts).
 SHORT_REFERENCE = dict(reference="neuralfoil", screen_degree_alpha=40, screen_degree_re=12, screen_n_alpha=64,
@@ -55,7 +59,11 @@ def write_short_task_file(path: Path, horizon: int = SHORT["horizon"],
     text, n6 = re.subn(r"(?m)^cold_levels = \d+", f"cold_levels = {cold_levels}", text)
     text, n7 = re.subn(r"(?m)^uniform_steps = \w+", "uniform_steps = true", text)
     text, n8 = re.subn(r"(?m)^start_steps = .*$", "start_steps = []", text)
-    assert (n1, n2, n3, n4, n5, n6, n7, n8) == (1,) * 8, "tasks/perching.toml changed layout"
+    # Hermite-Simpson and the envelope fit, as `SHORT`
+    text, n9 = re.subn(r'(?m)^transcription = "\w+"', 'transcription = "hermite-simpson"', text)
+    text, n10 = re.subn(r"(?m)^(cold_degree|fit_alpha_deg|fit_n_alpha) = .*\n", "", text)
+    text, n11 = re.subn(r"(?m)^degree_alpha = \d+", "degree_alpha = 20", text)
+    assert (n1, n2, n3, n4, n5, n6, n7, n8, n9, n10, n11) == (1,) * 9 + (3, 1), "tasks/perching.toml changed layout"
     settings = SHORT_REFERENCE if reference else {"reference": "none"}
     for key, value in settings.items():
         text, n = re.subn(rf"(?m)^{key} = [^#\n]*", f"{key} = {value!r}".replace("'", '"'), text)

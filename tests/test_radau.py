@@ -15,7 +15,7 @@ from scipy.linalg import expm
 
 from codesign import verify as vf
 from codesign.journal import load_solutions, save_solutions
-from codesign.ocp import GliderOCP, interval_points, lagrange_basis, radau_matrices, refine_primal
+from codesign.ocp import GliderOCP, coarsen_primal, interval_points, lagrange_basis, radau_matrices, refine_primal
 from codesign.task import load_task
 
 from conftest import PERCHING_STATES, PLAIN, short_perching
@@ -170,6 +170,22 @@ def test_refinement_interpolates_the_coarse_polynomials(radau_case):
     assert ref.success and ref.terminal_cost == pytest.approx(sol.terminal_cost, rel=0.02)
 
 
+def test_coarsening_a_radau_refinement_gives_the_coarse_points_back(radau_case):
+    """coarsen_primal evaluates the fine intervals' polynomials at the coarse points: on a
+    refined primal (the coarse polynomials sampled) it gives the coarse states, controls and
+    steps back; and a continued refined solve stays with the coarse optimum."""
+    task, ocp, W, sols = radau_case
+    v = vf.Verifier(task, ocp)
+    sol = sols[0]
+    back = coarsen_primal(v.fine, ocp, refine_primal(ocp, v.fine, sol.primal))
+    pts = np.concatenate([ocp.node0, ocp.mid0])
+    np.testing.assert_allclose(back[pts[:, None] + np.arange(7)], sol.primal[pts[:, None] + np.arange(7)], atol=1e-9)
+    np.testing.assert_allclose(back[ocp.mid0 + 7], sol.primal[ocp.mid0 + 7], atol=1e-9)  # controls inside intervals
+    np.testing.assert_array_equal(back[ocp.h_idx], sol.primal[ocp.h_idx])
+    fine = v.refined_solve(W, sol)
+    assert fine.success and fine.objective == pytest.approx(sol.objective, rel=1e-3)
+
+
 def test_radau_solutions_round_trip_through_the_journal(radau_case, tmp_path):
     *_, sols = radau_case
     path = tmp_path / "s.npz"
@@ -184,7 +200,7 @@ def test_radau_solutions_round_trip_through_the_journal(radau_case, tmp_path):
 def test_hermite_simpson_tasks_keep_their_fingerprint_and_files():
     """The transcription keys hash only when they leave Hermite-Simpson, and a Hermite-Simpson
     solution is written with the keys it had before them."""
-    task = load_task("perching")
+    task = short_perching()
     assert task.ocp.transcription == "hermite-simpson"
     assert task.with_overrides(transcription="hermite-simpson", degree=5).fingerprint() == task.fingerprint()
     assert task.with_overrides(**RADAU).fingerprint() != task.fingerprint()

@@ -502,8 +502,9 @@ def test_agreement_flags_three_percent_not_one(seeds):
 
 
 def test_determinism_line_and_link(seeds, tmp_path):
-    # the deterministic strategies among the runs (fixed, cmaes x 3 seeds, nested)
-    assert "Fixed and nested are deterministic" in section(seeds[1], "Determinism")
+    # the deterministic strategies among the runs (fixed, cmaes x 3 seeds, nested): since issue #25
+    # nested takes a seeded start, so only Fixed is
+    assert "Fixed is deterministic" in section(seeds[1], "Determinism")
     assert "determinism.md" not in section(seeds[1], "Determinism")
     make_run(tmp_path, "perching", "fixed", used=40.0, phis=(17.4,))
     (tmp_path / "determinism.md").write_text("# same\n")

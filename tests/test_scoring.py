@@ -74,6 +74,36 @@ def test_score_follows_the_rule(far_score, far_design, short_evaluator):
     assert journal.record_from_json(journal.record_to_json(rec)).cold_cost == pytest.approx(sc.phi_of(COLD))
 
 
+def test_an_optimum_the_fine_mesh_finds_is_a_candidate_never_a_failure(far_score, scorer, far_design, monkeypatch):
+    """Issue #25, item 2: every state's winner was continued on the 2x mesh and brought back
+    (recorded); a coarsened point that is a new local solution joins the candidates as
+    "refined" and wins when its objective is lower; the same solution is not added twice.
+    (The coarsened solves are stand-ins here: the winner's trajectory with another objective.)"""
+    import dataclasses
+    from codesign.scoring import StateScore
+    for st in far_score.states:
+        assert st.refined is not None and st.refined["fine"]["converged"]
+        added = [c for c in st.candidates if c.source == "refined"]
+        assert len(added) == int(st.refined["added"])  # on this coarse mesh the fine one may find another optimum
+    d = far_score.to_dict()
+    assert d["states"][0]["refined"]["coarsened"]["converged"] and d["phi_band"]["n"] >= 1
+    assert d["phi_band"]["low"] <= d["phi"] <= d["phi_band"]["high"]
+    base = far_score.states[0]
+    w = base.solution
+
+    def refined_with(sol):
+        monkeypatch.setattr(scorer.verifier, "coarsened_solve", lambda W, fine: sol)
+        return scorer._refined(0, far_design, far_score.W, StateScore(0, list(base.candidates), base.winner, base.verified))
+
+    lower = refined_with(dataclasses.replace(w, objective=w.objective * (1 - 1e-3), terminal_cost=0.9 * w.terminal_cost))
+    assert lower.refined["added"] and lower.candidates[-1].source == "refined"
+    assert lower.candidates[lower.winner].source == "refined" and lower.solution.terminal_cost == 0.9 * w.terminal_cost
+    higher = refined_with(dataclasses.replace(w, objective=w.objective * (1 + 1e-3), terminal_cost=1.1 * w.terminal_cost))
+    assert higher.refined["added"] and higher.solution is w
+    same = refined_with(w)
+    assert not same.refined["added"] and len(same.candidates) == len(base.candidates)
+
+
 def test_the_homotopy_reaches_the_design_from_naca(scorer, far_design):
     starts = scorer.homotopy(far_design)
     W, _, _ = scorer.ev.design_maps(far_design)
@@ -87,8 +117,9 @@ def test_own_and_pool_candidates_are_resolved_at_the_design(scorer, far_design, 
     sc = scorer.score(far_design, own=naca_record.solutions, cold=False, homotopy=False,
                       pool=[("pool:x", naca_record.solutions)])
     for s in sc.states:
-        assert [c.source for c in s.candidates] == ["own", "pool:x"]
-        for c in s.candidates:  # warm from NACA 4412's solution, re-solved for this design
+        assert [c.source for c in s.candidates][:2] == ["own", "pool:x"]
+        assert {c.source for c in s.candidates[2:]} <= {"refined"}  # an optimum the 2x mesh found (issue #25)
+        for c in s.candidates[:2]:  # warm from NACA 4412's solution, re-solved for this design
             assert c.solution.success and c.solution.objective != pytest.approx(
                 naca_record.states[s.index].objective, rel=1e-6)
 
@@ -121,7 +152,8 @@ def test_pooled_score_tries_every_other_cell(tiny_bench, tmp_path):
         assert d["pool"] == [f"pool:perching/{other}/seed0"]
         assert d["phi_run"] == res["phi"] and d["phi_standalone"] == res["score"]["phi_standalone"]
         for s in d["score"]["states"]:
-            assert [c["source"] for c in s["candidates"]] == ["run", f"pool:perching/{other}/seed0"]
+            assert [c["source"] for c in s["candidates"]][:2] == ["run", f"pool:perching/{other}/seed0"]
+            assert {c["source"] for c in s["candidates"][2:]} <= {"refined"}
         assert d["verify"]["mesh"]["intervals"] == 12 and d["final_record"]["trajectories"]
         design, sols, _, _ = rescore.scored_solutions(out / "runs" / "perching" / name / "seed0")
         assert [s.terminal_cost for s in sols] == pytest.approx(d["final_record"]["costs"], rel=1e-12)

@@ -27,9 +27,13 @@ def test_load_perching() -> None:
     assert (t.glider.S_w, t.glider.S_e, t.glider.c_w) == (0.158, 0.017, 0.12)
     assert (t.envelope.alpha_min_deg, t.envelope.alpha_max_deg) == (-20.0, 20.0)
     assert (t.envelope.re_min, t.envelope.re_max) == (1e3, 1e5)
-    assert (t.surrogate.degree_alpha, t.surrogate.degree_re) == (20, 12)
+    # issue #25: the fit over the gate's range, Radau 5 on 60 x 1 (cold from degree 3)
+    assert (t.surrogate.degree_alpha, t.surrogate.degree_re, t.surrogate.fit_alpha_deg, t.surrogate.fit_n_alpha) == \
+        (28, 12, 35.0, 56)
     assert t.surrogate.model_size == "xxxlarge"
     o = t.ocp
+    assert (o.transcription, o.degree, o.cold_degree, o.segments, o.cold_levels) == ("radau", 5, 3, 1, 1)
+    assert t.score.refined_candidates and t.score.band_objective_rtol == 2.1e-4
     assert o.horizon == 60 and o.start_steps == (0.25, 0.25, 0.5, 0.5) and o.Q == (10.0, 10.0, 5.0, 0.01, 5.0, 5.0, 2.0)
     assert (o.R, o.S) == (0.001, 0.01)
     assert t.n_states == 4 and o.initial_states[2] == (-10.0, 1.0, 0.0, 0.0, 6.0, 3.0, 0.0)
@@ -188,9 +192,9 @@ def test_unknown_key_names_the_closest(tmp_path: Path, line: str, repl: str, sec
     (r"^model_size = .*$", 'model_size = "huge"', "[surrogate]: 'model_size' must be one of"),
     (r"^verify_candidates = .*$", "verify_candidates = 0", "[score]: 'verify_candidates' must be >= 1"),
     (r"^reference = .*$", 'reference = "xfoil"', "[score]: 'reference' must be one of"),
-    (r"^gate_margin_deg = .*$", "gate_margin_deg = 7.0\nfit_alpha_deg = 15.0",
+    (r"^fit_alpha_deg = .*$", "fit_alpha_deg = 15.0",
      "[surrogate]: 'fit_alpha_deg' must exceed the envelope's alpha edge (20 deg"),
-    (r"^gate_margin_deg = .*$", "gate_margin_deg = 7.0\nfit_alpha_deg = 35.0\nfit_n_alpha = 20",
+    (r"^fit_n_alpha = .*$", "fit_n_alpha = 20",
      "[surrogate]: 'fit_n_alpha' must exceed 'degree_alpha'"),
     (r"^screen_alpha_deg = .*$", "screen_alpha_deg = 25.0",
      "[score]: 'screen_alpha_deg' must exceed the gate's 0.5 point, the envelope's alpha edge plus [surrogate] "
@@ -326,7 +330,7 @@ def test_overrides_reach_each_part() -> None:
     assert o.ocp.horizon == 6 and o.surrogate.degree_alpha == 8 and o.envelope.n_alpha == 16
     assert o.ocp.initial_states == ((0.0, 1.0, 0.0, 0.0, 6.0, 0.0, 0.0),)
     assert all(isinstance(v, float) for v in o.ocp.initial_states[0])
-    assert t.ocp.horizon == 60 and t.surrogate.degree_alpha == 20     # original untouched
+    assert t.ocp.horizon == 60 and t.surrogate.degree_alpha == 28     # original untouched
     assert o.glider == t.glider and o.constraints == t.constraints
 
 

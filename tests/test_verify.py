@@ -18,7 +18,7 @@ from codesign import geometry
 from codesign import glider as gl
 from codesign import verify as vf
 from codesign.evaluator import Evaluator
-from codesign.ocp import GliderOCP, refine_primal
+from codesign.ocp import GliderOCP, coarsen_primal, refine_primal
 
 from conftest import SHORT_REFERENCE, short_perching
 
@@ -189,6 +189,51 @@ def test_refined_start_keeps_the_coarse_points_and_resolves(short_audit):
     np.testing.assert_array_equal(v[fine.h_idx], sol.primal[coarse.h_idx])
     with pytest.raises(ValueError):
         refine_primal(coarse, coarse, sol.primal)
+
+
+def test_coarsening_inverts_the_refinement_and_the_continued_check_keeps_the_solution(short_audit):
+    """coarsen_primal(refine_primal(v)) is v (Hermite-Simpson halved: the fine nodes are the coarse
+    nodes and midpoints); the refined solve continued warm (`Verifier.refined_solve`, issue #25)
+    stays with the coarse solution's optimum, and brought back it re-converges on the task mesh
+    to the same objective; the refined solve is reused by the audit (the same object)."""
+    task, ev, rec, _ = short_audit
+    v = vf.Verifier(task, ev.ocp)
+    sol = rec.solutions[0]
+    up = refine_primal(ev.ocp, v.fine, sol.primal)
+    back = coarsen_primal(v.fine, ev.ocp, up)
+    np.testing.assert_array_equal(back[ev.ocp.node0[:, None] + np.arange(8)], sol.primal[ev.ocp.node0[:, None] + np.arange(8)])
+    np.testing.assert_array_equal(back[ev.ocp.mid0[:, None] + np.arange(8)], sol.primal[ev.ocp.mid0[:, None] + np.arange(8)])
+    np.testing.assert_array_equal(back[ev.ocp.h_idx], sol.primal[ev.ocp.h_idx])
+    fine = v.refined_solve(rec.W, sol)  # this coarse mesh's own error in the objective is 0.1 %
+    assert fine.success and fine.objective == pytest.approx(sol.objective, rel=1e-2)
+    assert v.refined_solve(rec.W, sol) is fine
+    again = v.coarsened_solve(rec.W, fine)
+    assert again.success and again.objective == pytest.approx(sol.objective, rel=1e-6)
+    a = v.audit_state(0, rec.design, rec.W, sol)
+    assert a.refined_terminal_cost == pytest.approx(fine.terminal_cost) and a.refined_objective_change is not None
+
+
+@pytest.mark.slow
+def test_the_continued_check_passes_two_states_the_cold_check_failed():
+    """Issue #25, item 1: perching Fixed state 1 and nested state 3 of the Hermite-Simpson bench
+    (committed scored solutions, tests/data) moved by -10.7 % and -13.5 % under the check's
+    cold re-solve; continued, each moves by at most 0.5 %."""
+    import json
+    from pathlib import Path
+    from codesign.journal import load_solutions
+    from codesign.task import load_task
+    data = Path(__file__).parent / "data"
+    states = json.loads((data / "refinement_states.json").read_text())
+    task = load_task("perching").with_overrides(transcription="hermite-simpson", segments=4, cold_levels=3,
+                                                cold_degree=0, fit_alpha_deg=0.0, fit_n_alpha=0, degree_alpha=20)
+    ev = Evaluator(task)
+    v = vf.Verifier(task, ev.ocp)
+    for name, st in states.items():
+        assert task.fingerprint() == st["task_fingerprint"], name
+        W, _, _ = ev.design_maps(np.asarray(st["design"]))
+        sol = load_solutions(data / f"{name}.npz")[0]
+        a = v.audit_state(st["state"] - 1, np.asarray(st["design"]), W, sol)
+        assert a.checks["refined_converged"] and abs(a.refined_change) <= 0.005, (name, a.refined_change)
 
 
 def test_the_short_mesh_is_uniform_and_sequenced(short_audit):

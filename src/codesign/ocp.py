@@ -660,9 +660,7 @@ def refine_primal(coarse: GliderOCP, fine: GliderOCP, primal: np.ndarray) -> np.
     inside = np.concatenate([[0.0]] + [(i + fine.tau[1:]) / r for i in range(r)])
     B = lagrange_basis(coarse.tau, inside)
     for j in range(coarse.M):
-        values = np.stack([primal[i:i + 8] for i in coarse.interval_starts(j)])  # state and control
-        if coarse.transcription == RADAU:  # the control polynomial runs through the Radau points only
-            values[0, 7] = lagrange_basis(coarse.tau[1:], [0.0])[0] @ values[1:, 7]
+        values = _interval_values(coarse, primal, j)  # state and control
         starts = fine.interval_starts(r * j) + [i for k in range(1, r) for i in fine.interval_starts(r * j + k)[1:]]
         # the start node was written by the interval before, whose end point it is (with Radau its
         # control is that interval's, not this one's polynomial at s = 0: the control jumps at nodes)
@@ -672,3 +670,56 @@ def refine_primal(coarse: GliderOCP, fine: GliderOCP, primal: np.ndarray) -> np.
     if fine.transcription == RADAU:
         v[7] = 0.0
     return v
+
+
+def _interval_values(ocp: GliderOCP, primal: np.ndarray, j: int) -> np.ndarray:
+    """State and control (q + 2, 8) at interval j's points, start node to end node; with Radau
+    the start node's control is the interval's own control polynomial continued to s = 0 (the
+    node's stored control is the interval before's: the control jumps at nodes)."""
+    values = np.stack([primal[i:i + 8] for i in ocp.interval_starts(j)])
+    if ocp.transcription == RADAU:
+        values[0, 7] = lagrange_basis(ocp.tau[1:], [0.0])[0] @ values[1:, 7]
+    return values
+
+
+def coarsen_primal(fine: GliderOCP, coarse: GliderOCP, primal: np.ndarray) -> np.ndarray:
+    """Primal start for `coarse` from a `fine` primal vector, `refine_primal`'s inverse map
+    (issue #25: an optimum the refined mesh found, brought back to the task mesh as a scoring
+    candidate). Both have the same steps; `fine` has the same or twice the segments. Each coarse
+    point's state and control are the fine interval polynomial's values at its position (for
+    Hermite-Simpson halved: the fine nodes themselves). The free steps are the same; lifted
+    variables are left for `GliderOCP.fill_lifted`."""
+    if fine.N != coarse.N or fine.segments not in (coarse.segments, 2 * coarse.segments):
+        raise ValueError("the fine OCP must have the coarse one's steps and the same or twice its segments")
+    r = fine.segments // coarse.segments
+    v = np.zeros(coarse.n_x)
+    v[coarse.h_idx] = primal[fine.h_idx]
+    for j in range(coarse.M):
+        fine_values = [_interval_values(fine, primal, r * j + k) for k in range(r)]
+        starts = coarse.interval_starts(j)
+        for p, (i0, s) in enumerate(zip(starts, coarse.tau)):
+            if p == 0 and j > 0:
+                continue  # written by the interval before, as its end node
+            k = min(int(s * r), r - 1)
+            v[i0:i0 + 8] = lagrange_basis(fine.tau, [s * r - k])[0] @ fine_values[k]
+    if coarse.transcription == RADAU:
+        v[7] = 0.0
+    return v
+
+
+def transfer_start(source: GliderOCP, target: GliderOCP, sol: OCPSolution, w: np.ndarray) -> OCPSolution:
+    """A warm start for `target` that continues `sol`, a solution of `source` (one of them has
+    the other's steps with twice the segments, or other collocation points): the primal and the
+    bound multipliers interpolated (`refine_primal` up, `coarsen_primal` down), the lifted
+    variables filled from the states, the constraint multipliers zero. Solved with the warm
+    options (small barrier, small bound push), it stays with the same local solution where a
+    cold solve from the same primal leaves it for another point of the valley (issue #25: on
+    perching Fixed state 1, -10.7 % against -0.03 % in Phi; reports/NOTES.md "The refinement
+    check continues the solution")."""
+    up = target.segments > source.segments or (target.segments == source.segments and len(target.tau) > len(source.tau))
+    move = (lambda v: refine_primal(source, target, v)) if up else (lambda v: coarsen_primal(source, target, v))
+    return OCPSolution(
+        status=sol.status, success=sol.success, iterations=sol.iterations, cpu_s=0.0, objective=sol.objective,
+        terminal_cost=sol.terminal_cost, X=sol.X, U=sol.U, Xm=sol.Xm, Um=sol.Um, h=sol.h,
+        primal=target.fill_lifted(move(sol.primal), w), lam_g=np.zeros(len(target.lbg)), lam_x=move(sol.lam_x),
+        x0=sol.x0, warm=True, transcription=target.transcription, tau=target.tau.copy())

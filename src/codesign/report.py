@@ -24,10 +24,11 @@ import numpy as np
 import pandas as pd
 
 from . import figures
-from .rundata import (BUDGET_FRACTIONS, DETERMINISTIC, HEAD_TO_HEAD, TARGET_LEVELS, TASKS, best_at_fractions,
+from .resolution import resolved_pairs
+from .rundata import (BUDGET_FRACTIONS, DETERMINISTIC, HEAD_TO_HEAD, TARGET_LEVELS, TASKS, band_epsilon, best_at_fractions,
                       final_phi, final_phi_reference, fixed_targets, ranked_objective, fmt, generalisation_frame, head_to_head,
                       load_bench, load_runs, reference_marked, reference_threshold,
-                      paper_numbers, run_winning_sources, runs_frame,
+                      paper_numbers, rank_tables, ranked_band, run_winning_sources, runs_frame,
                       seed_stats, standalone_gap, strategies_in, tasks_in, time_to_target, to_float, verify_states,
                       verify_summary, winning_sources, worst_local_error)
 
@@ -36,7 +37,8 @@ RATIO_TARGET = 1.05
 #: package versions the runs should record; read at report time if they did not
 VERSION_KEYS = ["codesign", "python", "casadi", "jax", "neuralfoil", "numpy", "scipy", "deap", "cma"]
 #: results.csv's columns, one row per run
-RESULT_COLUMNS = ["task", "strategy", "seed", "status", "phi_reference", "objective", "phi", "reference_gap",
+RESULT_COLUMNS = ["task", "strategy", "seed", "status", "phi_reference", "band_low", "band_high", "objective", "phi",
+                  "reference_gap",
                   "reference_marked",
                   "phi_run", "phi_standalone", "phi_cold", "phi_own",
                   "standalone_gap", "sources", "feasible", "search_best_phi", "budget_cpu_s", "cpu_used_s",
@@ -173,12 +175,24 @@ def _seed_range(stats: pd.Series) -> str:
     return f"{fmt(stats['median'])} [{fmt(stats['min'])}–{fmt(stats['max'])}] ({n} seeds)"
 
 
+def _banded(stats: pd.Series, band: pd.Series | None) -> str:
+    """'m [low–high] (rank k)' for one seed, 'm [low–high] (rank k; n seeds min–max)' for more:
+    the median over seeds, the band (`codesign.resolution`: its best seed's low to its worst
+    seed's high) and the rank with ties of the task's rank table (`rundata.rank_tables`)."""
+    n = int(stats["n"])
+    seeds = "" if n == 1 else f"; {n} seeds {fmt(stats['min'])}–{fmt(stats['max'])}"
+    if band is None:
+        return _seed_range(stats)
+    return f"{fmt(stats['median'])} [{fmt(band['low'])}–{fmt(band['high'])}] (rank {int(band['rank'])}{seeds})"
+
+
 def _cost_cell(rs: list[dict[str, Any]], stats: pd.DataFrame, value: Any = final_phi,
-               marks: bool = True) -> str:
+               marks: bool = True, ranks: dict[str, pd.DataFrame] | None = None) -> str:
     """An 'ours' cell of one (task, strategy): the seed statistics of a pooled final Phi
-    (`seed_stats` of the column `value` reads), marked (`marks`) when one of those final
-    designs failed verification or was not verified, or its two Phi differ by more than the
-    task's threshold, and counting the seeds without a feasible design or incomplete."""
+    (`seed_stats` of the column `value` reads), with its band and rank when `ranks` has them,
+    marked (`marks`) when one of those final designs failed verification or was not verified,
+    or its two Phi differ by more than the task's threshold, and counting the seeds without a
+    feasible design or incomplete."""
     if not rs:
         return "not run"
     done = [r for r in rs if r["status"] == "complete"]
@@ -186,7 +200,9 @@ def _cost_cell(rs: list[dict[str, Any]], stats: pd.DataFrame, value: Any = final
         return "incomplete"
     counted = [r for r in done if final_phi(r) is not None]
     key = (rs[0]["task"], rs[0]["strategy"])
-    cell = _seed_range(stats.loc[key]) if key in stats.index else "n/a"
+    table = (ranks or {}).get(key[0])
+    band = table.loc[key[1]] if table is not None and key[1] in table.index else None
+    cell = _banded(stats.loc[key], band) if key in stats.index else "n/a"
     if marks:
         cell += _verify_note(counted) + _gap_note(counted)
     if len(done) > len(counted):
@@ -307,7 +323,7 @@ def _write_results_csv(out: Path, runs: list[dict[str, Any]], paper: dict[str, d
         for r in runs:
             w.writerow({**r, "cpu_ratio": "" if r["cpu_ratio"] is None else f"{r['cpu_ratio']:.4f}",
                         "paper_phi": paper.get(r["task"], {}).get(r["strategy"]), **_score_csv(r),
-                        "objective": ranked_objective(r),
+                        "objective": ranked_objective(r), **dict(zip(("band_low", "band_high"), ranked_band(r))),
                         **_verify_csv(r), **dict(zip(("peak_rss_process_mb", "peak_rss_children_mb"), peak_rss(r)))})
 
 
@@ -414,6 +430,7 @@ def _cost_table_lines(out: Path, runs: list[dict[str, Any]], paper: dict[str, di
     footnotes. A run scored without the reference stage has no NeuralFoil number ("n/a")."""
     frame = runs_frame(runs)
     stats, ref, gaps = seed_stats(frame), seed_stats(frame, "phi_reference"), seed_stats(frame, "reference_gap")
+    ranks = rank_tables(frame)
     cost_tasks = TASKS + [t for t in tasks_in(runs) if t not in TASKS]
     notes: list[str] = []
     with_paper = any(paper.values())  # no paper columns beside a quick smoke bench
@@ -426,7 +443,7 @@ def _cost_table_lines(out: Path, runs: list[dict[str, Any]], paper: dict[str, di
         cells = []
         for t in cost_tasks:
             rs = [r for r in runs if r["task"] == t and r["strategy"] == s]
-            cell = _cost_cell(rs, ref, final_phi_reference)
+            cell = _cost_cell(rs, ref, final_phi_reference, ranks=ranks)
             marks |= {m for m in (MARK_FAILED, MARK_UNVERIFIED, MARK_GAP, MARK_UNSCORED) if m in cell}
             cells += [cell, _cost_cell(rs, stats, marks=False), _gap_cell(rs, gaps)]
             cells += [fmt(paper.get(t, {}).get(s))] if with_paper else []
@@ -434,7 +451,40 @@ def _cost_table_lines(out: Path, runs: list[dict[str, Any]], paper: dict[str, di
     L.append("")
     gap = "[paper_gap.md](paper_gap.md)" if (out / "paper_gap.md").is_file() else "paper_gap.md"
     L += [f"[{i}] {n.replace('paper_gap.md', gap)}." for i, n in enumerate(notes, 1)]
-    return L + ([""] if notes else []) + _marker_lines(marks) + _ranking_lines(runs)
+    return L + ([""] if notes else []) + _marker_lines(marks) + _band_note(runs) + _rank_lines(ranks) + \
+        _ranking_lines(runs)
+
+
+def _band_note(runs: list[dict[str, Any]]) -> list[str]:
+    """What the brackets and ranks of the NeuralFoil column mean, with each task's epsilon."""
+    eps = ", ".join(f"{t} {band_epsilon(t):.2g}" for t in tasks_in(runs))
+    return [f"'m [low–high] (rank k)' under NeuralFoil: the median Phi over seeds, its band and its rank with ties "
+            "(`codesign.resolution`). A state's band is the range of the terminal costs of its converged candidates "
+            f"whose OCP objective is within epsilon of the winner's (`[score] band_objective_rtol`: {eps}; "
+            "reports/band_epsilon.md); a run's band is the mean of its states' lows and highs; a strategy's band "
+            "runs from its best seed's low to its worst seed's high. The seeds' range of Phi follows the rank.", ""]
+
+
+def _rank_lines(ranks: dict[str, pd.DataFrame]) -> list[str]:
+    """Per task, the rank table with ties (`rundata.rank_tables`), then in plain words which
+    differences are resolved and which are not."""
+    if not ranks:
+        return []
+    L = ["### Ranks with ties (Phi under NeuralFoil)", "",
+         "Strategy A is ranked above B only when A's worst seed's band high is below B's best seed's band low; "
+         "otherwise they tie. A strategy's rank is 1 + the number of strategies ranked above it, so tied "
+         "strategies share a rank.", ""]
+    for t, table in ranks.items():
+        L += [f"**{t}**", "", "| rank | strategy | band over seeds | ranked above | ties with |",
+              "| ---: | --- | ---: | --- | --- |"]
+        for s, row in table.iterrows():
+            L.append(f"| {int(row['rank'])} | {s} | [{fmt(row['low'])}–{fmt(row['high'])}] | "
+                     f"{', '.join(row['above']) or '—'} | {', '.join(row['tied']) or '—'} |")
+        resolved, tied = resolved_pairs(table)
+        L += ["", f"Resolved on {t} ({len(resolved)} of {len(resolved) + len(tied)} pairs): "
+              + ("; ".join(f"{a} ahead of {b}" for a, b in resolved) if resolved else "none")
+              + ". Not resolved: " + ("; ".join(f"{a} and {b}" for a, b in tied) if tied else "none") + ".", ""]
+    return L
 
 
 def _ranking_lines(runs: list[dict[str, Any]]) -> list[str]:
@@ -594,7 +644,8 @@ def _determinism_lines(out: Path, runs: list[dict[str, Any]]) -> list[str]:
     check = out / "determinism.md"
     link = f" The check that repeated runs agree: [{check.name}]({check.name})." if check.is_file() else ""
     what = (f"{names} {'are' if len(det) > 1 else 'is'} deterministic (the seed is unused): each runs once, seed 0; "
-            "the stochastic strategies run several seeds." if det else "Every strategy here is stochastic: each "
+            "the others run several seeds (the stochastic ones; the nested family from a seeded start, NACA 4412 "
+            "perturbed by 1e-3 of the search spread, seed 0 NACA 4412 itself)." if det else "Every strategy here "
             "runs several seeds.")
     return ["## Determinism", "", what + link, ""]
 

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from . import geometry
+from . import geometry, resolution
 
 PAPER_ORDER = ["fixed", "sequential", "evolutionary", "cmaes", "ngopt", "nested", "nested-sqp"]
 TASKS = ["perching", "landing"]
@@ -38,8 +38,9 @@ VALIDATION = "validation.json"
 #: what a complete run takes from its score.json (the values the report shows)
 SCORE_KEYS = ("phi", "phi_reference", "reference_gap", "phi_run", "phi_cold", "phi_standalone", "phi_own",
               "feasible", "pool", "score", "verify", "final_record", "reference_record", "scored", "note")
-#: the strategies whose result does not depend on the seed (each is run once, seed 0)
-DETERMINISTIC = ("fixed", "sequential", "nested", "nested-sqp", "simultaneous")
+#: the strategies whose result does not depend on the seed (each is run once, seed 0); the nested
+#: family takes a seeded start since issue #25 (`geometry.seeded_start`), so it is sampled like a seed
+DETERMINISTIC = ("fixed", "sequential")
 #: the anytime targets: fractions below Fixed's pooled Phi
 TARGET_LEVELS = (0.05, 0.10, 0.20)
 #: the fractions of the budget at which the anytime view reads the best-so-far Phi
@@ -228,6 +229,31 @@ def ranked_objective(r: dict[str, Any]) -> float | None:
     return mean_objective(r.get("final_record")) if final_phi(r) is not None else None
 
 
+def band_epsilon(task: str) -> float:
+    """The task file's `[score] band_objective_rtol` (0 when the file has none: a band of the
+    winners alone)."""
+    return float(task_file(task).get("score", {}).get("band_objective_rtol", 0.0))
+
+
+def ranked_band(r: dict[str, Any]) -> tuple[float | None, float | None]:
+    """(low, high) of the band of the Phi the run is ranked by (`ranked_phi`; `codesign.resolution`):
+    the reference stage's states when it was scored under NeuralFoil, else the task stage's;
+    (None, None) without a feasible scored design."""
+    if ranked_phi(r) is None:
+        return None, None
+    score = r.get("score") or {}
+    states = (score.get("reference") or {}).get("states") if final_phi_reference(r) is not None else score.get("states")
+    b = resolution.score_band(states, band_epsilon(r["task"]))
+    return (b.low, b.high) if b.n else (None, None)
+
+
+def rank_tables(frame: pd.DataFrame) -> dict[str, pd.DataFrame]:
+    """Per task, `resolution.rank_table` over its runs' bands (`runs_frame`'s band_low / band_high)."""
+    have = frame.dropna(subset=["band_low", "band_high"])
+    return {t: resolution.rank_table(g.rename(columns={"band_low": "low", "band_high": "high"}))
+            for t, g in have.groupby("task", sort=False)}
+
+
 def shown_record(r: dict[str, Any]) -> tuple[dict[str, Any] | None, str]:
     """The record whose trajectories a figure draws, and its model: the reference stage's winners
     (score.json's reference_record) when saved, else the task surrogate's (final_record)."""
@@ -383,12 +409,14 @@ def runs_frame(runs: list[dict[str, Any]]) -> pd.DataFrame:
     """The tidy table of runs: one row per (task, strategy, seed), its status and
     `RUN_VALUES` (``phi`` / ``phi_reference`` are the pooled Phi of a complete run's feasible
     final design under the task surrogate / NeuralFoil, else NaN; ``objective`` its pooled
-    winners' mean OCP objective under the ranked model, `ranked_objective`)."""
+    winners' mean OCP objective under the ranked model, `ranked_objective`; ``band_low`` /
+    ``band_high`` the ranked Phi's band, `ranked_band`)."""
     rows = [{"task": r["task"], "strategy": r["strategy"], "seed": r["seed"], "status": r["status"],
              **{k: to_float(r.get(k)) for k in RUN_VALUES}, "phi": final_phi(r),
-             "phi_reference": final_phi_reference(r), "objective": ranked_objective(r)} for r in runs]
-    frame = pd.DataFrame(rows, columns=["task", "strategy", "seed", "status", *RUN_VALUES])
-    return frame.astype({k: float for k in RUN_VALUES})
+             "phi_reference": final_phi_reference(r), "objective": ranked_objective(r),
+             **dict(zip(("band_low", "band_high"), ranked_band(r)))} for r in runs]
+    frame = pd.DataFrame(rows, columns=["task", "strategy", "seed", "status", *RUN_VALUES, "band_low", "band_high"])
+    return frame.astype({k: float for k in RUN_VALUES + ("band_low", "band_high")})
 
 
 def generalisation_frame(runs: list[dict[str, Any]]) -> pd.DataFrame:

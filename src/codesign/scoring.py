@@ -30,7 +30,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from . import geometry
+from . import geometry, resolution
 from .evaluator import EvaluationRecord, Evaluator, StateResult, pick_lowest_objective
 from .ocp import OCPSolution
 from .verify import Verifier
@@ -87,6 +87,7 @@ class StateScore:
     winner: int | None
     verified: bool
     screened: list[dict[str, Any]] = field(default_factory=list)  # reference stage: every screening solve
+    refined: dict[str, Any] | None = None  # the winner continued on the 2x mesh and brought back (issue #25)
 
     @property
     def solution(self) -> OCPSolution | None:
@@ -105,6 +106,8 @@ class StateScore:
              "candidates": [c.to_dict() for c in self.candidates]}
         if self.screened:
             d["screened"] = self.screened
+        if self.refined is not None:
+            d["refined"] = self.refined
         return d
 
 
@@ -125,6 +128,7 @@ class Score:
     reference_states: list[StateScore] | None = None  # None: the reference stage was not run
     reference_cpu_s: float = 0.0
     reference_spec: dict[str, Any] = field(default_factory=dict)
+    band_objective_rtol: float = 0.0  # epsilon of the bands (`codesign.resolution`)
 
     @property
     def feasible(self) -> bool:
@@ -206,14 +210,27 @@ class Score:
              "phi": _num(self.phi), "phi_cold": _num(self.phi_of(COLD)),
              "phi_standalone": _num(self.phi_of(STANDALONE)), "phi_own": _num(self.phi_of(OWN)),
              "verified": all(s.verified for s in self.states), "feasible": self.feasible,
-             "cpu_s": round(self.cpu_s, 3), "states": [s.to_dict() for s in self.states]}
+             "cpu_s": round(self.cpu_s, 3), "states": _with_bands(self.states, self.band_objective_rtol)}
+        d.update(band_objective_rtol=self.band_objective_rtol,
+                 phi_band=resolution.score_band(d["states"], self.band_objective_rtol).to_dict())
         if self.reference_states is not None:
+            ref_states = _with_bands(self.reference_states, self.band_objective_rtol)
             d.update(phi_reference=_num(self.phi_reference), reference_gap=_num(self.reference_gap),
+                     phi_reference_band=resolution.score_band(ref_states, self.band_objective_rtol).to_dict(),
                      reference={"rule": REFERENCE_RULE, **self.reference_spec,
                                 "verified": all(s.verified for s in self.reference_states),
-                                "cpu_s": round(self.reference_cpu_s, 3),
-                                "states": [s.to_dict() for s in self.reference_states]})
+                                "cpu_s": round(self.reference_cpu_s, 3), "states": ref_states})
         return d
+
+
+def _with_bands(states: Sequence[StateScore], epsilon: float) -> list[dict[str, Any]]:
+    """The states' dicts, each with its band (`resolution.score_state_band`)."""
+    out = []
+    for st in states:
+        d = st.to_dict()
+        d["band"] = resolution.score_state_band(d, epsilon).to_dict()
+        out.append(d)
+    return out
 
 
 def _num(x: float) -> float | None:
@@ -304,10 +321,14 @@ class Scorer:
             for source, sols in ([("own", own)] if own is not None else []) + list(pool):
                 if i < len(sols) and sols[i] is not None and sols[i].success:
                     cands.append(Candidate(source, self.ev.ocp.solve(W, x0, sols[i], warm=True)))
-            states.append(self._pick(i, psi, W, cands))
+            state = self._pick(i, psi, W, cands)
+            if self.task.score.refined_candidates:
+                state = self._refined(i, psi, W, state)
+            states.append(state)
             self._say(_state_line(states[-1], len(self.task.ocp.initial_states), time.process_time() - t0))
         score = Score(self.task.name, self.task.fingerprint(), psi, W, np.asarray(g), report, states,
-                      time.process_time() - t0, self.task.score.homotopy_steps, self.task.score.verify_candidates)
+                      time.process_time() - t0, self.task.score.homotopy_steps, self.task.score.verify_candidates,
+                      band_objective_rtol=self.task.score.band_objective_rtol)
         if self.task.score.uses_reference if reference is None else reference:
             t1 = time.process_time()
             self.ev.prepare_reference()
@@ -341,6 +362,33 @@ class Scorer:
             if a.passed:
                 return StateScore(index, cands, k, True)
         return StateScore(index, cands, order[0] if order else None, False)
+
+    def _refined(self, index: int, psi: np.ndarray, W: np.ndarray, state: StateScore) -> StateScore:
+        """Issue #25, item 2: the winner continued on the 2x mesh (the verifier's refined solve,
+        which its audit then reuses) and brought back to the task mesh. A converged point that is
+        a new local solution joins the candidates as "refined"; if its objective is lower than the
+        winner's, the rule picks again (so it wins if it passes its audit). Never a failed check."""
+        sol = state.solution
+        if sol is None:
+            return state
+        fine = self.verifier.refined_solve(W, sol)
+        back = self.verifier.coarsened_solve(W, fine) if fine.success else None
+        note: dict[str, Any] = {"fine": solution_summary(fine),
+                                "coarsened": None if back is None else solution_summary(back), "added": False}
+        if back is not None and back.success:
+            new = Candidate("refined", back)
+            if len(distinct([c for c in state.candidates if c.solution.success] + [new], rtol=1e-6)) > \
+                    len(distinct([c for c in state.candidates if c.solution.success], rtol=1e-6)):
+                note["added"] = True
+                cands = state.candidates + [new]
+                if back.objective < sol.objective:
+                    for c in cands:  # the rule's pick again, from scratch: the lowest objectives audited first
+                        c.audited, c.passed, c.checks = False, None, {}
+                    state = self._pick(index, psi, W, cands)
+                else:
+                    state.candidates = cands
+        state.refined = note
+        return state
 
     def _reference_state(self, index: int, psi: np.ndarray, x0: np.ndarray, state: StateScore) -> StateScore:
         """The reference stage for one state (module docstring): screen every distinct converged

@@ -123,7 +123,13 @@ class ScoreSpec:
     +-screen_alpha_deg, degrees screen_degree_alpha x screen_degree_re on screen_n_alpha x
     screen_n_re nodes) that ranks a state's candidates; reference_solves: how many of them,
     best screened objective first, are solved under NeuralFoil itself; reference_max_cpu_time:
-    IPOPT's CPU cap per such solve (s)."""
+    IPOPT's CPU cap per such solve (s).
+
+    Issue #25: refined_candidates: each state's winner is continued on the 2x mesh and brought
+    back (`verify.Verifier.refined_solve`, `coarsened_solve`), a new local solution entering the
+    candidates as "refined"; band_objective_rtol: epsilon of the band (`codesign.resolution`), the
+    relative objective distance from the winner within which a candidate's terminal cost is
+    in the state's band."""
 
     homotopy_steps: int = 8
     verify_candidates: int = 3
@@ -135,6 +141,8 @@ class ScoreSpec:
     screen_n_alpha: int = 192
     screen_n_re: int = 112
     reference_max_cpu_time: float = 900.0
+    refined_candidates: bool = True
+    band_objective_rtol: float = 0.0
 
     @property
     def uses_reference(self) -> bool:
@@ -325,7 +333,8 @@ SCORE_KEYS = {"homotopy_steps": Key("int", least=0), "verify_candidates": Key("i
               "reference": Key("str", choices=("neuralfoil", "none")), "reference_solves": Key("int", least=1),
               "screen_alpha_deg": _POS, "screen_degree_alpha": Key("int", least=1), "screen_degree_re": Key("int", least=1),
               "screen_n_alpha": Key("int", least=2), "screen_n_re": Key("int", least=2),
-              "reference_max_cpu_time": _POS}
+              "reference_max_cpu_time": _POS, "refined_candidates": Key("bool"),
+              "band_objective_rtol": Key("number", least=0)}
 VALIDATION_KEYS = {"states": Key("states", length=N_STATES)}
 #: every section of a task file: (schema, required)
 TASK_SECTIONS: dict[str, tuple[dict[str, Key], bool]] = {

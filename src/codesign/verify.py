@@ -11,12 +11,14 @@ reads solutions and never changes a cost. Four checks per initial state:
 2. **Open-loop replay.** The whole control history is flown from x0 with the same
    integrator. The replayed terminal cost is compared with the solver's.
 3. **Mesh convergence.** The same OCP (same free steps, same cost) is re-solved on a finer
-   transcription, from the interpolated solution (`refined_task`): twice the collocation
-   intervals per step (h-refinement, the check's rule for every transcription); a Radau
+   transcription (`refined_task`), continuing the same local solution: warm from the
+   interpolated primal and bound multipliers (`Verifier.refined_solve`). Twice the collocation
+   intervals per step (h-refinement) is the check's rule for every transcription; a Radau
    mesh can instead be raised from degree d to d + 2 on the same intervals (p-refinement,
-   `Verifier(refinement="degree")`, measured beside it by benchmarks/mesh_study.py, not yet
-   a rule: reports/NOTES.md, "Radau on a quiet machine"). The relative changes of each
-   terminal cost and of Phi are reported.
+   `Verifier(refinement="degree")`, measured beside it, not a rule). The relative changes of
+   each terminal cost, each objective and of Phi are reported. (Until issue #25 the refined
+   solve started cold from the interpolated primal and left the solution for other optima of
+   a flat valley; those optima are now the scoring rule's candidates, not failed checks.)
 4. **Surrogate along the path.** At every collocation point where the wing is inside the
    envelope, the surrogate's (CL, CD, CM) are compared with the `neuralfoil` package itself
    (direct, not the fit, not our JAX port). Also reported: the lowest NeuralFoil confidence
@@ -55,7 +57,7 @@ from scipy.integrate import solve_ivp
 from . import geometry
 from . import surrogate as sg
 from .glider import STATE_NAMES, GliderParams
-from .ocp import GliderOCP, OCPSolution, refine_primal
+from .ocp import GliderOCP, OCPSolution, transfer_start
 from .task import Task, VerifySpec
 
 SCALING = "gap / max(1, max_t |x_i(t)|) per state component i, over the solver's trajectory"
@@ -344,6 +346,7 @@ class StateAudit:
     refined_change: float | None = None
     refined_status: str | None = None
     refined_iterations: int | None = None
+    refined_objective_change: float | None = None
     surrogate_errors: dict[str, Any] = field(default_factory=dict)
     min_confidence_visited: float | None = None
     post_stall_time_fraction: float | None = None
@@ -449,6 +452,8 @@ class Verifier:
         self.spec: VerifySpec = task.verify
         self.ocp = ocp if ocp is not None else GliderOCP(task)
         self._fine: GliderOCP | None = None
+        #: the last refined solves, by (id of the solution, W): the scoring rule's solve reused by the audit
+        self._refined: dict[tuple[int, bytes], tuple[OCPSolution, OCPSolution]] = {}
         self._model_ocp = model_ocp
 
     @property
@@ -475,6 +480,25 @@ class Verifier:
         v = sol.primal
         return np.concatenate([np.stack([v[self.ocp.node0 + 10 + k] for k in range(3)], 1),
                                np.stack([v[self.ocp.mid0 + 10 + k] for k in range(3)], 1)])
+
+    def refined_solve(self, W: np.ndarray, sol: OCPSolution) -> OCPSolution:
+        """Check 3's solve: `sol` continued on the refined mesh (`refined_task`), warm from its
+        interpolated primal and bound multipliers (`ocp.transfer_start`), so that the check
+        compares the same local solution on two meshes. A cold solve from the same primal
+        leaves it for other optima of the flat valley: 5-27 % apart in terminal cost, 0.1-0.5 %
+        in objective (issue #25; reports/NOTES.md "The refinement check continues the solution")."""
+        key = (id(sol), np.asarray(W, dtype=float).tobytes())
+        kept = self._refined.get(key)
+        if kept is not None and kept[0] is sol:  # the scoring rule refined this solution already
+            return kept[1]
+        fine = self.fine.solve(W, sol.x0, transfer_start(self.ocp, self.fine, sol, W), warm=True)
+        self._refined = {**dict(list(self._refined.items())[-15:]), key: (sol, fine)}
+        return fine
+
+    def coarsened_solve(self, W: np.ndarray, fine_sol: OCPSolution) -> OCPSolution:
+        """A refined-mesh solution brought back to the task mesh and re-converged there (warm,
+        `ocp.transfer_start`): the scoring rule's "refined" candidate (issue #25, item 2)."""
+        return self.ocp.solve(W, fine_sol.x0, transfer_start(self.fine, self.ocp, fine_sol, W), warm=True)
 
     def reference_solve(self, design: np.ndarray, sol: OCPSolution, models: dict[str, Any]) -> OCPSolution:
         """The state re-solved under the reference model from `sol`, through the screening fit
@@ -516,13 +540,12 @@ class Verifier:
             a.error = f"integration: {exc}"
         refine = refine and not under_reference
         if refine:
-            fine = self.fine
-            start = fine.fill_lifted(refine_primal(self.ocp, fine, sol.primal), W)
-            ref = fine.solve(W, sol.x0, start)
+            ref = self.refined_solve(W, sol)
             a.refined_status, a.refined_iterations = ref.status, ref.iterations
             if ref.success:
                 a.refined_terminal_cost = float(ref.terminal_cost)
                 a.refined_change = _rel(ref.terminal_cost, sol.terminal_cost)
+                a.refined_objective_change = _rel(ref.objective, sol.objective)
         if reference is not None and not under_reference:
             rs = self.reference_solve(design, sol, reference)
             a.reference_status, a.reference_iterations = rs.status, rs.iterations
