@@ -17,7 +17,13 @@ DEAP's `eaSimple` generation loop, driven through ask/tell (the runner evaluates
   i.e. about 4 of the 18 genes), then clipped into the design box (`penalty.repair`);
 * generational replacement (offspring replace the population, no elitism, as eaSimple;
   the best feasible design ever seen is kept by `Strategy.observe`);
-* 100 generations (option `generations`) or until the runner's budget ends.
+* 100 generations (option `generations`) or until the runner's budget ends. A generation is
+  one batch of requests: the runner starts none of them once the budget is spent and cuts the
+  one in flight where it ends (charged, never told: the records before it are). The
+  generation's own bookkeeping (selection, variation) is negligible (about a second in a whole
+  300-s run). The 2026-12-17 bench's landing seed 2 ran to 1.14x its budget because its 27th
+  evaluation, started with 36 CPU s left, took 78 s (a failed warm solve falling back to the
+  cold starts) and the runner then let an evaluation in flight finish.
 
 Fitness: `codesign.strategies.penalty.fitness` -- Phi plus RHO * sum(max(0, g)^2), failed
 evaluations at PHI_FAILED -- the function every strategy shares.

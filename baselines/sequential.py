@@ -66,7 +66,12 @@ the mission proxy falls back to its envelope variant ("mission_lift_to_drag" -> 
 "mission_drag" -> "drag"), and the strategy says so in its `trace_info` (strategy_log.jsonl).
 The strategy's result (`best()`) is its designed airfoil alone (stage 2's record): NACA 4412
 is the reference mission, the Fixed baseline's answer, not a candidate of this one. (The
-runner's trace column best_phi counts every row, NACA 4412's included.)
+runner's trace column best_phi counts every row, NACA 4412's included.) When the budget ends
+before stage 2's record comes back (its request never started, or the runner cut its
+evaluation where the budget ended: charged, never told), the result is still the stage-1
+airfoil, if it satisfies g <= 0: the design is complete once stage 1 ends (stage 2 only solves
+its OCPs, which the runner's scoring rule solves again, off the clock, for every strategy's
+final design).
 
 Method: gradient-based, SLSQP (scipy) on the JAX NeuralFoil (`codesign.neuralfoil_jax`: the
 envelope through `codesign.constraints.envelope_aero` / `constraint_vector`, the mission
@@ -77,9 +82,14 @@ iterate is used (NACA 4412 at worst); when no iterate improves feasibly on the s
 restarted from it once with a 10x smaller objective scale, i.e. a 10x shorter first step
 (`OBJECTIVE_SCALES`). This stage is pure JAX, never an OCP, and runs inside `ask()`, so its
 CPU time is inside the run's budget; it stops early when only the `reserve` share of the
-budget is left, keeping that for stage 2. At the bench's 300 CPU s that happens on landing:
+budget is left, keeping that for stage 2 (polled once per SLSQP iteration, about 1 CPU s on
+the 32 x 32 envelope). At the bench's 300 CPU s that happens on landing:
 the 2026-12-17 bench's stage 1 was stopped by the budget after 157 SLSQP iterations and 181
-CPU s.
+CPU s. The reserve is a share, not an estimate of stage 2: the 2026-12-17 bench's cold stage-2
+evaluations took 185 CPU s (landing, 3.4x NACA 4412's 54 s; 61 s were left) and 174 CPU s
+(perching, 2.3x its 75 s; 131 s left), and, run to completion, took the runs to 1.41 and 1.14x
+their budget. The runner now cuts an evaluation where the budget ends (no OCP solve started
+after it), and the airfoil is reported all the same (above).
 
 Deterministic and resumable: the seed is unused (there is nothing random); stage 1 depends
 only on NACA 4412's record, whose solutions the runner's journal saves and replays exactly,
@@ -528,6 +538,16 @@ class SequentialStrategy(Strategy):
                 self.record = records[0]
             self.observe(records)
             self.phase = "done"
+
+    def best(self) -> np.ndarray | None:
+        """Stage 2's design when its record is converged and feasible; else, if the budget ended
+        before stage 2's record came back, the stage-1 airfoil when it satisfies g <= 0; else None."""
+        if self.best_record is not None:
+            return super().best()
+        r = self.proxy_result
+        if r is None or self.record is not None or not r.feasible:
+            return None
+        return repair(r.design, self.lower, self.upper)
 
     def _set_mission(self) -> None:
         """The mission's operating points from the reference record, or the envelope fallback."""

@@ -97,6 +97,15 @@ def test_matches_serial_in_order(dex, short_evaluator):
         _same(p, q)
 
 
+def test_budget_left_is_each_request_s_cpu_allowance(dex):
+    """As in the process pool: with nothing left of the budget a submitted request is cut
+    before its OCP solves (`EvaluationRecord.budget_cut`); with room it is not."""
+    reqs = [Request(x) for x in designs(21, 2)]            # in no worker's cache
+    cut = dex.map(reqs, budget_left=lambda: 0.0)
+    assert [r.budget_cut for r in cut] == [True, True] and not any(r.ok for r in cut)
+    assert all(r.ok and not r.budget_cut for r in dex.map(reqs, budget_left=lambda: 1e6))
+
+
 def test_should_stop(dex):
     reqs = [Request(x) for x in designs(3, 3)]              # in the workers' caches: cheap
     seen, asked = [], []

@@ -10,7 +10,7 @@ import pytest
 
 from codesign import geometry
 from codesign import surrogate as sg
-from codesign.evaluator import Evaluator
+from codesign.evaluator import BUDGET_CUT, Evaluator
 from codesign.ocp import SUCCESS, GliderOCP, WarmStop, refine_primal
 from codesign.runner import status_of
 
@@ -140,6 +140,25 @@ def test_uncached_cold_evaluation_is_deterministic(short_evaluator, naca_record)
     assert fresh.costs == naca_record.costs
     assert [s.path for s in fresh.states] == [s.path for s in naca_record.states]
     assert short_evaluator.evaluate(geometry.NACA4412) is naca_record  # cache untouched
+
+
+def test_cpu_allowance_cuts_the_evaluation_before_its_solves(short_evaluator, naca_record, perturbed_design):
+    """`max_cpu_s` (the runner's budget left): no OCP solve starts once it is used. With none
+    left, the fit and g are computed and every state is recorded unsolved (BUDGET_CUT): a
+    failure, never a cost, not cached; a warm request is cut the same way. An allowance that is
+    never reached changes nothing."""
+    cut = short_evaluator.evaluate(perturbed_design, use_cache=False, max_cpu_s=0.0)
+    assert cut.budget_cut and not cut.ok and np.isnan(cut.cost) and cut.solutions == [None, None]
+    assert [s.status for s in cut.states] == [BUDGET_CUT] * len(PERCHING_STATES)
+    assert status_of(cut) == "failed"
+    full = short_evaluator.evaluate(perturbed_design)  # the cut record was not cached
+    assert full.ok and not full.budget_cut and full.g == cut.g and full.feasible == cut.feasible
+    assert short_evaluator.evaluate(perturbed_design, max_cpu_s=0.0) is full  # a cache hit costs nothing
+    warm = short_evaluator.evaluate(perturbed_design, start=naca_record, max_cpu_s=0.0)
+    assert warm.budget_cut and [s.path for s in warm.states] == ["cut"] * len(PERCHING_STATES)
+    roomy = short_evaluator.evaluate(perturbed_design, use_cache=False, max_cpu_s=1e6)
+    assert roomy.ok and roomy.costs == full.costs and not roomy.budget_cut
+    assert short_evaluator._deadline == np.inf  # the allowance ends with its call
 
 
 def test_warm_path_same_design(short_evaluator, naca_record):

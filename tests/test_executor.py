@@ -12,7 +12,7 @@ import psutil
 import pytest
 
 from codesign import cli, geometry, runner
-from codesign.executor import WORKER_ENV, ProcessExecutor, SerialExecutor, worker_env
+from codesign.executor import WORKER_ENV, ProcessExecutor, SerialExecutor, allowance, worker_env
 from codesign.geometry import DesignError
 from codesign.runner import CpuClock
 from codesign.strategies import Request
@@ -103,6 +103,19 @@ def test_should_stop_and_order(pool, naca_record, short_evaluator):
                                                should_stop=lambda: True,
                                                on_record=lambda i, r: seen.append(i))
     assert len(recs) == 1 and seen == [0]            # same rule in process
+
+
+def test_budget_left_is_each_request_s_cpu_allowance(pool, naca_record, short_evaluator):
+    """`budget_left()`, asked as each request starts, caps it (`Evaluator.evaluate(max_cpu_s=)`):
+    with nothing left a started request is cut before its OCP solves, in a worker as in process;
+    a pool's requests in flight get 1 / workers of what is left each."""
+    assert allowance(None) is None and allowance(lambda: -3.0) == 0.0 and allowance(lambda: 10.0, 2) == 5.0
+    reqs = [Request(d, start=naca_record) for d in designs(5, 2)]
+    cut = pool.map(reqs, budget_left=lambda: 0.0)
+    assert [r.budget_cut for r in cut] == [True, True] and not any(r.ok for r in cut)
+    assert SerialExecutor(short_evaluator).map(reqs[:1], budget_left=lambda: 0.0)[0].budget_cut
+    roomy = pool.map(reqs, budget_left=lambda: 1e6)
+    assert all(r.ok and not r.budget_cut for r in roomy)
 
 
 def test_worker_error_propagates(pool, naca_record):

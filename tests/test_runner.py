@@ -311,7 +311,64 @@ def test_overshoot_is_bounded_by_the_last_started_request(complete_run):
     started_inside = [r for r in rows
                       if float(r["cpu_s"]) - float(r["eval_cpu_s"]) < res.budget_cpu_s + BOOKKEEPING_S]
     assert started_inside == rows  # nothing was started after the budget was spent
-    assert res.overshoot_s <= float(rows[-1]["eval_cpu_s"]) + BOOKKEEPING_S, (res.overshoot_s, rows[-1]["eval_cpu_s"])
+    # the last request: the last row, or one the budget cut (charged, no row: result.json's budget_cut)
+    cut = json.loads((src / runner.RESULT).read_text())["budget_cut"]
+    last = float(rows[-1]["eval_cpu_s"]) if cut is None else cut["cpu_s"]
+    assert res.overshoot_s <= last + BOOKKEEPING_S, (res.overshoot_s, last)
+
+
+def _no_final_score(monkeypatch) -> list:
+    """Stub the runner's final score (tested elsewhere): the designs it is handed, in order."""
+    scored: list = []
+    monkeypatch.setattr(runner, "_final", lambda ev_, best, *a, **k: (scored.append(best), (None, 0.0, None, None))[1])
+    return scored
+
+
+def test_a_request_running_when_the_budget_ends_is_cut_and_fixed_still_reports(tmp_path, short_task, monkeypatch):
+    """A started request gets what is left of the budget as its CPU allowance: here none (the
+    runner's `left` patched to 0, as if the budget ended as it started), so Fixed's one
+    evaluation is cut before its OCP solves: charged, never journaled nor told (result.json's
+    `budget_cut` says what it was), and Fixed still hands NACA 4412 to the final score."""
+    from codesign.evaluator import BUDGET_CUT, Evaluator
+
+    ev = Evaluator(short_task)  # fresh: NACA 4412 in no cache
+    monkeypatch.setattr(runner.Search, "left", lambda self: 0.0)
+    scored = _no_final_score(monkeypatch)
+    out = tmp_path / "fixed"
+    res = runner.run("fixed", short_task, 60.0, 0, out, evaluator=ev, audit_final=False)
+    assert res.stop_reason == "budget" and res.n_evaluations == 0 and ev.n_evaluations == 1
+    assert journal.read_json_lines(out / runner.JOURNAL) == [] and trace_rows(out) == []
+    cut = json.loads((out / runner.RESULT).read_text())["budget_cut"]
+    assert cut["design"] == geometry.NACA4412.tolist() and cut["statuses"] == [BUDGET_CUT] * 2
+    assert len(scored) == 1
+    np.testing.assert_array_equal(scored[0], geometry.NACA4412)
+
+
+def _cut_after(n: int):
+    """A `Search.left` that answers the real budget left for the first `n` requests, then 0."""
+    real, calls = runner.Search.left, []
+
+    def left(search) -> float:
+        calls.append(1)
+        return real(search) if len(calls) <= n else 0.0
+    return left
+
+
+def test_a_generation_cut_by_the_budget_tells_the_records_before_the_cut(tmp_path, short_evaluator, monkeypatch):
+    """Evolutionary (the 2026-12-17 bench's landing seed 2 let a 78-s evaluation started with
+    36 s left finish): the budget is made to end as the 4th request starts (generation 0's 3rd),
+    which is cut: the strategy is told the 3 records before it, the trace has those 3 rows (none
+    failed), and the cut one is charged and named in result.json."""
+    monkeypatch.setattr(runner.Search, "left", _cut_after(3))
+    _no_final_score(monkeypatch)
+    out = tmp_path / "evo"
+    res = runner.run("evolutionary", short_evaluator.task, 60.0, 0, out, evaluator=short_evaluator,
+                     audit_final=False, population=5, generations=1)
+    rows = trace_rows(out)
+    assert res.stop_reason == "budget" and len(rows) == res.n_evaluations == 3
+    assert all(r["status"] in ("ok", "infeasible") for r in rows)
+    cut = json.loads((out / runner.RESULT).read_text())["budget_cut"]
+    assert cut is not None and cut["design"] not in [json.loads(r["design"]) for r in rows]
 
 
 def test_resume_charges_the_work_after_the_last_row(tmp_path, complete_run, short_evaluator):

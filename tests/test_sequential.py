@@ -291,7 +291,8 @@ def test_asks_naca4412_then_one_design_deterministically(naca_record):
         task.check_design(second[0].design)
         np.testing.assert_array_equal(second[0].design, s.proxy_result.design)
         assert s.proxy_result.value > s.proxy_result.start_value
-        assert s.best() is None                           # NACA 4412 is the reference, not a candidate
+        # the stage-1 airfoil before its record comes back (NACA 4412 is the reference, not a candidate)
+        np.testing.assert_array_equal(s.best(), second[0].design)
         s.tell(second, [fake(naca_record, second[0].design, 1.0)])
         assert s.ask() is None
         np.testing.assert_array_equal(s.best(), second[0].design)
@@ -371,3 +372,55 @@ def test_full_envelope_run(tmp_path, short_evaluator):
     exact = journal.read_json_lines(tmp_path / runner.JOURNAL)[1]["record"]["design"]
     np.testing.assert_allclose(exact, d, rtol=0, atol=5e-11)
     np.testing.assert_array_equal(res.final.design, exact)
+
+
+# ------------------------------------------------------------------ the budget (issue #25, item 6)
+def countdown(left0: float, step: float = 1.0):
+    """A `budget_left` that answers left0, then left0 - step, left0 - 2 step, ... (no clock)."""
+    answers = iter(left0 - step * k for k in range(10**6))
+    return lambda: next(answers)
+
+
+def test_stage_one_stops_on_the_budget_answer_and_keeps_the_airfoil(naca_record):
+    """Stage 1 polls `budget_left()` once per SLSQP iteration and stops at the first answer at or
+    below the reserve (here 0.25 x 10: the 8th answer after the stage's first), without a clock:
+    8 iterations (unstopped, it takes ~95 on this envelope). When the budget then ends before
+    stage 2's record comes back (not started, or cut by the runner: never told), the stage-1
+    airfoil is still the strategy's result; a stage 2 that failed on its own leaves none, as before."""
+    task = short_perching(**SMALL_ENVELOPE)
+    s = strat.create("sequential", task, seed=0)
+    s.tell(s.ask(), [naca_record])
+    s.budget_left = countdown(10.0)
+    second = s.ask()
+    r = s.proxy_result
+    assert r.stopped_by_budget and len(r.history) == 8 and r.iterations == 8, (r.iterations, r.message)
+    assert s.trace_info[-1]["stopped_by_budget"] and s.trace_info[-1]["iterations"] == 8
+    design = second[0].design
+    np.testing.assert_array_equal(s.best(), design)                    # stage 2 never told
+    failed = dataclasses.replace(fake(naca_record, design, float("nan")), states=[
+        dataclasses.replace(st, converged=False, status="Maximum_Iterations_Exceeded") for st in naca_record.states])
+    s.tell(second, [failed])
+    assert s.best() is None                                            # failed on its own: no result
+
+
+@pytest.mark.slow  # ~40 s: a real clock through stage 1 on the 32 x 32 envelope (`make test-slow`)
+def test_a_budget_that_ends_inside_stage_one_holds(tmp_path, short_evaluator, naca_record):
+    """Through the runner, on its CPU clock: with reserve 0 the budget (30 CPU s; NACA 4412's
+    record is the evaluator's cached one, so stage 1 gets all of it: its JIT compile, then 1-1.5 s
+    an iteration, against ~80 s to converge) ends inside stage 1. The stage stops at
+    the first journaled answer past the budget, stage 2 is never started, and the run's CPU is
+    the budget plus at most one SLSQP iteration (the spacing of the last two answers) and the
+    runner's bookkeeping: ALLOWANCE_S over 1.05 x budget."""
+    budget, bookkeeping_s = 30.0, 0.5
+    out = tmp_path / "seq"
+    res = runner.run("sequential", short_evaluator.task, budget, 0, out, evaluator=short_evaluator,
+                     audit_final=False, reserve=0.0)
+    assert res.stop_reason == "budget" and res.n_evaluations == 1
+    proxy = [json.loads(line) for line in (out / runner.LOG).read_text().splitlines()][-1]
+    assert proxy["stage"] == "proxy" and proxy["stopped_by_budget"] and proxy["iterations"] < 200
+    answers = [e["left"] for e in journal.read_json_lines(out / runner.BUDGET_ANSWERS)]
+    assert answers[-1] <= 0.0 < min(answers[:-1])  # stopped by the first answer past the budget
+    iteration_s = answers[-2] - answers[-1]
+    allowance_s = iteration_s + bookkeeping_s
+    assert res.cpu_used_s <= 1.05 * budget + allowance_s, (res.cpu_used_s, iteration_s)
+    assert res.final is not None and (out / runner.BEST).is_file()  # the stage-1 airfoil, scored

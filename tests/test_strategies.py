@@ -112,7 +112,8 @@ def test_fixed_protocol(short_task, naca_record):
     np.testing.assert_array_equal(reqs[0].design, geometry.NACA4412)
     reqs[0].design[0] = 0.9  # the request is a copy
     np.testing.assert_array_equal(s.start, geometry.NACA4412)
-    assert s.best() is None
+    # asked, not told: NACA 4412 all the same (if the budget cuts its evaluation, the run ends untold)
+    np.testing.assert_array_equal(s.best(), geometry.NACA4412)
     s.tell(reqs, [naca_record])
     assert s.ask() is None
     np.testing.assert_array_equal(s.best(), geometry.NACA4412)

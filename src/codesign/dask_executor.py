@@ -4,7 +4,8 @@
         records = ex.map(requests, should_stop=None, on_record=None)
 
 `map` keeps the contract of `codesign.executor` exactly: the first request of a batch always
-runs; before each further request is *submitted*, `should_stop()` is asked; at most `workers`
+runs; before each further request is *submitted*, `should_stop()` is asked (and `budget_left()`,
+whose 1 / workers share is the request's CPU allowance); at most `workers`
 requests are in flight at once; the records returned are those of the started prefix, in
 request order; `on_record(i, record)` is called in request order as soon as record i and every
 record before it are done; an exception raised in a remote evaluation (the earliest failing
@@ -57,7 +58,7 @@ import traceback
 import warnings
 from typing import TYPE_CHECKING, Any, Sequence
 
-from .executor import WORKER_ENV, Executor, OnRecord, ShouldStop, WorkerError, _evaluate
+from .executor import WORKER_ENV, BudgetLeft, Executor, OnRecord, ShouldStop, WorkerError, _evaluate, allowance
 
 if TYPE_CHECKING:
     from .evaluator import EvaluationRecord, Evaluator
@@ -131,16 +132,17 @@ def _setup(task: "Task", fp: str) -> dict[str, Any]:
             "reused": not built, "cache_cleared": True, "env": _start_env()}
 
 
-def _remote_evaluate(task: "Task", fp: str, req: "Request") -> tuple[str, Any, float]:
+def _remote_evaluate(task: "Task", fp: str, req: "Request", max_cpu_s: float | None = None) -> tuple[str, Any, float]:
     """("ok", record, cpu_s) or ("exc", exception, cpu_s); cpu_s is this process's CPU time
-    for the evaluation (and a lazy Evaluator build), measured under the Evaluator's lock."""
+    for the evaluation (and a lazy Evaluator build), measured under the Evaluator's lock;
+    `max_cpu_s` is the evaluation's CPU allowance (`Evaluator.evaluate`)."""
     cpu = 0.0
     try:
         ev, lock, cpu, _ = _get_evaluator(task, fp)
         with lock:
             t0 = time.process_time()
             try:
-                rec = _evaluate(ev, req)
+                rec = _evaluate(ev, req, max_cpu_s)
             finally:
                 cpu += time.process_time() - t0
         return "ok", rec, cpu
@@ -240,7 +242,7 @@ class DaskExecutor(Executor):
 
     # ---------------------------------------------------------------------- map
     def map(self, requests: Sequence["Request"], should_stop: ShouldStop = None,
-            on_record: OnRecord = None) -> list["EvaluationRecord"]:
+            on_record: OnRecord = None, budget_left: BudgetLeft = None) -> list["EvaluationRecord"]:
         from distributed import as_completed
 
         if self.client is None:
@@ -261,8 +263,8 @@ class DaskExecutor(Executor):
                     if started and should_stop is not None and should_stop():
                         stop = True
                         break
-                    fut = self.client.submit(_remote_evaluate, self.task, self._fp,
-                                             requests[started], pure=False)
+                    fut = self.client.submit(_remote_evaluate, self.task, self._fp, requests[started],
+                                             allowance(budget_left, self.workers), pure=False)
                     pending[fut] = started
                     finished.add(fut)
                     started += 1

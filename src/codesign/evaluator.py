@@ -13,6 +13,12 @@ mesh, each level started from the one before (`ocp.refine_primal`); a Radau task
 evaluation starts each OCP from a previous record's solution (primal and multipliers) and
 falls back to the cold path on failure. A failed OCP is recorded (status, NaN cost), never
 raised; Phi is NaN unless every OCP converged, so a failure can never pass for a cost.
+
+An evaluation may be given a CPU allowance (`evaluate(max_cpu_s=)`: the runner passes what is
+left of the run's budget): no OCP solve is started once the evaluation has used it, and the
+states not solved by then are recorded as failed with status BUDGET_CUT (the record is then
+`budget_cut`, never a cost, never cached). So an evaluation runs past its allowance by at
+most the one IPOPT solve in flight (each capped by the task's `max_cpu_time`).
 """
 
 from __future__ import annotations
@@ -32,6 +38,14 @@ from .ocp import CAPPED, GliderOCP, OCPSolution, refine_primal
 from .ocp import WarmStop  # part of the interface: a strategy asks for it (Request.warm_stop), never imports the solver
 from .joint_nlp import JointStep  # likewise (Request.joint): the simultaneous strategy's joint solve
 from .task import Task, load_task
+
+#: The status of a state whose OCP was not solved because the evaluation's CPU allowance
+#: (`Evaluator.evaluate(max_cpu_s=)`) was used up before the solve could start.
+BUDGET_CUT = "Budget_Cut"
+
+
+class _BudgetCut(Exception):
+    """Raised before an OCP solve once the evaluation's CPU allowance is used (internal)."""
 
 
 @dataclass
@@ -91,6 +105,11 @@ class EvaluationRecord:
         """The mean over the states of the OCP objective (terminal plus running cost, what the
         planner minimises); NaN unless the record is `ok`."""
         return float(np.mean([s.objective for s in self.states])) if self.ok else float("nan")
+
+    @property
+    def budget_cut(self) -> bool:
+        """The evaluation was cut by its CPU allowance: some state's OCP was not solved (BUDGET_CUT)."""
+        return any(s.status == BUDGET_CUT for s in self.states)
 
     @property
     def cold_cost(self) -> float:
@@ -166,6 +185,8 @@ class Evaluator:
         self._joint: Any = None
         self._model_ocp: Any = None
         self._models: OrderedDict[bytes, dict[str, Any]] = OrderedDict()
+        #: process_time() after which no OCP solve is started (`evaluate(max_cpu_s=)`; inf: none)
+        self._deadline = np.inf
         self.compile_cpu_s = self._warmup()
         self.n_evaluations = 0
 
@@ -267,7 +288,8 @@ class Evaluator:
 
     def evaluate(self, design: Any, start: EvaluationRecord | None = None,
                  use_cache: bool = True, gradient: bool = False,
-                 warm_stop: WarmStop | None = None, joint: JointStep | None = None) -> EvaluationRecord:
+                 warm_stop: WarmStop | None = None, joint: JointStep | None = None,
+                 max_cpu_s: float | None = None) -> EvaluationRecord:
         """Evaluate one design; `start` (a previous record) asks for warm-started OCPs;
         `gradient` also computes dPhi/dpsi (implicit differentiation of every converged OCP,
         then the chain rule through the fit) and dg/dpsi. `warm_stop` ends the warm solves
@@ -284,7 +306,24 @@ class Evaluator:
         (`grad_states` lists the states used).
 
         With `joint` (a `JointStep`), `design` is the point a simultaneous step starts from and
-        the record is of the design the step reaches (`joint_step`)."""
+        the record is of the design the step reaches (`joint_step`).
+
+        `max_cpu_s` is the evaluation's CPU allowance (the runner's budget left; None: none):
+        once this call has used it, no further OCP solve is started (the joint NLP of a joint
+        step is capped by it too); the states left unsolved are recorded as failed with status
+        BUDGET_CUT (`EvaluationRecord.budget_cut`; no gradient). A cut record is not cached."""
+        if max_cpu_s is None:
+            return self._evaluate(design, start, use_cache, gradient, warm_stop, joint)
+        outer = self._deadline
+        self._deadline = min(outer, time.process_time() + max(float(max_cpu_s), 0.0))
+        try:
+            return self._evaluate(design, start, use_cache, gradient, warm_stop, joint)
+        finally:
+            self._deadline = outer
+
+    def _evaluate(self, design: Any, start: EvaluationRecord | None, use_cache: bool, gradient: bool,
+                  warm_stop: WarmStop | None, joint: JointStep | None) -> EvaluationRecord:
+        """`evaluate` under the deadline in force (`self._deadline`)."""
         psi = self.task.check_design(design)
         if joint is not None:
             return self.joint_step(psi, start, joint)
@@ -308,11 +347,21 @@ class Evaluator:
             rec = EvaluationRecord(cost=np.nan, states=[], cpu_s=time.process_time() - t0,
                                    mode="cold", error="surrogate fit is not finite", **base)
             return self._store(key, rec, use_cache)
-        states, sols = [], []
+        states, sols, cut = [], [], False
         for i, x0 in enumerate(self.task.ocp.initial_states):
             prev = start.solutions[i] if warm and i < len(start.solutions) else None
             prev = prev if (prev and prev.success) else None
-            sol, path = self._solve_state(W, np.asarray(x0), prev, warm_stop)
+            t_state = time.process_time()
+            try:
+                if cut:
+                    raise _BudgetCut
+                sol, path = self._solve_state(W, np.asarray(x0), prev, warm_stop)
+            except _BudgetCut:  # the allowance is used: this state and the later ones stay unsolved
+                cut = True
+                states.append(StateResult(i, BUDGET_CUT, False, np.nan, np.nan, 0, time.process_time() - t_state,
+                                          "cut", np.nan))
+                sols.append(None)
+                continue
             sols.append(sol)
             states.append(StateResult(i, sol.status, sol.success, sol.terminal_cost if sol.success else np.nan,
                                       sol.objective if sol.success else np.nan, sol.iterations,
@@ -321,11 +370,11 @@ class Evaluator:
         phi = float(np.mean(costs)) if all(s.converged for s in states) else np.nan
         mode = ("inexact" if warm_stop is not None else "warm") if warm else "cold"
         rec = EvaluationRecord(cost=phi, states=states, cpu_s=0.0, mode=mode, solutions=sols, W=W, **base)
-        if gradient:
+        if gradient and not cut:
             self.attach_gradient(rec, psi)
         rec.cpu_s = time.process_time() - t0
         self.n_evaluations += 1
-        return self._store(key, rec, use_cache)
+        return self._store(key, rec, use_cache and not cut)
 
     def joint_step(self, design: Any, start: EvaluationRecord | None, step: JointStep) -> EvaluationRecord:
         """One simultaneous step from psi_k = `design`: linearise the fit and the upper
@@ -356,8 +405,11 @@ class Evaluator:
         d_lo, d_hi = np.maximum(lower - psi, -spread), np.minimum(upper - psi, spread)
         d_lo, d_hi = np.minimum(d_lo, 0.0), np.maximum(d_hi, 0.0)
         g_model = g if step.g_shift is None else g + np.asarray(step.g_shift, dtype=float)
-        # the cap is the request's: what the linearisation took already counts against it
-        cap = None if step.max_cpu_s is None else max(step.max_cpu_s - (time.process_time() - t0), 1e-6)
+        # the cap is the request's: what the linearisation took already counts against it; the
+        # evaluation's own allowance (`evaluate(max_cpu_s=)`) caps it too
+        caps = [c for c in (None if step.max_cpu_s is None else step.max_cpu_s - (time.process_time() - t0),
+                            self._deadline - time.process_time()) if c is not None and np.isfinite(c)]
+        cap = max(min(caps), 1e-6) if caps else None
         js = self._joint.solve(W, J, g_model, G, starts, d_lo, d_hi, step.rho, max_cpu_s=cap)
         js.d = np.clip(js.d, d_lo, d_hi)  # IPOPT relaxes its bounds by 1e-8 relative
         viol_model = np.maximum(g_model + G @ js.d, 0.0)
@@ -432,15 +484,18 @@ class Evaluator:
         if prev is not None:
             if warm_stop is not None and warm_stop.newton:
                 self.prepare_gradient()  # the tracker is the implicit gradient's KKT system
+                self._check_deadline()
                 tracked, cpu = self._sensitivity.track(prev, W, warm_stop.newton, warm_stop.prox, warm_stop.constr_viol)
                 if tracked is not None:
                     return tracked, "newton"
+            self._check_deadline()
             sol = self.ocp.solve(W, x0, prev, warm=True, stop=warm_stop)
             cpu += sol.cpu_s
             if sol.success:
                 sol.cpu_s = cpu
                 return sol, "warm"
             if warm_stop is not None and sol.status == CAPPED:
+                self._check_deadline()
                 sol = self.ocp.solve(W, x0, sol, warm=True)
                 cpu += sol.cpu_s
                 if sol.success:
@@ -467,18 +522,26 @@ class Evaluator:
         primal vector of that mesh, or None: the simulated glide), then on each finer mesh
         from the one before. If a level fails, the task's mesh is solved directly from the
         start instead (`start` is then interpolated up, or the glide). CPU s summed."""
+        self._check_deadline()
         sol, cpu = self.ladder[0].solve(W, x0, start), 0.0
         cpu += sol.cpu_s
         for coarse, fine in zip(self.ladder[:-1], self.ladder[1:]):
             if not sol.success:
                 break
+            self._check_deadline()
             sol = fine.solve(W, x0, fine.fill_lifted(refine_primal(coarse, fine, sol.primal), W))
             cpu += sol.cpu_s
         if not sol.success and len(self.ladder) > 1:
+            self._check_deadline()
             sol = self.ocp.solve(W, x0, None if start is None else self._lift_start(start, W, x0))
             cpu += sol.cpu_s
         sol.cpu_s = cpu
         return sol
+
+    def _check_deadline(self) -> None:
+        """Raise `_BudgetCut` if the evaluation's CPU allowance is used (before an OCP solve)."""
+        if time.process_time() >= self._deadline:
+            raise _BudgetCut
 
     def _lift_start(self, start: np.ndarray, W: np.ndarray, x0: np.ndarray) -> np.ndarray:
         """A coarsest-mesh primal vector interpolated up to the task's mesh."""

@@ -2,13 +2,16 @@
 
 Both executors have one interface,
 
-    records = executor.map(requests, should_stop=None, on_record=None)
+    records = executor.map(requests, should_stop=None, on_record=None, budget_left=None)
 
 with the runner's budget rule: the first request of a batch always runs; before each further
 request is *started*, `should_stop()` is asked and, if it says yes, no more requests are
-started (the ones already running finish). The records returned are those of the requests
-started, in request order (a prefix of the batch); `on_record(i, record)` is called for each
-as soon as it and every record before it are done, so trace rows keep request order.
+started. The records returned are those of the requests started, in request order (a prefix
+of the batch); `on_record(i, record)` is called for each as soon as it and every record
+before it are done, so trace rows keep request order. `budget_left()` (CPU s left of the
+run's budget), asked as each request is started, gives it a CPU allowance
+(`Evaluator.evaluate(max_cpu_s=)`: no OCP solve is started past it): all of it in this
+process, 1 / workers of it in a pool, whose requests in flight share what is left.
 
 * `SerialExecutor(evaluator)`: in-process, one request after the other.
 * `ProcessExecutor(task, workers=2)`: `workers` processes, each holding its own Evaluator
@@ -59,10 +62,18 @@ WORKER_ENV: dict[str, str] = {
 
 ShouldStop = Callable[[], bool] | None
 OnRecord = Callable[[int, "EvaluationRecord"], None] | None
+BudgetLeft = Callable[[], float] | None
 
 
-def _evaluate(ev: "Evaluator", req: "Request") -> "EvaluationRecord":
+def allowance(budget_left: BudgetLeft, share: int = 1) -> float | None:
+    """A request's CPU allowance: `budget_left()` / `share` (never negative), None without a budget."""
+    return None if budget_left is None else max(float(budget_left()), 0.0) / max(share, 1)
+
+
+def _evaluate(ev: "Evaluator", req: "Request", max_cpu_s: float | None = None) -> "EvaluationRecord":
     kwargs: dict[str, Any] = {"gradient": True} if getattr(req, "gradient", False) else {}
+    if max_cpu_s is not None:
+        kwargs["max_cpu_s"] = max_cpu_s
     if getattr(req, "warm_stop", None) is not None:
         kwargs["warm_stop"] = req.warm_stop
     if getattr(req, "joint", None) is not None:
@@ -76,7 +87,7 @@ class Executor:
     workers: int = 1
 
     def map(self, requests: Sequence["Request"], should_stop: ShouldStop = None,
-            on_record: OnRecord = None) -> list["EvaluationRecord"]:
+            on_record: OnRecord = None, budget_left: BudgetLeft = None) -> list["EvaluationRecord"]:
         raise NotImplementedError
 
     def close(self) -> None:
@@ -98,12 +109,12 @@ class SerialExecutor(Executor):
         self.evaluator = evaluator
 
     def map(self, requests: Sequence["Request"], should_stop: ShouldStop = None,
-            on_record: OnRecord = None) -> list["EvaluationRecord"]:
+            on_record: OnRecord = None, budget_left: BudgetLeft = None) -> list["EvaluationRecord"]:
         records: list[EvaluationRecord] = []
         for i, req in enumerate(requests):
             if records and should_stop is not None and should_stop():
                 break
-            rec = _evaluate(self.evaluator, req)
+            rec = _evaluate(self.evaluator, req, allowance(budget_left))
             records.append(rec)
             if on_record is not None:
                 on_record(i, rec)
@@ -171,7 +182,7 @@ def environ_set(values: dict[str, str]) -> Iterator[None]:
 
 
 def _worker_main(conn: Connection, task: "Task") -> None:
-    """Worker loop: build an Evaluator, then answer (index, request) messages until None."""
+    """Worker loop: build an Evaluator, then answer (index, request, CPU allowance) messages until None."""
     try:
         from .evaluator import Evaluator
         ev = Evaluator(task)
@@ -189,9 +200,9 @@ def _worker_main(conn: Connection, task: "Task") -> None:
             return
         if msg is None:
             return
-        i, req = msg
+        i, req, max_cpu_s = msg
         try:
-            conn.send(("ok", i, _evaluate(ev, req)))
+            conn.send(("ok", i, _evaluate(ev, req, max_cpu_s)))
         except BaseException as exc:
             try:
                 pickle.dumps(exc)
@@ -247,7 +258,7 @@ class ProcessExecutor(Executor):
         return float(sum(i["setup_cpu_s"] for i in self.info))
 
     def map(self, requests: Sequence["Request"], should_stop: ShouldStop = None,
-            on_record: OnRecord = None) -> list["EvaluationRecord"]:
+            on_record: OnRecord = None, budget_left: BudgetLeft = None) -> list["EvaluationRecord"]:
         if not self._conns:
             raise WorkerError("the executor is closed")
         n = len(requests)
@@ -262,7 +273,7 @@ class ProcessExecutor(Executor):
                     stop = True
                     break
                 w = idle.popleft()
-                self._conns[w].send((started, requests[started]))
+                self._conns[w].send((started, requests[started], allowance(budget_left, self.workers)))
                 busy[w] = started
                 started += 1
             if not busy:

@@ -3,9 +3,15 @@
 CPU time is this process's (all threads, `time.process_time`) plus its child processes'
 (live ones through psutil, finished ones through `resource.getrusage`), plus, with the Dask
 executor, what the cluster's workers report (they are not our children). The budget is
-checked before each request is started; a request that starts inside the budget runs to
-completion, and each IPOPT solve inside it is capped by the task's `max_cpu_time` (60 CPU s),
-so the overshoot is bounded by one evaluation and recorded (`overshoot_s`).
+checked before each request is started, and a request that starts inside the budget is given
+what is left of it as its CPU allowance (a pool's requests in flight 1 / workers of it each):
+the Evaluator starts no OCP solve past the allowance (`EvaluationRecord.budget_cut`). A cut
+evaluation is charged, never journaled or told to the strategy (its record would be a failure
+that says nothing of its design): the batch ends before it and the run with it, and
+result.json's `budget_cut` says what it was. So the overshoot is bounded by the IPOPT solve in
+flight when the budget ran out (per worker), each solve capped by the task's `max_cpu_time`
+(60 CPU s), plus the strategy's bookkeeping, and it is recorded (`overshoot_s`). A strategy's
+own work inside `ask` that polls `budget_left()` stops on it (the sequential baseline's SLSQP).
 
 A run lives in one directory (a *cell*: strategy x task x seed) and is resumable:
 
@@ -459,9 +465,16 @@ class Search:
         self.best_phi = min([float(r["best_phi"]) for r in saved.rows if r["best_phi"]] or [np.inf])
         self.replay = deque(saved.entries)
         self.label = f"{ev.task.name}/{strategy}"
+        #: the first evaluation the budget cut (charged; not journaled, not told): result.json's `budget_cut`
+        self.cut: EvaluationRecord | None = None
 
     def spent(self) -> bool:
         return self.clock.elapsed() >= self.budget
+
+    def left(self) -> float:
+        """CPU s left of the budget: a live request's allowance (`Evaluator.evaluate(max_cpu_s=)`).
+        Not journaled: an evaluation it cuts is charged and dropped, so a resume has none to replay."""
+        return self.budget - self.clock.elapsed()
 
     def emit(self, rec: EvaluationRecord, req: strat.Request) -> None:
         """One journal line (the source of truth), then one trace row, as soon as it is done."""
@@ -495,9 +508,20 @@ class Search:
         live = requests[len(records):]
         if records and self.spent():
             return records, True  # the saved attempt stopped inside this batch
-        done = live_executor(len(live)).map(live, should_stop=self.spent,
-                                            on_record=lambda i, rec: self.emit(rec, live[i]))
-        return records + done, len(done) < len(live)
+        kept: list[EvaluationRecord] = []
+
+        def on_record(i: int, rec: EvaluationRecord) -> None:  # in request order
+            if self.cut is None and rec.budget_cut:
+                self.cut = rec
+                if self.log:
+                    self.log(f"[{self.label}] evaluation cut by the budget after {rec.cpu_s:.1f} CPU s "
+                             f"(charged, not recorded): cpu {self.clock.elapsed():.1f}/{self.budget:g} s")
+            if self.cut is None:
+                kept.append(rec)
+                self.emit(rec, live[i])
+
+        live_executor(len(live)).map(live, should_stop=self.spent, budget_left=self.left, on_record=on_record)
+        return records + kept, len(kept) < len(live)
 
     def loop(self, live_executor: Callable[[int], Any]) -> str:
         """Ask, evaluate, tell until the strategy stops ("finished") or the budget does
@@ -511,9 +535,12 @@ class Search:
             if not requests:
                 break
             if not self.replay and self.spent():
-                return "budget"  # spent inside ask (a strategy's own work): start nothing
+                # spent inside ask (a strategy's own work): start nothing; keep what it logged
+                self.logged = _append_strategy_log(self.out / LOG, self.s, self.logged, self.clock.elapsed())
+                return "budget"
             records, stopped = self.batch(requests, live_executor)
-            self.s.tell(requests[: len(records)], records)
+            if records:  # none when the budget cut the batch's first request: the run ends untold
+                self.s.tell(requests[: len(records)], records)
             self.logged = _append_strategy_log(self.out / LOG, self.s, self.logged, self.clock.elapsed())
             if stopped:
                 return "budget"
@@ -574,6 +601,9 @@ def _run(strategy: str, ev: Evaluator, budget_cpu_s: float, seed: int, out: Path
                **({"joint_setup_cpu_s": round(joint_setup, 3)} if type(s).uses_joint else {}),
                "workers": workers, "executor": executor, "replayed_evaluations": len(saved.entries),
                "charged_after_last_row_s": round(saved.offset - saved.last_row, 3),
+               "budget_cut": None if search.cut is None else {
+                   "design": search.cut.design, "cpu_s": round(search.cut.cpu_s, 3),
+                   "statuses": [st.status for st in search.cut.states]},
                "uncharged_bound": f"a kill loses at most {HEARTBEAT_S:g} s of wall time of work (the heartbeat "
                                   f"period) times the CPUs in use, in CPU s",
                "peak_rss_mb": peak_rss_mb(),
