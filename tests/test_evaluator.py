@@ -161,6 +161,26 @@ def test_cpu_allowance_cuts_the_evaluation_before_its_solves(short_evaluator, na
     assert short_evaluator._deadline == np.inf  # the allowance ends with its call
 
 
+def test_an_allowance_ending_inside_a_solve_stops_ipopt_there(short_evaluator, naca_record, perturbed_design):
+    """The inner OCP's deadline (`GliderOCP.set_deadline`, IPOPT's iteration callback): a solve
+    started with its deadline passed stops after its first iteration ("User_Requested_Stop"), a
+    later one with no deadline converges; in an evaluation such a stop is a cut state
+    (BUDGET_CUT), never a failed solve whose fallback depends on where the clock stopped it."""
+    ocp, x0 = short_evaluator.ocp, np.asarray(PERCHING_STATES[0], dtype=float)
+    W, _, _ = short_evaluator.design_maps(perturbed_design)
+    ocp.set_deadline(time.process_time())
+    try:
+        stopped = ocp.solve(W, x0, naca_record.solutions[0], warm=True)
+    finally:
+        ocp.set_deadline(np.inf)
+    assert not stopped.success and stopped.status == "User_Requested_Stop" and stopped.iterations <= 1
+    assert ocp.solve(W, x0, naca_record.solutions[0], warm=True).success
+    # an allowance smaller than one warm solve: the state is cut (before its solve or inside it)
+    slow = [ocp.solve(W, x0, naca_record.solutions[0], warm=True).cpu_s for _ in range(2)]
+    cut = short_evaluator.evaluate(perturbed_design, start=naca_record, use_cache=False, max_cpu_s=min(slow) / 20)
+    assert cut.budget_cut and cut.states[0].status == BUDGET_CUT and short_evaluator._deadline == np.inf
+
+
 def test_warm_path_same_design(short_evaluator, naca_record):
     warm = short_evaluator.evaluate(geometry.NACA4412, start=naca_record)
     assert warm is not naca_record

@@ -315,11 +315,17 @@ class Evaluator:
         if max_cpu_s is None:
             return self._evaluate(design, start, use_cache, gradient, warm_stop, joint)
         outer = self._deadline
-        self._deadline = min(outer, time.process_time() + max(float(max_cpu_s), 0.0))
+        self._set_deadline(min(outer, time.process_time() + max(float(max_cpu_s), 0.0)))
         try:
             return self._evaluate(design, start, use_cache, gradient, warm_stop, joint)
         finally:
-            self._deadline = outer
+            self._set_deadline(outer)
+
+    def _set_deadline(self, cpu_s: float) -> None:
+        """The allowance's end, here (before each solve) and in every OCP's IPOPT iterations."""
+        self._deadline = cpu_s
+        for ocp in {id(o): o for o in [*self.ladder, self.ocp]}.values():
+            ocp.set_deadline(cpu_s)
 
     def _evaluate(self, design: Any, start: EvaluationRecord | None, use_cache: bool, gradient: bool,
                   warm_stop: WarmStop | None, joint: JointStep | None) -> EvaluationRecord:
@@ -489,14 +495,14 @@ class Evaluator:
                 if tracked is not None:
                     return tracked, "newton"
             self._check_deadline()
-            sol = self.ocp.solve(W, x0, prev, warm=True, stop=warm_stop)
+            sol = self._after(self.ocp.solve(W, x0, prev, warm=True, stop=warm_stop))
             cpu += sol.cpu_s
             if sol.success:
                 sol.cpu_s = cpu
                 return sol, "warm"
             if warm_stop is not None and sol.status == CAPPED:
                 self._check_deadline()
-                sol = self.ocp.solve(W, x0, sol, warm=True)
+                sol = self._after(self.ocp.solve(W, x0, sol, warm=True))
                 cpu += sol.cpu_s
                 if sol.success:
                     sol.cpu_s = cpu
@@ -523,17 +529,17 @@ class Evaluator:
         from the one before. If a level fails, the task's mesh is solved directly from the
         start instead (`start` is then interpolated up, or the glide). CPU s summed."""
         self._check_deadline()
-        sol, cpu = self.ladder[0].solve(W, x0, start), 0.0
+        sol, cpu = self._after(self.ladder[0].solve(W, x0, start)), 0.0
         cpu += sol.cpu_s
         for coarse, fine in zip(self.ladder[:-1], self.ladder[1:]):
             if not sol.success:
                 break
             self._check_deadline()
-            sol = fine.solve(W, x0, fine.fill_lifted(refine_primal(coarse, fine, sol.primal), W))
+            sol = self._after(fine.solve(W, x0, fine.fill_lifted(refine_primal(coarse, fine, sol.primal), W)))
             cpu += sol.cpu_s
         if not sol.success and len(self.ladder) > 1:
             self._check_deadline()
-            sol = self.ocp.solve(W, x0, None if start is None else self._lift_start(start, W, x0))
+            sol = self._after(self.ocp.solve(W, x0, None if start is None else self._lift_start(start, W, x0)))
             cpu += sol.cpu_s
         sol.cpu_s = cpu
         return sol
@@ -542,6 +548,14 @@ class Evaluator:
         """Raise `_BudgetCut` if the evaluation's CPU allowance is used (before an OCP solve)."""
         if time.process_time() >= self._deadline:
             raise _BudgetCut
+
+    def _after(self, sol: OCPSolution) -> OCPSolution:
+        """A solve's result, unless it failed once the allowance was used (stopped by its
+        deadline, or failing past it): then `_BudgetCut`, so that no record depends on where
+        the CPU clock stopped a solve."""
+        if not sol.success and time.process_time() >= self._deadline:
+            raise _BudgetCut
+        return sol
 
     def _lift_start(self, start: np.ndarray, W: np.ndarray, x0: np.ndarray) -> np.ndarray:
         """A coarsest-mesh primal vector interpolated up to the task's mesh."""
@@ -554,5 +568,7 @@ class Evaluator:
         state): the continuation start."""
         key = np.asarray(x0, dtype=float).tobytes()
         if key not in self._flat_plate_solutions:
-            self._flat_plate_solutions[key] = self.ladder[0].solve(self._W_flat_plate, x0, None)
+            self._check_deadline()
+            # a solve stopped by the allowance is not the state's flat-plate solution: never cached
+            self._flat_plate_solutions[key] = self._after(self.ladder[0].solve(self._W_flat_plate, x0, None))
         return self._flat_plate_solutions[key]

@@ -53,7 +53,7 @@ import numpy as np
 
 from . import interrupt
 from . import surrogate as sg
-from .ocp import CASADI, IPOPT_WARM, SUCCESS, GliderOCP, OCPSolution, call_solver
+from .ocp import CASADI, IPOPT_WARM, SUCCESS, Deadline, GliderOCP, OCPSolution, call_solver
 
 
 def step_basis_function(ocp: GliderOCP, n_design: int) -> ca.Function:
@@ -101,35 +101,6 @@ class JointStep:
             raise ValueError(f"JointStep: radius and rho must be finite and non-negative ({self})")
         if self.max_cpu_s is not None and not self.max_cpu_s > 0:
             raise ValueError(f"JointStep: max_cpu_s must be positive or None ({self})")
-
-
-class _Deadline(ca.Callback):
-    """IPOPT's per-iteration callback: asks it to stop ("User_Requested_Stop") once this
-    process's CPU time passes `deadline` (s, `time.process_time`)."""
-
-    def __init__(self, n_x: int, n_g: int, n_p: int):
-        ca.Callback.__init__(self)
-        self.sizes = {"x": n_x, "f": 1, "g": n_g, "lam_x": n_x, "lam_g": n_g, "lam_p": n_p}
-        self.deadline = float("inf")
-        self.construct("joint_deadline", {})
-
-    def get_n_in(self) -> int:
-        return ca.nlpsol_n_out()
-
-    def get_n_out(self) -> int:
-        return 1
-
-    def get_name_in(self, i: int) -> str:
-        return ca.nlpsol_out(i)
-
-    def get_name_out(self, i: int) -> str:
-        return "ret"
-
-    def get_sparsity_in(self, i: int) -> Any:
-        return ca.Sparsity.dense(self.sizes[ca.nlpsol_out(i)], 1)
-
-    def eval(self, arg: Any) -> list[int]:
-        return [1 if time.process_time() > self.deadline else 0]
 
 
 @dataclass
@@ -234,7 +205,7 @@ class JointNLP:
         self.x_off = n_d + self.n_g + np.arange(S) * (ocp.n_x + self.n_q)
         self.g_off = np.arange(S) * (n_c + self.n_q)
         self._solvers: dict[float | None, Any] = {}
-        self._deadline = _Deadline(x.shape[0], len(self.lbg), p.shape[0])
+        self._deadline = Deadline(x.shape[0], len(self.lbg), p.shape[0], "joint_deadline")
 
     def prepare(self) -> None:
         """Build the IPOPT instance now (it generates the joint NLP's derivatives)."""

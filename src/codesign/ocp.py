@@ -159,6 +159,37 @@ class WarmStop:
         return opts
 
 
+class Deadline(ca.Callback):
+    """IPOPT's per-iteration callback: asks it to stop ("User_Requested_Stop", a failed solve)
+    once this process's CPU time passes `deadline` (s, `time.process_time`; inf: never). The
+    joint NLP's CPU cap, and the inner OCP's share of an evaluation's CPU allowance
+    (`GliderOCP.set_deadline`, issue #25: a run's budget holds to within one IPOPT iteration)."""
+
+    def __init__(self, n_x: int, n_g: int, n_p: int, name: str = "deadline"):
+        ca.Callback.__init__(self)
+        self.sizes = {"x": n_x, "f": 1, "g": n_g, "lam_x": n_x, "lam_g": n_g, "lam_p": n_p}
+        self.deadline = float("inf")
+        self.construct(name, {})
+
+    def get_n_in(self) -> int:
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_name_in(self, i: int) -> str:
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i: int) -> str:
+        return "ret"
+
+    def get_sparsity_in(self, i: int) -> Any:
+        return ca.Sparsity.dense(self.sizes[ca.nlpsol_out(i)], 1)
+
+    def eval(self, arg: Any) -> list[int]:
+        return [1 if time.process_time() > self.deadline else 0]
+
+
 #: Environment switch: CODESIGN_COMPILE=0 solves with the interpreted SX graph only.
 COMPILE_ENV = "CODESIGN_COMPILE"
 
@@ -332,6 +363,14 @@ class GliderOCP:
             self.__dict__["nlp_inline"] = self.nlp
         self.terminal_fn = ca.Function("terminal", [V, xt], [self.terminal])
         self.constraint_fn = ca.Function("g", [V, self.nlp["p"]], [g])
+        #: every solver's iteration callback: stops a solve past `set_deadline`'s CPU time
+        self._deadline = Deadline(self.n_x, len(self.lbg), self.n_w + gl.N_STATES, "ocp_deadline")
+
+    def set_deadline(self, cpu_s: float) -> None:
+        """Stop every later solve's IPOPT iterations once `time.process_time()` passes `cpu_s`
+        (inf: never; the Evaluator's CPU allowance, `Evaluator.evaluate(max_cpu_s=)`). A solve
+        stopped so fails with status "User_Requested_Stop"."""
+        self._deadline.deadline = float(cpu_s)
 
     @functools.cached_property
     def nlp_inline(self) -> dict[str, Any]:
@@ -462,7 +501,8 @@ class GliderOCP:
             if stop is not None:
                 ipopt.update(stop.ipopt())
             self._solvers[key] = ca.nlpsol("ocp", "ipopt", self.nlp,
-                                           {"ipopt": ipopt, "print_time": False, "error_on_fail": False})
+                                           {"ipopt": ipopt, "print_time": False, "error_on_fail": False,
+                                            "iteration_callback": self._deadline})
         return self._solvers[key]
 
     # ----------------------------------------------------------------- bounds
