@@ -18,9 +18,14 @@ from codesign.task import load_task
 from conftest import perturbed_designs
 
 
+#: perching with the envelope fit (the task file's until issue #25 switched on the fit over the gate's
+#: range): these tests compare the fit with NeuralFoil and numpy on the envelope's own grid
+ENVELOPE_FIT = dict(fit_alpha_deg=0.0, fit_n_alpha=0, degree_alpha=20)
+
+
 @pytest.fixture(scope="module")
 def task():
-    return load_task("perching")
+    return load_task("perching").with_overrides(**ENVELOPE_FIT)
 
 
 def _random_points(task, n, seed, alpha_deg=None):
@@ -69,6 +74,8 @@ def test_point_jax_is_the_surrogate(task):
     np.testing.assert_allclose(model.values(Z), ref, rtol=1e-12, atol=1e-12)
 
 
+# under `make test-slow` (issue #25 kept the default suite under 5 minutes): NeuralFoil's point derivatives against finite differences (19 s); the model OCP's tests check its solves
+@pytest.mark.slow
 def test_point_model_derivatives_match_finite_differences(task):
     design = perturbed_designs(7, 1)[0]
     Z = _random_points(task, 6, 8, (-26.0, 26.0))

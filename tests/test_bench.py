@@ -94,6 +94,8 @@ def test_quick_bench_two_cells_then_rerun_skips(tmp_path, short_quick):
     assert (bench.cell_dir(tmp_path, "perching", "cmaes", 0) / runner.JOURNAL).read_bytes() == before
 
 
+# under `make test-slow` (issue #25 kept the default suite under 5 minutes): a whole short bench with a failing cell (33 s); the failure path of one cell is in test_runner
+@pytest.mark.slow
 def test_a_failing_cell_is_recorded_and_the_others_finish(tmp_path, short_quick):
     """A cell whose directory is held by another process fails with that reason; the rest run."""
     import fcntl

@@ -32,6 +32,8 @@ def _fresh_flag():
     interrupt.clear()
 
 
+# under `make test-slow` (issue #25 kept the default suite under 5 minutes): a full-mesh solve (26 s); Ctrl-C in a C call, a run and a bench stay in the default suite
+@pytest.mark.slow
 def test_sigint_inside_ipopt_raises_instead_of_failing_the_solve():
     """SIGINT 0.3 s into a cold solve of the full perching mesh (about 1.5 CPU s): the solve
     raises Interrupted well before it would have finished, and the flag says why."""

@@ -201,6 +201,8 @@ def _codesign(*args: str) -> list[str]:
     return [sys.executable, "-m", "codesign.cli", *args]
 
 
+# under `make test-slow` (issue #25 kept the default suite under 5 minutes): SIGKILL of a subprocess run (25 s); the killed-run resume is in the conformance suite and benchmarks/resume_check.py
+@pytest.mark.slow
 def test_sigkill_and_restart_loses_and_duplicates_nothing(tmp_path):
     """The issue's check, with a real process: SIGKILL mid-run, start it again, compare rows."""
     task = write_short_task_file(tmp_path / "short.toml")

@@ -107,6 +107,9 @@ def test_banded_solve_matches_dense_on_a_random_chain():
     np.testing.assert_allclose(banded_solve(K, K @ x), x, rtol=1e-9, atol=1e-9)
 
 
+# under `make test-slow` (issue #25 kept the default suite under 5 minutes): 13 s; the float64 chain rule
+# against finite differences stays in the default suite
+@pytest.mark.slow
 def test_chain_rule_in_float32_matches_float64_and_finite_differences():
     """The chain rule's float32 network passes against float64 (1e-4 relative) and dg/dpsi
     against central differences of the float64 constraint map."""

@@ -32,10 +32,15 @@ def _prewarm_models(*sizes: str) -> None:
             return _prewarm_models(*sizes)
 
 
+#: perching with the envelope fit (the task file's until issue #25 switched on the fit over the gate's
+#: range): these tests compare the fit with NeuralFoil and numpy on the envelope's own grid
+ENVELOPE_FIT = dict(fit_alpha_deg=0.0, fit_n_alpha=0, degree_alpha=20)
+
+
 @pytest.fixture(scope="module")
 def task():
     _prewarm_models("xxxlarge", "xsmall")
-    return load_task("perching")
+    return load_task("perching").with_overrides(**ENVELOPE_FIT)
 
 
 @pytest.fixture(scope="module")

@@ -281,6 +281,8 @@ def test_the_reference_check_catches_a_biased_surrogate(short_evaluator, naca_re
         assert key in d["states"][0]
 
 
+# under `make test-slow` (issue #25 kept the default suite under 5 minutes): the audit under NeuralFoil (23 s); the scoring rule's reference stage test audits with NeuralFoil too
+@pytest.mark.slow
 def test_a_neuralfoil_solution_is_audited_with_neuralfoil(short_evaluator, naca_record):
     """A solution solved under the reference model: the integrator flies NeuralFoil (its replay
     matches the solver's cost as closely as the surrogate's own solution's does under the

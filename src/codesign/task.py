@@ -514,8 +514,8 @@ def _check(o: OCPSpec, c: ConstraintSpec, where: str) -> None:
         raise TaskError(f"{w}: 'cold_levels' must be >= 1 and 2^(cold_levels - 1) must divide "
                         f"'segments', got cold_levels {o.cold_levels}, segments {o.segments}")
     if o.cold_degree and not (o.transcription == "radau" and o.cold_degree < o.degree):
-        raise TaskError(f"{w}: 'cold_degree' needs transcription = \"radau\" and a value below 'degree' "
-                        f"({o.degree}), got {o.cold_degree} with transcription = \"{o.transcription}\"")
+        raise TaskError(f"{w}: 'cold_degree' needs 'transcription' = \"radau\" and a value below 'degree' "
+                        f"({o.degree}), got {o.cold_degree} with 'transcription' = \"{o.transcription}\"")
     if min(o.Q) < 0 or o.R < 0 or o.S < 0:
         raise TaskError(f"{w}: 'Q', 'R', 'S' must be >= 0")
     if not o.phi_min < o.phi_max:
