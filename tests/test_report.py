@@ -709,3 +709,51 @@ def test_flat_from_finds_where_a_best_so_far_curve_stops_falling():
     assert rundata.flat_from(cpu, best, fall=2e-2) == 2.0
     assert np.isnan(rundata.flat_from(cpu, 20.0 - 0.01 * cpu))  # 0.05 % a row: over 30 % it falls >0.1 %
     assert np.isnan(rundata.flat_from(np.array([]), np.array([])))
+
+
+# ------------------------------------------------------------------ bands and ranks (issue #25)
+def _banded_states(winner: tuple[float, float], other: tuple[float, float]) -> list[dict]:
+    """Four reference-stage states, each a winner and one more converged candidate."""
+    (jw, pw), (jo, po) = winner, other
+    return [{"index": i, "source": "run", "verified": True, "objective": jw, "terminal_cost": pw,
+             "candidates": [{"source": "run", "converged": True, "objective": jw, "terminal_cost": pw},
+                            {"source": "pool:x", "converged": True, "objective": jo, "terminal_cost": po}]}
+            for i in range(4)]
+
+
+def test_the_table_shows_bands_and_ranks_with_ties(tmp_path):
+    """perching's epsilon is 2.1e-4: fixed's band [19-20] (a candidate 1e-4 away), nested's
+    [15-16]; cmaes seed 0 [16.5-17] (1e-5 away), seed 1 [15.5-15.5] (its other candidate, 1e-3
+    away, is outside), so cmaes's band over seeds is [15.5-17]. nested and cmaes tie (rank 1),
+    both ahead of fixed (rank 3); the words say which pairs are resolved."""
+    bands = {"fixed": [((1000.0, 20.0), (1000.1, 19.0))], "nested": [((900.0, 15.0), (900.05, 16.0))],
+             "cmaes": [((950.0, 17.0), (950.01, 16.5)), ((950.0, 15.5), (951.0, 10.0))]}
+    for s, per_seed in bands.items():
+        for seed, (w, o) in enumerate(per_seed):
+            d = make_run(tmp_path, "perching", s, seed=seed, pooled=w[1])
+            sc = json.loads((d / "score.json").read_text())
+            sc["score"]["reference"]["states"] = _banded_states(w, o)
+            sc["phi_reference"] = w[1]
+            (d / "score.json").write_text(json.dumps(sc))
+    md = report.make_report(tmp_path).read_text()
+    ranks = section(md, "Ranks with ties (Phi under NeuralFoil)")
+    assert table_row(ranks, "1")[1:3] in (["nested", "[15.00–16.00]"], ["cmaes", "[15.50–17.00]"])
+    assert table_row(ranks, "3")[1:5] == ["fixed", "[19.00–20.00]", "—", "—"]
+    assert "ahead of fixed" in ranks and "Not resolved: " in ranks and "nested and cmaes" in ranks.replace(
+        "cmaes and nested", "nested and cmaes")
+    assert table_row(md, "fixed")[1].startswith("20.00 [19.00–20.00] (rank 3)")
+    assert table_row(md, "cmaes")[1].startswith("16.25 [15.50–17.00] (rank 1; 2 seeds 15.50–17.00)")
+    csv_rows = list(csv.DictReader(open(tmp_path / "results.csv")))
+    fixed = next(r for r in csv_rows if r["strategy"] == "fixed")
+    assert (float(fixed["band_low"]), float(fixed["band_high"])) == (19.0, 20.0)
+
+
+def test_resolution_counts_read_the_audits_and_the_refined_notes():
+    ok = {"passed": True, "phi_change": 0.004, "states": [{"checks": {"refined_converged": True}, "passed": True}]}
+    far = {"passed": False, "phi_change": 0.03, "states": [{"checks": {"refined_converged": True}, "passed": True}]}
+    runs = [{"verify": ok, "score": {"states": [{"source": "refined", "refined": {"added": True}},
+                                                {"source": "run", "refined": {"added": False}}]}},
+            {"verify": far, "score": {"states": [{"source": "run", "refined": {"added": True}}]}},
+            {"verify": None, "score": None}]
+    assert rundata.resolution_counts(runs, 0.01) == {"rows": 2, "passed": 1, "refinement_held": 1, "states": 3,
+                                                     "refined_added": 2, "refined_won": 1}

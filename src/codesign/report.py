@@ -28,9 +28,9 @@ from .resolution import resolved_pairs
 from .rundata import (BUDGET_FRACTIONS, DETERMINISTIC, HEAD_TO_HEAD, TARGET_LEVELS, TASKS, band_epsilon, best_at_fractions,
                       final_phi, final_phi_reference, fixed_targets, ranked_objective, fmt, generalisation_frame, head_to_head,
                       load_bench, load_runs, reference_marked, reference_threshold,
-                      paper_numbers, rank_tables, ranked_band, run_winning_sources, runs_frame,
+                      paper_numbers, rank_tables, ranked_band, resolution_counts, run_winning_sources, runs_frame,
                       seed_stats, standalone_gap, strategies_in, tasks_in, time_to_target, to_float, verify_states,
-                      verify_summary, winning_sources, worst_local_error)
+                      verify_summary, verify_threshold, winning_sources, worst_local_error)
 
 #: used/budget a run stopped by the budget may reach (the overshoot is one started request).
 RATIO_TARGET = 1.05
@@ -739,7 +739,19 @@ def _verification_lines(out: Path, runs: list[dict[str, Any]]) -> list[str]:
         L += [f"Not verified (final design but no audit in score.json): {', '.join(missing)}.", ""]
     if not audited:
         return L + ["No run carries an audit of its final design.", ""]
-    return L + _verify_paragraph(out, audited)
+    return L + _resolution_summary(runs) + _verify_paragraph(out, audited)
+
+
+def _resolution_summary(runs: list[dict[str, Any]]) -> list[str]:
+    """One paragraph of counts (`rundata.resolution_counts`): rows passing verify, rows whose
+    refinement check held, states that gained a candidate from the 2x mesh and won with it."""
+    limits = [verify_threshold(t, "refinement_change_max") for t in tasks_in(runs)]
+    limit = min([x for x in limits if x is not None], default=0.01)
+    c = resolution_counts(runs, limit)
+    return [f"{c['passed']} of {c['rows']} rows pass `codesign verify`; in {c['refinement_held']} of them the "
+            f"refinement check held (every state's continued 2x solve converged, |Phi change| <= {limit:.0%}). "
+            f"{c['refined_added']} of {c['states']} states gained a candidate from the 2x mesh (the scoring rule's "
+            f"refined candidates), {c['refined_won']} of them as the winner.", ""]
 
 
 # ------------------------------------------------------------------ anytime view

@@ -263,9 +263,14 @@ def shown_record(r: dict[str, Any]) -> tuple[dict[str, Any] | None, str]:
     return r.get("final_record"), "task surrogate"
 
 
+def verify_threshold(task: str, key: str) -> float | None:
+    """The task file's ``[verify]`` threshold `key` (None if it has none)."""
+    return to_float(task_file(task).get("verify", {}).get(key))
+
+
 def reference_threshold(task: str) -> float | None:
     """The task file's ``[verify] reference_change_max`` (None if it has none)."""
-    return to_float(task_file(task).get("verify", {}).get("reference_change_max"))
+    return verify_threshold(task, "reference_change_max")
 
 
 def reference_marked(r: dict[str, Any]) -> bool:
@@ -365,6 +370,26 @@ def verify_summary(r: dict[str, Any]) -> dict[str, Any] | None:
             "local_error_max": max(errs, default=None), "phi_change": to_float(v.get("phi_change")),
             "replay_change_max": max(replays, default=None), "surrogate_ok": all(sur) if sur else None}
 
+
+
+def resolution_counts(runs: list[dict[str, Any]], limit: float = 0.01) -> dict[str, int]:
+    """Issue #25's figures over the runs with an audit: rows (runs), rows that pass verify, rows
+    whose refinement check held (every state's refined solve converged and |Phi change| <=
+    `limit`, the tasks' `[verify] refinement_change_max`), states, states that gained a candidate
+    from the 2x mesh (the score's "refined" note, `scoring.Scorer._refined`) and states it won."""
+    audited = [r for r in runs if verify_summary(r) is not None]
+    out = {"rows": len(audited), "passed": 0, "refinement_held": 0, "states": 0, "refined_added": 0,
+           "refined_won": 0}
+    for r in audited:
+        s = verify_summary(r)
+        out["passed"] += bool(s["passed"])
+        converged = all((st.get("checks") or {}).get("refined_converged", False) for st in verify_states(r["verify"]))
+        out["refinement_held"] += bool(converged and s["phi_change"] is not None and abs(s["phi_change"]) <= limit)
+        for st in score_states(r.get("score")):
+            out["states"] += 1
+            out["refined_added"] += bool((st.get("refined") or {}).get("added"))
+            out["refined_won"] += st.get("source") == "refined"
+    return out
 
 
 # ------------------------------------------------------------------ the score's winners
