@@ -748,8 +748,8 @@ def _resolution_summary(runs: list[dict[str, Any]]) -> list[str]:
     limits = [verify_threshold(t, "refinement_change_max") for t in tasks_in(runs)]
     limit = min([x for x in limits if x is not None], default=0.01)
     c = resolution_counts(runs, limit)
-    return [f"{c['passed']} of {c['rows']} rows pass `codesign verify`; in {c['refinement_held']} of them the "
-            f"refinement check held (every state's continued 2x solve converged, |Phi change| <= {limit:.0%}). "
+    return [f"{c['passed']} of {c['rows']} rows pass `codesign verify`; the refinement check held (every state's "
+            f"2x solve converged, |Phi change| <= {limit:.0%}) in {c['refinement_held']} of the {c['rows']}. "
             f"{c['refined_added']} of {c['states']} states gained a candidate from the 2x mesh (the scoring rule's "
             f"refined candidates), {c['refined_won']} of them as the winner.", ""]
 
