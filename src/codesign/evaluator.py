@@ -17,8 +17,10 @@ raised; Phi is NaN unless every OCP converged, so a failure can never pass for a
 An evaluation may be given a CPU allowance (`evaluate(max_cpu_s=)`: the runner passes what is
 left of the run's budget): no OCP solve is started once the evaluation has used it, and the
 states not solved by then are recorded as failed with status BUDGET_CUT (the record is then
-`budget_cut`, never a cost, never cached). So an evaluation runs past its allowance by at
-most the one IPOPT solve in flight (each capped by the task's `max_cpu_time`).
+`budget_cut`, never a cost, never cached). The allowance also reaches inside IPOPT (each OCP's
+iteration callback, `GliderOCP.set_deadline`): a solve running past it stops at its next
+iteration and its state is cut too. So an evaluation runs past its allowance by about one
+IPOPT iteration.
 """
 
 from __future__ import annotations

@@ -377,11 +377,12 @@ def resolution_counts(runs: list[dict[str, Any]], limit: float = 0.01) -> dict[s
     whose refinement check held (every state's refined solve converged and |Phi change| <=
     `limit`, the tasks' `[verify] refinement_change_max`), states, states that gained a candidate
     from the 2x mesh (the score's "refined" note, `scoring.Scorer._refined`) and states it won."""
-    audited = [r for r in runs if verify_summary(r) is not None]
-    out = {"rows": len(audited), "passed": 0, "refinement_held": 0, "states": 0, "refined_added": 0,
-           "refined_won": 0}
-    for r in audited:
+    out = {"rows": 0, "passed": 0, "refinement_held": 0, "states": 0, "refined_added": 0, "refined_won": 0}
+    for r in runs:
         s = verify_summary(r)
+        if s is None:
+            continue
+        out["rows"] += 1
         out["passed"] += bool(s["passed"])
         converged = all((st.get("checks") or {}).get("refined_converged", False) for st in verify_states(r["verify"]))
         out["refinement_held"] += bool(converged and s["phi_change"] is not None and abs(s["phi_change"]) <= limit)

@@ -8,9 +8,9 @@ what is left of it as its CPU allowance (a pool's requests in flight 1 / workers
 the Evaluator starts no OCP solve past the allowance (`EvaluationRecord.budget_cut`). A cut
 evaluation is charged, never journaled or told to the strategy (its record would be a failure
 that says nothing of its design): the batch ends before it and the run with it, and
-result.json's `budget_cut` says what it was. So the overshoot is bounded by the IPOPT solve in
-flight when the budget ran out (per worker), each solve capped by the task's `max_cpu_time`
-(60 CPU s), plus the strategy's bookkeeping, and it is recorded (`overshoot_s`). A strategy's
+result.json's `budget_cut` says what it was. The allowance reaches inside IPOPT (each OCP's
+iteration callback, `GliderOCP.set_deadline`), so the overshoot is bounded by about one IPOPT
+iteration per worker plus the strategy's bookkeeping, and it is recorded (`overshoot_s`). A strategy's
 own work inside `ask` that polls `budget_left()` stops on it (the sequential baseline's SLSQP).
 
 A run lives in one directory (a *cell*: strategy x task x seed) and is resumable:
