@@ -757,3 +757,17 @@ def test_resolution_counts_read_the_audits_and_the_refined_notes():
             {"verify": None, "score": None}]
     assert rundata.resolution_counts(runs, 0.01) == {"rows": 2, "passed": 1, "refinement_held": 1, "states": 3,
                                                      "refined_added": 2, "refined_won": 1}
+
+
+def test_refined_tried_reads_every_winning_state_s_note():
+    """score.json's rule text predates the refined candidates: the report reads them from the
+    states' "refined" notes, and says when only some runs have them."""
+    tried = {"task": "perching", "strategy": "fixed", "seed": 0,
+             "score": {"states": [{"source": "run", "refined": {"added": False}}, {"source": None}]}}
+    older = {"task": "perching", "strategy": "cmaes", "seed": 0, "score": {"states": [{"source": "run"}]}}
+    assert rundata.refined_tried(tried) and not rundata.refined_tried(older)
+    assert not rundata.refined_tried({"score": {"states": [{"source": None}]}})  # no winner: nothing tried
+    assert report._refined_rule_lines([older]) == []
+    line = report._refined_rule_lines([tried, older])[1]
+    assert line.startswith("**Refined candidates** (1 of 2 scored runs; the others without)")
+    assert report._refined_rule_lines([tried])[1].startswith("**Refined candidates**: ")

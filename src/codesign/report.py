@@ -28,11 +28,12 @@ from .resolution import resolved_pairs
 from .rundata import (BUDGET_FRACTIONS, DETERMINISTIC, HEAD_TO_HEAD, TARGET_LEVELS, TASKS, band_epsilon, best_at_fractions,
                       final_phi, final_phi_reference, fixed_targets, ranked_objective, fmt, generalisation_frame, head_to_head,
                       load_bench, load_runs, reference_marked, reference_threshold,
-                      paper_numbers, rank_tables, ranked_band, resolution_counts, run_winning_sources, runs_frame,
+                      paper_numbers, rank_tables, score_states, ranked_band, refined_tried, resolution_counts, run_winning_sources, runs_frame,
                       seed_stats, standalone_gap, strategies_in, tasks_in, time_to_target, to_float, verify_states,
                       verify_summary, verify_threshold, winning_sources, worst_local_error)
 
-#: used/budget a run stopped by the budget may reach (the overshoot is one started request).
+#: used/budget a run stopped by the budget may reach (the overshoot: about one IPOPT iteration per worker
+#: and the strategy's bookkeeping, `codesign.runner`).
 RATIO_TARGET = 1.05
 #: package versions the runs should record; read at report time if they did not
 VERSION_KEYS = ["codesign", "python", "casadi", "jax", "neuralfoil", "numpy", "scipy", "deap", "cma"]
@@ -395,6 +396,20 @@ def _reference_rule_lines(runs: list[dict[str, Any]]) -> list[str]:
     return [part for ln in L for part in ("", ln)]
 
 
+def _refined_rule_lines(runs: list[dict[str, Any]]) -> list[str]:
+    """The rule's refined candidates (README "Scoring rule" 5), read from score.json
+    (`rundata.refined_tried`: its rule text predates them); loud when only some runs tried them."""
+    scored = [r for r in runs if score_states(r.get("score"))]
+    tried = [r for r in scored if refined_tried(r)]
+    if not tried:
+        return []
+    count = "" if len(tried) == len(scored) else f" ({len(tried)} of {len(scored)} scored runs; the others without)"
+    return ["", f"**Refined candidates**{count}: each state's winner is also continued on the 2x mesh (warm, the "
+            "refinement check's own solve) and brought back to the task mesh; a new local solution joins the "
+            "candidates as `refined` and the rule picks again (`[score] refined_candidates`; the Verification "
+            "section counts the states that gained one)."]
+
+
 def _rule_lines(runs: list[dict[str, Any]]) -> list[str]:
     """The scoring rule (from score.json), K and verify_candidates; loud when runs differ."""
     rules: dict[tuple[str, Any, Any], list[str]] = {}
@@ -410,7 +425,7 @@ def _rule_lines(runs: list[dict[str, Any]]) -> list[str]:
         L.append(f"**Scoring rule**{where}: {text}. K = {k} homotopy steps, verify_candidates = {cands}.")
     if len(rules) > 1:
         L.append("**The runs were scored by different rules: their costs are not comparable.**")
-    L += _reference_rule_lines(runs)
+    L += _refined_rule_lines(runs) + _reference_rule_lines(runs)
     return L + ["", "Every strategy's final design is scored by this same rule (`codesign rescore`, score.json), "
                 "whatever the strategy did during its search.", ""]
 

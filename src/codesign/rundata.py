@@ -235,6 +235,14 @@ def band_epsilon(task: str) -> float:
     return float(task_file(task).get("score", {}).get("band_objective_rtol", 0.0))
 
 
+def refined_tried(r: dict[str, Any]) -> bool:
+    """Whether the run's pooled score tried the refined candidates (README "Scoring rule" 5,
+    `[score] refined_candidates`): every state with a winner carries the score's "refined" note
+    (`scoring.Scorer._refined`). score.json's rule text predates the step, so this reads the data."""
+    states = [st for st in score_states(r.get("score")) if st.get("source") is not None]
+    return bool(states) and all("refined" in st for st in states)
+
+
 def ranked_band(r: dict[str, Any]) -> tuple[float | None, float | None]:
     """(low, high) of the band of the Phi the run is ranked by (`ranked_phi`; `codesign.resolution`):
     the reference stage's states when it was scored under NeuralFoil, else the task stage's;
