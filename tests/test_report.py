@@ -750,13 +750,16 @@ def test_the_table_shows_bands_and_ranks_with_ties(tmp_path):
 
 def test_resolution_counts_read_the_audits_and_the_refined_notes():
     ok = {"passed": True, "phi_change": 0.004, "states": [{"checks": {"refined_converged": True}, "passed": True}]}
-    far = {"passed": False, "phi_change": 0.03, "states": [{"checks": {"refined_converged": True}, "passed": True}]}
+    far = {"passed": False, "phi_change": 0.03, "thresholds": {"refinement_change_max": 0.01},
+           "states": [{"checks": {"refined_converged": True}, "passed": True}]}
     runs = [{"verify": ok, "score": {"states": [{"source": "refined", "refined": {"added": True}},
                                                 {"source": "run", "refined": {"added": False}}]}},
             {"verify": far, "score": {"states": [{"source": "run", "refined": {"added": True}}]}},
             {"verify": None, "score": None}]
     assert rundata.resolution_counts(runs, 0.01) == {"rows": 2, "passed": 1, "refinement_held": 1, "states": 3,
-                                                     "refined_added": 2, "refined_won": 1}
+                                                     "refined_added": 2, "refined_won": 1,
+                                                     "failed_by_check": {"refinement": 1},
+                                                     "reference_rows": 0, "reference_verified": 0}
 
 
 def test_refined_tried_reads_every_winning_state_s_note():
@@ -771,3 +774,20 @@ def test_refined_tried_reads_every_winning_state_s_note():
     line = report._refined_rule_lines([tried, older])[1]
     assert line.startswith("**Refined candidates** (1 of 2 scored runs; the others without)")
     assert report._refined_rule_lines([tried])[1].startswith("**Refined candidates**: ")
+
+
+def test_the_neuralfoil_column_shows_its_own_audit():
+    """The Phi the table ranks by is the reference stage's: a state whose winner under NeuralFoil
+    failed its audit is counted in that column's cell and in the Verification counts."""
+    def run(verified: list[bool]) -> dict:
+        states = [{"source": "run", "verified": v} for v in verified]
+        return {"task": "perching", "strategy": "cmaes", "seed": 0, "verify": {"passed": True, "states": []},
+                "score": {"states": [], "reference": {"states": states + [{"source": None, "verified": False}]}}}
+    good, bad = run([True] * 4), run([True, False, False, True])
+    assert rundata.reference_audit(good) == (4, 4) and rundata.reference_audit(bad) == (2, 4)
+    assert rundata.reference_audit({"score": {"states": []}}) is None
+    assert report._reference_audit_note([good]) == ""
+    assert report._reference_audit_note([bad]) == f" ({report.MARK_REFERENCE}: 2 of 4 states)"
+    assert report._reference_audit_note([good, bad, bad]) == f" ({report.MARK_REFERENCE} for 2 of 3 seeds: 4 of 8 states)"
+    c = rundata.resolution_counts([good, bad])
+    assert (c["reference_rows"], c["reference_verified"]) == (2, 1)

@@ -28,7 +28,7 @@ from .resolution import resolved_pairs
 from .rundata import (BUDGET_FRACTIONS, DETERMINISTIC, HEAD_TO_HEAD, TARGET_LEVELS, TASKS, band_epsilon, best_at_fractions,
                       final_phi, final_phi_reference, fixed_targets, ranked_objective, fmt, generalisation_frame, head_to_head,
                       load_bench, load_runs, reference_marked, reference_threshold,
-                      paper_numbers, rank_tables, score_states, ranked_band, refined_tried, resolution_counts, run_winning_sources, runs_frame,
+                      paper_numbers, rank_tables, reference_audit, score_states, ranked_band, refined_tried, resolution_counts, run_winning_sources, runs_frame,
                       seed_stats, standalone_gap, strategies_in, tasks_in, time_to_target, to_float, verify_states,
                       verify_summary, verify_threshold, winning_sources, worst_local_error)
 
@@ -54,6 +54,8 @@ MARK_FAILED, MARK_UNVERIFIED = "FAILED", "not verified"
 #: task's [verify] reference_change_max is marked (like a failed check)
 MARK_GAP = "model gap"
 MARK_UNSCORED = "not scored under NeuralFoil"
+#: the NeuralFoil column's own audit: a state's winner under NeuralFoil failed it
+MARK_REFERENCE = "NeuralFoil audit failed"
 #: what the cost table's 'ours' numbers are (printed under it)
 COST_TABLE_NOTE = [
     "Every number in 'ours' is the pooled score (score.json) of the strategy's final feasible design,",
@@ -143,6 +145,19 @@ def _verify_note(rs: list[dict[str, Any]]) -> str:
     return "".join(f" ({n})" for n in notes)
 
 
+def _reference_audit_note(rs: list[dict[str, Any]]) -> str:
+    """' (NeuralFoil audit failed)' (or its count over seeds, with the states) for the runs whose
+    winners under NeuralFoil, the Phi the column shows, did not all pass their own audit
+    (`rundata.reference_audit`); '' when every one did or no run has a reference stage."""
+    audits = [a for a in (reference_audit(r) for r in rs) if a is not None]
+    bad = [a for a in audits if a[0] < a[1]]
+    if not bad:
+        return ""
+    states = f"{sum(n - k for k, n in bad)} of {sum(n for _, n in bad)} states"
+    return (f" ({MARK_REFERENCE} for {len(bad)} of {len(rs)} seeds: {states})" if len(rs) > 1
+            else f" ({MARK_REFERENCE}: {states})")
+
+
 def _gap_note(rs: list[dict[str, Any]]) -> str:
     """' (model gap > 2%)' (or its count over seeds) for the runs whose Phi under NeuralFoil and
     under the task surrogate differ by more than the task's [verify] reference_change_max, and
@@ -188,11 +203,12 @@ def _banded(stats: pd.Series, band: pd.Series | None) -> str:
 
 
 def _cost_cell(rs: list[dict[str, Any]], stats: pd.DataFrame, value: Any = final_phi,
-               marks: bool = True, ranks: dict[str, pd.DataFrame] | None = None) -> str:
+               marks: bool = True, ranks: dict[str, pd.DataFrame] | None = None, reference: bool = False) -> str:
     """An 'ours' cell of one (task, strategy): the seed statistics of a pooled final Phi
     (`seed_stats` of the column `value` reads), with its band and rank when `ranks` has them,
     marked (`marks`) when one of those final designs failed verification or was not verified,
-    or its two Phi differ by more than the task's threshold, and counting the seeds without a
+    or its two Phi differ by more than the task's threshold, or (`reference`: the NeuralFoil
+    column) a winner under NeuralFoil failed its own audit, and counting the seeds without a
     feasible design or incomplete."""
     if not rs:
         return "not run"
@@ -205,7 +221,7 @@ def _cost_cell(rs: list[dict[str, Any]], stats: pd.DataFrame, value: Any = final
     band = table.loc[key[1]] if table is not None and key[1] in table.index else None
     cell = _banded(stats.loc[key], band) if key in stats.index else "n/a"
     if marks:
-        cell += _verify_note(counted) + _gap_note(counted)
+        cell += _verify_note(counted) + (_reference_audit_note(counted) if reference else "") + _gap_note(counted)
     if len(done) > len(counted):
         cell += f" ({len(done) - len(counted)} without feasible design)" if counted else " (no feasible design)"
     if len(rs) > len(done):
@@ -458,8 +474,8 @@ def _cost_table_lines(out: Path, runs: list[dict[str, Any]], paper: dict[str, di
         cells = []
         for t in cost_tasks:
             rs = [r for r in runs if r["task"] == t and r["strategy"] == s]
-            cell = _cost_cell(rs, ref, final_phi_reference, ranks=ranks)
-            marks |= {m for m in (MARK_FAILED, MARK_UNVERIFIED, MARK_GAP, MARK_UNSCORED) if m in cell}
+            cell = _cost_cell(rs, ref, final_phi_reference, ranks=ranks, reference=True)
+            marks |= {m for m in (MARK_FAILED, MARK_UNVERIFIED, MARK_REFERENCE, MARK_GAP, MARK_UNSCORED) if m in cell}
             cells += [cell, _cost_cell(rs, stats, marks=False), _gap_cell(rs, gaps)]
             cells += [fmt(paper.get(t, {}).get(s))] if with_paper else []
         L.append(f"| {s} | " + " | ".join(cells) + " |")
@@ -553,6 +569,12 @@ def _marker_lines(marks: set[str]) -> list[str]:
     if MARK_UNVERIFIED in marks:
         L.append(f"'({MARK_UNVERIFIED})': the cell's score.json carries no audit of its final design "
                  "(`codesign rescore` regenerates it).")
+    if MARK_REFERENCE in marks:
+        L.append(f"'({MARK_REFERENCE}: k of n states)': under NeuralFoil, the Phi this column shows, a state's "
+                 "winner failed its own audit (local error, open-loop replay, NeuralFoil as the wing; score.json's "
+                 "score.reference.states), so that state's cost is the NLP's unverified value; the Runs table "
+                 "says '(not all verified)'. '(verify FAILED)' is the audit of the same design's winners under "
+                 "the task surrogate (`codesign verify`, with the mesh refinement).")
     if MARK_GAP in marks:
         L.append(f"'({MARK_GAP} > x %)': the cell's Phi under NeuralFoil and under the task surrogate differ by more "
                  "than the task's [verify] reference_change_max: the surrogate's number is not a property of "
@@ -766,7 +788,16 @@ def _resolution_summary(runs: list[dict[str, Any]]) -> list[str]:
     return [f"{c['passed']} of {c['rows']} rows pass `codesign verify`; the refinement check held (every state's "
             f"2x solve converged, |Phi change| <= {limit:.0%}) in {c['refinement_held']} of the {c['rows']}. "
             f"{c['refined_added']} of {c['states']} states gained a candidate from the 2x mesh (the scoring rule's "
-            f"refined candidates), {c['refined_won']} of them as the winner.", ""]
+            f"refined candidates), {c['refined_won']} of them as the winner." + _failed_by_check(c) +
+            (f" Under NeuralFoil (the Phi the table ranks by), every state's winner passed its own audit (local "
+             f"error, replay, NeuralFoil as the wing) in {c['reference_verified']} of the {c['reference_rows']} rows "
+             "with a reference stage." if c["reference_rows"] else ""), ""]
+
+
+def _failed_by_check(c: dict[str, Any]) -> str:
+    """' Rows failing each check: surrogate 20, local_error 3.' of `rundata.resolution_counts`."""
+    by = c["failed_by_check"]
+    return (" Rows failing each check: " + ", ".join(f"{k} {n}" for k, n in by.items()) + ".") if by else ""
 
 
 # ------------------------------------------------------------------ anytime view

@@ -380,18 +380,39 @@ def verify_summary(r: dict[str, Any]) -> dict[str, Any] | None:
 
 
 
-def resolution_counts(runs: list[dict[str, Any]], limit: float = 0.01) -> dict[str, int]:
+def reference_audit(r: dict[str, Any]) -> tuple[int, int] | None:
+    """(states whose winner under NeuralFoil passed its audit, states) of the run's reference
+    stage (score.json's score.reference.states[].verified: local error, open-loop replay and
+    the wing check with NeuralFoil as the wing, `scoring` REFERENCE_RULE), or None without one."""
+    ref = (r.get("score") or {}).get("reference") if isinstance(r.get("score"), dict) else None
+    states = [s for s in (ref or {}).get("states") or [] if isinstance(s, dict) and s.get("source") is not None]
+    if not states:
+        return None
+    return sum(bool(s.get("verified")) for s in states), len(states)
+
+
+def resolution_counts(runs: list[dict[str, Any]], limit: float = 0.01) -> dict[str, Any]:
     """Issue #25's figures over the runs with an audit: rows (runs), rows that pass verify, rows
     whose refinement check held (every state's refined solve converged and |Phi change| <=
     `limit`, the tasks' `[verify] refinement_change_max`), states, states that gained a candidate
-    from the 2x mesh (the score's "refined" note, `scoring.Scorer._refined`) and states it won."""
-    out = {"rows": 0, "passed": 0, "refinement_held": 0, "states": 0, "refined_added": 0, "refined_won": 0}
+    from the 2x mesh (the score's "refined" note, `scoring.Scorer._refined`) and states it won;
+    ``failed_by_check``: per failed check (`failed_checks`), the rows failing it; of the rows with
+    a reference stage (``reference_rows``), those whose every winner under NeuralFoil passed its
+    audit (``reference_verified``, `reference_audit`)."""
+    out: dict[str, Any] = {"rows": 0, "passed": 0, "refinement_held": 0, "states": 0, "refined_added": 0,
+                           "refined_won": 0, "failed_by_check": {}, "reference_rows": 0, "reference_verified": 0}
     for r in runs:
         s = verify_summary(r)
         if s is None:
             continue
         out["rows"] += 1
         out["passed"] += bool(s["passed"])
+        for check in s["failed_checks"]:
+            out["failed_by_check"][check] = out["failed_by_check"].get(check, 0) + 1
+        ref = reference_audit(r)
+        if ref is not None:
+            out["reference_rows"] += 1
+            out["reference_verified"] += ref[0] == ref[1]
         converged = all((st.get("checks") or {}).get("refined_converged", False) for st in verify_states(r["verify"]))
         out["refinement_held"] += bool(converged and s["phi_change"] is not None and abs(s["phi_change"]) <= limit)
         for st in score_states(r.get("score")):
