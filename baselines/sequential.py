@@ -35,8 +35,9 @@ is inside the envelope).
 Operating points (`collocation_points`, `mission_points`): the wing's (alpha, Re)
 (`codesign.glider.wing_conditions`: alpha in rad from the pitch angle and the wing's velocity,
 Re from its airspeed) at every collocation point of each converged NACA 4412 solution, nodes
-and interval midpoints, each weighted by its Simpson time weight (s; `OCPSolution.time_weights`,
-the quadrature the OCP's Hermite-Simpson transcription integrates with). Only the points
+and interior collocation points (Hermite-Simpson's midpoints, Radau's interior points), each
+weighted by its time weight (s; `OCPSolution.time_weights`, the quadrature the OCP's
+transcription integrates with). Only the points
 inside the task's envelope are kept (alpha_min_deg..alpha_max_deg, re_min..re_max; beyond it
 the trajectory surrogate hands over to the flat plate and the airfoil does not matter). Each
 state's kept weights are normalised to 1 / (number of states with kept points), so the 4
@@ -138,9 +139,10 @@ OBJECTIVE_SCALES = (1.0, 0.1)
 
 # ------------------------------------------------------------------ operating points
 class TrajectoryPoints(NamedTuple):
-    """Every collocation point of one OCP solution in time order, shape (2M+1,) each: node k
-    at index 2k, the midpoint of interval k at 2k+1. t (s), alpha (rad) and Re of the wing,
-    speed (m/s) of the centre of mass, weight (s): Simpson time weights, summing to the duration."""
+    """Every collocation point of one OCP solution in time order, shape (M (q + 1) + 1,) each
+    (q interior points per interval: Hermite-Simpson's midpoint, q = 1, node k at index 2k;
+    Radau of degree d, q = d - 1). t (s), alpha (rad) and Re of the wing, speed (m/s) of the
+    centre of mass, weight (s): the transcription's quadrature weights, summing to the duration."""
 
     t: np.ndarray
     alpha: np.ndarray
@@ -187,17 +189,28 @@ class Mission:
     states: tuple[int, ...] = ()
 
 
+class NoMission(ValueError):
+    """The reference mission has no operating points to design for (no converged NACA 4412
+    solution, none inside the envelope or its flare, no cruise point): the one condition under
+    which the strategy falls back to the envelope proxy. Any other error is raised: a bug must
+    not pass for the fallback (under Radau, a layout error once did, issue #25's bench)."""
+
+
 def collocation_points(p: GliderParams, sol: OCPSolution) -> TrajectoryPoints:
-    """The wing's operating points at every node and midpoint of `sol`, in time order."""
-    M = len(sol.h)
-    X = np.empty((2 * M + 1, sol.X.shape[1]))
-    X[0::2], X[1::2] = sol.X, sol.Xm
-    t_nodes = sol.times()
-    t = np.empty(2 * M + 1)
-    t[0::2], t[1::2] = t_nodes, t_nodes[:-1] + 0.5 * np.asarray(sol.h)
+    """The wing's operating points at every collocation point of `sol` in time order: each
+    interval's start node, then its q interior points (`OCPSolution.Xm`; Hermite-Simpson: the
+    midpoint, Radau of degree d: its d - 1 interior Radau points), the last node closing;
+    M (q + 1) + 1 points, weighted by the transcription's quadrature (`time_weights`)."""
+    M, q = len(sol.h), len(sol.tau) - 2
+    h, t_nodes = np.asarray(sol.h, dtype=float), sol.times()
+    X_nodes = np.asarray(sol.X, dtype=float)
+    X_inner = np.asarray(sol.Xm, dtype=float).reshape(M, q, X_nodes.shape[1])
+    X = np.concatenate([np.concatenate([X_nodes[:-1, None, :], X_inner], axis=1).reshape(M * (q + 1), -1),
+                        X_nodes[-1:]])
+    t_inner = t_nodes[:-1, None] + h[:, None] * np.asarray(sol.tau, dtype=float)[None, 1:-1]
+    t = np.concatenate([np.column_stack([t_nodes[:-1], t_inner]).ravel(), t_nodes[-1:]])
     wn, wm = sol.time_weights()
-    w = np.empty(2 * M + 1)
-    w[0::2], w[1::2] = wn, wm
+    w = np.concatenate([np.column_stack([wn[:-1], wm.reshape(M, q)]).ravel(), wn[-1:]])
     alpha, re = glider.wing_conditions(p, X)
     return TrajectoryPoints(t, alpha, re, np.hypot(X[:, 4], X[:, 5]), w)
 
@@ -225,7 +238,7 @@ def pooled(groups: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> Operating
     kept = [(np.asarray(a, float), np.asarray(r, float), np.asarray(w, float))
             for a, r, w in groups if len(w) and float(np.sum(w)) > 0]
     if not kept:
-        raise ValueError("no operating point with a positive time weight")
+        raise NoMission("no operating point with a positive time weight")
     n = len(kept)
     return OperatingPoints(np.concatenate([a for a, _, _ in kept]), np.concatenate([r for _, r, _ in kept]),
                            np.concatenate([w / (n * np.sum(w)) for _, _, w in kept]))
@@ -238,7 +251,7 @@ def cruise_points(task: Task) -> OperatingPoints:
     alpha, re = glider.wing_conditions(task.glider, X0)
     keep = in_envelope(alpha, re, task.envelope)
     if not keep.any():
-        raise ValueError("no initial state (cruise point) inside the envelope")
+        raise NoMission("no initial state (cruise point) inside the envelope")
     return pooled([(np.rad2deg(alpha[keep]), re[keep], np.ones(int(keep.sum())))])
 
 
@@ -246,7 +259,7 @@ def mission_points(task: Task, solutions: list[OCPSolution | None], proxy: str) 
     """The operating points of a mission proxy from the reference's OCP solutions (one per
     initial state; None or unconverged ones are skipped): the in-envelope collocation points,
     for "mission_drag" only the flare's, time-weighted and pooled (`pooled`); for
-    "mission_drag" also the cruise points. Raises ValueError when there are none."""
+    "mission_drag" also the cruise points. Raises NoMission when there are none."""
     if proxy not in MISSION_PROXIES:
         raise ValueError(f"{proxy!r} is not a mission proxy; known: {MISSION_PROXIES}")
     groups, states = [], []
@@ -261,7 +274,7 @@ def mission_points(task: Task, solutions: list[OCPSolution | None], proxy: str) 
             groups.append((np.rad2deg(tp.alpha[keep]), tp.re[keep], tp.weight[keep]))
             states.append(i)
     if not groups:
-        raise ValueError("the reference has no converged solution with a collocation point "
+        raise NoMission("the reference has no converged solution with a collocation point "
                          f"inside the envelope{' in its flare' if proxy == 'mission_drag' else ''}")
     cruise = cruise_points(task) if proxy == "mission_drag" else None
     return Mission(pooled(groups), cruise, tuple(states))
@@ -556,14 +569,14 @@ class SequentialStrategy(Strategy):
                                 "reference_phi": None if rec is None or not rec.ok else float(rec.cost)}
         try:
             if rec is None:
-                raise ValueError("the reference (NACA 4412) was not evaluated")
+                raise NoMission("the reference (NACA 4412) was not evaluated")
             sols = [sol if i < len(rec.states) and rec.states[i].converged else None
                     for i, sol in enumerate(rec.solutions)]
             self.mission = mission_points(self.task, sols, self.proxy)
             self.proxy_used = self.proxy
             info.update(fallback=None, states=list(self.mission.states), n_points=self.mission.points.n,
                         n_cruise_points=0 if self.mission.cruise is None else self.mission.cruise.n)
-        except ValueError as exc:
+        except NoMission as exc:  # only the mission's data is missing; any other error is a bug, raised
             self.mission = None
             self.proxy_used = ENVELOPE_FALLBACK[self.proxy]
             info.update(fallback=f"{exc}: using the envelope proxy {self.proxy_used!r}")

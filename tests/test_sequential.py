@@ -19,7 +19,7 @@ from baselines import sequential as seq
 from codesign import constraints as cons
 from codesign import geometry, journal, neuralfoil_jax, runner, verify
 from codesign import strategies as strat
-from codesign.ocp import OCPSolution
+from codesign.ocp import RADAU, OCPSolution, interval_points
 from codesign.task import load_task
 
 from conftest import short_perching
@@ -106,6 +106,62 @@ def test_collocation_points_are_time_ordered_simpson_points(naca_record, short_t
     np.testing.assert_allclose(tp.speed[1::2], np.hypot(sol.Xm[:, 4], sol.Xm[:, 5]), rtol=1e-15)
     # Simpson: a quadratic in time is integrated exactly
     assert np.sum(tp.weight * tp.t ** 2) == pytest.approx(sol.duration ** 3 / 3, rel=1e-12)
+
+
+def radau_solution(alpha_deg, speed, h: np.ndarray, degree: int = 5) -> OCPSolution:
+    """A Radau solution (M intervals of lengths h, `degree` points each) whose wing flies
+    alpha_deg(t) at speed(t) (functions of time; level flight with theta = alpha, as above)."""
+    tau = interval_points(RADAU, degree)
+    M, h = len(h), np.asarray(h, dtype=float)
+    t_nodes = np.concatenate([[0.0], np.cumsum(h)])
+    t_inner = (t_nodes[:-1, None] + h[:, None] * tau[None, 1:-1]).ravel()
+
+    def states(t):
+        X = np.zeros((len(t), 7))
+        X[:, 2], X[:, 4] = np.deg2rad(alpha_deg(t)), speed(t)
+        return X
+
+    X, Xm = states(t_nodes), states(t_inner)
+    z = np.zeros(0)
+    return OCPSolution("Solve_Succeeded", True, 0, 0.0, 0.0, 0.0, X, np.zeros(M + 1), Xm,
+                       np.zeros(len(t_inner)), h, z, z, z, X[0], transcription=RADAU, tau=tau)
+
+
+def test_collocation_points_of_a_radau_solution_are_in_time_order():
+    """Radau 5 (the tasks' transcription since issue #25): each interval's node, then its 4
+    interior points, the last node closing; Radau's weights integrate a degree-8 polynomial
+    exactly. (Its layout once broke the old two-point interleave, and the fallback hid it.)"""
+    h = np.array([0.05, 0.08, 0.03, 0.1])
+    sol = radau_solution(lambda t: 2.0 + 10 * t, lambda t: 6.0 + t, h)
+    tp = seq.collocation_points(load_task("landing").glider, sol)
+    assert tp.t.shape == tp.weight.shape == (len(h) * 5 + 1,)
+    assert np.all(np.diff(tp.t) > 0) and tp.t[0] == 0.0 and tp.t[-1] == pytest.approx(sol.duration, rel=1e-12)
+    np.testing.assert_allclose(tp.speed, 6.0 + tp.t, rtol=0, atol=1e-12)       # the state at its own time
+    np.testing.assert_allclose(tp.alpha, np.deg2rad(2.0 + 10 * tp.t), rtol=0, atol=1e-12)
+    assert tp.weight[0] == 0.0                                                 # Radau: nothing on the first node
+    assert np.sum(tp.weight * tp.t ** 8) == pytest.approx(sol.duration ** 9 / 9, rel=1e-12)
+
+
+def test_a_radau_reference_gives_the_mission_not_the_fallback():
+    """The landing proxy's points from a Radau reference: the flare's in-envelope points."""
+    task = load_task("landing").with_overrides(**SMALL_ENVELOPE)
+    h = np.full(6, 0.1)
+    sol = radau_solution(lambda t: 14.0 * t, lambda t: 6.0 + 4 * t - 8 * t ** 2, h)
+    mission = seq.mission_points(task, [sol], "mission_drag")
+    tp = seq.collocation_points(task.glider, sol)
+    assert mission.states == (0,) and mission.points.n == int(seq.flare_mask(tp.speed).sum())
+    assert mission.points.weight.sum() == pytest.approx(1.0, abs=1e-12)
+
+
+def test_an_error_that_is_not_a_missing_mission_is_raised(naca_record, monkeypatch):
+    """Only a missing mission (NoMission) falls back to the envelope proxy; any other error
+    in the mission's computation is a bug and is raised, never recorded as the fallback."""
+    def broken(*_):
+        raise ValueError("could not broadcast input array")
+    monkeypatch.setattr(seq, "collocation_points", broken)
+    s = strat.create("sequential", short_perching(**SMALL_ENVELOPE), seed=0)
+    with pytest.raises(ValueError, match="broadcast"):
+        s.tell(s.ask(), [naca_record])
 
 
 def test_mission_points_weights_sum_to_one_inside_the_envelope(naca_record, short_task):

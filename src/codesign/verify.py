@@ -304,7 +304,7 @@ def _package_reference(task: Task, design: np.ndarray, alpha: np.ndarray, re: np
 
 def model_audit(task: Task, design: np.ndarray, coefficients: np.ndarray, sol: OCPSolution) -> dict[str, Any]:
     """For a solution solved under the reference model: its lifted coefficients (M+1 nodes then
-    M midpoints, (2M+1, 3)) beside the reference model computed from the `neuralfoil` package,
+    the M q interior points, (M+1+Mq, 3)) beside the reference model computed from the `neuralfoil` package,
     at the collocation points inside the envelope's Re range and the gate's alpha range (where
     NeuralFoil, not the plate, dominates). Same keys as `surrogate_audit`."""
     env, spec = task.envelope, task.surrogate
@@ -476,7 +476,7 @@ class Verifier:
         return float(e @ np.diag(self.task.ocp.Q) @ e)
 
     def coefficients(self, sol: OCPSolution) -> np.ndarray:
-        """A solution's lifted wing coefficients, nodes then midpoints, (2M+1, 3)."""
+        """A solution's lifted wing coefficients, nodes then interior points (M+1+Mq, 3)."""
         v = sol.primal
         return np.concatenate([np.stack([v[self.ocp.node0 + 10 + k] for k in range(3)], 1),
                                np.stack([v[self.ocp.mid0 + 10 + k] for k in range(3)], 1)])
