@@ -11,7 +11,7 @@ import pytest
 
 from codesign import aerodynamics as aero
 from codesign import geometry, journal
-from codesign.evaluator import JointStep
+from codesign.evaluator import BUDGET_CUT, JointStep
 from codesign.task import load_task
 from codesign.strategies.simultaneous import SimultaneousStrategy, merit, trust_region_update
 
@@ -130,6 +130,15 @@ def test_a_joint_solve_stops_at_its_cpu_cap_as_a_recorded_failure(short_evaluato
     s.tell([], [naca_record])
     s.tell([s.ask()[0]], [rec])
     assert s.accepted is naca_record and not s.trace_info[-1]["accepted"] and s.radius == 0.125
+
+
+def test_a_joint_solve_stopped_by_the_allowance_is_a_cut(short_evaluator, naca_record):
+    """The evaluation's CPU allowance (the runner's budget left) stopping the joint NLP is a cut
+    (charged, never journaled or told), not a failed step the strategy would shrink on."""
+    rec = short_evaluator.evaluate(geometry.NACA4412, start=naca_record, joint=JointStep(0.5), max_cpu_s=1e-9)
+    assert rec.budget_cut and rec.error is None and not rec.ok and np.isnan(rec.cost)
+    assert [s.status for s in rec.states] == [BUDGET_CUT] * len(naca_record.states)
+    assert rec.joint["status"] == "User_Requested_Stop"
 
 
 @pytest.mark.slow  # 5-9 CPU s; the default suite is near its 5-minute limit on this machine

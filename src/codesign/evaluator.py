@@ -395,7 +395,9 @@ class Evaluator:
         "joint", its `joint` dict the step's account (origin psi_k, the model's predicted
         mean objective and l1 merit, the joint solve's status, iterations and CPU s); its
         `cpu_s` includes the linearisation and the joint solve. A joint NLP that fails gives
-        a record of psi_k with the error and no states (never a cost)."""
+        a record of psi_k with the error and no states (never a cost); one stopped by the
+        evaluation's CPU allowance (`evaluate(max_cpu_s=)`) is a cut record instead (every
+        state BUDGET_CUT, `budget_cut`), as the runner's budget rule wants."""
         psi = self.task.check_design(design)
         t0 = time.process_time()
         self.prepare_joint()  # outside a run's clock the runner has built it already
@@ -433,10 +435,16 @@ class Evaluator:
                     slack_max=float(np.max(js.slack, initial=0.0)))
         if not js.success:
             report = cons.constraint_report(g, aero.task_maps(psi, self.task)[2], psi)
+            # stopped by the evaluation's allowance (or failing past it): a cut like `evaluate`'s
+            # (every state BUDGET_CUT), never a failed step whose account depends on the clock
+            cut = time.process_time() >= self._deadline
+            states = [StateResult(i, BUDGET_CUT, False, np.nan, np.nan, 0, 0.0, "cut", np.nan)
+                      for i in range(n)] if cut else []
             return EvaluationRecord(task=self.task.name, fingerprint=self.task.fingerprint(), design=psi.tolist(),
-                                    cost=np.nan, states=[], constraints=report, g=g.tolist(),
+                                    cost=np.nan, states=states, constraints=report, g=g.tolist(),
                                     feasible=bool(np.all(g <= 0.0)), cpu_s=time.process_time() - t0,
-                                    cpu_fit_s=cpu_lin, mode="joint", error=f"joint NLP: {js.status}", joint=info)
+                                    cpu_fit_s=cpu_lin, mode="joint",
+                                    error=None if cut else f"joint NLP: {js.status}", joint=info)
         new = np.clip(psi + js.d, lower, upper)  # psi + (bound - psi) can round past the bound
         rec = self.evaluate(new, start=replace(start, solutions=js.solutions), use_cache=False)
         rec.mode, rec.joint = "joint", info
