@@ -15,12 +15,14 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
 from codesign.journal import load_solutions
 from codesign.rescore import SCORE, SCORED_REFERENCE
+from codesign.rundata import fmt, worst_local_error
 from codesign.task import load_task
 from codesign.verify import Verifier
 
@@ -37,11 +39,12 @@ def audit_cell(cell: Path) -> None:
     for i, (sol, st) in enumerate(zip(sols, states)):
         t0 = time.process_time()
         a = v.audit_state(i, design, None, sol, refine=False, model="reference")
-        worst = max(a.local_error_by_state or {"n/a": float("nan")}, key=lambda k: (a.local_error_by_state or {}).get(k, 0))
-        h = a.local_error_worst_h
+        err, worst = worst_local_error(asdict(a))
+        replay = float("nan") if a.replay_change is None else 100 * a.replay_change
         print(f"  state {i + 1} ({st['source']}; saved verdict {'pass' if st.get('verified') else 'fail'}): "
-              f"local error {a.local_error_max:.2e} in {worst} at interval {a.local_error_worst_interval} "
-              f"(h {h:.4f} s), replay change {100 * (a.replay_change or float('nan')):+.2f} %, "
+              f"local error {'n/a' if err is None else f'{err:.2e}'} in {worst} at interval "
+              f"{a.local_error_worst_interval} (h {fmt(a.local_error_worst_h, 4)} s), replay change {replay:+.2f} %"
+              + (f", {a.error}" if a.error else "") + ", "
               f"passed {a.passed} ({time.process_time() - t0:.1f} CPU s)", flush=True)
 
 

@@ -28,7 +28,7 @@ from .resolution import resolved_pairs
 from .rundata import (BUDGET_FRACTIONS, DETERMINISTIC, HEAD_TO_HEAD, TARGET_LEVELS, TASKS, band_epsilon, best_at_fractions,
                       final_phi, final_phi_reference, fixed_targets, ranked_objective, fmt, generalisation_frame, head_to_head,
                       load_bench, load_runs, reference_marked, reference_threshold,
-                      paper_numbers, rank_tables, reference_audit, score_states, ranked_band, refined_tried, resolution_counts, run_winning_sources, runs_frame,
+                      paper_numbers, rank_tables, reference_audit, reference_stage, score_states, ranked_band, refined_tried, resolution_counts, run_winning_sources, runs_frame,
                       seed_stats, standalone_gap, strategies_in, tasks_in, time_to_target, to_float, verify_states,
                       verify_summary, verify_threshold, winning_sources, worst_local_error)
 
@@ -384,8 +384,8 @@ def _rule_of(r: dict[str, Any]) -> tuple[str, Any, Any] | None:
 
 def _reference_rule_of(r: dict[str, Any]) -> tuple[str, Any, Any, Any] | None:
     """(rule text, model, reference_solves, screening fit) of a run's reference stage, or None."""
-    ref = (r.get("score") or {}).get("reference") if isinstance(r.get("score"), dict) else None
-    if not isinstance(ref, dict) or not ref.get("rule"):
+    ref = reference_stage(r)
+    if not ref.get("rule"):
         return None
     screen = ref.get("screen") or {}
     fit = (f"{' x '.join(map(str, screen.get('degree', [])))} over +-{screen.get('alpha_deg'):g} deg"
@@ -599,7 +599,7 @@ def _run_cells(r: dict[str, Any]) -> list[str]:
     costs = ", ".join(fmt(c) for c in fr.get("costs") or []) or "n/a"
     note = " (no final design)" if r["status"] == "complete" and not fr else ""
     gap = to_float(r.get("reference_gap"))
-    ref = (r.get("score") or {}).get("reference") or {}
+    ref = reference_stage(r)
     ref_cell = fmt(r.get("phi_reference")) + ("" if not ref else "" if ref.get("verified") else " (not all verified)")
     return [r["task"], r["strategy"], str(r["seed"]), f"{r['status']}{note}", ref_cell,
             fmt(ranked_objective(r)), fmt(r.get("phi")),

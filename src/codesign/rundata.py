@@ -380,12 +380,18 @@ def verify_summary(r: dict[str, Any]) -> dict[str, Any] | None:
 
 
 
+def reference_stage(r: dict[str, Any]) -> dict[str, Any]:
+    """The run's reference stage (score.json's score.reference: rule, model, states), {} without one."""
+    score = r.get("score")
+    ref = score.get("reference") if isinstance(score, dict) else None
+    return ref if isinstance(ref, dict) else {}
+
+
 def reference_audit(r: dict[str, Any]) -> tuple[int, int] | None:
     """(states whose winner under NeuralFoil passed its audit, states) of the run's reference
     stage (score.json's score.reference.states[].verified: local error, open-loop replay and
     the wing check with NeuralFoil as the wing, `scoring` REFERENCE_RULE), or None without one."""
-    ref = (r.get("score") or {}).get("reference") if isinstance(r.get("score"), dict) else None
-    states = [s for s in (ref or {}).get("states") or [] if isinstance(s, dict) and s.get("source") is not None]
+    states = [s for s in reference_stage(r).get("states") or [] if isinstance(s, dict) and s.get("source") is not None]
     if not states:
         return None
     return sum(bool(s.get("verified")) for s in states), len(states)
