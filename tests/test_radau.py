@@ -264,6 +264,10 @@ def test_the_degree_refinement_raises_a_radau_degree_on_the_same_mesh(radau_case
     mesh = vf.refined_mesh(task, "degree")
     assert mesh["refined_segments"] == mesh["segments"] and (mesh["degree"], mesh["refined_degree"]) == (3, 5)
     assert "Radau degree 3" in mesh_text(mesh) and "refined to degree 5 on the same intervals" in mesh_text(mesh)
+    rule = vf.refined_mesh(task)  # the rule's own refinement: 2x the segments at the same degree
+    assert (rule["refined_segments"], rule["refined_degree"]) == (2 * task.ocp.segments, task.ocp.degree)
+    assert f"refined to {2 * task.ocp.segments} segments per step" in mesh_text(rule)
+    assert "same intervals" not in mesh_text(rule)
     hs = short_perching()
     assert vf.refined_task(hs).ocp.segments == 2 * hs.ocp.segments
     assert set(vf.refined_mesh(hs)) == {"horizon", "segments", "intervals", "refined_segments", "h_min",

@@ -279,6 +279,19 @@ def test_provenance_from_bench_json(synthetic):
     assert "budget is not the bench's 600" in text  # landing/cmaes ran at 300
 
 
+def test_a_resumed_bench_names_its_last_invocation(tmp_path):
+    """bench.json is written when an invocation ends: a bench resumed across machines records
+    only the last invocations, and the header says its span is the last one's, not the bench's."""
+    make_run(tmp_path, "landing", "fixed", budget=300.0, used=50.0, phis=(18.7,))
+    (tmp_path / "bench.json").write_text(json.dumps({
+        "budget_cpu_s": 300.0, "started": "2026-12-24 00:14:11 UTC", "finished": "2026-12-24 00:14:49 UTC",
+        "wall_s": 38.0, "cpu_s": 73.0, "invocations": 2, "total_wall_s": 3733.0, "total_cpu_s": 6818.0}))
+    text = report.make_report(tmp_path).read_text()
+    assert ("Bench (the last of 2 recorded invocations; bench.log has them all): started 2026-12-24 00:14:11 UTC"
+            in text)
+    assert "over its 2 recorded invocations (killed or stopped, and resumed): 3733 s wall" in text
+
+
 def test_equal_budgets_without_bench(tmp_path):
     m = dict(MACHINE, numpy="9.9.9")
     d = make_run(tmp_path, "landing", "nested", budget=300.0, used=200.0)
@@ -654,6 +667,18 @@ def test_head_to_head_cpu_to_the_same_mean_objective(tmp_path):
     make_run(old, "perching", "simultaneous", phis=(19.0, 18.0))
     assert rundata.head_to_head(rundata.load_runs(old), "simultaneous", "nested", "objective").empty
     assert len(rundata.head_to_head(rundata.load_runs(old), "simultaneous", "nested")) == 1
+
+def test_a_gain_over_fixed_the_table_cannot_show_is_none(tmp_path):
+    """A strategy whose median equals Fixed's at the table's two decimals (landing sequential,
+    reporting NACA 4412, 6e-10 apart through the pool) is not named as beating Fixed; one
+    0.01 below is."""
+    make_run(tmp_path, "landing", "fixed", pooled=19.587278828820327, reference_gap=0.0)
+    make_run(tmp_path, "landing", "sequential", pooled=19.587278828236222, reference_gap=0.0)
+    make_run(tmp_path, "landing", "cmaes", pooled=19.577, reference_gap=0.0)
+    ranked = report.make_report(tmp_path).read_text().split("### Ranked by Phi under NeuralFoil")[1]
+    sentence = ranked.split("Of the strategies that beat Fixed")[1].split("\n")[0]
+    assert "cmaes still do" in sentence and "sequential" not in sentence
+
 
 def test_the_table_ranks_by_neuralfoil_and_marks_the_model_gap(tmp_path):
     """Phi under NeuralFoil first, the task surrogate's beside it and the gap; a cell whose gap

@@ -126,7 +126,11 @@ def _machine_lines(runs: list[dict[str, Any]], bench: dict[str, Any] | None) -> 
     if now:
         lines.append(f"Report-time versions (not recorded with the runs, read when this report was made): {now}.")
     if bench and (bench.get("started") or bench.get("finished")):
-        lines.append(f"Bench: started {bench.get('started', 'n/a')}, finished {bench.get('finished', 'n/a')}.")
+        k = int(bench.get("invocations") or 1)
+        # bench.json is written when an invocation ends, so a resumed bench's span is that of its
+        # last invocation; the earlier ones are in bench.log (and the runs' own dates, below)
+        lines.append(f"Bench{'' if k <= 1 else f' (the last of {k} recorded invocations; bench.log has them all)'}: "
+                     f"started {bench.get('started', 'n/a')}, finished {bench.get('finished', 'n/a')}.")
     lines.append("Runs finished: " + (f"{dates[0]} to {dates[-1]}" if dates else "n/a") +
                  f"; report made {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}.")
     return lines
@@ -254,7 +258,7 @@ def _bench_lines(bench: dict[str, Any], runs: list[dict[str, Any]]) -> list[str]
              f"- whole bench: {fmt(bench.get('wall_s'), 0)} s wall, {fmt(bench.get('cpu_s'), 0)} CPU s "
              f"(all cells, setup included); started {bench.get('started', 'n/a')}, finished {bench.get('finished', 'n/a')}"
              + ("" if int(bench.get("invocations") or 1) <= 1 else
-                f"; over its {bench['invocations']} invocations (killed and resumed): "
+                f"; over its {bench['invocations']} recorded invocations (killed or stopped, and resumed): "
                 f"{fmt(bench.get('total_wall_s'), 0)} s wall, {fmt(bench.get('total_cpu_s'), 0)} CPU s"),
              "- cells: " + (", ".join(f"{n} {s}" for s, n in sorted(counts.items())) or "none listed")]
     odd = [f"{r['task']}/{r['strategy']}/seed{r['seed']} ({fmt(r.get('budget_cpu_s'), 0)})" for r in runs
@@ -518,6 +522,13 @@ def _rank_lines(ranks: dict[str, pd.DataFrame]) -> list[str]:
     return L
 
 
+def _below(a: Any, b: Any) -> bool:
+    """`a` beats `b` as the table shows them (`fmt`'s two decimals): a difference the reader
+    cannot see is no gain (landing sequential reports NACA 4412, whose pooled Phi differs from
+    Fixed's by 6e-10 through the pool's rounding)."""
+    return fmt(a) != "n/a" and fmt(b) != "n/a" and round(float(a), 2) < round(float(b), 2)
+
+
 def _ranking_lines(runs: list[dict[str, Any]]) -> list[str]:
     """Per task, the strategies ranked by the median pooled Phi under NeuralFoil, with their
     rank under the task surrogate and the improvement over Fixed under each, and one sentence:
@@ -548,8 +559,8 @@ def _ranking_lines(runs: list[dict[str, Any]]) -> list[str]:
                     else "")
             L.append(f"| {i} | {s} | {fmt(v)}{part} | {fmt(sv)} | {task_rank.get(s, 'n/a')} | {imp(v, fixed_r)} | "
                      f"{imp(sv, fixed_s)} |")
-            if s != "fixed" and fixed_r is not None and fixed_s is not None and sv is not None and sv < fixed_s:
-                (kept if v < fixed_r else lost).append(s)
+            if s != "fixed" and _below(sv, fixed_s):
+                (kept if _below(v, fixed_r) else lost).append(s)
         L += ["", f"Of the strategies that beat Fixed under the task surrogate, under NeuralFoil "
               + (f"{', '.join(kept)} still do" if kept else "none still does")
               + (f"; {', '.join(lost)} no longer do{'es' if len(lost) == 1 else ''}." if lost else ".")
@@ -728,9 +739,9 @@ def mesh_text(m: dict[str, Any]) -> str:
               if start else "")
     radau = m.get("transcription") == "radau"
     scheme = f"Radau degree {m.get('degree', 'n/a')}" if radau else "Hermite-Simpson"
-    if radau:
+    if radau and m.get("refined_degree") != m.get("degree"):  # the p-refinement (`refinement="degree"`)
         refined = f"refined to degree {m.get('refined_degree', 'n/a')} on the same intervals"
-    else:
+    else:  # the rule: 2x the segments per step, the same scheme
         total = f" ({n * fine} intervals)" if isinstance(n, int) and isinstance(fine, int) else ""
         refined = f"refined to {fine if fine is not None else 'n/a'} segments per step{total}"
     return (f"{n if n is not None else 'n/a'} free steps x {seg if seg is not None else 'n/a'} {scheme} "
@@ -894,10 +905,11 @@ def _budget_accuracy_lines(runs: list[dict[str, Any]]) -> list[str]:
     ok = [r for r in stopped if r["cpu_ratio"] is not None and r["cpu_ratio"] <= RATIO_TARGET]
     worst = max((r["cpu_ratio"] for r in stopped if r["cpu_ratio"] is not None), default=None)
     L = ["## Budget accuracy", "",
-         f"Target: used/budget <= {RATIO_TARGET:.2f} for runs that stopped on the budget (the budget is checked",
-         "before each request; a started request runs to completion, each IPOPT solve capped by the task's",
-         "max_cpu_time). Runs that finished early (fixed, sequential, nested after its iteration count) are",
-         "listed as 'finished early': a ratio below 1 is expected there.",
+         f"Target: used/budget <= {RATIO_TARGET:.2f} for runs that stopped on the budget (a started request",
+         "is given what is left of the budget as its CPU allowance; no OCP solve starts past it and a solve",
+         "in flight stops at its next IPOPT iteration; a request cut so is charged, never told: NOTES.md,",
+         "'Every budget holds'). Runs that finished early (fixed; sequential; a search whose own stopping",
+         "rule ended it) are listed as 'finished early': a ratio below 1 is expected there.",
          f"{len(ok)} of {len(stopped)} budget-stopped runs are within target"
          + (f"; the largest ratio is {worst:.3f}." if worst is not None else "."),
          _memory_line(runs), "",
