@@ -65,6 +65,11 @@ class StateResult:
     duration: float
     cold_cost: float | None = None  # a score's record: the cold starts' terminal cost (NaN if they failed)
 
+    @classmethod
+    def cut(cls, index: int, cpu_s: float = 0.0) -> "StateResult":
+        """A state the evaluation's CPU allowance left unsolved (BUDGET_CUT; `cpu_s` charged)."""
+        return cls(index, BUDGET_CUT, False, np.nan, np.nan, 0, cpu_s, "cut", np.nan)
+
     def to_dict(self) -> dict[str, Any]:
         return {k: (_num(v) if isinstance(v, float) else v) for k, v in self.__dict__.items()}
 
@@ -366,8 +371,7 @@ class Evaluator:
                 sol, path = self._solve_state(W, np.asarray(x0), prev, warm_stop)
             except _BudgetCut:  # the allowance is used: this state and the later ones stay unsolved
                 cut = True
-                states.append(StateResult(i, BUDGET_CUT, False, np.nan, np.nan, 0, time.process_time() - t_state,
-                                          "cut", np.nan))
+                states.append(StateResult.cut(i, time.process_time() - t_state))
                 sols.append(None)
                 continue
             sols.append(sol)
@@ -438,8 +442,7 @@ class Evaluator:
             # stopped by the evaluation's allowance (or failing past it): a cut like `evaluate`'s
             # (every state BUDGET_CUT), never a failed step whose account depends on the clock
             cut = time.process_time() >= self._deadline
-            states = [StateResult(i, BUDGET_CUT, False, np.nan, np.nan, 0, 0.0, "cut", np.nan)
-                      for i in range(n)] if cut else []
+            states = [StateResult.cut(i) for i in range(n)] if cut else []
             return EvaluationRecord(task=self.task.name, fingerprint=self.task.fingerprint(), design=psi.tolist(),
                                     cost=np.nan, states=states, constraints=report, g=g.tolist(),
                                     feasible=bool(np.all(g <= 0.0)), cpu_s=time.process_time() - t0,
@@ -500,19 +503,17 @@ class Evaluator:
         if prev is not None:
             if warm_stop is not None and warm_stop.newton:
                 self.prepare_gradient()  # the tracker is the implicit gradient's KKT system
-                self._check_deadline()
+                self._check_deadline()  # (the tracker's Newton steps are not an IPOPT solve)
                 tracked, cpu = self._sensitivity.track(prev, W, warm_stop.newton, warm_stop.prox, warm_stop.constr_viol)
                 if tracked is not None:
                     return tracked, "newton"
-            self._check_deadline()
-            sol = self._after(self.ocp.solve(W, x0, prev, warm=True, stop=warm_stop))
+            sol = self._budgeted(self.ocp, W, x0, prev, warm=True, stop=warm_stop)
             cpu += sol.cpu_s
             if sol.success:
                 sol.cpu_s = cpu
                 return sol, "warm"
             if warm_stop is not None and sol.status == CAPPED:
-                self._check_deadline()
-                sol = self._after(self.ocp.solve(W, x0, sol, warm=True))
+                sol = self._budgeted(self.ocp, W, x0, sol, warm=True)
                 cpu += sol.cpu_s
                 if sol.success:
                     sol.cpu_s = cpu
@@ -538,18 +539,15 @@ class Evaluator:
         primal vector of that mesh, or None: the simulated glide), then on each finer mesh
         from the one before. If a level fails, the task's mesh is solved directly from the
         start instead (`start` is then interpolated up, or the glide). CPU s summed."""
-        self._check_deadline()
-        sol, cpu = self._after(self.ladder[0].solve(W, x0, start)), 0.0
+        sol, cpu = self._budgeted(self.ladder[0], W, x0, start), 0.0
         cpu += sol.cpu_s
         for coarse, fine in zip(self.ladder[:-1], self.ladder[1:]):
             if not sol.success:
                 break
-            self._check_deadline()
-            sol = self._after(fine.solve(W, x0, fine.fill_lifted(refine_primal(coarse, fine, sol.primal), W)))
+            sol = self._budgeted(fine, W, x0, fine.fill_lifted(refine_primal(coarse, fine, sol.primal), W))
             cpu += sol.cpu_s
         if not sol.success and len(self.ladder) > 1:
-            self._check_deadline()
-            sol = self._after(self.ocp.solve(W, x0, None if start is None else self._lift_start(start, W, x0)))
+            sol = self._budgeted(self.ocp, W, x0, None if start is None else self._lift_start(start, W, x0))
             cpu += sol.cpu_s
         sol.cpu_s = cpu
         return sol
@@ -559,10 +557,13 @@ class Evaluator:
         if time.process_time() >= self._deadline:
             raise _BudgetCut
 
-    def _after(self, sol: OCPSolution) -> OCPSolution:
-        """A solve's result, unless it failed once the allowance was used (stopped by its
-        deadline, or failing past it): then `_BudgetCut`, so that no record depends on where
-        the CPU clock stopped a solve."""
+    def _budgeted(self, ocp: Any, *args: Any, **kwargs: Any) -> OCPSolution:
+        """`ocp.solve(*args, **kwargs)` inside the evaluation's CPU allowance: `_BudgetCut`
+        before the solve if the allowance is used, and after it if the solve failed once it was
+        (stopped by its deadline, or failing past it), so that no record depends on where the
+        CPU clock stopped a solve."""
+        self._check_deadline()
+        sol = ocp.solve(*args, **kwargs)
         if not sol.success and time.process_time() >= self._deadline:
             raise _BudgetCut
         return sol
@@ -578,7 +579,6 @@ class Evaluator:
         state): the continuation start."""
         key = np.asarray(x0, dtype=float).tobytes()
         if key not in self._flat_plate_solutions:
-            self._check_deadline()
             # a solve stopped by the allowance is not the state's flat-plate solution: never cached
-            self._flat_plate_solutions[key] = self._after(self.ladder[0].solve(self._W_flat_plate, x0, None))
+            self._flat_plate_solutions[key] = self._budgeted(self.ladder[0], self._W_flat_plate, x0, None)
         return self._flat_plate_solutions[key]
