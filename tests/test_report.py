@@ -668,6 +668,7 @@ def test_head_to_head_cpu_to_the_same_mean_objective(tmp_path):
     assert rundata.head_to_head(rundata.load_runs(old), "simultaneous", "nested", "objective").empty
     assert len(rundata.head_to_head(rundata.load_runs(old), "simultaneous", "nested")) == 1
 
+
 def test_a_gain_over_fixed_the_table_cannot_show_is_none(tmp_path):
     """A strategy whose median equals Fixed's at the table's two decimals (landing sequential,
     reporting NACA 4412, 6e-10 apart through the pool) is not named as beating Fixed; one

@@ -526,7 +526,8 @@ def _below(a: Any, b: Any) -> bool:
     """`a` beats `b` as the table shows them (`fmt`'s two decimals): a difference the reader
     cannot see is no gain (landing sequential reports NACA 4412, whose pooled Phi differs from
     Fixed's by 6e-10 through the pool's rounding)."""
-    return fmt(a) != "n/a" and fmt(b) != "n/a" and round(float(a), 2) < round(float(b), 2)
+    shown = fmt(a), fmt(b)
+    return "n/a" not in shown and float(shown[0]) < float(shown[1])
 
 
 def _ranking_lines(runs: list[dict[str, Any]]) -> list[str]:
