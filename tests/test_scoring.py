@@ -36,17 +36,21 @@ def test_homotopy_designs_walk_the_straight_line():
 
 
 def _check_rule(state, verify_candidates):
-    """The rule's invariants on one state's candidates."""
+    """The rule's invariants on one state's candidates (issue #37: refined to tolerance, audited in
+    turn, one per local solution; the first resolved wins, else no winner)."""
     good = sorted((c for c in state.candidates if c.solution.success), key=lambda c: c.solution.objective)
     audited = [c for c in good if c.audited]
-    assert audited == good[: len(audited)] and len(audited) <= verify_candidates  # lowest objective first
-    w = state.candidates[state.winner]
+    firsts = [c for c in good if c.same_as is None]
+    assert audited == firsts[: len(audited)] and len(audited) <= verify_candidates  # lowest objective first
+    assert all(c.resolution is not None and c.resolved is not None for c in audited)
     if state.verified:
-        assert w.passed and all(not c.passed for c in audited if c is not w)
+        w = state.candidates[state.winner]
+        assert w.passed and state.solution is w.resolved and all(not c.passed for c in audited if c is not w)
         assert audited[-1] is w  # auditing stopped at the first pass
+        assert w.resolution["local_error_max"] <= 1e-3 and w.resolution["resolved"]
     else:
-        assert w is good[0] and all(c.passed is False for c in audited)
-        assert len(audited) == min(verify_candidates, len(good))
+        assert state.winner is None and state.solution is None and state.reason.startswith(f"state {state.index + 1}")
+        assert all(c.passed is False for c in audited) and len(audited) == min(verify_candidates, len(firsts))
 
 
 @pytest.fixture(scope="module")
@@ -71,6 +75,7 @@ def test_score_follows_the_rule(far_score, far_design, short_evaluator):
     rec = sc.record()
     assert rec.mode == "score" and rec.cost == sc.phi and [s.path for s in rec.states] == \
         [s.candidates[s.winner].source for s in sc.states]
+    assert d["unverified"] == [] and d["verified"]
     assert journal.record_from_json(journal.record_to_json(rec)).cold_cost == pytest.approx(sc.phi_of(COLD))
 
 
@@ -89,7 +94,7 @@ def test_an_optimum_the_fine_mesh_finds_is_a_candidate_never_a_failure(far_score
     assert d["states"][0]["refined"]["coarsened"]["converged"] and d["phi_band"]["n"] >= 1
     assert d["phi_band"]["low"] <= d["phi"] <= d["phi_band"]["high"]
     base = far_score.states[0]
-    w = base.solution
+    w = base.candidates[base.winner].solution  # the winner on the task mesh, where a coarsened solve lands
 
     def refined_with(sol):
         monkeypatch.setattr(scorer.verifier, "coarsened_solve", lambda W, fine: sol)
@@ -97,9 +102,11 @@ def test_an_optimum_the_fine_mesh_finds_is_a_candidate_never_a_failure(far_score
 
     lower = refined_with(dataclasses.replace(w, objective=w.objective * (1 - 1e-3), terminal_cost=0.9 * w.terminal_cost))
     assert lower.refined["added"] and lower.candidates[-1].source == "refined"
-    assert lower.candidates[lower.winner].source == "refined" and lower.solution.terminal_cost == 0.9 * w.terminal_cost
+    # it wins, and counts by its own refinement and audit (issue #37): its refined solution is the state's
+    assert lower.candidates[lower.winner].source == "refined" and lower.verified
+    assert lower.solution is lower.candidates[lower.winner].resolved
     higher = refined_with(dataclasses.replace(w, objective=w.objective * (1 + 1e-3), terminal_cost=1.1 * w.terminal_cost))
-    assert higher.refined["added"] and higher.solution is w
+    assert higher.refined["added"] and higher.solution is base.solution
     same = refined_with(w)
     assert not same.refined["added"] and len(same.candidates) == len(base.candidates)
 

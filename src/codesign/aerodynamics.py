@@ -183,32 +183,56 @@ class PointModel:
     rad, log10 Re) per row: what `codesign.model_ocp.ModelOCP` solves the OCP under.
 
     `values(Z)` -> (P, 3) (CL, CD, CM); `jacobians(Z)` -> ((P, 3), (P, 3, 2)): values and
-    d(CL, CD, CM)/dz; `hessians(Z, lam)` -> (P, 2, 2): the Hessian in z of lam_i . c(z_i) per point."""
+    d(CL, CD, CM)/dz; `hessians(Z, lam)` -> (P, 2, 2): the Hessian in z of lam_i . c(z_i) per
+    point; `second_order(Z)` -> ((P, 3), (P, 3, 2), (P, 3, 2, 2)): values, Jacobians and each
+    coefficient's Hessian in z from one forward-over-forward pass (the model OCP's iterate)."""
 
     name: str
     values: Callable[[np.ndarray], np.ndarray]
     jacobians: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
     hessians: Callable[[np.ndarray, np.ndarray], np.ndarray]
+    second_order: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
+
+
+#: Rows per call of a point model's jitted maps: every call is on blocks of this many points (the
+#: last one padded), so one compilation serves every mesh (the scoring rule's meshes adapt: 301 to
+#: 700 points here), where one per point count cost about 5 CPU s of XLA compilation a mesh.
+POINT_BLOCK = 128
+
+
+def _blocked(fn: Callable[..., Any], params: Any, Z: np.ndarray, *rows: np.ndarray) -> Any:
+    """fn(params, Z, *rows) over blocks of `POINT_BLOCK` rows (the last padded with its last row),
+    the outputs' leading axes joined and cut back to len(Z): a pytree of NumPy arrays."""
+    Z = np.asarray(Z, dtype=float)
+    n = len(Z)
+    pad = (-n) % POINT_BLOCK
+    args = [np.concatenate([a, np.repeat(a[-1:], pad, axis=0)]) if pad else np.asarray(a) for a in (Z, *rows)]
+    parts = [fn(params, *(jnp.asarray(a[i:i + POINT_BLOCK]) for a in args)) for i in range(0, n + pad, POINT_BLOCK)]
+    return jax.tree_util.tree_map(lambda *xs: np.concatenate([np.asarray(x) for x in xs])[:n], *parts)
 
 
 @lru_cache(maxsize=None)
-def _batched(point: Callable[[Any, jnp.ndarray], jnp.ndarray]) -> tuple[Callable, Callable, Callable]:
-    """Jitted batched value, (value, Jacobian) and lambda-weighted Hessian of point(params, z)."""
+def _batched(point: Callable[[Any, jnp.ndarray], jnp.ndarray]) -> tuple[Callable, Callable, Callable, Callable]:
+    """Jitted batched value, (value, Jacobian), lambda-weighted Hessian and (value, Jacobian,
+    Hessian tensor) of point(params, z)."""
     value = jax.jit(jax.vmap(point, in_axes=(None, 0)))
     jac = jax.jit(jax.vmap(lambda p, z: (point(p, z), jax.jacfwd(lambda zz: point(p, zz))(z)), in_axes=(None, 0)))
     hess = jax.jit(jax.vmap(lambda p, z, lam: jax.hessian(lambda zz: lam @ point(p, zz))(z), in_axes=(None, 0, 0)))
-    return value, jac, hess
+
+    def second(p: Any, z: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray, jnp.ndarray]:
+        def first(zz: jnp.ndarray) -> tuple[jnp.ndarray, tuple[jnp.ndarray, jnp.ndarray]]:
+            J = jax.jacfwd(lambda y: point(p, y))(zz)
+            return J, (point(p, zz), J)
+        H, (v, J) = jax.jacfwd(first, has_aux=True)(z)
+        return v, J, H
+
+    return value, jac, hess, jax.jit(jax.vmap(second, in_axes=(None, 0)))
 
 
 def _point_model(name: str, point: Callable[[Any, jnp.ndarray], jnp.ndarray], params: Any) -> PointModel:
-    value, jac, hess = _batched(point)
-
-    def jacobians(Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        v, j = jac(params, jnp.asarray(Z))
-        return np.asarray(v), np.asarray(j)
-
-    return PointModel(name, lambda Z: np.asarray(value(params, jnp.asarray(Z))), jacobians,
-                      lambda Z, lam: np.asarray(hess(params, jnp.asarray(Z), jnp.asarray(lam))))
+    value, jac, hess, second = _batched(point)
+    return PointModel(name, lambda Z: _blocked(value, params, Z), lambda Z: tuple(_blocked(jac, params, Z)),
+                      lambda Z, lam: _blocked(hess, params, Z, lam), lambda Z: tuple(_blocked(second, params, Z)))
 
 
 @lru_cache(maxsize=None)

@@ -44,6 +44,8 @@ class BatchedModel(Protocol):
     def values(self, Z: np.ndarray) -> np.ndarray: ...
     def jacobians(self, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
     def hessians(self, Z: np.ndarray, lam: np.ndarray) -> np.ndarray: ...
+    #: optional: (values (P, 3), Jacobians (P, 3, 2), Hessians (P, 3, 2, 2)) in one pass, or None
+    second_order: Any
 
 
 def _ccs(nrow: int, ncol: int, rows: np.ndarray, cols: np.ndarray) -> tuple[ca.Sparsity, np.ndarray]:
@@ -103,6 +105,8 @@ class ModelOCP:
         self.c_rows = ocp.rows["lift_c"].reshape(P, 3)
         self.n_g = len(ocp.lbg)
         self.model: BatchedModel | None = None
+        #: the model's last second-order pass: (Z's bytes, values, Jacobians, Hessian tensor)
+        self._second: tuple[bytes, np.ndarray, np.ndarray, np.ndarray] | None = None
         self.calls: dict[str, int] = {}
         self.cpu: dict[str, float] = {}
         sp_v, self._ord_v = _ccs(self.n_g, 1, self.c_rows, np.zeros_like(self.c_rows))
@@ -123,58 +127,78 @@ class ModelOCP:
         V, W, xt = ocp._V, ocp._W, ocp._xt
         f0, g0, *_ = ocp._graph(V, W, xt, lambda zv: ca.SX.zeros(3))  # the wing model left out
         lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", self.n_g)
-        F0 = ca.Function("f0", [V, xt], [f0])
-        G0 = ca.Function("g0", [V, xt], [g0])
-        J0 = ca.Function("jac_g0", [V, xt], [ca.jacobian(g0, V)])
-        H0 = ca.Function("hess_l0", [V, xt, lam_f, lam_g],
+        # a parametric mesh's ratios follow x_target in p (`GliderOCP.parameters`)
+        par = [xt, *ocp.mesh_symbols]
+        F0 = ca.Function("f0", [V, *par], [f0])
+        G0 = ca.Function("g0", [V, *par], [g0])
+        J0 = ca.Function("jac_g0", [V, *par], [ca.jacobian(g0, V)])
+        H0 = ca.Function("hess_l0", [V, *par, lam_f, lam_g],
                          [ca.triu(ca.hessian(lam_f * f0 + ca.dot(lam_g, g0), V)[0])])
-        v, p = ca.MX.sym("x", ocp.n_x), ca.MX.sym("p", ocp.n_w + len(ocp.task.ocp.x_target))
+        n_xt = len(ocp.task.ocp.x_target)
+        n_r = ocp.mesh_symbols[0].shape[0] if ocp.mesh_symbols else 0
+        v, p = ca.MX.sym("x", ocp.n_x), ca.MX.sym("p", ocp.n_w + n_xt + n_r)
         lf, lg = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", self.n_g)
-        target = p[ocp.n_w:]
-        g = G0(v, target) - self.terms["value"](v)
-        jac_g = ca.Function("nlp_jac_g", [v, p], [g, J0(v, target) - self.terms["jacobian"](v)],
+        args = [p[ocp.n_w:ocp.n_w + n_xt]] + ([p[ocp.n_w + n_xt:]] if n_r else [])
+        g = G0(v, *args) - self.terms["value"](v)
+        jac_g = ca.Function("nlp_jac_g", [v, p], [g, J0(v, *args) - self.terms["jacobian"](v)],
                             ["x", "p"], ["g", "jac_g_x"])
-        hess = ca.Function("nlp_hess_l", [v, p, lf, lg], [H0(v, target, lf, lg) - self.terms["hessian"](v, lg)],
+        hess = ca.Function("nlp_hess_l", [v, p, lf, lg], [H0(v, *args, lf, lg) - self.terms["hessian"](v, lg)],
                            ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
         o = ocp.task.ocp
         ipopt = {"print_level": 0, "sb": "yes", "max_iter": o.max_iter, "tol": o.tol,
                  "max_cpu_time": self.max_cpu_time, **IPOPT_WARM}
-        # p carries the task OCP's [W, x_target] layout (W unused): the same parameter vector fits both
-        return ca.nlpsol("model_ocp", "ipopt", {"x": v, "p": p, "f": F0(v, target), "g": g},
+        # p carries the task OCP's [W, x_target (, ratios)] layout (W unused): the same parameter vector fits both
+        return ca.nlpsol("model_ocp", "ipopt", {"x": v, "p": p, "f": F0(v, *args), "g": g},
                          {"ipopt": ipopt, "print_time": False, "error_on_fail": False, "show_eval_warnings": False,
                           "jac_g": jac_g, "hess_lag": hess, "calc_lam_p": False})
 
     def evaluate(self, kind: str, v: np.ndarray, lam_g: np.ndarray | None) -> ca.DM:
-        """The model term `kind` at the NLP point v (the callbacks' work)."""
+        """The model term `kind` at the NLP point v (the callbacks' work). IPOPT asks for the
+        Jacobian and then the Hessian at each new iterate: with a model that gives both in one
+        pass (`second_order`: values, Jacobians and the Hessian tensor), the Jacobian's call makes
+        it and the Hessian at the same point contracts it with the multipliers (and the values
+        there are its values), so the network runs once per iterate for its derivatives."""
         t0 = time.process_time()
         Z = v[self.z_idx]
+        key = Z.tobytes()
+        kept = self._second if self._second is not None and self._second[0] == key else None
         if kind == "value":
-            nz, order = self.model.values(Z), self._ord_v
+            nz, order = (kept[1] if kept is not None else self.model.values(Z)), self._ord_v
         elif kind == "jacobian":
-            nz, order = self.model.jacobians(Z)[1], self._ord_j
+            if kept is None and getattr(self.model, "second_order", None) is not None:
+                kept = self._second = (key, *self.model.second_order(Z))
+            nz, order = (kept[2] if kept is not None else self.model.jacobians(Z)[1]), self._ord_j
         else:
-            H = self.model.hessians(Z, lam_g[self.c_rows])
+            lam = lam_g[self.c_rows]
+            if kept is None and getattr(self.model, "second_order", None) is not None:
+                kept = self._second = (key, *self.model.second_order(Z))
+            H = np.einsum("pk,pkij->pij", lam, kept[3]) if kept is not None else self.model.hessians(Z, lam)
             nz, order = np.stack([H[:, 0, 0], H[:, 0, 1], H[:, 1, 1]], axis=1), self._ord_h
         self.calls[kind] = self.calls.get(kind, 0) + 1
         self.cpu[kind] = self.cpu.get(kind, 0.0) + time.process_time() - t0
         return ca.DM(self.sparsity[kind], np.asarray(nz, dtype=float).ravel()[order])
 
     # ------------------------------------------------------------------ solve
-    def solve(self, model: BatchedModel, x0: np.ndarray, start: OCPSolution) -> OCPSolution:
-        """Solve from `start` (a converged solution of this task's OCP under any model: its
-        primal, with c re-evaluated from `model` at its z, and its multipliers) for initial
-        state x0 (7,). The solution's extras name the model and where the CPU went
+    def solve(self, model: BatchedModel, x0: np.ndarray, start: OCPSolution,
+              mesh: np.ndarray | None = None) -> OCPSolution:
+        """Solve from `start` (a converged solution of this task's OCP under any model, on this
+        NLP's mesh: its primal, with c re-evaluated from `model` at its z, and its multipliers)
+        for initial state x0 (7,). `mesh`: the interval ratios of a parametric-mesh OCP
+        (`GliderOCP.on`). The solution's extras name the model and where the CPU went
         (`model_calls`, `model_cpu_s`). A failure is a recorded status, never raised."""
         x0 = np.asarray(x0, dtype=float).ravel()
         if not start.success:
             raise ValueError("a model solve starts from a converged solution")
-        ocp = self.ocp
+        ocp = self.ocp if mesh is None else self.ocp.on(mesh)
+        if len(start.primal) != ocp.n_x:
+            raise ValueError(f"a start of {len(start.primal)} values is not on this NLP's mesh ({ocp.n_x}): "
+                             f"transfer it first (ocp.transfer_start)")
         lb, ub = ocp.bounds(x0)
         v0 = np.clip(start.primal.copy(), lb, ub)
         v0[:7] = x0
-        self.model, self.calls, self.cpu = model, {}, {}
+        self.model, self.calls, self.cpu, self._second = model, {}, {}, None
         v0[self.c_idx] = model.values(v0[self.z_idx])
-        p = np.concatenate([np.zeros(ocp.n_w), ocp.target(x0)])
+        p = ocp.parameters(np.zeros(ocp.n_w), x0)
         t0 = time.process_time()
         try:
             res = self._solver(x0=v0, lam_g0=start.lam_g, lam_x0=start.lam_x, p=p, lbx=lb, ubx=ub,
@@ -185,7 +209,7 @@ class ModelOCP:
             interrupt.check()
             return ocp._failed(x0, f"exception: {exc}", time.process_time() - t0)
         finally:
-            self.model = None
+            self.model, self._second = None, None
         interrupt.check()
         cpu = time.process_time() - t0
         v = np.asarray(res["x"]).ravel()

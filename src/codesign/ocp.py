@@ -33,6 +33,7 @@ changes p. Nothing here knows about designs, NeuralFoil or the clock.
 
 from __future__ import annotations
 
+import copy
 import functools
 import os
 import time
@@ -220,6 +221,50 @@ def compiled_point_aero(fn: ca.Function) -> ca.Function | None:
         return None
 
 
+def time_weights(transcription: str, tau: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Time weights (s) of the nodes (M+1,) and the interior points (M q,) of a mesh of
+    interval lengths h (M,): the quadrature the transcription integrates with (Simpson's
+    rule; Radau's weights on its d points, nothing on an interval's start node)."""
+    h = np.asarray(h, dtype=float)
+    wn = np.zeros(len(h) + 1)
+    if transcription == HERMITE_SIMPSON:
+        wn[:-1] += h / 6.0
+        wn[1:] += h / 6.0
+        return wn, 4.0 * h / 6.0
+    _, w = radau_matrices(tau)
+    wn[1:] = h * w[-1]
+    return wn, (h[:, None] * w[None, :-1]).ravel()
+
+
+def point_layout(N: int, segments: int, q: int, n_point: int = N_POINT) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Offsets of the NLP vector's blocks for N free steps of `segments` intervals with q
+    interior points each: (node starts (M+1,), interior points' starts (M q,), h_k (N,)).
+    Step k's block is its first node, h_k, that interval's q interior points, then (node, q
+    interior points) for its other intervals; the last node closes the vector."""
+    block = 1 + n_point * segments * (q + 1)
+    node0, mid0 = [], []
+    for k in range(N):
+        pos = k * block
+        for s in range(segments):
+            node0.append(pos)
+            pos += n_point + (1 if s == 0 else 0)  # the step's h_k follows its first node
+            for _ in range(q):
+                mid0.append(pos)
+                pos += n_point
+    node0.append(N * block)
+    return np.array(node0), np.array(mid0, dtype=int), np.arange(N) * block + n_point
+
+
+def solution_layout(sol: "OCPSolution") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`point_layout` of the NLP a solution came from, read off its primal vector's length
+    (n_x = N + 13 (M (q + 1) + 1) for N steps over M intervals)."""
+    M, q = len(sol.h), len(sol.tau) - 2
+    N = len(sol.primal) - N_POINT * (M * (q + 1) + 1)
+    if N < 1 or M % N:
+        raise ValueError(f"a primal vector of {len(sol.primal)} values is no layout of {M} intervals")
+    return point_layout(N, M // N, q)
+
+
 @dataclass
 class OCPSolution:
     """One IPOPT solve. Arrays over the M = N x segments collocation intervals: X (M+1, 7)
@@ -261,16 +306,8 @@ class OCPSolution:
     def time_weights(self) -> tuple[np.ndarray, np.ndarray]:
         """Time weights (s) of the nodes (M+1,) and the interior points (M q,): the quadrature
         the transcription integrates with (Simpson's rule; Radau's weights, nothing on the
-        first node), summing to the duration."""
-        h = np.asarray(self.h, dtype=float)
-        wn = np.zeros(len(h) + 1)
-        if self.transcription == HERMITE_SIMPSON:
-            wn[:-1] += h / 6.0
-            wn[1:] += h / 6.0
-            return wn, 4.0 * h / 6.0
-        _, w = radau_matrices(self.tau)
-        wn[1:] = h * w[-1]
-        return wn, (h[:, None] * w[None, :-1]).ravel()
+        first node), summing to the duration (`time_weights`)."""
+        return time_weights(self.transcription, self.tau, self.h)
 
     def control_points(self) -> tuple[np.ndarray, np.ndarray]:
         """The control interpolant of each interval as positions s (c,) in [0, 1] and values
@@ -291,23 +328,57 @@ class GliderOCP:
     #: variables per collocation point in the layout (`_index`): x, u, z, c
     n_point: int = N_POINT
 
-    def __init__(self, task: Task):
+    def __init__(self, task: Task, intervals: int | None = None):
+        """The NLP of `task` on the task's mesh, or, with `intervals` = M, on M intervals
+        whose relative lengths are NLP parameters (`on(ratios)` picks them per solve; one
+        step of one interval each): the refined meshes of the scoring rule's final solves
+        (`codesign.mesh`), built once per interval count, whatever the ratios."""
         self.task = task
-        self.N = task.ocp.horizon
-        self.segments = task.ocp.segments
+        #: the mesh's interval ratios are parameters of the NLP (`intervals` given), not constants
+        self.parametric_mesh = intervals is not None
+        if self.parametric_mesh and not task.ocp.uniform_steps:
+            raise ValueError(f"{task.path} [ocp]: a mesh given by its interval ratios needs uniform_steps = true")
+        self.N = int(intervals) if self.parametric_mesh else task.ocp.horizon
+        self.segments = 1 if self.parametric_mesh else task.ocp.segments
         self.M = self.N * self.segments  # collocation intervals
         self.transcription = task.ocp.transcription
         #: one interval's point positions in [0, 1], start and end nodes included (`interval_points`)
         self.tau = interval_points(self.transcription, task.ocp.degree)
         #: interior points per interval (Hermite-Simpson 1, Radau d - 1)
         self.n_inner = len(self.tau) - 2
-        #: each step's length relative to a regular one (N,): 1 but for the graded start
-        self.ratios = task.ocp.step_ratios()
+        #: each step's length relative to a regular one (N,): 1 but for the graded start (a
+        #: parametric mesh: the ratios of `on`, 1 until then)
+        self.ratios = np.ones(self.N) if self.parametric_mesh else task.ocp.step_ratios()
         #: the task surrogate's grid and spec (`Task.fit_grid`): what W is fitted on and evaluated with
         self.fit_env, self.spec = task.fit_grid()
         self.n_w = self.spec.n_coefficients
+        #: IPOPT's CPU cap per solve (s): the task's, scaled with the intervals on a finer mesh
+        self.max_cpu_time = task.ocp.max_cpu_time * max(1.0, self.M / (task.ocp.horizon * task.ocp.segments))
         self._build()
         self._solvers: dict[tuple[bool, float | None, WarmStop | None], Any] = {}
+
+    def on(self, ratios: np.ndarray) -> "GliderOCP":
+        """This parametric-mesh NLP on the mesh of interval ratios `ratios` (M,): a view that
+        shares the built NLP and its solvers (no build), its bounds, guesses and solutions on
+        that mesh. Interval j lasts ratios[j] regular steps h (the one free duration)."""
+        if not self.parametric_mesh:
+            raise ValueError("on(ratios) needs a parametric-mesh OCP (GliderOCP(task, intervals=M))")
+        r = np.asarray(ratios, dtype=float).ravel()
+        if r.shape != (self.N,) or not np.all(np.isfinite(r)) or np.any(r <= 0):
+            raise ValueError(f"a mesh of {self.N} intervals needs {self.N} positive ratios, got shape {r.shape}")
+        view = copy.copy(self)
+        view.ratios = r
+        return view
+
+    def interval_ratios(self) -> np.ndarray:
+        """Each collocation interval's length in regular steps (M,): the mesh (`codesign.mesh`)."""
+        return self.ratios[self.step_of] / self.segments
+
+    def parameters(self, w: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        """The NLP parameter vector p for coefficients w and initial state x0: [w, x_target]
+        (and the interval ratios, for a parametric mesh)."""
+        parts = [np.asarray(w, dtype=float).ravel(), self.target(x0)]
+        return np.concatenate(parts + ([self.ratios] if self.parametric_mesh else []))
 
     # ----------------------------------------------------------------- layout
     def _index(self) -> None:
@@ -320,20 +391,8 @@ class GliderOCP:
         N, m, n, q = self.N, self.segments, self.n_point, self.n_inner
         self.block = 1 + n * m * (q + 1)
         self.n_x = N * self.block + n
-        node0, mid0 = [], []
-        for k in range(N):
-            pos = k * self.block
-            for s in range(m):
-                node0.append(pos)
-                pos += n + (1 if s == 0 else 0)  # the step's h_k follows its first node
-                for _ in range(q):
-                    mid0.append(pos)
-                    pos += n
-        node0.append(N * self.block)
-        self.node0 = np.array(node0)
-        #: interior points' starts (M q,), interval by interval
-        self.mid0 = np.array(mid0, dtype=int)
-        self.h_idx = np.arange(N) * self.block + n
+        #: node starts (M+1,), interior points' starts (M q,) interval by interval, and the h_k (N,)
+        self.node0, self.mid0, self.h_idx = point_layout(N, m, q, n)
         #: free step of each collocation interval, shape (N m,)
         self.step_of = np.repeat(np.arange(N), m)
 
@@ -350,6 +409,8 @@ class GliderOCP:
         self._V = ca.SX.sym("v", self.n_x)
         self._W = ca.SX.sym("w", self.n_w)
         self._xt = ca.SX.sym("x_target", gl.N_STATES)
+        #: the NLP's parameters after [W, x_target]: a parametric mesh's interval ratios, or none
+        self.mesh_symbols = [ca.SX.sym("r", self.N)] if self.parametric_mesh else []
         V, W, xt = self._V, self._W, self._xt
         self.aero_fn = self._point_aero()
         compiled = compiled_point_aero(self.aero_fn)
@@ -358,13 +419,13 @@ class GliderOCP:
         self.point_aero = compiled if compiled is not None else self.aero_fn
         point = (lambda zv: compiled(zv, W)) if compiled is not None else (lambda zv: self.aero_fn(zv, W))
         f, g, self.lbg, self.ubg, self.terminal = self._graph(V, W, xt, point)
-        self.nlp = {"x": V, "p": ca.vertcat(W, xt), "f": f, "g": g}
+        self.nlp = {"x": V, "p": ca.vertcat(W, xt, *self.mesh_symbols), "f": f, "g": g}
         if compiled is None:
             self.__dict__["nlp_inline"] = self.nlp
         self.terminal_fn = ca.Function("terminal", [V, xt], [self.terminal])
         self.constraint_fn = ca.Function("g", [V, self.nlp["p"]], [g])
         #: every solver's iteration callback: stops a solve past `set_deadline`'s CPU time
-        self._deadline = Deadline(self.n_x, len(self.lbg), self.n_w + gl.N_STATES, "ocp_deadline")
+        self._deadline = Deadline(self.n_x, len(self.lbg), self.nlp["p"].shape[0], "ocp_deadline")
 
     def set_deadline(self, cpu_s: float) -> None:
         """Stop every later solve's IPOPT iterations once `time.process_time()` passes `cpu_s`
@@ -379,7 +440,7 @@ class GliderOCP:
         `sensitivity.OCPSensitivity` needs it, and it is half of the build."""
         V, W, xt = self._V, self._W, self._xt
         f, g, *_ = self._graph(V, W, xt, lambda zv: self.aero_fn(zv, W))
-        return {"x": V, "p": ca.vertcat(W, xt), "f": f, "g": g}
+        return {"x": V, "p": ca.vertcat(W, xt, *self.mesh_symbols), "f": f, "g": g}
 
     def _point_aero(self) -> ca.Function:
         """The surrogate at one collocation point: (z = (alpha rad, log10 Re), W (n_w,)) -> (CL, CD, CM)."""
@@ -469,7 +530,7 @@ class GliderOCP:
             # one free duration: every step a fixed multiple r_k of a regular step (r = 1 but for
             # `start_steps`); a chain r_k h_k+1 = r_k+1 h_k keeps the KKT matrix banded, where a
             # single shared h would couple every interval
-            hs, r = V[self.h_idx], self.ratios
+            hs, r = V[self.h_idx], (self.mesh_symbols[0] if self.parametric_mesh else self.ratios)
             add("uniform_steps", r[:-1] * hs[1:] - r[1:] * hs[:-1], 0.0, 0.0)
         eN = V[int(self.node0[-1]):int(self.node0[-1]) + 7] - xt
         terminal = ca.bilin(Qd, eN, eN)
@@ -495,7 +556,7 @@ class GliderOCP:
         if key not in self._solvers:
             o = self.task.ocp
             ipopt = {"print_level": 0, "sb": "yes", "max_iter": o.max_iter, "tol": tol or o.tol,
-                     "max_cpu_time": o.max_cpu_time, **(IPOPT_WARM if warm else IPOPT_COLD)}
+                     "max_cpu_time": self.max_cpu_time, **(IPOPT_WARM if warm else IPOPT_COLD)}
             if tol is not None:  # a precise solve (finite differences): tight acceptance too
                 ipopt.update({"acceptable_tol": tol, "acceptable_iter": 0})
             if stop is not None:
@@ -596,7 +657,7 @@ class GliderOCP:
     def _solve(self, w: np.ndarray, x0: np.ndarray, start: OCPSolution | np.ndarray | None, warm: bool,
                tol: float | None, stop: WarmStop | None = None) -> OCPSolution:
         lb, ub = self.bounds(x0)
-        args: dict[str, Any] = {"p": np.concatenate([w, self.target(x0)]), "lbx": lb, "ubx": ub,
+        args: dict[str, Any] = {"p": self.parameters(w, x0), "lbx": lb, "ubx": ub,
                                 "lbg": self.lbg, "ubg": self.ubg}
         use_warm = isinstance(start, OCPSolution) and warm
         if isinstance(start, OCPSolution):
@@ -747,19 +808,83 @@ def coarsen_primal(fine: GliderOCP, coarse: GliderOCP, primal: np.ndarray) -> np
     return v
 
 
-def transfer_start(source: GliderOCP, target: GliderOCP, sol: OCPSolution, w: np.ndarray) -> OCPSolution:
-    """A warm start for `target` that continues `sol`, a solution of `source` (one of them has
-    the other's steps with twice the segments, or other collocation points): the primal and the
-    bound multipliers interpolated (`refine_primal` up, `coarsen_primal` down), the lifted
-    variables filled from the states, the constraint multipliers zero. Solved with the warm
-    options (small barrier, small bound push), it stays with the same local solution where a
-    cold solve from the same primal leaves it for another point of the valley (issue #25: on
+def interval_lengths(ocp: GliderOCP, duration: float) -> np.ndarray:
+    """The collocation intervals' lengths (s, (M,)) of `ocp`'s mesh for a manoeuvre of `duration` s."""
+    r = ocp.interval_ratios()
+    return r * (float(duration) / r.sum())
+
+
+def transfer_start(target: GliderOCP, sol: OCPSolution, w: np.ndarray) -> OCPSolution:
+    """A warm start for `target` that continues `sol`, a solution on any mesh of the same
+    manoeuvre (any intervals, degree or transcription; issue #37, item 4): the same duration,
+    each of target's points taking the state and control that sol's interval containing its
+    time gives (the polynomials through that interval's points; an interval's end node takes
+    the interval that ends there, since a Radau control jumps at nodes); the bound multipliers
+    as time densities (multiplier / the point's quadrature weight, which is what they scale
+    with), interpolated linearly in time and weighted again; the constraint multipliers zero;
+    the lifted variables filled from the states. Where target's points are sol's own (an
+    interval kept by a refinement) the values are sol's exactly. Solved with the warm options
+    (small barrier, small bound push), it stays with the same local solution where a cold
+    solve from the same primal leaves it for another point of the valley (issue #25: on
     perching Fixed state 1, -10.7 % against -0.03 % in Phi; reports/NOTES.md "The refinement
     check continues the solution")."""
-    up = target.segments > source.segments or (target.segments == source.segments and len(target.tau) > len(source.tau))
-    move = (lambda v: refine_primal(source, target, v)) if up else (lambda v: coarsen_primal(source, target, v))
+    M, q = len(sol.h), len(sol.tau) - 2
+    h = np.asarray(sol.h, dtype=float)
+    t_nodes = np.concatenate([[0.0], np.cumsum(h)])
+    T = float(t_nodes[-1])
+    Xm = np.asarray(sol.Xm, dtype=float).reshape(M, q, -1)
+    states = np.concatenate([sol.X[:-1, None], Xm, sol.X[1:, None]], axis=1)  # (M, q + 2, 7)
+    s_ctrl, controls = sol.control_points()
+    # target's points: (offset, time) of every point but the first node (x0's, fixed)
+    th = interval_lengths(target, T)
+    t_start = np.concatenate([[0.0], np.cumsum(th)])
+    offsets, times = [], []
+    for i in range(target.M):
+        for p, (i0, s) in enumerate(zip(target.interval_starts(i), target.tau)):
+            if p > 0:
+                offsets.append(i0)
+                times.append(t_start[i] + s * th[i])
+    offsets, times = np.array(offsets), np.array(times)
+    # the interval containing each time, an end node counting to the interval it ends
+    j = np.clip(np.searchsorted(t_nodes, times - 1e-12 * T, side="left") - 1, 0, M - 1)
+    s_in = (times - t_nodes[j]) / h[j]
+    v = np.zeros(target.n_x)
+    v[target.h_idx] = target.ratios * (T / target.ratios.sum())
+    v[:7] = sol.x0
+    for i0, jj, ss in zip(offsets, j, s_in):
+        v[i0:i0 + 7] = lagrange_basis(sol.tau, [ss])[0] @ states[jj]
+        v[i0 + 7] = lagrange_basis(s_ctrl, [ss])[0] @ controls[jj]
+    # the first node's control: Radau's enters nothing; Hermite-Simpson's is the first interval's at s = 0
+    v[7] = 0.0 if target.transcription == RADAU else lagrange_basis(s_ctrl, [0.0])[0] @ controls[0]
     return OCPSolution(
         status=sol.status, success=sol.success, iterations=sol.iterations, cpu_s=0.0, objective=sol.objective,
         terminal_cost=sol.terminal_cost, X=sol.X, U=sol.U, Xm=sol.Xm, Um=sol.Um, h=sol.h,
-        primal=target.fill_lifted(move(sol.primal), w), lam_g=np.zeros(len(target.lbg)), lam_x=move(sol.lam_x),
-        x0=sol.x0, warm=True, transcription=target.transcription, tau=target.tau.copy())
+        primal=target.fill_lifted(v, w), lam_g=np.zeros(len(target.lbg)),
+        lam_x=_transfer_bound_multipliers(sol, target, offsets, times, th), x0=sol.x0, warm=True,
+        transcription=target.transcription, tau=target.tau.copy())
+
+
+def _transfer_bound_multipliers(sol: OCPSolution, target: GliderOCP, offsets: np.ndarray, times: np.ndarray,
+                                th: np.ndarray) -> np.ndarray:
+    """`transfer_start`'s bound multipliers of target's points (state and control, 8 each):
+    sol's multiplier / quadrature weight at its points (those of positive weight), linear in
+    time, times the target point's weight; the first node's (fixed) as sol's; the steps' zero."""
+    node0, mid0, _ = solution_layout(sol)
+    wn, wm = sol.time_weights()
+    h = np.asarray(sol.h, dtype=float)
+    t_nodes = np.concatenate([[0.0], np.cumsum(h)])
+    q = len(sol.tau) - 2
+    t_src = np.concatenate([t_nodes, (t_nodes[:-1, None] + np.outer(h, sol.tau[1:-1])).ravel() if q else []])
+    at = np.concatenate([node0, mid0])
+    weight = np.concatenate([wn, wm])
+    keep = weight > 0
+    order = np.argsort(t_src[keep], kind="stable")
+    t_src, at, weight = t_src[keep][order], at[keep][order], weight[keep][order]
+    density = sol.lam_x[at[:, None] + np.arange(8)[None]] / weight[:, None]
+    twn, twm = time_weights(target.transcription, target.tau, th)
+    target_weight = dict(zip(np.concatenate([target.node0, target.mid0]).tolist(), np.concatenate([twn, twm]).tolist()))
+    lam = np.zeros(target.n_x)
+    lam[:8] = sol.lam_x[:8]
+    for i0, t in zip(offsets, times):
+        lam[i0:i0 + 8] = [np.interp(t, t_src, density[:, k]) * target_weight[int(i0)] for k in range(8)]
+    return lam

@@ -13,13 +13,21 @@ state's OCP come from fixed kinds of start, every one solved here, at the design
   warm at this design.
 
 Among the converged candidates, lowest OCP objective first (what the planner minimises and
-would fly, not the terminal cost), the first `[score] verify_candidates` are audited in turn
-by `codesign.verify` without refinement (local error, open-loop replay, surrogate along the
-path); the first that passes wins. If none of them passes, the lowest objective wins and the
-state is marked unverified. The winner's terminal cost counts; Phi is their mean (NaN unless
-every state has a converged candidate). Beside it, by the same ranking over a subset of the
-candidates (no audit): the cold-only value, the standalone value (cold + homotopy: what
-`codesign evaluate` reports) and the own-start value.
+would fly, not the terminal cost), one per local solution, the first `[score] verify_candidates`
+are **refined to tolerance and audited** in turn (issue #37; `Verifier.resolve`): the intervals
+whose local error exceeds `[verify] local_error_max` are split and the solution continued warm
+on the new mesh until every interval passes or the cap (`[score] mesh_passes`,
+`mesh_max_intervals`; `codesign.refinement`), then the refined solution is audited on its mesh:
+local error, open-loop replay and the continued 2x check (its terminal cost moves by at most
+`[verify] refinement_change_max`). The first that passes wins, with its refined solution; if none
+does, the state has **no winner** (its reason, from the lowest-objective candidate, is kept:
+"state 2: local error 0.0031 at t = 0.041 s") and the score no Phi: no unverified number stands
+in for a verified one. The surrogate's fit along the path is reported, not part of the pass (a
+check of the task surrogate, not of the solution). Phi is the mean of the winners' terminal
+costs. Beside it, by the lowest objective over a subset of the candidates (no audit, task mesh):
+the cold-only value, the standalone value (cold + homotopy: what `codesign evaluate` reports)
+and the own-start value. The reference stage (`_reference_state`) picks among its NeuralFoil
+solves by the same rule, refined and audited under NeuralFoil.
 """
 
 from __future__ import annotations
@@ -32,7 +40,8 @@ import numpy as np
 
 from . import geometry, resolution
 from .evaluator import EvaluationRecord, Evaluator, StateResult, pick_lowest_objective
-from .ocp import OCPSolution
+from .ocp import OCPSolution, transfer_start
+from .refinement import RefinementRule
 from .verify import Verifier
 
 #: Candidate sources of each subset value reported beside Phi.
@@ -42,18 +51,25 @@ OWN = ("own",)
 
 RULE = ("per state: candidates from the cold starts, a K-step design homotopy from NACA 4412, the strategy's "
         "own solution and (bench) every other cell's final solution, all re-solved at the design; among the "
-        "converged, lowest OCP objective first, the first verify_candidates are audited (local error, replay, "
-        "surrogate) and the first that passes wins, else the lowest objective counts unverified; Phi = mean "
-        "terminal cost of the winners")
+        "converged, lowest OCP objective first, the first verify_candidates distinct ones are refined to tolerance "
+        "(failing intervals split and the solution continued until every local error is within local_error_max, "
+        "up to mesh_passes meshes of mesh_max_intervals) and audited (local error, replay, continued 2x refinement); "
+        "the first that passes wins with its refined solution, else the state has no winner and the design no Phi; "
+        "Phi = mean terminal cost of the winners")
 REFERENCE_RULE = ("under the reference model (NeuralFoil itself, the surrogate's flat-plate gate): every distinct "
                   "converged candidate re-solved under the screening fit, the reference_solves lowest screened "
-                  "objectives re-solved under NeuralFoil, the same audit (NeuralFoil as the wing) and lowest-objective "
-                  "pick; Phi_reference = mean terminal cost of those winners, what the table ranks by")
+                  "objectives re-solved under NeuralFoil, then the same pick: refined to tolerance and audited with "
+                  "NeuralFoil as the wing (its 2x check solved under NeuralFoil), the first that passes wins, else no "
+                  "winner; Phi_reference = mean terminal cost of those winners, what the table ranks by")
 
 
 @dataclass
 class Candidate:
-    """One solved start of one state: where it came from, the solution and (if audited) its checks."""
+    """One solved start of one state: where it came from, the solution (on the task mesh) and,
+    if audited, the audit after its refinement to tolerance (`Verifier.resolve`): `resolved`
+    is the refined solution, `resolution` its mesh and checks (JSON-ready), `passed` whether it
+    may win. `same_as`: the source of an earlier candidate with the same local solution (not
+    audited again)."""
 
     source: str
     solution: OCPSolution
@@ -61,13 +77,63 @@ class Candidate:
     passed: bool | None = None
     checks: dict[str, bool] = field(default_factory=dict)
     screened: dict[str, Any] | None = None  # a reference candidate: the screening solve it started from
+    resolved: OCPSolution | None = None
+    resolution: dict[str, Any] | None = None
+    same_as: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         d = solution_summary(self.solution)
         d = {"source": self.source, **d, "audited": self.audited, "passed": self.passed, "checks": self.checks}
+        if self.resolution is not None:
+            d["resolution"] = self.resolution
+        if self.same_as is not None:
+            d["same_as"] = self.same_as
         if self.screened is not None:
             d["screened"] = self.screened
         return d
+
+
+def resolution_summary(a: Any) -> dict[str, Any]:
+    """What score.json keeps of a candidate's audit after refinement (`verify.StateAudit`): the
+    final mesh, its local error and where, the replay's and the continued 2x solve's changes of
+    the terminal cost, the checks, and the refinement's passes."""
+    ref = a.refinement or {}
+    return {"resolved": bool(a.resolved), "terminal_cost": _num(a.terminal_cost) if a.terminal_cost is not None else None,
+            "mesh": a.mesh, "local_error_max": a.local_error_max, "worst_interval": a.local_error_worst_interval,
+            "worst_time_s": a.local_error_worst_time,
+            "worst_state": max(a.local_error_by_state, key=a.local_error_by_state.get) if a.local_error_by_state else None,
+            "replay_change": a.replay_change, "refined_change": a.refined_change,
+            "refined_status": a.refined_status, "refined_iterations": a.refined_iterations,
+            "refined_cpu_s": a.refined_cpu_s, "error": a.error,
+            "refinement": {k: ref.get(k) for k in ("resolved", "reason", "solve_cpu_s", "error_cpu_s", "passes")}}
+
+
+def unresolved_reason(index: int, res: dict[str, Any] | None, limits: Any) -> str:
+    """Why a state has no verified winner, from its lowest-objective candidate's resolution
+    (`resolution_summary`): 'state 2: local error 0.0031 at t = 0.041 s', 'state 1: replay change
+    +12.0 %', 'state 3: the 2x refinement moves its terminal cost by +1.4 %', ...; `limits`:
+    the task's [verify] thresholds."""
+    head = f"state {index + 1}"
+    if res is None:
+        return f"{head}: no converged candidate"
+    ref = res.get("refinement") or {}
+    if res.get("error"):
+        return f"{head}: {res['error']}"
+    err = res.get("local_error_max")
+    if err is not None and err > limits.local_error_max:
+        cap = f" ({ref['reason']})" if ref.get("reason") and "cap" in str(ref.get("reason")) else ""
+        return f"{head}: local error {err:.2g} at t = {res.get('worst_time_s') or 0.0:.3f} s{cap}"
+    if ref.get("reason"):
+        return f"{head}: {ref['reason']}"
+    rc = res.get("replay_change")
+    if rc is None or abs(rc) > limits.replay_change_max:
+        return f"{head}: replay change {'n/a' if rc is None else f'{100 * rc:+.1f} %'}"
+    fc = res.get("refined_change")
+    if fc is None:
+        return f"{head}: the 2x refinement did not converge ({res.get('refined_status')})"
+    if abs(fc) > limits.refinement_change_max:
+        return f"{head}: the 2x refinement moves its terminal cost by {100 * fc:+.2f} %"
+    return f"{head}: the lifted coefficients disagree with the neuralfoil package"
 
 
 def solution_summary(s: OCPSolution) -> dict[str, Any]:
@@ -80,7 +146,9 @@ def solution_summary(s: OCPSolution) -> dict[str, Any]:
 
 @dataclass
 class StateScore:
-    """The candidates of one initial state and the winner (an index into them, None if none converged)."""
+    """The candidates of one initial state and the winner: an index into them, None when no
+    candidate was resolved by its audit (then `reason` says why, from the lowest-objective one).
+    The winner's solution is its refined one (`Candidate.resolved`)."""
 
     index: int
     candidates: list[Candidate]
@@ -88,10 +156,23 @@ class StateScore:
     verified: bool
     screened: list[dict[str, Any]] = field(default_factory=list)  # reference stage: every screening solve
     refined: dict[str, Any] | None = None  # the winner continued on the 2x mesh and brought back (issue #25)
+    reason: str | None = None
 
     @property
     def solution(self) -> OCPSolution | None:
-        return None if self.winner is None else self.candidates[self.winner].solution
+        """The winner's solution after its refinement to tolerance (None without a winner)."""
+        if self.winner is None:
+            return None
+        c = self.candidates[self.winner]
+        return c.resolved if c.resolved is not None else c.solution
+
+    @property
+    def best(self) -> Candidate | None:
+        """The winner, or without one the lowest-objective converged candidate (unverified)."""
+        if self.winner is not None:
+            return self.candidates[self.winner]
+        good = [c for c in self.candidates if c.solution.success]
+        return min(good, key=lambda c: c.solution.objective) if good else None
 
     def best_of(self, sources: Sequence[str]) -> Candidate | None:
         """The converged candidate of those sources with the lowest objective (no audit)."""
@@ -100,9 +181,13 @@ class StateScore:
 
     def to_dict(self) -> dict[str, Any]:
         w = None if self.winner is None else self.candidates[self.winner]
+        sol = self.solution
         d = {"index": self.index, "source": None if w is None else w.source, "verified": self.verified,
-             "objective": None if w is None else _num(w.solution.objective),
-             "terminal_cost": None if w is None else _num(w.solution.terminal_cost),
+             "objective": None if sol is None else _num(sol.objective),
+             "terminal_cost": None if sol is None else _num(sol.terminal_cost),
+             "winner": self.winner,
+             "candidate_objective": None if w is None else _num(w.solution.objective),
+             "reason": self.reason,
              "candidates": [c.to_dict() for c in self.candidates]}
         if self.screened:
             d["screened"] = self.screened
@@ -147,7 +232,9 @@ class Score:
 
     @property
     def solutions(self) -> list[OCPSolution | None]:
-        return [s.solution for s in self.states]
+        """Per state, the winner's refined solution, or the lowest-objective candidate's where
+        no candidate was resolved (unverified: a start for the pool, never a cost)."""
+        return _solutions(self.states)
 
     @property
     def phi_reference(self) -> float:
@@ -159,7 +246,12 @@ class Score:
 
     @property
     def reference_solutions(self) -> list[OCPSolution | None]:
-        return [s.solution for s in self.reference_states or []]
+        return _solutions(self.reference_states or [])
+
+    def unverified(self, reference: bool = False) -> list[str]:
+        """The reasons of the states without a verified winner (`StateScore.reason`), in state order."""
+        states = self.reference_states if reference else self.states
+        return [s.reason or f"state {s.index + 1}: not verified" for s in states or [] if s.winner is None]
 
     @property
     def reference_gap(self) -> float:
@@ -179,7 +271,7 @@ class Score:
             sol, cold = s.solution, s.best_of(COLD)
             ok = sol is not None and sol.success
             states.append(StateResult(
-                s.index, "no candidate" if sol is None else sol.status, ok,
+                s.index, _status(s), ok,
                 sol.terminal_cost if ok else np.nan, sol.objective if ok else np.nan,
                 0 if sol is None else sol.iterations, sum(c.solution.cpu_s for c in s.candidates),
                 "none" if s.winner is None else s.candidates[s.winner].source,
@@ -197,7 +289,7 @@ class Score:
             sol = s.solution
             ok = sol is not None and sol.success
             states.append(StateResult(
-                s.index, "no candidate" if sol is None else sol.status, ok,
+                s.index, _status(s), ok,
                 sol.terminal_cost if ok else np.nan, sol.objective if ok else np.nan,
                 0 if sol is None else sol.iterations, sum(c.solution.cpu_s for c in s.candidates),
                 "none" if s.winner is None else s.candidates[s.winner].source, sol.duration if ok else np.nan))
@@ -209,7 +301,8 @@ class Score:
         d = {"rule": RULE, "homotopy_steps": self.homotopy_steps, "verify_candidates": self.verify_candidates,
              "phi": _num(self.phi), "phi_cold": _num(self.phi_of(COLD)),
              "phi_standalone": _num(self.phi_of(STANDALONE)), "phi_own": _num(self.phi_of(OWN)),
-             "verified": all(s.verified for s in self.states), "feasible": self.feasible,
+             "verified": all(s.verified for s in self.states), "unverified": self.unverified(),
+             "feasible": self.feasible,
              "cpu_s": round(self.cpu_s, 3), "states": _with_bands(self.states, self.band_objective_rtol)}
         d.update(band_objective_rtol=self.band_objective_rtol,
                  phi_band=resolution.score_band(d["states"], self.band_objective_rtol).to_dict())
@@ -219,8 +312,24 @@ class Score:
                      phi_reference_band=resolution.score_band(ref_states, self.band_objective_rtol).to_dict(),
                      reference={"rule": REFERENCE_RULE, **self.reference_spec,
                                 "verified": all(s.verified for s in self.reference_states),
+                                "unverified": self.unverified(reference=True),
                                 "cpu_s": round(self.reference_cpu_s, 3), "states": ref_states})
         return d
+
+
+def _solutions(states: Sequence[StateScore]) -> list[OCPSolution | None]:
+    out = []
+    for s in states:
+        best = s.best
+        out.append(s.solution if s.winner is not None else (None if best is None else best.solution))
+    return out
+
+
+def _status(s: StateScore) -> str:
+    """A state's status in the score's record: its winner's solver status, or why it has none."""
+    if s.winner is not None:
+        return s.solution.status
+    return "no candidate" if s.best is None else f"unverified: {s.reason}"
 
 
 def _with_bands(states: Sequence[StateScore], epsilon: float) -> list[dict[str, Any]]:
@@ -317,10 +426,12 @@ class Scorer:
                 cands.append(Candidate("homotopy", starts[i]))  # the line's last step is this design
             for source, sols in given:
                 if i < len(sols) and sols[i] is not None:
-                    cands.append(Candidate(source, sols[i]))
+                    # a solution on another mesh (a refined winner) is a start, re-solved on the task mesh
+                    on_mesh = len(sols[i].primal) == self.ev.ocp.n_x or not sols[i].success
+                    cands.append(Candidate(source, sols[i] if on_mesh else self._warm(W, x0, sols[i])))
             for source, sols in ([("own", own)] if own is not None else []) + list(pool):
                 if i < len(sols) and sols[i] is not None and sols[i].success:
-                    cands.append(Candidate(source, self.ev.ocp.solve(W, x0, sols[i], warm=True)))
+                    cands.append(Candidate(source, self._warm(W, x0, sols[i])))
             state = self._pick(i, psi, W, cands)
             if self.task.score.refined_candidates:
                 state = self._refined(i, psi, W, state)
@@ -346,28 +457,58 @@ class Scorer:
                                                "nodes": [sp.screen_n_alpha, sp.screen_n_re]}}
         return score
 
+    def _warm(self, W: np.ndarray, x0: np.ndarray, start: OCPSolution) -> OCPSolution:
+        """A warm solve on the task mesh from `start`, a solution on any mesh (issue #37, item 4:
+        a refined winner is mapped onto the task mesh by interpolation in time, `ocp.transfer_start`)."""
+        if len(start.primal) != self.ev.ocp.n_x:
+            start = transfer_start(self.ev.ocp, start, W)
+        return self.ev.ocp.solve(W, x0, start, warm=True)
+
     def _say(self, line: str) -> None:
         if self.progress is not None:
             self.progress(line)
 
+    def refinement_rule(self) -> RefinementRule:
+        """The task's mesh refinement to tolerance (`[verify] local_error_max`, `[score] mesh_*`)."""
+        sp = self.task.score
+        return RefinementRule(self.task.verify.local_error_max, sp.mesh_passes, sp.mesh_max_intervals,
+                              sp.mesh_max_split, sp.mesh_order, sp.mesh_grading)
+
     def _pick(self, index: int, psi: np.ndarray, W: np.ndarray | None, cands: list[Candidate],
               model: str = "task") -> StateScore:
-        """The rule's choice among one state's candidates (see the module docstring), solved
-        under `model` ("task", or "reference": audited with NeuralFoil as the wing)."""
+        """The rule's choice among one state's candidates (solved under `model`: "task", or
+        "reference", audited with NeuralFoil as the wing): the converged ones, lowest objective
+        first, one per local solution (`same_solution`); the first `verify_candidates` are refined
+        to tolerance and audited in turn (`Verifier.resolve`: local error, replay, the continued 2x
+        check), and the first resolved wins with its refined solution. None resolved: the state
+        has no winner (issue #37: no unverified number stands in), its reason the first's."""
         order = sorted((k for k, c in enumerate(cands) if c.solution.success),
                        key=lambda k: cands[k].solution.objective)
-        for k in order[: self.task.score.verify_candidates]:
-            a = self.verifier.audit_state(index, psi, W, cands[k].solution, refine=False, model=model)
-            cands[k].audited, cands[k].passed, cands[k].checks = True, bool(a.passed), dict(a.checks)
-            if a.passed:
+        rule, tried, first = self.refinement_rule(), [], None
+        for k in order:
+            c = cands[k]
+            twin = next((o for o in tried if same_solution(o.solution, c.solution)), None)
+            if twin is not None:
+                c.same_as = twin.source
+                continue
+            if len(tried) == self.task.score.verify_candidates:
+                break
+            tried.append(c)
+            ref, a = self.verifier.resolve(index, psi, W, c.solution, rule, model)
+            c.audited, c.passed, c.checks = True, bool(a.resolved), dict(a.checks)
+            c.resolved, c.resolution = ref.solution, resolution_summary(a)
+            first = c.resolution if first is None else first
+            if a.resolved:
                 return StateScore(index, cands, k, True)
-        return StateScore(index, cands, order[0] if order else None, False)
+        reason = unresolved_reason(index, first, self.task.verify) if order else f"state {index + 1}: no converged candidate"
+        return StateScore(index, cands, None, False, reason=reason)
 
     def _refined(self, index: int, psi: np.ndarray, W: np.ndarray, state: StateScore) -> StateScore:
         """Issue #25, item 2: the winner continued on the 2x mesh (the verifier's refined solve,
-        which its audit then reuses) and brought back to the task mesh. A converged point that is
-        a new local solution joins the candidates as "refined"; if its objective is lower than the
-        winner's, the rule picks again (so it wins if it passes its audit). Never a failed check."""
+        which its audit made) and brought back to the task mesh. A converged point that is a new
+        local solution joins the candidates as "refined"; if its objective is lower than the
+        winner's (both on the task mesh), the rule picks again (so it wins if it resolves). Never
+        a failed check."""
         sol = state.solution
         if sol is None:
             return state
@@ -381,9 +522,9 @@ class Scorer:
                     len(distinct([c for c in state.candidates if c.solution.success], rtol=1e-6)):
                 note["added"] = True
                 cands = state.candidates + [new]
-                if back.objective < sol.objective:
+                if back.objective < state.candidates[state.winner].solution.objective:
                     for c in cands:  # the rule's pick again, from scratch: the lowest objectives audited first
-                        c.audited, c.passed, c.checks = False, None, {}
+                        c.audited, c.passed, c.checks, c.resolved, c.resolution, c.same_as = False, None, {}, None, None, None
                     state = self._pick(index, psi, W, cands)
                 else:
                     state.candidates = cands
@@ -409,24 +550,31 @@ class Scorer:
         return pick
 
 
+def same_solution(a: OCPSolution, b: OCPSolution, rtol: float = 1e-9) -> bool:
+    """Whether two solutions are the same local solution: objective and terminal cost both equal
+    to `rtol`, relative."""
+    return (abs(a.objective - b.objective) <= rtol * abs(b.objective)
+            and abs(a.terminal_cost - b.terminal_cost) <= rtol * abs(b.terminal_cost))
+
+
 def distinct(cands: list[Candidate], rtol: float = 1e-9) -> list[Candidate]:
     """The candidates whose solutions are not the same local solution as an earlier one's
     (objective and terminal cost both equal to `rtol`, relative): the first of each kept."""
     out: list[Candidate] = []
     for c in cands:
-        s = c.solution
-        if not any(abs(s.objective - o.solution.objective) <= rtol * abs(o.solution.objective)
-                   and abs(s.terminal_cost - o.solution.terminal_cost) <= rtol * abs(o.solution.terminal_cost)
-                   for o in out):
+        if not any(same_solution(c.solution, o.solution, rtol) for o in out):
             out.append(c)
     return out
 
 
 def _state_line(state: StateScore, n: int, cpu_s: float, model: str = "") -> str:
-    """'state 2/4: terminal cost 16.61 (objective 583.5, from glide, verified), 31 CPU s so far'."""
+    """'state 2/4: terminal cost 16.61 (objective 583.5, from glide, verified on 66 intervals),
+    31 CPU s so far', or 'state 2/4: NOT verified (state 2: local error 0.0031 at t = 0.041 s)'."""
     head = f"state {state.index + 1}/{n}{' ' + model if model else ''}:"
     if state.solution is None:
-        return f"{head} no converged candidate ({len(state.candidates)} tried), {cpu_s:.0f} CPU s so far"
+        if state.best is None:
+            return f"{head} no converged candidate ({len(state.candidates)} tried), {cpu_s:.0f} CPU s so far"
+        return f"{head} NOT verified ({state.reason}), {cpu_s:.0f} CPU s so far"
     c = state.candidates[state.winner]
     return (f"{head} terminal cost {state.solution.terminal_cost:.2f} (objective {state.solution.objective:.1f}, "
-            f"from {c.source}, {'verified' if state.verified else 'NOT verified'}), {cpu_s:.0f} CPU s so far")
+            f"from {c.source}, verified on {len(state.solution.h)} intervals), {cpu_s:.0f} CPU s so far")

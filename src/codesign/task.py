@@ -129,7 +129,13 @@ class ScoreSpec:
     back (`verify.Verifier.refined_solve`, `coarsened_solve`), a new local solution entering the
     candidates as "refined"; band_objective_rtol: epsilon of the band (`codesign.resolution`), the
     relative objective distance from the winner within which a candidate's terminal cost is
-    in the state's band."""
+    in the state's band.
+
+    Issue #37, mesh refinement to tolerance (`codesign.refinement`, `codesign.mesh`): every audited
+    candidate is refined until each interval's local error is within `[verify] local_error_max`:
+    at most mesh_passes refined meshes of at most mesh_max_intervals intervals, a failing interval
+    split into up to mesh_max_split pieces by its error's assumed order mesh_order, neighbours
+    within a length ratio of mesh_grading. A candidate that does not resolve cannot win."""
 
     homotopy_steps: int = 8
     verify_candidates: int = 3
@@ -143,6 +149,11 @@ class ScoreSpec:
     reference_max_cpu_time: float = 900.0
     refined_candidates: bool = True
     band_objective_rtol: float = 0.0
+    mesh_passes: int = 4
+    mesh_max_intervals: int = 180
+    mesh_max_split: int = 8
+    mesh_order: float = 3.0
+    mesh_grading: float = 2.0
 
     @property
     def uses_reference(self) -> bool:
@@ -296,6 +307,7 @@ class Task:
             raise TaskError(f"{where}: {exc}") from exc
         _check(out.ocp, out.constraints, f"{self.path} (with overrides {sorted(ocp_or_surrogate)})")
         _check_screen(out.score, out.envelope, out.surrogate, f"{self.path} (with overrides {sorted(ocp_or_surrogate)})")
+        _check_mesh_refinement(out.score, out.ocp, f"{self.path} (with overrides {sorted(ocp_or_surrogate)})")
         _check_fit_range(out.envelope, out.surrogate, f"{self.path} (with overrides {sorted(ocp_or_surrogate)})")
         return out
 
@@ -334,7 +346,9 @@ SCORE_KEYS = {"homotopy_steps": Key("int", least=0), "verify_candidates": Key("i
               "screen_alpha_deg": _POS, "screen_degree_alpha": Key("int", least=1), "screen_degree_re": Key("int", least=1),
               "screen_n_alpha": Key("int", least=2), "screen_n_re": Key("int", least=2),
               "reference_max_cpu_time": _POS, "refined_candidates": Key("bool"),
-              "band_objective_rtol": Key("number", least=0)}
+              "band_objective_rtol": Key("number", least=0),
+              "mesh_passes": Key("int", least=0), "mesh_max_intervals": Key("int", least=2),
+              "mesh_max_split": Key("int", least=2), "mesh_order": _POS, "mesh_grading": Key("number", least=1)}
 VALIDATION_KEYS = {"states": Key("states", length=N_STATES)}
 #: every section of a task file: (schema, required)
 TASK_SECTIONS: dict[str, tuple[dict[str, Key], bool]] = {
@@ -441,6 +455,7 @@ def load_task(name_or_path: str | Path) -> Task:
     _check(ocp, constraints, where)
     score = ScoreSpec(**sec["score"])
     _check_screen(score, envelope, surrogate, where)
+    _check_mesh_refinement(score, ocp, where)
     _check_fit_range(envelope, surrogate, where)
     return Task(name=top["name"] or path.stem, path=str(path), glider=glider, envelope=envelope,
                 surrogate=surrogate, ocp=ocp, constraints=constraints, design=_design(sec[DESIGN_SECTION], where),
@@ -484,6 +499,17 @@ def _check_fit_range(env: Envelope, spec: SurrogateSpec, where: str) -> None:
     if (spec.fit_n_alpha or env.n_alpha) <= spec.degree_alpha:
         raise TaskError(f"{w}: 'fit_n_alpha' must exceed 'degree_alpha' (a least-squares fit), got "
                         f"{spec.fit_n_alpha or env.n_alpha} <= {spec.degree_alpha}")
+
+
+def _check_mesh_refinement(s: ScoreSpec, o: OCPSpec, where: str) -> None:
+    """[score]'s mesh refinement against [ocp]: a refined mesh keeps the one free duration, and
+    its cap is at least the task mesh."""
+    if s.mesh_passes and not o.uniform_steps:
+        raise TaskError(f"{where} [score]: 'mesh_passes' = {s.mesh_passes} needs [ocp] 'uniform_steps' = true "
+                        f"(a refined mesh splits intervals of the one free duration); set mesh_passes = 0")
+    if s.mesh_max_intervals < o.horizon * o.segments:
+        raise TaskError(f"{where} [score]: 'mesh_max_intervals' must be at least the task mesh's "
+                        f"{o.horizon * o.segments} intervals ([ocp] horizon x segments), got {s.mesh_max_intervals}")
 
 
 def _check_screen(s: ScoreSpec, env: Envelope, spec: SurrogateSpec, where: str) -> None:

@@ -57,7 +57,9 @@ from scipy.integrate import solve_ivp
 from . import geometry
 from . import surrogate as sg
 from .glider import STATE_NAMES, GliderParams
-from .ocp import GliderOCP, OCPSolution, transfer_start
+from . import mesh as meshes
+from .ocp import GliderOCP, OCPSolution, solution_layout, transfer_start
+from .refinement import Refinement, RefinementRule, refine_to_tolerance
 from .task import Task, VerifySpec
 
 SCALING = "gap / max(1, max_t |x_i(t)|) per state component i, over the solver's trajectory"
@@ -338,7 +340,9 @@ class StateAudit:
     local_error_by_state: dict[str, float] = field(default_factory=dict)
     local_error_worst_interval: int | None = None
     local_error_worst_h: float | None = None
+    local_error_worst_time: float | None = None  # s, the start of the worst interval
     intervals: int = 0
+    mesh: dict[str, Any] = field(default_factory=dict)  # intervals, smallest and largest step (s)
     scale: dict[str, float] = field(default_factory=dict)
     replay_terminal_cost: float | None = None
     replay_change: float | None = None
@@ -347,6 +351,7 @@ class StateAudit:
     refined_status: str | None = None
     refined_iterations: int | None = None
     refined_objective_change: float | None = None
+    refined_cpu_s: float | None = None
     surrogate_errors: dict[str, Any] = field(default_factory=dict)
     min_confidence_visited: float | None = None
     post_stall_time_fraction: float | None = None
@@ -359,6 +364,10 @@ class StateAudit:
     neuralfoil_replay_change: float | None = None
     checks: dict[str, bool] = field(default_factory=dict)
     passed: bool = False
+    #: the solution checks the scoring rule asks of a winner (`Verifier.audit_state`)
+    resolved: bool = False
+    #: the refinement to tolerance before the audit (`Verifier.resolve`; `Refinement.to_dict`), None without
+    refinement: dict[str, Any] | None = None
     error: str | None = None
 
 
@@ -455,6 +464,9 @@ class Verifier:
         #: the last refined solves, by (id of the solution, W): the scoring rule's solve reused by the audit
         self._refined: dict[tuple[int, bytes], tuple[OCPSolution, OCPSolution]] = {}
         self._model_ocp = model_ocp
+        #: the NLPs of other meshes than the task's (refined solves, the 2x check; `codesign.mesh`)
+        self.meshes = meshes.MeshOCPs(task, self.ocp, base_model=lambda: self.model_ocp)
+        self._wing_models: dict[bytes, Any] = {}
 
     @property
     def fine(self) -> GliderOCP:
@@ -476,72 +488,144 @@ class Verifier:
         return float(e @ np.diag(self.task.ocp.Q) @ e)
 
     def coefficients(self, sol: OCPSolution) -> np.ndarray:
-        """A solution's lifted wing coefficients, nodes then interior points (M+1+Mq, 3)."""
+        """A solution's lifted wing coefficients, nodes then interior points (M+1+Mq, 3), on its own mesh."""
         v = sol.primal
-        return np.concatenate([np.stack([v[self.ocp.node0 + 10 + k] for k in range(3)], 1),
-                               np.stack([v[self.ocp.mid0 + 10 + k] for k in range(3)], 1)])
+        node0, mid0, _ = solution_layout(sol)
+        return np.concatenate([np.stack([v[node0 + 10 + k] for k in range(3)], 1),
+                               np.stack([v[mid0 + 10 + k] for k in range(3)], 1)])
 
-    def refined_solve(self, W: np.ndarray, sol: OCPSolution) -> OCPSolution:
-        """Check 3's solve: `sol` continued on the refined mesh (`refined_task`), warm from its
-        interpolated primal and bound multipliers (`ocp.transfer_start`), so that the check
-        compares the same local solution on two meshes. A cold solve from the same primal
-        leaves it for other optima of the flat valley: 5-27 % apart in terminal cost, 0.1-0.5 %
-        in objective (issue #25; reports/NOTES.md "The refinement check continues the solution")."""
-        key = (id(sol), np.asarray(W, dtype=float).tobytes())
+    # ------------------------------------------------------------------ wings and meshes
+    def reference_wing_model(self, design: np.ndarray) -> Any:
+        """The reference model of one design as a batched point model (`aerodynamics.reference_model`):
+        what the refined solves under NeuralFoil are solved with (the last few designs' kept)."""
+        key = np.asarray(design, dtype=float).tobytes()
+        if key not in self._wing_models:
+            from . import aerodynamics
+            self._wing_models = {**dict(list(self._wing_models.items())[-3:]),
+                                 key: aerodynamics.reference_model(np.asarray(design, dtype=float), self.task)}
+        return self._wing_models[key]
+
+    def rhs(self, model: str, design: np.ndarray, W: np.ndarray | None) -> Rhs:
+        """The independent rigid-body equations with the wing the solution was solved under:
+        NeuralFoil with the gate (`model` "reference") or the surrogate of coefficients W ("task")."""
+        wing = neuralfoil_wing(self.task, design) if model == REFERENCE_MODEL else surrogate_wing(self.task, W)
+        return rigid_body_rhs(self.task.glider, wing)
+
+    def scaled_local_errors(self, rhs: Rhs, sol: OCPSolution) -> np.ndarray:
+        """Check 1's one-interval gaps of `sol` (M, 7), each divided by its component's
+        max(1, max_t |x_i|) (`SCALING`). Raises RuntimeError when the integrator fails."""
+        vs = self.spec
+        return local_errors(rhs, sol.X, sol.control_points(), sol.h, vs.rtol, vs.atol) / state_scale(sol.X)
+
+    def solve_on(self, ratios: np.ndarray, start: OCPSolution, model: str, design: np.ndarray,
+                 W: np.ndarray | None) -> OCPSolution:
+        """`start` continued on the mesh `ratios` under `model` ("task": the surrogate of
+        coefficients W; "reference": NeuralFoil), warm from its interpolation in time
+        (`ocp.transfer_start`): one step of the refinement to tolerance (`codesign.refinement`)."""
+        if model == REFERENCE_MODEL:
+            mo, mesh_arg = self.meshes.model_ocp(ratios)
+            target = mo.ocp if mesh_arg is None else mo.ocp.on(mesh_arg)
+            w0 = np.zeros(target.n_w)
+            return mo.solve(self.reference_wing_model(design), start.x0, transfer_start(target, start, w0), mesh=mesh_arg)
+        target = self.meshes.ocp(ratios)
+        return target.solve(W, start.x0, transfer_start(target, start, W), warm=True)
+
+    def refined_solve(self, W: np.ndarray | None, sol: OCPSolution, model: str = TASK_MODEL,
+                      design: np.ndarray | None = None) -> OCPSolution:
+        """Check 3's solve: `sol` continued on its mesh with every interval halved (`mesh.doubled`;
+        `refinement="degree"`: degree + 2 on the task mesh, `refined_task`), warm from its
+        interpolation (`ocp.transfer_start`), so that the check compares the same local solution on
+        two meshes, under the model it was solved under (`design` for "reference"). A cold solve
+        from the same primal leaves it for other optima of the flat valley: 5-27 % apart in terminal
+        cost, 0.1-0.5 % in objective (issue #25; reports/NOTES.md "The refinement check continues
+        the solution")."""
+        key = (id(sol), model, np.asarray(W if W is not None else design, dtype=float).tobytes())
         kept = self._refined.get(key)
         if kept is not None and kept[0] is sol:  # the scoring rule refined this solution already
             return kept[1]
-        fine = self.fine.solve(W, sol.x0, transfer_start(self.ocp, self.fine, sol, W), warm=True)
+        if self.refinement == "degree" or not self.task.ocp.uniform_steps:
+            if model == REFERENCE_MODEL or len(sol.primal) != self.ocp.n_x:
+                raise ValueError("the degree refinement (and a task without uniform_steps) checks task-surrogate "
+                                 "solutions on the task mesh only")
+            fine = self.fine.solve(W, sol.x0, transfer_start(self.fine, sol, W), warm=True)
+        else:
+            fine = self.solve_on(meshes.doubled(meshes.mesh_of(sol, self.task)), sol, model, design, W)
         self._refined = {**dict(list(self._refined.items())[-15:]), key: (sol, fine)}
         return fine
 
     def coarsened_solve(self, W: np.ndarray, fine_sol: OCPSolution) -> OCPSolution:
         """A refined-mesh solution brought back to the task mesh and re-converged there (warm,
         `ocp.transfer_start`): the scoring rule's "refined" candidate (issue #25, item 2)."""
-        return self.ocp.solve(W, fine_sol.x0, transfer_start(self.fine, self.ocp, fine_sol, W), warm=True)
+        return self.ocp.solve(W, fine_sol.x0, transfer_start(self.ocp, fine_sol, W), warm=True)
 
     def reference_solve(self, design: np.ndarray, sol: OCPSolution, models: dict[str, Any]) -> OCPSolution:
         """The state re-solved under the reference model from `sol`, through the screening fit
         (the scoring rule's path to its final solves); a failed screening solve leaves the
         reference solve to start from `sol` itself."""
         from .aerodynamics import REFERENCE, SCREEN
+        if len(sol.primal) != self.ocp.n_x:
+            sol = transfer_start(self.ocp, sol, np.zeros(self.ocp.n_w))
         screened = self.model_ocp.solve(models[SCREEN], sol.x0, sol)
         return self.model_ocp.solve(models[REFERENCE], sol.x0, screened if screened.success else sol)
 
+    def resolve(self, index: int, design: np.ndarray, W: np.ndarray | None, sol: OCPSolution,
+                rule: RefinementRule, model: str = TASK_MODEL) -> tuple[Refinement, StateAudit]:
+        """The scoring rule's audit of one candidate (issue #37): `sol` refined to tolerance
+        under `model` (`refinement.refine_to_tolerance`: the intervals over `local_error_max`
+        split and the solution continued until every interval passes or the cap), then audited
+        on its final mesh with the continued 2x check (`audit_state`, the refinement's last
+        local errors reused). The audit's `resolved` says whether it may win."""
+        rhs = self.rhs(model, design, W)
+        ref = refine_to_tolerance(sol, meshes.mesh_of(sol, self.task), lambda s: self.scaled_local_errors(rhs, s),
+                                  lambda r, s: self.solve_on(r, s, model, design, W), rule)
+        a = self.audit_state(index, design, W, ref.solution, refine=True, model=model, errors=ref.errors)
+        a.refinement = ref.to_dict()
+        if not ref.resolved:
+            a.resolved = False
+        return ref, a
+
     def audit_state(self, index: int, design: np.ndarray, W: np.ndarray | None,
                     sol: OCPSolution | None, refine: bool = True, model: str = TASK_MODEL,
-                    reference: dict[str, Any] | None = None) -> StateAudit:
-        """The checks on one state's solution (a failed solve is a failed audit). `model`: what
-        the solution was solved under, "task" (the surrogate of coefficients W) or "reference"
-        (NeuralFoil: W is not used, the refinement is not run, the lifted coefficients are
-        checked against the package). `reference`: the design's wing models (`aerodynamics`
-        screening and reference models), to re-solve the state under NeuralFoil and replay its
-        controls with NeuralFoil as the wing (task-model solutions only)."""
+                    reference: dict[str, Any] | None = None, errors: np.ndarray | None = None) -> StateAudit:
+        """The checks on one state's solution (a failed solve is a failed audit), on the
+        solution's own mesh. `model`: what the solution was solved under, "task" (the surrogate
+        of coefficients W) or "reference" (NeuralFoil: W is not used, the lifted coefficients
+        are checked against the package, the refinement is solved under NeuralFoil).
+        `reference`: the design's wing models (`aerodynamics` screening and reference models), to
+        re-solve the state under NeuralFoil and replay its controls with NeuralFoil as the wing
+        (task-model solutions only). `errors`: the solution's scaled local errors (M, 7) when
+        already measured (`resolve`).
+
+        `resolved` (what the scoring rule lets win): converged, local error, replay and, with
+        `refine`, the continued 2x check (converged, |terminal cost change| <=
+        `refinement_change_max`); under the reference model also the lifted coefficients'
+        agreement with the package. The surrogate's fit along the path (task model) is a check
+        of the model, not of the solution: in `checks` and `passed`, not in `resolved`."""
         if sol is None or not sol.success:
             return StateAudit(index, "no solution" if sol is None else sol.status, None, model=model,
                               checks={"converged": False}, error="the OCP did not converge")
         vs, p = self.spec, self.task.glider
         under_reference = model == REFERENCE_MODEL
-        wing = neuralfoil_wing(self.task, design) if under_reference else surrogate_wing(self.task, W)
-        rhs = rigid_body_rhs(p, wing)
-        a = StateAudit(index, sol.status, float(sol.terminal_cost), intervals=len(sol.h), model=model)
+        rhs = self.rhs(model, design, W)
+        a = StateAudit(index, sol.status, float(sol.terminal_cost), intervals=len(sol.h), model=model,
+                       mesh=meshes.summary(meshes.mesh_of(sol, self.task), sol.h))
         try:
-            scale = state_scale(sol.X)
-            gaps = local_errors(rhs, sol.X, sol.control_points(), sol.h, vs.rtol, vs.atol) / scale
+            gaps = errors if errors is not None else self.scaled_local_errors(rhs, sol)
             k, i = np.unravel_index(int(gaps.argmax()), gaps.shape)
             a.local_error_max = float(gaps.max())
             a.local_error_by_state = dict(zip(STATE_NAMES, gaps.max(axis=0).tolist()))
             a.local_error_worst_interval, a.local_error_worst_h = int(k), float(sol.h[k])
-            a.scale = dict(zip(STATE_NAMES, scale.tolist()))
+            a.local_error_worst_time = float(np.sum(sol.h[:k]))
+            a.scale = dict(zip(STATE_NAMES, state_scale(sol.X).tolist()))
             xs = replay(rhs, sol.x0, sol.control_points(), sol.h, vs.rtol, vs.atol)
             a.replay_terminal_cost = self.terminal_cost(xs[-1], sol.x0)
             a.replay_change = _rel(a.replay_terminal_cost, sol.terminal_cost)
         except RuntimeError as exc:
             a.error = f"integration: {exc}"
-        refine = refine and not under_reference
         if refine:
-            ref = self.refined_solve(W, sol)
+            ref = self.refined_solve(W, sol, model, design)
             a.refined_status, a.refined_iterations = ref.status, ref.iterations
+            a.refined_cpu_s = float(ref.cpu_s)
             if ref.success:
                 a.refined_terminal_cost = float(ref.terminal_cost)
                 a.refined_change = _rel(ref.terminal_cost, sol.terminal_cost)
@@ -573,9 +657,13 @@ class Verifier:
         }
         if refine:
             a.checks["refined_converged"] = a.refined_terminal_cost is not None
+            a.checks["refinement"] = (a.refined_change is not None
+                                      and abs(a.refined_change) <= vs.refinement_change_max)
         if reference is not None and not under_reference:
             a.checks["reference_converged"] = a.reference_terminal_cost is not None
         a.passed = all(a.checks.values())
+        solution_checks = [k for k in a.checks if k not in ("surrogate", "reference_converged")]
+        a.resolved = all(a.checks[k] for k in solution_checks) and (not under_reference or a.checks["surrogate"])
         return a
 
     def audit(self, design: Any, W: np.ndarray | None, solutions: Sequence[OCPSolution | None],
@@ -593,7 +681,6 @@ class Verifier:
             models = {aerodynamics.SCREEN: aerodynamics.screening_model(psi, self.task),
                       aerodynamics.REFERENCE: aerodynamics.reference_model(psi, self.task)}
         states = [self.audit_state(i, psi, W, s, refine, model, models) for i, s in enumerate(solutions)]
-        refine = refine and model == TASK_MODEL
         phi = _mean_or_none([s.terminal_cost for s in states])
         phi_ref = _mean_or_none([s.refined_terminal_cost for s in states]) if refine else None
         phi_replay = _mean_or_none([s.replay_terminal_cost for s in states])
