@@ -79,12 +79,15 @@ def test_two_workers_match_serial(pool, short_evaluator, naca_record, perturbed_
 
 
 def test_cpu_clock_counts_worker_cpu(pool, naca_record):
+    """The clock counts the workers' CPU, not only this process's. Only ratios of one run's
+    figures are asserted, so the test holds on a machine of any speed (issue #37, item 6: a floor
+    of 0.5 CPU s failed on a fast machine, at 0.47)."""
     reqs = [Request(d, start=naca_record) for d in designs(11, 6)]   # new to the workers' caches
     clock, own0 = CpuClock(), time.process_time()
     recs = pool.map(reqs)
     elapsed, own = clock.elapsed(), time.process_time() - own0
     work = sum(r.cpu_s for r in recs)
-    assert work > 0.5
+    assert all(r.cpu_s > 0 and r.ok for r in recs)  # each request's solves ran and were timed, in a worker
     assert elapsed >= 0.8 * work, (elapsed, work)
     assert own < 0.5 * work          # the time is the workers', not this process's
 

@@ -296,3 +296,73 @@ def test_cells_are_selected_by_task_strategy_and_seed(tmp_path):
     # a prefix of a strategy's name is no match
     with pytest.raises(ValueError, match="--cell landing/cma: no finished cell matches"):
         select_cells(cells, ["landing/cma"])
+
+
+def _synthetic_state(scorer, monkeypatch, naca_record, passes: dict[str, bool]):
+    """One state's pick over synthetic candidates (objectives 10, 11, 12, ..., in `passes`' order;
+    a twin of the first at the same objective) whose audits after refinement resolve as `passes`
+    says: the rule alone, without solves."""
+    import dataclasses
+
+    from codesign.refinement import Refinement
+    from codesign.scoring import Candidate
+    from codesign.verify import StateAudit
+
+    base = naca_record.solutions[0]
+    sols = {src: dataclasses.replace(base, objective=10.0 + k, terminal_cost=100.0 + k) for k, src in enumerate(passes)}
+    cands = [Candidate(src, s) for src, s in sols.items()]
+    first = next(iter(sols))
+    cands.append(Candidate("twin", dataclasses.replace(sols[first])))
+    seen = []
+
+    def resolve(index, design, W, sol, rule, model="task"):
+        src = next(s for s, v in sols.items() if v is sol)
+        seen.append(src)
+        refined = dataclasses.replace(sol, terminal_cost=sol.terminal_cost + 0.5)  # what the refined mesh gives
+        a = StateAudit(index, "Solve_Succeeded", refined.terminal_cost, local_error_max=5e-4 if passes[src] else 2e-2,
+                       local_error_worst_time=0.04, replay_change=0.0, refined_change=0.0, resolved=passes[src],
+                       refinement={"resolved": passes[src], "reason": None if passes[src] else
+                                   "local error 0.02 > 0.001 at t = 0.040 s (thetadot) after 4 refinement passes (the cap)"})
+        return Refinement(refined, np.ones(3), passes[src], a.refinement["reason"]), a
+
+    monkeypatch.setattr(scorer.verifier, "resolve", resolve)
+    return scorer._pick(0, geometry.NACA4412, naca_record.W, cands), seen
+
+
+def test_a_lower_objective_unverified_candidate_loses_to_a_verified_one(scorer, monkeypatch, naca_record):
+    state, seen = _synthetic_state(scorer, monkeypatch, naca_record, {"a": False, "b": True, "c": True})
+    assert seen == ["a", "b"]  # lowest objective first, the twin of "a" not audited again, stopped at the first pass
+    assert state.verified and state.candidates[state.winner].source == "b"
+    assert state.solution.terminal_cost == 101.5  # the refined solution's, not the candidate's own 101
+    twin = next(c for c in state.candidates if c.source == "twin")
+    assert twin.same_as == "a" and not twin.audited
+    d = state.to_dict()
+    assert d["winner"] == 1 and d["candidate_objective"] == 11.0 and d["terminal_cost"] == 101.5
+
+
+def test_a_state_without_a_verified_candidate_has_no_winner_and_the_design_no_phi(scorer, monkeypatch, naca_record):
+    from codesign.scoring import Score
+
+    state, seen = _synthetic_state(scorer, monkeypatch, naca_record, {"a": False, "b": False, "c": False, "d": True})
+    assert seen == ["a", "b", "c"]  # verify_candidates = 3: "d" is never audited, so it cannot win
+    assert state.winner is None and not state.verified and state.solution is None
+    # the lowest-objective candidate's reason
+    assert state.reason == "state 1: local error 0.02 > 0.001 at t = 0.040 s (thetadot) after 4 refinement passes (the cap)"
+    score = Score("perching", "x", geometry.NACA4412, naca_record.W, np.zeros(2), {}, [state], 1.0, 8, 3)
+    assert np.isnan(score.phi) and score.unverified() == [state.reason]
+    assert score.solutions[0] is state.best.solution  # an unverified start for the pool, never a cost
+    rec = score.record()
+    assert not rec.ok and np.isnan(rec.cost) and rec.states[0].status == f"unverified: {state.reason}"
+    d = score.to_dict()
+    assert d["phi"] is None and not d["verified"] and d["unverified"] == [state.reason]
+
+
+def test_a_start_on_another_mesh_is_mapped_onto_the_task_mesh(scorer, far_score, far_design):
+    """Issue #37, item 4: a refined winner (on its own mesh) as a start of another design's
+    candidate: interpolated in time onto the task mesh (`ocp.transfer_start`) and re-solved."""
+    refined = far_score.states[0].solution
+    assert len(refined.h) != scorer.ev.ocp.M  # the winner lives on a refined mesh
+    got = scorer._warm(far_score.W, refined.x0, refined)
+    assert got.success and len(got.h) == scorer.ev.ocp.M
+    same = far_score.states[0].candidates[far_score.states[0].winner].solution  # its own task-mesh candidate
+    assert got.objective == pytest.approx(same.objective, rel=1e-3)

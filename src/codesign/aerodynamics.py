@@ -194,23 +194,6 @@ class PointModel:
     second_order: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
 
 
-#: Rows per call of a point model's jitted maps: every call is on blocks of this many points (the
-#: last one padded), so one compilation serves every mesh (the scoring rule's meshes adapt: 301 to
-#: 700 points here), where one per point count cost about 5 CPU s of XLA compilation a mesh.
-POINT_BLOCK = 128
-
-
-def _blocked(fn: Callable[..., Any], params: Any, Z: np.ndarray, *rows: np.ndarray) -> Any:
-    """fn(params, Z, *rows) over blocks of `POINT_BLOCK` rows (the last padded with its last row),
-    the outputs' leading axes joined and cut back to len(Z): a pytree of NumPy arrays."""
-    Z = np.asarray(Z, dtype=float)
-    n = len(Z)
-    pad = (-n) % POINT_BLOCK
-    args = [np.concatenate([a, np.repeat(a[-1:], pad, axis=0)]) if pad else np.asarray(a) for a in (Z, *rows)]
-    parts = [fn(params, *(jnp.asarray(a[i:i + POINT_BLOCK]) for a in args)) for i in range(0, n + pad, POINT_BLOCK)]
-    return jax.tree_util.tree_map(lambda *xs: np.concatenate([np.asarray(x) for x in xs])[:n], *parts)
-
-
 @lru_cache(maxsize=None)
 def _batched(point: Callable[[Any, jnp.ndarray], jnp.ndarray]) -> tuple[Callable, Callable, Callable, Callable]:
     """Jitted batched value, (value, Jacobian), lambda-weighted Hessian and (value, Jacobian,
@@ -230,9 +213,22 @@ def _batched(point: Callable[[Any, jnp.ndarray], jnp.ndarray]) -> tuple[Callable
 
 
 def _point_model(name: str, point: Callable[[Any, jnp.ndarray], jnp.ndarray], params: Any) -> PointModel:
+    """The point model of `point` at `params`. Each new number of points compiles its maps once
+    (XLA: about 0.5 CPU s for the values and 2-10 s for the second-order pass of NeuralFoil, against
+    30-100 CPU s of a solve under it); padding every call to fixed blocks of 128 points instead cost
+    1.25-2x the CPU per call (301 and 356 points, side by side)."""
     value, jac, hess, second = _batched(point)
-    return PointModel(name, lambda Z: _blocked(value, params, Z), lambda Z: tuple(_blocked(jac, params, Z)),
-                      lambda Z, lam: _blocked(hess, params, Z, lam), lambda Z: tuple(_blocked(second, params, Z)))
+
+    def jacobians(Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        v, j = jac(params, jnp.asarray(Z))
+        return np.asarray(v), np.asarray(j)
+
+    def second_order(Z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        v, j, h = second(params, jnp.asarray(Z))
+        return np.asarray(v), np.asarray(j), np.asarray(h)
+
+    return PointModel(name, lambda Z: np.asarray(value(params, jnp.asarray(Z))), jacobians,
+                      lambda Z, lam: np.asarray(hess(params, jnp.asarray(Z), jnp.asarray(lam))), second_order)
 
 
 @lru_cache(maxsize=None)

@@ -121,13 +121,21 @@ def _evaluate(a: argparse.Namespace) -> int:
 def _evaluate_text(rec, score, ev, label: str, setup: float) -> str:
     """`codesign evaluate`'s human-readable lines."""
     rule = "cold starts only (--cold-only)" if score is None else \
-        f"scoring rule: cold starts + {score.homotopy_steps}-step homotopy from NACA 4412, lowest objective among audited"
+        (f"scoring rule: cold starts + {score.homotopy_steps}-step homotopy from NACA 4412, lowest objective among "
+         "those refined to tolerance and audited")
     lines = [f"task {rec.task}  design {label}  ({rule})"]
     for s in rec.states:
-        verified = "" if score is None else ("  verified" if score.states[s.index].verified else "  NOT VERIFIED")
+        st = None if score is None else score.states[s.index]
+        if st is not None and st.solution is None:
+            lines.append(f"  state {s.index + 1}: NOT VERIFIED: {st.reason}")
+            continue
+        verified = "" if st is None else f"  verified on {len(st.solution.h)} intervals"
         lines.append(f"  state {s.index + 1}: cost {s.cost:9.4f}  {s.status:<28} iters {s.iterations:4d}  "
                      f"cpu {s.cpu_s:6.2f} s  T {s.duration:5.2f} s  ({s.path}){verified}")
-    lines.append(f"  Phi (mean terminal cost) = {rec.cost:.4f}   all converged: {rec.ok}")
+    if score is not None and score.unverified():
+        lines.append(f"  Phi (mean terminal cost): none, {len(score.unverified())} state(s) without a verified winner")
+    else:
+        lines.append(f"  Phi (mean terminal cost) = {rec.cost:.4f}   all converged: {rec.ok}")
     if score is not None:
         cold = score.phi_of(("glide", "continuation"))
         lines.append(f"  cold starts alone: Phi = {cold:.4f}")
@@ -135,15 +143,19 @@ def _evaluate_text(rec, score, ev, label: str, setup: float) -> str:
         for s in score.reference_states:
             sol = s.solution
             lines.append(f"  state {s.index + 1} under NeuralFoil: "
-                         + ("no converged candidate" if sol is None else
+                         + (f"NOT VERIFIED: {s.reason}" if sol is None else
                             f"cost {sol.terminal_cost:9.4f}  {sol.status:<28} iters {sol.iterations:4d}  "
-                            f"({s.candidates[s.winner].source}){'  verified' if s.verified else '  NOT VERIFIED'}"))
+                            f"({s.candidates[s.winner].source})  verified on {len(sol.h)} intervals"))
         t = ev.task.verify.reference_change_max
         gap = score.reference_gap
-        lines.append(f"  Phi under NeuralFoil itself (the reference model) = {score.phi_reference:.4f}   "
-                     f"{gap:+.2%} from the task surrogate's"
-                     + (f"  MARKED: more than {t:.0%} ([verify] reference_change_max)" if math.isfinite(gap) and abs(gap) > t
-                        else f"  (within {t:.0%})"))
+        if score.unverified(reference=True):
+            lines.append(f"  Phi under NeuralFoil itself (the reference model): none, "
+                         f"{len(score.unverified(reference=True))} state(s) without a verified winner")
+        else:
+            lines.append(f"  Phi under NeuralFoil itself (the reference model) = {score.phi_reference:.4f}   "
+                         f"{gap:+.2%} from the task surrogate's"
+                         + (f"  MARKED: more than {t:.0%} ([verify] reference_change_max)"
+                            if math.isfinite(gap) and abs(gap) > t else f"  (within {t:.0%})"))
     c = rec.constraints
     lines.append(f"  constraints: mean confidence {c['confidence_mean']:.3f} (>= {ev.task.constraints.confidence_min}), "
                  f"mean L/D {c['lift_to_drag_mean']:.3f} (>= {ev.task.constraints.lift_to_drag_min}), "

@@ -856,12 +856,11 @@ def transfer_start(target: GliderOCP, sol: OCPSolution, w: np.ndarray) -> OCPSol
         v[i0 + 7] = lagrange_basis(s_ctrl, [ss])[0] @ controls[jj]
     # the first node's control: Radau's enters nothing; Hermite-Simpson's is the first interval's at s = 0
     v[7] = 0.0 if target.transcription == RADAU else lagrange_basis(s_ctrl, [0.0])[0] @ controls[0]
-    return OCPSolution(
-        status=sol.status, success=sol.success, iterations=sol.iterations, cpu_s=0.0, objective=sol.objective,
-        terminal_cost=sol.terminal_cost, X=sol.X, U=sol.U, Xm=sol.Xm, Um=sol.Um, h=sol.h,
-        primal=target.fill_lifted(v, w), lam_g=np.zeros(len(target.lbg)),
-        lam_x=_transfer_bound_multipliers(sol, target, offsets, times, th), x0=sol.x0, warm=True,
-        transcription=target.transcription, tau=target.tau.copy())
+    lam_x = _transfer_bound_multipliers(sol, target, offsets, times, th)
+    start = target._solution(target.fill_lifted(v, w), {"f": sol.objective, "lam_g": np.zeros(len(target.lbg)),
+                                                       "lam_x": lam_x}, sol.status, {"iter_count": 0}, 0.0, sol.x0, True)
+    start.success = sol.success  # a start: the arrays are the target mesh's, the objective the source's
+    return start
 
 
 def _transfer_bound_multipliers(sol: OCPSolution, target: GliderOCP, offsets: np.ndarray, times: np.ndarray,

@@ -39,8 +39,8 @@ class RefinementRule:
     tol: float
     passes: int
     max_intervals: int
-    max_split: int = 8
-    order: float = 3.0
+    max_split: int = 12
+    order: float = 2.5
     grading: float = 2.0
 
     def next_mesh(self, ratios: np.ndarray, errors: np.ndarray) -> np.ndarray:

@@ -27,7 +27,7 @@ from . import figures
 from .resolution import resolved_pairs
 from .rundata import (BUDGET_FRACTIONS, DETERMINISTIC, HEAD_TO_HEAD, TARGET_LEVELS, TASKS, band_epsilon, best_at_fractions,
                       final_phi, final_phi_reference, fixed_targets, ranked_objective, fmt, generalisation_frame, head_to_head,
-                      load_bench, load_runs, reference_marked, reference_threshold,
+                      load_bench, load_runs, reference_marked, reference_threshold, unverified,
                       paper_numbers, rank_tables, reference_audit, reference_stage, score_states, ranked_band, refined_tried, resolution_counts, run_winning_sources, runs_frame,
                       seed_stats, standalone_gap, strategies_in, tasks_in, time_to_target, to_float, verify_states,
                       verify_summary, verify_threshold, winning_sources, worst_local_error)
@@ -50,12 +50,11 @@ RESULT_COLUMNS = ["task", "strategy", "seed", "status", "phi_reference", "band_l
 AGREEMENT_TOL = 0.02
 #: how a final design that failed `codesign verify`, or has no saved audit, is marked
 MARK_FAILED, MARK_UNVERIFIED = "FAILED", "not verified"
-#: how a cell whose Phi under NeuralFoil and under the task surrogate differ by more than the
-#: task's [verify] reference_change_max is marked (like a failed check)
+#: the gap column's mark: a run's Phi under NeuralFoil and under the task surrogate differ by more
+#: than the task's [verify] reference_change_max
 MARK_GAP = "model gap"
-MARK_UNSCORED = "not scored under NeuralFoil"
-#: the NeuralFoil column's own audit: a state's winner under NeuralFoil failed it
-MARK_REFERENCE = "NeuralFoil audit failed"
+#: a ranked cell's one verdict (issue #37): a state without a verified winner, so no ranked Phi
+MARK_UNRESOLVED = "unverified"
 #: what the cost table's 'ours' numbers are (printed under it)
 COST_TABLE_NOTE = [
     "Every number in 'ours' is the pooled score (score.json) of the strategy's final feasible design,",
@@ -137,54 +136,39 @@ def _machine_lines(runs: list[dict[str, Any]], bench: dict[str, Any] | None) -> 
 
 
 
-def _verify_note(rs: list[dict[str, Any]]) -> str:
-    """' (verify FAILED)', ' (not verified)' (or their counts over seeds) for the runs of a
-    cost cell whose final design did not pass `codesign verify`; '' when every one passed."""
-    sums = [verify_summary(r) for r in rs]
-    failed = sum(s is not None and not s["passed"] for s in sums)
-    missing = sum(s is None for s in sums)
-    many = len(rs) > 1
-    notes = ([f"verify {MARK_FAILED}" + (f" for {failed} of {len(rs)} seeds" if many else "")] if failed else []) + \
-        ([MARK_UNVERIFIED + (f": {missing} of {len(rs)} seeds" if many else "")] if missing else [])
-    return "".join(f" ({n})" for n in notes)
-
-
-def _reference_audit_note(rs: list[dict[str, Any]]) -> str:
-    """' (NeuralFoil audit failed)' (or its count over seeds, with the states) for the runs whose
-    winners under NeuralFoil, the Phi the column shows, did not all pass their own audit
-    (`rundata.reference_audit`); '' when every one did or no run has a reference stage."""
-    audits = [a for a in (reference_audit(r) for r in rs) if a is not None]
-    bad = [a for a in audits if a[0] < a[1]]
+def _unverified_note(rs: list[dict[str, Any]]) -> str:
+    """' (unverified: state 3, local error 0.2 at t = 0.040 s)', or per seed ' (unverified: seed 2:
+    state 3, ...; seed 0: ...)': the runs of a ranked cell whose stage under NeuralFoil has a state
+    without a verified winner (`rundata.unverified`), each with its first reason (and how many more
+    states); such a run has no ranked Phi and is counted under the rank table."""
+    bad = [(r, unverified(r)) for r in rs]
+    bad = [(r, why) for r, why in bad if why]
     if not bad:
         return ""
-    states = f"{sum(n - k for k, n in bad)} of {sum(n for _, n in bad)} states"
-    return (f" ({MARK_REFERENCE} for {len(bad)} of {len(rs)} seeds: {states})" if len(rs) > 1
-            else f" ({MARK_REFERENCE}: {states})")
 
+    def one(why: list[str]) -> str:
+        return why[0].replace(": ", ", ", 1) + (f" (+{len(why) - 1} more states)" if len(why) > 1 else "")
 
-def _gap_note(rs: list[dict[str, Any]]) -> str:
-    """' (model gap > 2%)' (or its count over seeds) for the runs whose Phi under NeuralFoil and
-    under the task surrogate differ by more than the task's [verify] reference_change_max, and
-    ' (not scored under NeuralFoil)' (or its count) for the runs whose score.json has no Phi
-    under NeuralFoil yet (scored before the reference stage existed)."""
-    many = len(rs) > 1
-    unscored = sum(final_phi(r) is not None and final_phi_reference(r) is None for r in rs)
-    marked = sum(reference_marked(r) for r in rs) - unscored
-    limit = reference_threshold(rs[0]["task"]) if rs else None
-    what = f"{MARK_GAP} > {limit:.0%}" if limit is not None else MARK_GAP
-    notes = ([what + (f" for {marked} of {len(rs)} seeds" if many else "")] if marked else []) + \
-        ([MARK_UNSCORED + (f": {unscored} of {len(rs)} seeds" if many else "")] if unscored else [])
-    return "".join(f" ({n})" for n in notes)
+    if len(rs) == 1:
+        return f" ({MARK_UNRESOLVED}: {one(bad[0][1])})"
+    return f" ({MARK_UNRESOLVED}: " + "; ".join(f"seed {r['seed']}: {one(why)}" for r, why in bad) + ")"
 
 
 def _gap_cell(rs: list[dict[str, Any]], gaps: pd.DataFrame) -> str:
-    """The median [min–max] relative gap (Phi under NeuralFoil / under the task surrogate - 1)."""
+    """The median [min–max] relative gap (Phi under NeuralFoil / under the task surrogate - 1),
+    and how many seeds' gap exceeds the task's [verify] reference_change_max ('(> 2 %: 1 of 3)')."""
     key = (rs[0]["task"], rs[0]["strategy"]) if rs else None
     if key is None or key not in gaps.index:
         return "n/a"
     st = gaps.loc[key]
     med = f"{100 * st['median']:+.1f} %"
-    return med if int(st["n"]) == 1 else f"{med} [{100 * st['min']:+.1f} to {100 * st['max']:+.1f}]"
+    cell = med if int(st["n"]) == 1 else f"{med} [{100 * st['min']:+.1f} to {100 * st['max']:+.1f}]"
+    have = [r for r in rs if final_phi(r) is not None and final_phi_reference(r) is not None]
+    over = sum(reference_marked(r) for r in have)
+    limit = reference_threshold(rs[0]["task"])
+    if over and limit is not None:
+        cell += f" (> {limit:.0%}" + (f": {over} of {len(have)})" if len(have) > 1 else ")")
+    return cell
 
 
 def _seed_range(stats: pd.Series) -> str:
@@ -207,25 +191,26 @@ def _banded(stats: pd.Series, band: pd.Series | None) -> str:
 
 
 def _cost_cell(rs: list[dict[str, Any]], stats: pd.DataFrame, value: Any = final_phi,
-               marks: bool = True, ranks: dict[str, pd.DataFrame] | None = None, reference: bool = False) -> str:
+               ranks: dict[str, pd.DataFrame] | None = None, reference: bool = False) -> str:
     """An 'ours' cell of one (task, strategy): the seed statistics of a pooled final Phi
-    (`seed_stats` of the column `value` reads), with its band and rank when `ranks` has them,
-    marked (`marks`) when one of those final designs failed verification or was not verified,
-    or its two Phi differ by more than the task's threshold, or (`reference`: the NeuralFoil
-    column) a winner under NeuralFoil failed its own audit, and counting the seeds without a
-    feasible design or incomplete."""
+    (`seed_stats` of the column `value` reads), with its band and rank when `ranks` has them;
+    in the ranked column (`reference`) its one verdict (issue #37, item 5): the runs with an
+    unverified state named with their reason (`_unverified_note`), the other flags being the
+    Verification section's and the gap column's; counting the seeds without a feasible design
+    or incomplete."""
     if not rs:
         return "not run"
     done = [r for r in rs if r["status"] == "complete"]
     if not done:
         return "incomplete"
-    counted = [r for r in done if final_phi(r) is not None]
+    counted = [r for r in done if final_phi(r) is not None or (reference and unverified(r))]
     key = (rs[0]["task"], rs[0]["strategy"])
     table = (ranks or {}).get(key[0])
     band = table.loc[key[1]] if table is not None and key[1] in table.index else None
-    cell = _banded(stats.loc[key], band) if key in stats.index else "n/a"
-    if marks:
-        cell += _verify_note(counted) + (_reference_audit_note(counted) if reference else "") + _gap_note(counted)
+    cell = _banded(stats.loc[key], band) if key in stats.index else ""
+    if reference:
+        cell = (cell + _unverified_note(counted)).strip()
+    cell = cell or "n/a"
     if len(done) > len(counted):
         cell += f" ({len(done) - len(counted)} without feasible design)" if counted else " (no feasible design)"
     if len(rs) > len(done):
@@ -479,14 +464,16 @@ def _cost_table_lines(out: Path, runs: list[dict[str, Any]], paper: dict[str, di
         for t in cost_tasks:
             rs = [r for r in runs if r["task"] == t and r["strategy"] == s]
             cell = _cost_cell(rs, ref, final_phi_reference, ranks=ranks, reference=True)
-            marks |= {m for m in (MARK_FAILED, MARK_UNVERIFIED, MARK_REFERENCE, MARK_GAP, MARK_UNSCORED) if m in cell}
-            cells += [cell, _cost_cell(rs, stats, marks=False), _gap_cell(rs, gaps)]
+            marks |= {m for m in (MARK_UNRESOLVED,) if m in cell}
+            gap = _gap_cell(rs, gaps)
+            marks |= {MARK_GAP} if "(>" in gap else set()
+            cells += [cell, _cost_cell(rs, stats), gap]
             cells += [fmt(paper.get(t, {}).get(s))] if with_paper else []
         L.append(f"| {s} | " + " | ".join(cells) + " |")
     L.append("")
     gap = "[paper_gap.md](paper_gap.md)" if (out / "paper_gap.md").is_file() else "paper_gap.md"
     L += [f"[{i}] {n.replace('paper_gap.md', gap)}." for i, n in enumerate(notes, 1)]
-    return L + ([""] if notes else []) + _marker_lines(marks) + _band_note(runs) + _rank_lines(ranks) + \
+    return L + ([""] if notes else []) + _marker_lines(marks) + _band_note(runs) + _rank_lines(ranks, runs) + \
         _ranking_lines(runs)
 
 
@@ -500,16 +487,35 @@ def _band_note(runs: list[dict[str, Any]]) -> list[str]:
             "runs from its best seed's low to its worst seed's high. The seeds' range of Phi follows the rank.", ""]
 
 
-def _rank_lines(ranks: dict[str, pd.DataFrame]) -> list[str]:
+def _unranked_line(task: str, runs: list[dict[str, Any]]) -> str:
+    """'Unverified (listed in the table, not ranked): 2 of 23 cells: cmaes/seed2 (state 3, local
+    error ...); ...' for one task's runs with a final feasible design (`rundata.unverified`)."""
+    have = [r for r in runs if r["task"] == task and r["status"] == "complete" and r.get("feasible")]
+    bad = [(r, unverified(r)) for r in have]
+    bad = [(r, why) for r, why in bad if why]
+    head = f"Unverified on {task} (listed in the table above, not ranked): {len(bad)} of {len(have)} cells"
+    if not bad:
+        return head + "."
+    return head + ": " + "; ".join(f"{r['strategy']}/seed{r['seed']} ({'; '.join(why)})" for r, why in bad) + "."
+
+
+def _rank_lines(ranks: dict[str, pd.DataFrame], runs: list[dict[str, Any]] | None = None) -> list[str]:
     """Per task, the rank table with ties (`rundata.rank_tables`), then in plain words which
-    differences are resolved and which are not."""
-    if not ranks:
+    differences are resolved and which are not, and the cells left unranked as unverified."""
+    runs = runs or []
+    tasks = list(ranks) + [t for t in tasks_in(runs) if t not in ranks and any(unverified(r) for r in runs
+                                                                                   if r["task"] == t)]
+    if not tasks:
         return []
     L = ["### Ranks with ties (Phi under NeuralFoil)", "",
          "Strategy A is ranked above B only when A's worst seed's band high is below B's best seed's band low; "
          "otherwise they tie. A strategy's rank is 1 + the number of strategies ranked above it, so tied "
          "strategies share a rank.", ""]
-    for t, table in ranks.items():
+    for t in tasks:
+        if t not in ranks:
+            L += [f"**{t}**", "", "No strategy has a verified Phi under NeuralFoil.", "", _unranked_line(t, runs), ""]
+            continue
+        table = ranks[t]
         L += [f"**{t}**", "", "| rank | strategy | band over seeds | ranked above | ties with |",
               "| ---: | --- | ---: | --- | --- |"]
         for s, row in table.iterrows():
@@ -519,6 +525,8 @@ def _rank_lines(ranks: dict[str, pd.DataFrame]) -> list[str]:
         L += ["", f"Resolved on {t} ({len(resolved)} of {len(resolved) + len(tied)} pairs): "
               + ("; ".join(f"{a} ahead of {b}" for a, b in resolved) if resolved else "none")
               + ". Not resolved: " + ("; ".join(f"{a} and {b}" for a, b in tied) if tied else "none") + ".", ""]
+        if runs:
+            L += [_unranked_line(t, runs), ""]
     return L
 
 
@@ -570,33 +578,19 @@ def _ranking_lines(runs: list[dict[str, Any]]) -> list[str]:
 
 
 def _marker_lines(marks: set[str]) -> list[str]:
-    """What the verification markers in the cost table mean (only those it uses)."""
-    if not marks:
-        return ["Every cost in 'ours' comes from a final design that passed `codesign verify` (see Verification).",
-                ""] + COST_TABLE_NOTE
-    L = []
-    if MARK_FAILED in marks:
-        L.append(f"'(verify {MARK_FAILED})': the cell's final design failed `codesign verify`; the Runs table "
-                 "names the failed checks, the Verification section gives the numbers.")
-    if MARK_UNVERIFIED in marks:
-        L.append(f"'({MARK_UNVERIFIED})': the cell's score.json carries no audit of its final design "
-                 "(`codesign rescore` regenerates it).")
-    if MARK_REFERENCE in marks:
-        L.append(f"'({MARK_REFERENCE}: k of n states)': under NeuralFoil, the Phi this column shows, a state's "
-                 "winner failed its own audit (local error, open-loop replay, NeuralFoil as the wing; score.json's "
-                 "score.reference.states), so that state's cost is the NLP's unverified value; the Runs table "
-                 "says '(not all verified)'. '(verify FAILED)' is the audit of the same design's winners under "
-                 "the task surrogate (`codesign verify`, with the mesh refinement).")
+    """What the ranked cells' verdict and the gap column's mark mean (only those the table uses)."""
+    L = ["Every ranked number is a verified solution of the continuous problem under NeuralFoil: each state's "
+         "winner was refined to tolerance and passed its audit (local error, open-loop replay, the continued 2x "
+         "refinement, all with NeuralFoil as the wing; README \"Scoring rule\"). The audit of the same designs "
+         "under the task surrogate (its fit along the path among the checks) is in the Verification section."]
+    if MARK_UNRESOLVED in marks:
+        L.append(f"'({MARK_UNRESOLVED}: state k, ...)': a state of that run has no candidate that passed its audit "
+                 "after refinement (the reason is its lowest-objective candidate's): the run has no ranked Phi, is "
+                 "not in the rank table, and is counted under it.")
     if MARK_GAP in marks:
-        L.append(f"'({MARK_GAP} > x %)': the cell's Phi under NeuralFoil and under the task surrogate differ by more "
-                 "than the task's [verify] reference_change_max: the surrogate's number is not a property of "
+        L.append("'(> x %)' in the gap column: the run's Phi under NeuralFoil and under the task surrogate differ by "
+                 "more than the task's [verify] reference_change_max: the surrogate's number is not a property of "
                  "the design at that resolution.")
-    if MARK_UNSCORED in marks:
-        L.append(f"'({MARK_UNSCORED})': the cell's score.json predates the scoring rule's reference stage "
-                 "(`codesign rescore --out reports` scores it; the command resumes cell by cell), so it has "
-                 "no Phi under NeuralFoil, the number the table ranks by; it is marked in results.csv's "
-                 "reference_marked like a gap over the threshold.")
-    L.append("A marked cost is the NLP's value; it is not shown to solve the continuous problem.")
     return [ln + "  " for ln in L] + [""] + COST_TABLE_NOTE
 
 

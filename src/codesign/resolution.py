@@ -75,13 +75,20 @@ def cell_band(states: Sequence[Band]) -> Band:
 
 def score_state_band(state: dict[str, Any], epsilon: float) -> Band:
     """`state_band` of one state of a score's dict (`scoring.StateScore.to_dict`: its winner's
-    objective and terminal cost, its candidates with theirs)."""
+    objective and terminal cost, its candidates with theirs).
+
+    Since issue #37 the winner's terminal cost is its refined solution's (on its own mesh) while
+    the candidates are task-mesh solves: nearness is then measured on the task mesh, against the
+    winning candidate's own objective there (``candidate_objective``), and the winning
+    candidate's unrefined terminal cost is not in the band (its refined one is)."""
     j, phi = state.get("objective"), state.get("terminal_cost")
     if j is None or phi is None:
         return NO_BAND
-    cands = [(c["objective"], c["terminal_cost"]) for c in state.get("candidates") or []
-             if c.get("converged") and c.get("objective") is not None and c.get("terminal_cost") is not None]
-    return state_band(cands, (float(j), float(phi)), epsilon)
+    cands = [(c["objective"], c["terminal_cost"]) for k, c in enumerate(state.get("candidates") or [])
+             if c.get("converged") and c.get("objective") is not None and c.get("terminal_cost") is not None
+             and not (k == state.get("winner") and state.get("candidate_objective") is not None)]
+    j_near = state.get("candidate_objective")
+    return state_band(cands, (float(j if j_near is None else j_near), float(phi)), epsilon)
 
 
 def score_band(states: Sequence[dict[str, Any]] | None, epsilon: float) -> Band:

@@ -205,14 +205,49 @@ def final_phi(r: dict[str, Any]) -> float | None:
 
 def final_phi_reference(r: dict[str, Any]) -> float | None:
     """The pooled score of the run's final design under the reference model (NeuralFoil
-    itself), if it is feasible and was scored so: what the table ranks by."""
-    return to_float(r.get("phi_reference")) if r["status"] == "complete" and r.get("feasible") else None
+    itself), if it is feasible, was scored so and every state has a verified winner
+    (`unverified`): what the table ranks by."""
+    if r["status"] != "complete" or not r.get("feasible") or unverified(r):
+        return None
+    return to_float(r.get("phi_reference"))
 
 
 def ranked_phi(r: dict[str, Any]) -> float | None:
-    """The Phi a run is ranked by: under NeuralFoil when it was scored so, else the task surrogate's."""
-    ref = final_phi_reference(r)
-    return ref if ref is not None else final_phi(r)
+    """The Phi a run is ranked by: under NeuralFoil when it was scored so (never the task
+    surrogate's in its place: a run whose stage under NeuralFoil has an unverified state has
+    none), else the task surrogate's."""
+    if reference_stage(r):
+        return final_phi_reference(r)
+    return None if unverified(r) else final_phi(r)
+
+
+def ranked_stage(r: dict[str, Any]) -> dict[str, Any]:
+    """The stage of the run's pooled score its ranked Phi comes from: score.json's score.reference
+    when it was scored under NeuralFoil, else the task stage (score.json's score); {} without."""
+    score = r.get("score")
+    if not isinstance(score, dict):
+        return {}
+    return reference_stage(r) or score
+
+
+def unverified(r: dict[str, Any]) -> list[str]:
+    """Why the run's ranked Phi (`ranked_stage`) is not a verified number, one reason per state
+    without a verified winner ("state 3: local error 0.0031 at t = 0.041 s"); [] when every state
+    has one, or without a score. A score made before issue #37's rule has no reasons: its states
+    whose audit failed are named with the checks they failed (their winners were never refined)."""
+    stage = ranked_stage(r)
+    if not stage or r.get("status") != "complete" or not r.get("feasible"):
+        return []
+    if "unverified" in stage:
+        return [str(x) for x in stage.get("unverified") or []]
+    out = []
+    for st in [s for s in stage.get("states") or [] if isinstance(s, dict)]:
+        if not st.get("verified"):
+            w = next((c for c in st.get("candidates") or [] if c.get("source") == st.get("source")), {})
+            failed = [k for k, ok in (w.get("checks") or {}).items() if not ok]
+            out.append(f"state {int(st.get('index', 0)) + 1}: audit failed ({', '.join(failed) or 'no winner'}; "
+                       f"scored before issue #37's mesh refinement)")
+    return out
 
 
 def mean_objective(record: dict[str, Any] | None) -> float | None:
@@ -224,9 +259,9 @@ def mean_objective(record: dict[str, Any] | None) -> float | None:
 def ranked_objective(r: dict[str, Any]) -> float | None:
     """The pooled winners' mean OCP objective under the model the run is ranked by (`ranked_phi`):
     score.json's reference_record when the run was scored under NeuralFoil, else its final_record."""
-    if final_phi_reference(r) is not None:
-        return mean_objective(r.get("reference_record"))
-    return mean_objective(r.get("final_record")) if final_phi(r) is not None else None
+    if reference_stage(r):
+        return mean_objective(r.get("reference_record")) if final_phi_reference(r) is not None else None
+    return mean_objective(r.get("final_record")) if ranked_phi(r) is not None else None
 
 
 def band_epsilon(task: str) -> float:
@@ -249,9 +284,7 @@ def ranked_band(r: dict[str, Any]) -> tuple[float | None, float | None]:
     (None, None) without a feasible scored design."""
     if ranked_phi(r) is None:
         return None, None
-    score = r.get("score") or {}
-    states = (score.get("reference") or {}).get("states") if final_phi_reference(r) is not None else score.get("states")
-    b = resolution.score_band(states, band_epsilon(r["task"]))
+    b = resolution.score_band(ranked_stage(r).get("states"), band_epsilon(r["task"]))
     return (b.low, b.high) if b.n else (None, None)
 
 

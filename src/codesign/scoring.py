@@ -119,12 +119,11 @@ def unresolved_reason(index: int, res: dict[str, Any] | None, limits: Any) -> st
     ref = res.get("refinement") or {}
     if res.get("error"):
         return f"{head}: {res['error']}"
+    if ref.get("reason"):  # the refinement stopped short: its cap, a failed solve, the integrator
+        return f"{head}: {ref['reason']}"
     err = res.get("local_error_max")
     if err is not None and err > limits.local_error_max:
-        cap = f" ({ref['reason']})" if ref.get("reason") and "cap" in str(ref.get("reason")) else ""
-        return f"{head}: local error {err:.2g} at t = {res.get('worst_time_s') or 0.0:.3f} s{cap}"
-    if ref.get("reason"):
-        return f"{head}: {ref['reason']}"
+        return f"{head}: local error {err:.2g} at t = {res.get('worst_time_s') or 0.0:.3f} s"
     rc = res.get("replay_change")
     if rc is None or abs(rc) > limits.replay_change_max:
         return f"{head}: replay change {'n/a' if rc is None else f'{100 * rc:+.1f} %'}"

@@ -151,8 +151,8 @@ class ScoreSpec:
     band_objective_rtol: float = 0.0
     mesh_passes: int = 4
     mesh_max_intervals: int = 180
-    mesh_max_split: int = 8
-    mesh_order: float = 3.0
+    mesh_max_split: int = 12
+    mesh_order: float = 2.5
     mesh_grading: float = 2.0
 
     @property

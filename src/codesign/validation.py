@@ -32,8 +32,11 @@ VALIDATION = "validation.json"
 def validation_key(design: list[float], task: Any) -> str:
     """What a cell's validation score depends on: the design, the validation states, the task's
     fingerprint and the scoring rule's numbers (a changed one makes the score stale)."""
-    blob = json.dumps([design, task.validation_states, task.fingerprint(), task.score.homotopy_steps,
-                       task.score.verify_candidates])
+    sp = task.score
+    blob = json.dumps([design, task.validation_states, task.fingerprint(), sp.homotopy_steps, sp.verify_candidates]
+                      # issue #37's refinement to tolerance is part of the rule: a score made without it is stale
+                      + [sp.mesh_passes, sp.mesh_max_intervals, sp.mesh_max_split, sp.mesh_order, sp.mesh_grading,
+                         task.verify.local_error_max, task.verify.replay_change_max, task.verify.refinement_change_max])
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 

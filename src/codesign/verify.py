@@ -10,15 +10,16 @@ reads solutions and never changes a cost. Four checks per initial state:
    node, per state component, is divided by max(1, max_t |x_i(t)|) over the trajectory.
 2. **Open-loop replay.** The whole control history is flown from x0 with the same
    integrator. The replayed terminal cost is compared with the solver's.
-3. **Mesh convergence.** The same OCP (same free steps, same cost) is re-solved on a finer
-   transcription (`refined_task`), continuing the same local solution: warm from the
-   interpolated primal and bound multipliers (`Verifier.refined_solve`). Twice the collocation
-   intervals per step (h-refinement) is the check's rule for every transcription; a Radau
-   mesh can instead be raised from degree d to d + 2 on the same intervals (p-refinement,
-   `Verifier(refinement="degree")`, measured beside it, not a rule). The relative changes of
-   each terminal cost, each objective and of Phi are reported. (Until issue #25 the refined
-   solve started cold from the interpolated primal and left the solution for other optima of
-   a flat valley; those optima are now the scoring rule's candidates, not failed checks.)
+3. **Mesh convergence.** The same OCP (same free steps, same cost) is re-solved on the
+   solution's own mesh with every interval halved (`mesh.doubled`), continuing the same local
+   solution: warm from its interpolation in time (`Verifier.refined_solve`,
+   `ocp.transfer_start`), under the model it was solved under (NeuralFoil too, since issue
+   #37). A Radau mesh can instead be raised from degree d to d + 2 on the same intervals
+   (p-refinement, `Verifier(refinement="degree")`, task mesh only, measured beside it, not a
+   rule). The relative changes of each terminal cost, each objective and of Phi are reported,
+   and a state passes when its terminal cost moves by at most `refinement_change_max`. (Until
+   issue #25 the refined solve started cold from the interpolated primal and left the solution
+   for other optima of a flat valley; those optima are now the scoring rule's candidates.)
 4. **Surrogate along the path.** At every collocation point where the wing is inside the
    envelope, the surrogate's (CL, CD, CM) are compared with the `neuralfoil` package itself
    (direct, not the fit, not our JAX port). Also reported: the lowest NeuralFoil confidence
@@ -41,6 +42,13 @@ NeuralFoil as the integrator's wing, and its lifted coefficients are compared wi
 Thresholds are the task file's `[verify]` section. A state passes when every check
 passes. A design passes when every state passes and Phi moves by at most the refinement
 tolerance (and, with the reference checks, by at most `reference_change_max` under NeuralFoil).
+
+The scoring rule (issue #37) asks more of a candidate before it may win: `Verifier.resolve`
+first refines it to tolerance (`codesign.refinement`: the intervals over `local_error_max`
+split, the solution continued on the new mesh, until every interval passes or the cap), then
+audits it on its final mesh; `StateAudit.resolved` is the verdict it reads (the solution's
+checks 1-3; check 4 is the task surrogate's, not the solution's). Every audit works on the
+solution's own mesh, whatever its intervals (`mesh.mesh_of`).
 """
 
 from __future__ import annotations
