@@ -357,10 +357,12 @@ def test_failed_and_missing_verification(tmp_path):
     assert table_row(runs, "perching | fixed")[18] == "not verified"
     assert table_row(runs, "landing | fixed")[18:21] == ["passed", "2.0e-05", "-0.20%"]
     cost = text.split("## Runs")[0]
-    assert table_row(cost, "nested")[1] == "15.10 (verify FAILED)"
-    assert table_row(cost, "fixed")[1] == "17.50 (not verified)" and table_row(cost, "fixed")[5] == "18.80"
+    # the ranked cell carries one verdict, its own (issue #37): the task surrogate's audit is the Runs
+    # table's and the Verification section's, not the ranked number's
+    assert table_row(cost, "nested")[1] == "15.10"
+    assert table_row(cost, "fixed")[1] == "17.50" and table_row(cost, "fixed")[5] == "18.80"
     assert "Landing (paper) [1]" in cost and "cbe0783 gives 30.20 for Fixed" in cost and "paper_gap.md" in cost
-    assert "'(verify FAILED)'" in cost and "'(not verified)'" in cost
+    assert "(verify FAILED)" not in cost and "(not verified)" not in cost
     section = text.split("## Verification")[1].split("\n## ")[0]
     rows = [ln for ln in section.splitlines() if ln.startswith("| perching | nested |")]
     assert [table_row(ln, "perching | nested")[3] for ln in rows] == ["1", "2", "3", "4"]
@@ -693,10 +695,11 @@ def test_the_table_ranks_by_neuralfoil_and_marks_the_model_gap(tmp_path):
     md = report.make_report(tmp_path).read_text()
     cost = md.split("## Runs")[0]
     assert table_row(cost, "fixed")[1:4] == ["20.20", "20.00", "+1.0 %"]
-    assert table_row(cost, "nested")[1:4] == ["20.80 (model gap > 2%)", "16.00", "+30.0 %"]
+    # the gap's mark is the gap column's, not the ranked cell's (issue #37, item 5)
+    assert table_row(cost, "nested")[1:4] == ["20.80", "16.00", "+30.0 % (> 2%)"]
     assert table_row(cost, "cmaes")[1:4] == ["18.27", "18.00", "+1.5 %"]
-    assert table_row(cost, "sequential")[1:4] == ["n/a (not scored under NeuralFoil)", "19.00", "n/a"]
-    assert "'(model gap > x %)'" in cost and "'(not scored under NeuralFoil)'" in cost
+    assert table_row(cost, "sequential")[1:4] == ["n/a", "19.00", "n/a"]
+    assert "'(> x %)' in the gap column" in cost
     # the rule's reference stage is named with the share of runs scored so
     assert "**Reference stage** (3 of 4 scored runs): test reference rule." in cost
     assert "**1 of 4 scored runs have no reference stage yet**" in cost
@@ -804,16 +807,50 @@ def test_refined_tried_reads_every_winning_state_s_note():
 
 def test_the_neuralfoil_column_shows_its_own_audit():
     """The Phi the table ranks by is the reference stage's: a state whose winner under NeuralFoil
-    failed its audit is counted in that column's cell and in the Verification counts."""
+    failed its audit is counted in the Verification counts, and (issue #37) leaves the run without
+    a ranked Phi: a score made before the rule is named with the checks its states failed."""
     def run(verified: list[bool]) -> dict:
-        states = [{"source": "run", "verified": v} for v in verified]
-        return {"task": "perching", "strategy": "cmaes", "seed": 0, "verify": {"passed": True, "states": []},
+        states = [{"index": i, "source": "run", "verified": v,
+                   "candidates": [{"source": "run", "checks": {"local_error": v, "replay": True}}]}
+                  for i, v in enumerate(verified)]
+        return {"task": "perching", "strategy": "cmaes", "seed": 0, "status": "complete", "feasible": True,
+                "phi": 18.0, "phi_reference": 18.5, "verify": {"passed": True, "states": []},
                 "score": {"states": [], "reference": {"states": states + [{"source": None, "verified": False}]}}}
     good, bad = run([True] * 4), run([True, False, False, True])
     assert rundata.reference_audit(good) == (4, 4) and rundata.reference_audit(bad) == (2, 4)
     assert rundata.reference_audit({"score": {"states": []}}) is None
-    assert report._reference_audit_note([good]) == ""
-    assert report._reference_audit_note([bad]) == f" ({report.MARK_REFERENCE}: 2 of 4 states)"
-    assert report._reference_audit_note([good, bad, bad]) == f" ({report.MARK_REFERENCE} for 2 of 3 seeds: 4 of 8 states)"
     c = rundata.resolution_counts([good, bad])
     assert (c["reference_rows"], c["reference_verified"]) == (2, 1)
+    good["score"]["reference"]["states"].pop()  # a state without a winner is unverified too: keep the 4 good ones
+    assert rundata.unverified(good) == [] and rundata.ranked_phi(good) == 18.5
+    assert rundata.unverified(bad)[0] == "state 2: audit failed (local_error; scored before issue #37's mesh refinement)"
+    assert rundata.ranked_phi(bad) is None and rundata.final_phi_reference(bad) is None
+    assert rundata.final_phi(bad) == 18.0  # the task surrogate's column keeps its number; it never stands in
+
+
+def test_an_unverified_cell_is_listed_with_its_reason_never_ranked(tmp_path):
+    """Issue #37, item 3: a run whose stage under NeuralFoil has a state without a verified winner
+    has no ranked Phi: the table shows its reason in the cell, the rank table leaves it out, and the
+    count is printed under the rank table."""
+    why = "state 3: local error 0.0021 > 0.001 at t = 0.041 s (thetadot) after 4 refinement passes (the cap)"
+    for s, seed, phi in (("fixed", 0, 20.0), ("cmaes", 0, 18.0), ("cmaes", 1, 19.0)):
+        d = make_run(tmp_path, "perching", s, seed=seed, pooled=phi)
+        sc = json.loads((d / "score.json").read_text())
+        sc["score"]["reference"]["states"] = _banded_states((900.0, phi), (901.0, phi))
+        sc["phi_reference"] = phi
+        if (s, seed) == ("cmaes", 1):  # scored by the rule of issue #37: no ranked Phi, its reason kept
+            sc["phi_reference"], sc["score"]["phi_reference"] = None, None
+            sc["score"]["reference"]["unverified"] = [why]
+            sc["score"]["reference"]["states"][2].update(source=None, verified=False, reason=why)
+        (d / "score.json").write_text(json.dumps(sc))
+    md = report.make_report(tmp_path).read_text()
+    cost = md.split("## Runs")[0]
+    cell = table_row(cost, "cmaes")[1]
+    assert cell.startswith("18.00 [18.00–18.00] (rank ") and cell.endswith(
+        "(unverified: seed 1: state 3, local error 0.0021 > 0.001 at t = 0.041 s (thetadot) after 4 refinement "
+        "passes (the cap))")
+    ranks = cost.split("### Ranks with ties")[1].split("###")[0]
+    assert f"Unverified on perching (listed in the table above, not ranked): 1 of 3 cells: cmaes/seed1 ({why})." in ranks
+    assert "'(unverified: state k, ...)'" in cost
+    rows = {(r["strategy"], r["seed"]): r for r in csv.DictReader(open(tmp_path / "results.csv"))}
+    assert rows[("cmaes", "1")]["phi_reference"] == "" and rows[("cmaes", "0")]["phi_reference"] != ""

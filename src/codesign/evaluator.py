@@ -259,7 +259,7 @@ class Evaluator:
         mo = self.model_ocp
         Z = np.zeros((len(mo.points), 2)) + [0.0, 0.5 * (self.task.envelope.log_re_min + self.task.envelope.log_re_max)]
         for m in self.wing_models(geometry.NACA4412).values():
-            m.jacobians(Z), m.hessians(Z, np.ones((len(Z), 3)))
+            m.values(Z), m.second_order(Z)  # what the model OCP calls at each iterate (`ModelOCP.evaluate`)
         return time.process_time() - t0
 
     def wing_models(self, design: Any) -> dict[str, Any]:

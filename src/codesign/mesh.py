@@ -111,7 +111,7 @@ class MeshOCPs:
     first use, the last `keep` kept), viewed on the mesh's ratios; the same for the OCP under a
     batched wing model (`codesign.model_ocp.ModelOCP`, `model_ocp`)."""
 
-    def __init__(self, task: Task, base: GliderOCP, base_model: Callable[[], Any] | None = None, keep: int = 12,
+    def __init__(self, task: Task, base: GliderOCP, base_model: Callable[[], Any] | None = None, keep: int = 32,
                  model_max_cpu_time: float | None = None):
         self.task, self.base, self.keep = task, base, keep
         self._base_model = base_model

@@ -98,7 +98,7 @@ def resolution_summary(a: Any) -> dict[str, Any]:
     final mesh, its local error and where, the replay's and the continued 2x solve's changes of
     the terminal cost, the checks, and the refinement's passes."""
     ref = a.refinement or {}
-    return {"resolved": bool(a.resolved), "terminal_cost": _num(a.terminal_cost) if a.terminal_cost is not None else None,
+    return {"resolved": bool(a.resolved), "terminal_cost": _num(a.terminal_cost),
             "mesh": a.mesh, "local_error_max": a.local_error_max, "worst_interval": a.local_error_worst_interval,
             "worst_time_s": a.local_error_worst_time,
             "worst_state": max(a.local_error_by_state, key=a.local_error_by_state.get) if a.local_error_by_state else None,
