@@ -45,9 +45,10 @@ def write_short_task_file(path: Path, horizon: int = SHORT["horizon"],
                           states: list[list[float]] = PERCHING_STATES,
                           duration_guess: float = SHORT["duration_guess"],
                           segments: int = SHORT["segments"], cold_levels: int = SHORT["cold_levels"],
-                          reference: bool = False) -> Path:
+                          reference: bool = False, score: dict | None = None) -> Path:
     """tasks/perching.toml with an absolute platform path and a short horizon, written to `path`;
-    the scoring rule's reference stage off unless `reference` (then `SHORT_REFERENCE`'s screening fit)."""
+    the scoring rule's reference stage off unless `reference` (then `SHORT_REFERENCE`'s screening fit);
+    `score`: other [score] values."""
     text = (TASKS_DIR / "perching.toml").read_text()
     platform = (TASKS_DIR / "glider.toml").resolve()
     text, n1 = re.subn(r'(?m)^platform = ".*"$', f'platform = "{platform}"', text)
@@ -64,7 +65,7 @@ def write_short_task_file(path: Path, horizon: int = SHORT["horizon"],
     text, n10 = re.subn(r"(?m)^(cold_degree|fit_alpha_deg|fit_n_alpha) = .*\n", "", text)
     text, n11 = re.subn(r"(?m)^degree_alpha = \d+", "degree_alpha = 20", text)
     assert (n1, n2, n3, n4, n5, n6, n7, n8, n9, n10, n11) == (1,) * 9 + (3, 1), "tasks/perching.toml changed layout"
-    settings = SHORT_REFERENCE if reference else {"reference": "none"}
+    settings = {**(SHORT_REFERENCE if reference else {"reference": "none"}), **(score or {})}
     for key, value in settings.items():
         text, n = re.subn(rf"(?m)^{key} = [^#\n]*", f"{key} = {value!r}".replace("'", '"'), text)
         assert n == 1, f"tasks/perching.toml has no single '{key}'"

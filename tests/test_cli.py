@@ -84,9 +84,14 @@ def test_evaluate_json(task_file, naca_record):
     assert d["converged"] == [True] * len(PERCHING_STATES) and d["ok"] is True
     assert d["cost"] == pytest.approx(float(np.mean(d["costs"])), rel=1e-12)
     # scored by the rule; its cold-only value is the in-process cold evaluation of the same problem
-    assert d["score"]["phi_cold"] == pytest.approx(naca_record.cost, rel=1e-9)
-    assert d["cost"] == pytest.approx(naca_record.cost, rel=1e-6) and d["mode"] == "score"
-    assert {s["source"] for s in d["score"]["states"]} <= {"glide", "continuation", "homotopy"}
+    assert d["score"]["phi_cold"] == pytest.approx(naca_record.cost, rel=1e-9) and d["mode"] == "score"
+    assert {s["source"] for s in d["score"]["states"]} <= {"glide", "continuation", "homotopy", "refined"}
+    # each state's cost is its winner's, refined to tolerance on a mesh finer than the short task's 12
+    # intervals (issue #37), within the refinement check of its task-mesh candidate
+    for s, cost in zip(d["score"]["states"], d["costs"]):
+        res = s["candidates"][s["winner"]]["resolution"]
+        assert s["verified"] and res["resolved"] and res["local_error_max"] <= 1e-3 and res["mesh"]["intervals"] > 12
+        assert cost == pytest.approx(res["terminal_cost"], rel=1e-12)
     assert d["constraints"]["confidence_mean"] == pytest.approx(naca_record.constraints["confidence_mean"])
     assert d["cpu_s"] > 0
 
@@ -268,9 +273,12 @@ VERIFY_STATE_KEYS = ("local_error_max", "local_error_by_state", "replay_terminal
                      "post_stall_time_fraction")
 
 
-def test_verify_json_on_a_coarse_mesh_fails_with_its_figures(task_file, naca_record):
-    """`codesign verify --json`: the contract's keys; the short mesh is too coarse: exit 1."""
-    p = codesign("verify", "--task", task_file, "--json")
+def test_verify_json_on_a_coarse_mesh_fails_with_its_figures(tmp_path, naca_record):
+    """`codesign verify --json`: the contract's keys; the short mesh is too coarse and, with the
+    refinement's cap at the task mesh itself (`[score] mesh_max_intervals` = its 12 intervals), the
+    rule cannot refine it (issue #37): no state resolved, the task-mesh solutions fail, exit 1."""
+    capped = write_short_task_file(tmp_path / "capped.toml", score={"mesh_max_intervals": 12})
+    p = codesign("verify", "--task", capped, "--json")
     assert p.returncode == 1, p.stderr[-3000:]
     d = json.loads(p.stdout)
     for key in ("task", "design", "states", "phi", "phi_refined", "passed"):
@@ -279,7 +287,8 @@ def test_verify_json_on_a_coarse_mesh_fails_with_its_figures(task_file, naca_rec
     assert len(d["states"]) == 2
     for s in d["states"]:
         assert all(k in s for k in VERIFY_STATE_KEYS) and s["checks"]["local_error"] is False
-    text = codesign("verify", "--task", task_file, "--no-refine")
+        assert s["intervals"] == 12
+    text = codesign("verify", "--task", capped, "--no-refine")
     assert text.returncode == 1 and "FAILED" in text.stdout and "max(1, max_t |x_i(t)|)" in text.stdout
 
 

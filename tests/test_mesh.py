@@ -35,6 +35,24 @@ def test_grading_splits_the_longer_neighbour_and_keeps_a_graded_mesh():
     assert mesh.doubled(r).tolist() == np.repeat(r / 2, 2).tolist()
 
 
+def test_rounding_up_the_count_splits_the_longest_and_keeps_the_grading():
+    r = np.array([0.25, 0.25, 0.5, 0.5, 1.0, 1.0, 1.0, 1.0])
+    n = mesh.graded(np.array([1, 1, 1, 1, 6, 1, 1, 1]), r, 2.0)  # 17 intervals (the test above)
+    up = mesh.rounded_up(n, r, 8)
+    assert up.sum() == 24 and np.all(up >= n)
+    # the 7 added pieces go to the longest pieces first: the unsplit last interval (1.0), then the
+    # halves (0.5) of intervals 2 and 6 and of the new ones, never to interval 4 (1/6)
+    assert up[4] == n[4] and up[7] > n[7]
+    lengths = mesh.split(r, up)
+    assert np.all(np.maximum(lengths[1:] / lengths[:-1], lengths[:-1] / lengths[1:]) <= 2.0 + 1e-12)
+    assert mesh.rounded_up(up, r, 8).tolist() == up.tolist() and mesh.rounded_up(n, r, 1).tolist() == n.tolist()
+    rule = RefinementRule(TOL, 4, 100, multiple=8)
+    e = np.where(np.arange(8) == 4, 0.2, 1e-4)
+    assert len(rule.next_mesh(r, e)) % 8 == 0
+    with pytest.raises(ValueError):
+        mesh.rounded_up(n, r, 0)
+
+
 def _solution(ratios: np.ndarray, duration: float = 2.0) -> OCPSolution:
     """A stand-in solution on a mesh: only its interval lengths matter to the refinement loop."""
     h = np.asarray(ratios) * duration / np.sum(ratios)

@@ -826,6 +826,14 @@ def test_the_neuralfoil_column_shows_its_own_audit():
     assert rundata.unverified(bad)[0] == "state 2: audit failed (local_error; scored before issue #37's mesh refinement)"
     assert rundata.ranked_phi(bad) is None and rundata.final_phi_reference(bad) is None
     assert rundata.final_phi(bad) == 18.0  # the task surrogate's column keeps its number; it never stands in
+    # the report says how many scores predate the rule (none refined to tolerance): never "every ranked
+    # number was refined" over such scores
+    assert not rundata.refined_to_tolerance(good)
+    older = report._marker_lines(set(), [good, bad])[0]
+    assert older.startswith("2 of 2 runs were scored before issue #37's rule") and "refined to tolerance" in older
+    good["score"]["reference"]["unverified"] = []
+    assert rundata.refined_to_tolerance(good)
+    assert report._marker_lines(set(), [good])[0].startswith("Every ranked number is a verified solution")
 
 
 def test_an_unverified_cell_is_listed_with_its_reason_never_ranked(tmp_path):

@@ -13,7 +13,8 @@ equal intervals, `order` being the error's assumed order in the interval length;
 pair of neighbours is brought within a length ratio of `grading` by splitting the longer one
 (a mesh whose interval lengths jump by more lets the solution move its transient onto the
 unrefined neighbour: measured on perching cmaes seed 2, state 3, NOTES "Mesh refinement to
-tolerance"). The sum of the ratios, so the duration's bounds, is unchanged. Only splits: the
+tolerance"); last, the longest pieces are split once more until the interval count is a
+multiple of `multiple` (fewer distinct NLPs to build). The sum of the ratios, so the duration's bounds, is unchanged. Only splits: the
 degree stays the task's (`[ocp] degree`), since the intervals that fail are the start's
 transient, where the control saturates and chatters between its bounds (a non-smooth stretch a
 higher degree does not resolve).
@@ -82,6 +83,20 @@ def graded(counts: np.ndarray, ratios: np.ndarray, grading: float) -> np.ndarray
                 if r[long] / n[long] > limit * (1 + 1e-12):
                     n[long] = int(np.ceil(r[long] / limit * (1 - 1e-12)))
                     changed = True
+    return n
+
+
+def rounded_up(counts: np.ndarray, ratios: np.ndarray, multiple: int) -> np.ndarray:
+    """`counts` with pieces added, one at a time to the interval whose pieces are longest
+    (ratios / counts; the first such), until their sum is a multiple of `multiple` (>= 1).
+    Halving the longest piece of a mesh graded within a factor g >= 2 keeps it graded (its
+    neighbours are no longer than it), so this never undoes `graded`; it only bounds the number
+    of distinct interval counts, hence of NLPs built and of JAX compilations (`MeshOCPs`)."""
+    if multiple < 1:
+        raise ValueError(f"multiple must be >= 1, got {multiple}")
+    n, r = np.array(counts, dtype=int), np.asarray(ratios, dtype=float)
+    while n.sum() % multiple:
+        n[int(np.argmax(r / n))] += 1
     return n
 
 

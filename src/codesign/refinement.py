@@ -32,9 +32,9 @@ from .ocp import OCPSolution
 class RefinementRule:
     """The refinement's numbers: tol, the largest scaled local error an interval may keep
     (`[verify] local_error_max`); passes, the most refined meshes tried (`[score] mesh_passes`);
-    max_intervals, the largest mesh (`[score] mesh_max_intervals`); max_split, order and
-    grading, `codesign.mesh.split_counts` / `graded`'s (`[score] mesh_max_split`, `mesh_order`,
-    `mesh_grading`)."""
+    max_intervals, the largest mesh (`[score] mesh_max_intervals`); max_split, order, grading
+    and multiple, `codesign.mesh.split_counts` / `graded` / `rounded_up`'s (`[score]
+    mesh_max_split`, `mesh_order`, `mesh_grading`, `mesh_interval_multiple`)."""
 
     tol: float
     passes: int
@@ -42,11 +42,13 @@ class RefinementRule:
     max_split: int = 12
     order: float = 2.5
     grading: float = 2.0
+    multiple: int = 1
 
     def next_mesh(self, ratios: np.ndarray, errors: np.ndarray) -> np.ndarray:
         """The mesh after one pass over interval errors `errors` (M,)."""
         counts = meshes.split_counts(errors, self.tol, self.order, self.max_split)
-        return meshes.split(ratios, meshes.graded(counts, ratios, self.grading))
+        counts = meshes.graded(counts, ratios, self.grading)
+        return meshes.split(ratios, meshes.rounded_up(counts, ratios, self.multiple))
 
 
 @dataclass

@@ -27,7 +27,7 @@ from . import figures
 from .resolution import resolved_pairs
 from .rundata import (BUDGET_FRACTIONS, DETERMINISTIC, HEAD_TO_HEAD, TARGET_LEVELS, TASKS, band_epsilon, best_at_fractions,
                       final_phi, final_phi_reference, fixed_targets, ranked_objective, fmt, generalisation_frame, head_to_head,
-                      load_bench, load_runs, reference_marked, reference_threshold, unverified,
+                      load_bench, load_runs, ranked_stage, reference_marked, reference_threshold, refined_to_tolerance, unverified,
                       paper_numbers, rank_tables, reference_audit, reference_stage, score_states, ranked_band, refined_tried, resolution_counts, run_winning_sources, runs_frame,
                       seed_stats, standalone_gap, strategies_in, tasks_in, time_to_target, to_float, verify_states,
                       verify_summary, verify_threshold, winning_sources, worst_local_error)
@@ -473,7 +473,7 @@ def _cost_table_lines(out: Path, runs: list[dict[str, Any]], paper: dict[str, di
     L.append("")
     gap = "[paper_gap.md](paper_gap.md)" if (out / "paper_gap.md").is_file() else "paper_gap.md"
     L += [f"[{i}] {n.replace('paper_gap.md', gap)}." for i, n in enumerate(notes, 1)]
-    return L + ([""] if notes else []) + _marker_lines(marks) + _band_note(runs) + _rank_lines(ranks, runs) + \
+    return L + ([""] if notes else []) + _marker_lines(marks, runs) + _band_note(runs) + _rank_lines(ranks, runs) + \
         _ranking_lines(runs)
 
 
@@ -577,12 +577,23 @@ def _ranking_lines(runs: list[dict[str, Any]]) -> list[str]:
     return L
 
 
-def _marker_lines(marks: set[str]) -> list[str]:
-    """What the ranked cells' verdict and the gap column's mark mean (only those the table uses)."""
-    L = ["Every ranked number is a verified solution of the continuous problem under NeuralFoil: each state's "
-         "winner was refined to tolerance and passed its audit (local error, open-loop replay, the continued 2x "
-         "refinement, all with NeuralFoil as the wing; README \"Scoring rule\"). The audit of the same designs "
-         "under the task surrogate (its fit along the path among the checks) is in the Verification section."]
+def _marker_lines(marks: set[str], runs: list[dict[str, Any]]) -> list[str]:
+    """What the ranked cells' verdict and the gap column's mark mean (only those the table uses),
+    and how many runs' scores predate issue #37's refinement to tolerance."""
+    scored = [r for r in runs if r.get("status") == "complete" and r.get("feasible") and ranked_stage(r)]
+    older = [r for r in scored if not refined_to_tolerance(r)]
+    if not older:
+        L = ["Every ranked number is a verified solution of the continuous problem under NeuralFoil: each state's "
+             "winner was refined to tolerance and passed its audit (local error, open-loop replay, the continued 2x "
+             "refinement, all with NeuralFoil as the wing; README \"Scoring rule\")."]
+    else:
+        L = [f"{len(older)} of {len(scored)} runs were scored before issue #37's rule (their `score.json` says which "
+             "rule): their winners were audited on the task mesh but never refined to tolerance, and a state whose "
+             "audit failed now leaves the run unranked. A ranked number of such a run passed that audit (local "
+             "error, open-loop replay, the 2x check, with NeuralFoil as the wing) on the task mesh; `codesign "
+             "rescore` scores them by the current rule."]
+    L[-1] += (" The audit of the same designs under the task surrogate (its fit along the path among the checks) "
+              "is in the Verification section.")
     if MARK_UNRESOLVED in marks:
         L.append(f"'({MARK_UNRESOLVED}: state k, ...)': a state of that run has no candidate that passed its audit "
                  "after refinement (the reason is its lowest-objective candidate's): the run has no ranked Phi, is "

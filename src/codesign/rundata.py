@@ -250,6 +250,12 @@ def unverified(r: dict[str, Any]) -> list[str]:
     return out
 
 
+def refined_to_tolerance(r: dict[str, Any]) -> bool:
+    """Whether the run's ranked stage was scored by issue #37's rule (its winners refined to
+    tolerance; such a score records its unverified states, an older one does not)."""
+    return "unverified" in (ranked_stage(r) or {})
+
+
 def mean_objective(record: dict[str, Any] | None) -> float | None:
     """The mean over the states of a saved record's OCP objective (None unless every state has one)."""
     values = [to_float(s.get("objective")) for s in (record or {}).get("states") or []]

@@ -33,7 +33,7 @@ solves by the same rule, refined and audited under NeuralFoil.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -471,7 +471,8 @@ class Scorer:
         """The task's mesh refinement to tolerance (`[verify] local_error_max`, `[score] mesh_*`)."""
         sp = self.task.score
         return RefinementRule(self.task.verify.local_error_max, sp.mesh_passes, sp.mesh_max_intervals,
-                              sp.mesh_max_split, sp.mesh_order, sp.mesh_grading)
+                              sp.mesh_max_split, sp.mesh_order, sp.mesh_grading,
+                              sp.mesh_interval_multiple)
 
     def _pick(self, index: int, psi: np.ndarray, W: np.ndarray | None, cands: list[Candidate],
               model: str = "task") -> StateScore:
@@ -520,13 +521,14 @@ class Scorer:
             if len(distinct([c for c in state.candidates if c.solution.success] + [new], rtol=1e-6)) > \
                     len(distinct([c for c in state.candidates if c.solution.success], rtol=1e-6)):
                 note["added"] = True
-                cands = state.candidates + [new]
                 if back.objective < state.candidates[state.winner].solution.objective:
-                    for c in cands:  # the rule's pick again, from scratch: the lowest objectives audited first
-                        c.audited, c.passed, c.checks, c.resolved, c.resolution, c.same_as = False, None, {}, None, None, None
-                    state = self._pick(index, psi, W, cands)
+                    # the rule's pick again, from scratch (the lowest objectives audited first), on
+                    # fresh copies: the state given is left as it was
+                    fresh = [replace(c, audited=False, passed=None, checks={}, resolved=None, resolution=None,
+                                     same_as=None) for c in state.candidates]
+                    state = self._pick(index, psi, W, fresh + [new])
                 else:
-                    state.candidates = cands
+                    state = replace(state, candidates=state.candidates + [new])
         state.refined = note
         return state
 

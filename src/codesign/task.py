@@ -135,7 +135,8 @@ class ScoreSpec:
     candidate is refined until each interval's local error is within `[verify] local_error_max`:
     at most mesh_passes refined meshes of at most mesh_max_intervals intervals, a failing interval
     split into up to mesh_max_split pieces by its error's assumed order mesh_order, neighbours
-    within a length ratio of mesh_grading. A candidate that does not resolve cannot win."""
+    within a length ratio of mesh_grading, the interval count rounded up to a multiple of
+    mesh_interval_multiple. A candidate that does not resolve cannot win."""
 
     homotopy_steps: int = 8
     verify_candidates: int = 3
@@ -154,6 +155,7 @@ class ScoreSpec:
     mesh_max_split: int = 12
     mesh_order: float = 2.5
     mesh_grading: float = 2.0
+    mesh_interval_multiple: int = 8
 
     @property
     def uses_reference(self) -> bool:
@@ -348,7 +350,8 @@ SCORE_KEYS = {"homotopy_steps": Key("int", least=0), "verify_candidates": Key("i
               "reference_max_cpu_time": _POS, "refined_candidates": Key("bool"),
               "band_objective_rtol": Key("number", least=0),
               "mesh_passes": Key("int", least=0), "mesh_max_intervals": Key("int", least=2),
-              "mesh_max_split": Key("int", least=2), "mesh_order": _POS, "mesh_grading": Key("number", least=1)}
+              "mesh_max_split": Key("int", least=2), "mesh_order": _POS, "mesh_grading": Key("number", least=1),
+              "mesh_interval_multiple": Key("int", least=1)}
 VALIDATION_KEYS = {"states": Key("states", length=N_STATES)}
 #: every section of a task file: (schema, required)
 TASK_SECTIONS: dict[str, tuple[dict[str, Key], bool]] = {

@@ -36,6 +36,7 @@ def validation_key(design: list[float], task: Any) -> str:
     blob = json.dumps([design, task.validation_states, task.fingerprint(), sp.homotopy_steps, sp.verify_candidates]
                       # issue #37's refinement to tolerance is part of the rule: a score made without it is stale
                       + [sp.mesh_passes, sp.mesh_max_intervals, sp.mesh_max_split, sp.mesh_order, sp.mesh_grading,
+                         sp.mesh_interval_multiple,
                          task.verify.local_error_max, task.verify.replay_change_max, task.verify.refinement_change_max])
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
