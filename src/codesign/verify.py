@@ -426,7 +426,9 @@ def refined_task(task: Task, refinement: str = "segments") -> Task:
         if o.transcription != "radau":
             raise ValueError(f"a degree refinement needs transcription = \"radau\", got {o.transcription!r}")
         return task.with_overrides(degree=o.degree + RADAU_REFINED_DEGREE_STEP, cold_degree=0, **common)
-    return task.with_overrides(segments=2 * o.segments, **common)
+    # the refinement's cap is the task's own (its check's mesh is never refined to tolerance itself)
+    cap = max(task.score.mesh_max_intervals, 2 * o.horizon * o.segments)
+    return task.with_overrides(segments=2 * o.segments, mesh_max_intervals=cap, **common)
 
 
 def refined_mesh(task: Task, refinement: str = "segments") -> dict[str, Any]:

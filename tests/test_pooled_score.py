@@ -1,0 +1,117 @@
+"""The bench's pooled score (codesign.rescore) on a two-cell bench of the short task: every other
+cell's final solutions as candidates, refusals before any work, the pool key, cell selection."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+from conftest import SHORT, short_perching, write_short_task_file
+
+from codesign import journal, rescore, runner
+
+
+@pytest.fixture(scope="module")
+def tiny_bench(tmp_path_factory, short_evaluator):
+    """Two finished cells of a short-task bench: fixed and a 6-evaluation CMA-ES."""
+    out = tmp_path_factory.mktemp("bench")
+    for name, budget, opts in (("fixed", 5.0, {}), ("cmaes", 10.0, dict(popsize=4, sigma0=0.05))):
+        runner.run(name, "perching", budget, 0, out / "runs" / "perching" / name / "seed0",
+                   evaluator=short_evaluator, audit_final=False, **opts)
+    return out
+
+
+def test_pooled_score_tries_every_other_cell(tiny_bench, tmp_path):
+    out = tmp_path / "b"
+    shutil.copytree(tiny_bench, out)
+    lines = rescore.rescore_bench(out, overrides=SHORT, log=None)
+    assert [r["error"] for r in lines] == [None, None]
+    for name, other in (("fixed", "cmaes"), ("cmaes", "fixed")):
+        d = json.loads((out / "runs" / "perching" / name / "seed0" / rescore.SCORE).read_text())
+        res = json.loads((out / "runs" / "perching" / name / "seed0" / runner.RESULT).read_text())
+        assert d["pool"] == [f"pool:perching/{other}/seed0"]
+        assert d["phi_run"] == res["phi"] and d["phi_standalone"] == res["score"]["phi_standalone"]
+        for s in d["score"]["states"]:
+            assert [c["source"] for c in s["candidates"]][:2] == ["run", f"pool:perching/{other}/seed0"]
+            assert {c["source"] for c in s["candidates"][2:]} <= {"refined"}
+        assert d["verify"]["mesh"]["intervals"] == 12 and d["final_record"]["trajectories"]
+        design, sols, _, _ = rescore.scored_solutions(out / "runs" / "perching" / name / "seed0")
+        assert [s.terminal_cost for s in sols] == pytest.approx(d["final_record"]["costs"], rel=1e-12)
+    again = rescore.rescore_bench(out, overrides=SHORT, log=None)  # same data: kept, not re-solved
+    assert all(r.get("kept") for r in again)
+
+
+def test_pooled_score_refuses_missing_data(tiny_bench, tmp_path):
+    out = tmp_path / "b"
+    shutil.copytree(tiny_bench, out)
+    (out / "runs" / "perching" / "cmaes" / "seed0" / runner.FINAL_SOLUTIONS).unlink()
+    with pytest.raises(FileNotFoundError, match="final_solutions.npz"):
+        rescore.rescore_bench(out, overrides=SHORT, log=None)
+    assert not list(out.glob("runs/*/*/*/score.json"))  # refused before anything was written
+    empty = tmp_path / "empty"
+    (empty / "runs").mkdir(parents=True)
+    with pytest.raises(FileNotFoundError, match="no finished run"):
+        rescore.rescore_bench(empty, log=None)
+
+
+def test_pooled_score_refuses_a_changed_task(tiny_bench, tmp_path):
+    out = tmp_path / "b"
+    shutil.copytree(tiny_bench, out)
+    lines = rescore.rescore_bench(out, overrides={**SHORT, "horizon": 5, "duration_guess": 0.3}, log=None)
+    assert all("changed since this run" in (r["error"] or "") for r in lines)
+    assert short_perching().fingerprint() != short_perching(horizon=5, duration_guess=0.3).fingerprint()
+
+
+@pytest.mark.slow
+def test_pooled_score_under_neuralfoil(tiny_bench, tmp_path):
+    """`codesign rescore` with the reference stage: score.json carries Phi under NeuralFoil beside
+    the task surrogate's and their gap, the reference winners are saved, and a changed rule key
+    (an override) makes the scores stale."""
+    from conftest import SHORT_REFERENCE
+
+    out = tmp_path / "b"
+    shutil.copytree(tiny_bench, out)
+    over = {**SHORT, **SHORT_REFERENCE}
+    lines = rescore.rescore_bench(out, overrides=over, log=None, refine=False)
+    assert [r["error"] for r in lines] == [None, None] and all(r["phi_reference"] is not None for r in lines)
+    for name in ("fixed", "cmaes"):
+        cell = out / "runs" / "perching" / name / "seed0"
+        d = json.loads((cell / rescore.SCORE).read_text())
+        assert d["phi_reference"] == pytest.approx(d["score"]["phi_reference"])
+        assert d["reference_gap"] == pytest.approx(d["phi_reference"] / d["phi"] - 1)
+        sols = journal.load_solutions(cell / rescore.SCORED_REFERENCE)
+        assert np.mean([s.terminal_cost for s in sols]) == pytest.approx(d["phi_reference"], rel=1e-12)
+    assert all(r.get("kept") for r in rescore.rescore_bench(out, overrides=over, log=None, refine=False))
+    changed = rescore.rescore_bench(out, overrides={**over, "reference_solves": 1}, log=None, refine=False)
+    assert not any(r.get("kept") for r in changed)
+
+
+def test_the_pool_key_follows_the_task_values_not_its_comments(tmp_path):
+    """A score.json is kept while its pool_key matches: a comment edited in the task file keeps
+    the key (and every score), a value of the rule changes it."""
+    from codesign.rescore import pool_key
+
+    text = write_short_task_file(tmp_path / "a.toml").read_text()
+    (tmp_path / "b.toml").write_text(text.replace("[score]", "# a comment\n[score]\n# another", 1))
+    (tmp_path / "c.toml").write_text(text.replace("reference_solves = 3", "reference_solves = 2", 1))
+    assert "reference_solves = 3" in text
+    keys = [pool_key([], str(tmp_path / f"{n}.toml")) for n in "abc"]
+    assert keys[0] == keys[1] != keys[2]
+    assert pool_key([], str(tmp_path / "a.toml"), refine=False) != keys[0]
+
+
+def test_cells_are_selected_by_task_strategy_and_seed(tmp_path):
+    """`codesign rescore --cell`: task/strategy takes every seed, task/strategy/seedK one; a
+    selector that matches nothing is refused before any work, naming it."""
+    from codesign.rescore import select_cells
+
+    cells = [tmp_path / "runs" / t / s / f"seed{k}" for t, s, k in
+             [("landing", "cmaes", 0), ("landing", "cmaes", 1), ("landing", "fixed", 0), ("perching", "nested", 0)]]
+    assert select_cells(cells, None) == cells
+    assert select_cells(cells, ["landing/cmaes"]) == cells[:2]
+    assert select_cells(cells, ["perching/nested/seed0", "landing/fixed"]) == [cells[2], cells[3]]
+    # a prefix of a strategy's name is no match
+    with pytest.raises(ValueError, match="--cell landing/cma: no finished cell matches"):
+        select_cells(cells, ["landing/cma"])
