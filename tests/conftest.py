@@ -7,6 +7,7 @@ the short tasks keep duration_guess / N = 0.03 s, close to the full task's 0.04 
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 
@@ -27,7 +28,11 @@ PERCHING_STATES = [[-8.5, 1.0, 0.0, 0.0, 6.0, 3.0, 0.0], [-10.0, 0.0, 0.0, 0.0, 
 #: short mesh's numbers and CPU are those every test here was written against).
 SHORT = dict(horizon=6, segments=2, uniform_steps=True, cold_levels=2, initial_states=PERCHING_STATES,
              duration_guess=0.36, start_steps=[], reference="none", transcription="hermite-simpson",
-             cold_degree=0, fit_alpha_deg=0.0, fit_n_alpha=0, degree_alpha=20)
+             cold_degree=0, fit_alpha_deg=0.0, fit_n_alpha=0, degree_alpha=20,
+             # issue #25's refined candidates (a 2x solve and its coarsening per state) only where they
+             # are tested (test_scoring's scorer): every scored state of the short task is refined to
+             # tolerance since issue #37, 37.5 against 47.6 CPU s for a far design's score without them
+             refined_candidates=False)
 #: The scoring rule's reference stage on the short task (tests that exercise it): NeuralFoil itself
 #: for the final solves, a small screening fit (its degree only ranks the starts).
 SHORT_REFERENCE = dict(reference="neuralfoil", screen_degree_alpha=40, screen_degree_re=12, screen_n_alpha=64,
@@ -48,7 +53,7 @@ def write_short_task_file(path: Path, horizon: int = SHORT["horizon"],
                           reference: bool = False, score: dict | None = None) -> Path:
     """tasks/perching.toml with an absolute platform path and a short horizon, written to `path`;
     the scoring rule's reference stage off unless `reference` (then `SHORT_REFERENCE`'s screening fit);
-    `score`: other [score] values."""
+    issue #25's refined candidates off, as in `SHORT`; `score`: other [score] values."""
     text = (TASKS_DIR / "perching.toml").read_text()
     platform = (TASKS_DIR / "glider.toml").resolve()
     text, n1 = re.subn(r'(?m)^platform = ".*"$', f'platform = "{platform}"', text)
@@ -65,9 +70,11 @@ def write_short_task_file(path: Path, horizon: int = SHORT["horizon"],
     text, n10 = re.subn(r"(?m)^(cold_degree|fit_alpha_deg|fit_n_alpha) = .*\n", "", text)
     text, n11 = re.subn(r"(?m)^degree_alpha = \d+", "degree_alpha = 20", text)
     assert (n1, n2, n3, n4, n5, n6, n7, n8, n9, n10, n11) == (1,) * 9 + (3, 1), "tasks/perching.toml changed layout"
-    settings = {**(SHORT_REFERENCE if reference else {"reference": "none"}), **(score or {})}
+    settings = {**(SHORT_REFERENCE if reference else {"reference": "none"}), "refined_candidates": False,
+                **(score or {})}
     for key, value in settings.items():
-        text, n = re.subn(rf"(?m)^{key} = [^#\n]*", f"{key} = {value!r}".replace("'", '"'), text)
+        toml = json.dumps(value) if isinstance(value, bool) else repr(value).replace("'", '"')
+        text, n = re.subn(rf"(?m)^{key} = [^#\n]*", f"{key} = {toml}", text)
         assert n == 1, f"tasks/perching.toml has no single '{key}'"
     path.write_text(text)
     return path

@@ -10,8 +10,11 @@ from codesign.scoring import COLD, STANDALONE, Scorer, homotopy_designs
 
 
 @pytest.fixture(scope="module")
-def scorer(short_evaluator):
-    return Scorer(short_evaluator)
+def scorer(short_task):
+    """The rule with its refined candidates on (issue #25; the short task leaves them off)."""
+    from codesign.evaluator import Evaluator
+
+    return Scorer(Evaluator(short_task.with_overrides(refined_candidates=True)))
 
 
 @pytest.fixture(scope="module")
@@ -50,9 +53,20 @@ def _check_rule(state, verify_candidates):
 
 
 @pytest.fixture(scope="module")
-def far_score(scorer, far_design):
-    """The far design scored by the rule on the short task (no reference stage)."""
-    return scorer.score(far_design)
+def far_progress() -> list[str]:
+    """The progress lines the far design's score printed (`far_score`)."""
+    return []
+
+
+@pytest.fixture(scope="module")
+def far_score(scorer, far_design, far_progress):
+    """The far design scored by the rule on the short task (no reference stage), its progress
+    lines kept in `far_progress`."""
+    scorer.progress = far_progress.append
+    try:
+        return scorer.score(far_design)
+    finally:
+        scorer.progress = None
 
 
 def test_score_follows_the_rule(far_score, far_design, short_evaluator):
@@ -134,11 +148,10 @@ def test_a_design_outside_the_box_is_refused_before_any_solve(scorer):
         scorer.score(d)
 
 
-def test_progress_lines_name_each_state_as_it_is_decided(short_evaluator, far_design):
+def test_progress_lines_name_each_state_as_it_is_decided(far_score, far_progress, short_evaluator):
     """`Scorer(progress=...)` (what `codesign evaluate` shows on a terminal): one line after
     the homotopy, then one per state in order with its cost, source and audit."""
-    lines: list[str] = []
-    score = Scorer(short_evaluator, progress=lines.append).score(far_design)
+    lines, score = far_progress, far_score
     n = short_evaluator.task.n_states
     assert lines[0].startswith("design homotopy from NACA 4412: ") and len(lines) == 1 + n
     for i, (line, s) in enumerate(zip(lines[1:], score.states)):

@@ -225,7 +225,8 @@ def _verify_text(r, label: str) -> str:
         worst = max(s.local_error_by_state, key=s.local_error_by_state.get) if s.local_error_by_state else "?"
         se = s.surrogate_errors
         lines += [
-            f"  state {s.index + 1}: {'passed' if s.passed else 'FAILED ' + ', '.join(k for k, ok in s.checks.items() if not ok)}",
+            f"  state {s.index + 1}: {'passed' if s.passed else 'FAILED ' + ', '.join(k for k, ok in s.checks.items() if not ok)}"
+            f" (on {s.intervals} intervals)",
             f"    local error max {fmt(s.local_error_max)} (<= {t['local_error_max']:g}; worst in {worst}, "
             f"interval {s.local_error_worst_interval}, h {fmt(s.local_error_worst_h, '.4f')} s)",
             f"    terminal cost {fmt(s.terminal_cost, '.4f')}; open-loop replay {fmt(s.replay_terminal_cost, '.4f')} "
