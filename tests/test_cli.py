@@ -132,10 +132,12 @@ def test_evaluate_design_file(task_file, tmp_path, short_evaluator, perturbed_de
     assert "Traceback" not in p.stderr
     assert len(re.findall(r"^  state \d+: cost", p.stdout, flags=re.M)) == len(PERCHING_STATES)
     assert "all converged: True" in p.stdout
-    rec = short_evaluator.evaluate(perturbed_design)
+    # the rule's score of THAT design (its winners refined to tolerance, issue #37), in process
+    from codesign.scoring import Scorer
+    rec = Scorer(short_evaluator).score(perturbed_design, reference=False)
     naca = short_evaluator.evaluate(geometry.NACA4412)
-    assert rec.ok and abs(rec.cost - naca.cost) > 1e-2  # the design matters
-    assert phi_from_text(p.stdout) == pytest.approx(rec.cost, abs=6e-5)  # printed with 4 decimals
+    assert abs(rec.phi - naca.cost) > 1e-2  # the design matters
+    assert phi_from_text(p.stdout) == pytest.approx(rec.phi, abs=6e-5)  # printed with 4 decimals
 
 
 @pytest.mark.parametrize("content, fragment", [
