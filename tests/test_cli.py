@@ -231,8 +231,10 @@ def test_strategies_lists_fixed():
 def test_report_from_runner_output(tmp_path, short_evaluator, naca_record):
     run_dir = tmp_path / "runs" / "perching" / "fixed" / "seed0"
     res = runner.run("fixed", "perching", 20.0, 0, run_dir, evaluator=short_evaluator)
-    # the re-score re-solves from the run's own (cold) solution too: the same optimum
-    assert res.final is not None and res.final.cost == pytest.approx(naca_record.cost, rel=1e-6)
+    # the run's final score is the rule's (its winners refined to tolerance, issue #37)
+    from codesign.scoring import Scorer
+    ruled = Scorer(short_evaluator).score(geometry.NACA4412, reference=False)
+    assert res.final is not None and res.final.cost == pytest.approx(ruled.phi, rel=1e-6)
     refused = codesign("report", "--out", tmp_path)  # a complete run without its pooled score
     assert_clean_error(refused, "score.json", "codesign rescore --out")
     rescore.rescore_bench(tmp_path, overrides=SHORT, log=None, refine=False)
@@ -247,16 +249,19 @@ def test_report_from_runner_output(tmp_path, short_evaluator, naca_record):
     cells = [c.strip() for c in row.strip("|").split("|")]
     # perching (ours): the short task scores without the reference stage, so its NeuralFoil number is
     # missing and marked; the short test mesh is deliberately coarse, so its audit fails and says so
-    assert cells[1] == "n/a (verify FAILED) (not scored under NeuralFoil)"
-    assert cells[2:4] == [f"{naca_record.cost:.2f}", "n/a"]  # the task surrogate's Phi, no gap
+    # perching (ours, NeuralFoil): the short task scores without the reference stage, so there is no
+    # ranked number; the cell carries no other verdict (issue #37: the audits are the Verification section's)
+    assert cells[1] == "n/a"
+    assert cells[2:4] == [f"{ruled.phi:.2f}", "n/a"]  # the task surrogate's Phi, no gap
     result = json.loads((run_dir / "result.json").read_text())
-    assert result["verify"]["passed"] is False and (run_dir / "final_solutions.npz").is_file()
+    # the run's audit is of the rule's winners, refined to tolerance: it passes on the coarse short mesh
+    assert result["verify"]["passed"] is True and (run_dir / "final_solutions.npz").is_file()
     assert cells[4] == "19.06"                     # perching (paper)
     assert cells[5] == "not run"                   # landing (ours)
     assert (tmp_path / "results.csv").is_file() and (tmp_path / "evaluations.csv").is_file()
     gen = text.split("## Generalisation")[1].split("\n## ")[0]
-    # the short mesh's audit fails on the validation states too, and the row says so
-    assert f"| fixed | {fmt(naca_record.cost)} | {fmt(lines[0]['phi'])} (1 unverified) | +0.00% | +0.00% |" in gen
+    # the validation states' winners are refined to tolerance too (issue #37): verified, no mark
+    assert f"| fixed | {fmt(naca_record.cost)} | {fmt(lines[0]['phi'])} | +0.00% | +0.00% |" in gen
     for fig in ("convergence_perching.png", "trajectories_perching.png", "airfoils_perching.png"):
         assert (tmp_path / fig).stat().st_size > 0
 
