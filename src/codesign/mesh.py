@@ -14,10 +14,10 @@ pair of neighbours is brought within a length ratio of `grading` by splitting th
 (a mesh whose interval lengths jump by more lets the solution move its transient onto the
 unrefined neighbour: measured on perching cmaes seed 2, state 3, NOTES "Mesh refinement to
 tolerance"); last, the longest pieces are split once more until the interval count is a
-multiple of `multiple` (fewer distinct NLPs to build). The sum of the ratios, so the duration's bounds, is unchanged. Only splits: the
-degree stays the task's (`[ocp] degree`), since the intervals that fail are the start's
-transient, where the control saturates and chatters between its bounds (a non-smooth stretch a
-higher degree does not resolve).
+multiple of `multiple` (fewer distinct NLPs to build). The sum of the ratios, so the duration's
+bounds, is unchanged. Only splits: the degree stays the task's (`[ocp] degree`), since the
+intervals that fail are the start's transient, where the control saturates and chatters between
+its bounds (a non-smooth stretch a higher degree does not resolve).
 
 `MeshOCPs` holds the NLPs a task's refined solves need: the task mesh's own and one NLP per
 interval count whose ratios are parameters (`GliderOCP(task, intervals=M)`), so a new mesh of a

@@ -238,7 +238,7 @@ def unverified(r: dict[str, Any]) -> list[str]:
     stage = ranked_stage(r)
     if not stage or r.get("status") != "complete" or not r.get("feasible"):
         return []
-    if "unverified" in stage:
+    if refined_to_tolerance(r):
         return [str(x) for x in stage.get("unverified") or []]
     out = []
     for st in [s for s in stage.get("states") or [] if isinstance(s, dict)]:
