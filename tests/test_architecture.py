@@ -61,7 +61,7 @@ def reachable(module: str) -> set[str]:
 SOLVER_SIDE = {"codesign.ocp", "codesign.model_ocp", "codesign.sensitivity", "codesign.evaluator"}
 HARNESS = {"codesign.runner", "codesign.bench", "codesign.cli", "codesign.executor",
            "codesign.dask_executor", "codesign.journal", "codesign.report", "codesign.figures",
-           "codesign.rescore", "codesign.validation"}
+           "codesign.rescore", "codesign.validation", "codesign.store"}
 
 RULES = [
     # (modules, what they must never reach, why)

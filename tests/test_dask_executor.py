@@ -191,3 +191,40 @@ def test_runner_sends_every_evaluation_to_the_cluster(cluster, short_evaluator, 
     assert d["executor"] == "dask" and d["phi"] == pytest.approx(local.summary()["phi"], rel=1e-9)
     eval_cpu = sum(float(r["eval_cpu_s"]) for r in csv.DictReader(open(tmp_path / "dask" / "trace.csv")))
     assert 0.8 * eval_cpu <= res.cpu_used_s <= 2.0 * eval_cpu + 1.0
+
+
+@pytest.mark.slow
+def test_bench_on_the_cluster_scores_as_the_process_pool(cluster, tmp_path, monkeypatch):
+    """Issue #38, item 3: `bench --executor dask` sends the runs, the pooled scores and the
+    validations to the cluster; the same runs scored from scratch by the process pool give the
+    same score.json and validation.json files apart from times; run again, nothing is dispatched
+    and the progress lines say so."""
+    import shutil
+
+    from conftest import SHORT
+
+    from codesign import bench, rescore, store, validation
+
+    monkeypatch.setattr(bench, "QUICK_OVERRIDES", dict(SHORT))
+    kw = dict(budget_cpu_s=4.0, tasks=["perching"], strategies=["fixed", "cmaes"], quick=True, seeds=1,
+              executor="dask", scheduler=cluster.scheduler_address)
+    logs: list[str] = []
+    s = bench.bench(tmp_path / "dask", log=logs.append, **kw)
+    assert [c["status"] for c in s["cells"]] == ["done", "done"], s["cells"]
+    assert any("sent to the Dask cluster" in m for m in logs) and set(s["parts"]) == {"runs", "scoring", "validation"}
+    local = tmp_path / "local"
+    shutil.copytree(tmp_path / "dask" / "runs", local / "runs",
+                    ignore=shutil.ignore_patterns("score.json", "scored_*.npz", "validation.json"))
+    rescore.rescore_bench(local, jobs=2, overrides=SHORT, log=None)
+    validation.validate_bench(local, jobs=2, overrides=SHORT, log=None)
+    for cell in ("fixed", "cmaes"):
+        for name in ("score.json", "validation.json"):
+            a, b = (json.loads((d / "runs" / "perching" / cell / "seed0" / name).read_text())
+                    for d in (tmp_path / "dask", local))
+            assert store.content(a) == store.content(b), (cell, name)
+    again: list[str] = []
+    s2 = bench.bench(tmp_path / "dask", log=again.append, **kw)
+    assert [c["status"] for c in s2["cells"]] == ["skipped", "skipped"]
+    assert any("not dispatched" in m and "[bench]" in m for m in again)
+    assert any("not dispatched" in m and "[rescore]" in m for m in again)
+    assert not any("sent to the Dask cluster" in m for m in again)

@@ -88,18 +88,67 @@ def test_pooled_score_under_neuralfoil(tiny_bench, tmp_path):
     assert not any(r.get("kept") for r in changed)
 
 
-def test_the_pool_key_follows_the_task_values_not_its_comments(tmp_path):
-    """A score.json is kept while its pool_key matches: a comment edited in the task file keeps
-    the key (and every score), a value of the rule changes it."""
-    from codesign.rescore import pool_key
+def test_the_inputs_key_follows_the_task_values_not_its_comments(tmp_path):
+    """A score.json is kept while its inputs_key matches: a comment edited in the task file keeps
+    the key (and every score), a value of the rule changes it, and so does a new pool member."""
+    from codesign.rescore import inputs_key
+    from codesign.task import load_task
 
     text = write_short_task_file(tmp_path / "a.toml").read_text()
     (tmp_path / "b.toml").write_text(text.replace("[score]", "# a comment\n[score]\n# another", 1))
     (tmp_path / "c.toml").write_text(text.replace("reference_solves = 3", "reference_solves = 2", 1))
     assert "reference_solves = 3" in text
-    keys = [pool_key([], str(tmp_path / f"{n}.toml")) for n in "abc"]
+    design = np.zeros(18)
+    keys = [inputs_key(load_task(str(tmp_path / f"{n}.toml")), design, [], []) for n in "abc"]
     assert keys[0] == keys[1] != keys[2]
-    assert pool_key([], str(tmp_path / "a.toml"), refine=False) != keys[0]
+    a = load_task(str(tmp_path / "a.toml"))
+    assert inputs_key(a, design, [], [], refine=False) != keys[0]
+    assert inputs_key(a, design + 1e-12, [], []) != keys[0]
+    assert inputs_key(a, design, [], [("pool:perching/x/seed0", [None])]) != keys[0]
+
+
+@pytest.fixture(scope="module")
+def third_cell(tmp_path_factory, short_evaluator):
+    """A third cell for the tiny bench (CMA-ES, seed 1), run apart."""
+    out = tmp_path_factory.mktemp("third") / "seed1"
+    runner.run("cmaes", "perching", 10.0, 1, out, evaluator=short_evaluator, audit_final=False, popsize=4, sigma0=0.05)
+    return out
+
+
+def _runs_only(src, dst):
+    """A copy of a bench's runs without their scores or store: what a from-scratch score starts from."""
+    shutil.copytree(src / "runs", dst / "runs", ignore=shutil.ignore_patterns(rescore.SCORE, "scored_*.npz"))
+
+
+@pytest.mark.slow
+def test_incremental_scoring_gives_the_from_scratch_scores(tiny_bench, third_cell, tmp_path):
+    """Issue #38: two cells scored, a third added and the bench re-scored through the store give
+    the score.json files (apart from times) and winners that the three cells scored from scratch
+    give; the increment solves only what is new."""
+    from codesign import store
+
+    inc = tmp_path / "inc"
+    shutil.copytree(tiny_bench, inc)
+    first = rescore.rescore_bench(inc, overrides=SHORT, log=None)
+    assert [r["error"] for r in first] == [None, None]
+    shutil.copytree(third_cell, inc / "runs" / "perching" / "cmaes" / "seed1")
+    logs: list[str] = []
+    added = rescore.rescore_bench(inc, overrides=SHORT, log=logs.append)
+    assert [r["error"] for r in added] == [None, None, None] and not any(r.get("kept") for r in added)
+    scratch = tmp_path / "scratch"
+    _runs_only(inc, scratch)
+    fresh = rescore.rescore_bench(scratch, overrides=SHORT, log=None)
+    for cell in ("fixed/seed0", "cmaes/seed0", "cmaes/seed1"):
+        a, b = (json.loads((d / "runs" / "perching" / cell / rescore.SCORE).read_text()) for d in (inc, scratch))
+        assert store.content(a) == store.content(b), cell
+        sa, sb = (journal.load_solutions(d / "runs" / "perching" / cell / rescore.SCORED_SOLUTIONS) for d in (inc, scratch))
+        assert all(np.array_equal(x.primal, y.primal) for x, y in zip(sa, sb))
+    # the increment: the old cells' solves came from the store, a fraction of a from-scratch score's
+    old = {r["cell"]: r["store"] for r in added}
+    new = {r["cell"]: r["store"] for r in fresh}
+    for cell in ("perching/fixed/seed0", "perching/cmaes/seed0"):
+        assert old[cell]["hits"] > 0 and old[cell]["misses"] < new[cell]["misses"], (old[cell], new[cell])
+    assert any("from the store" in m for m in logs)
 
 
 def test_cells_are_selected_by_task_strategy_and_seed(tmp_path):

@@ -19,7 +19,7 @@ from codesign import geometry, journal, runner
 from codesign import strategies as strat
 from codesign.ocp import WarmStop
 
-from conftest import write_short_task_file
+from conftest import SHORT, write_short_task_file
 
 CMAES = dict(popsize=4)
 #: CPU s a run may spend outside its evaluations between a budget check and the next row.
@@ -467,3 +467,31 @@ def test_a_strategy_may_search_with_a_finer_surrogate(tmp_path, short_evaluator,
         runner.run("fixed", short_evaluator.task, 20.0, 0, tmp_path / "bad", evaluator=short_evaluator,
                    search_degree=(40, 12))
     assert not (tmp_path / "bad").exists()
+
+
+def test_a_runs_final_score_shows_its_progress_and_can_be_left_out(tmp_path, short_evaluator):
+    """Issue #38, item 5: the final score prints a line per stage and state with the CPU so far,
+    solves through the store it is given, and `final_score="none"` leaves it out: result.json
+    says so and the bench refuses to pool such a run, naming it."""
+    from codesign import rescore
+
+    logs: list[str] = []
+    out = tmp_path / "runs" / "perching" / "fixed" / "seed0"
+    runner.run("fixed", "perching", 5.0, 0, out, evaluator=short_evaluator, log=logs.append, final_score="task",
+               store=tmp_path / "store")
+    d = json.loads((out / runner.RESULT).read_text())
+    assert d["final_score"] == "task" and d["phi_reference"] is None and d["verify"] is None
+    steps = [m for m in logs if "final score:" in m]
+    assert any("state 1/2" in m and "CPU s so far" in m for m in steps), logs
+    assert any("final score done, Phi" in m for m in logs)
+    assert "final score: state 1/2" in (out / runner.FINAL_LOG).read_text()
+    assert list((tmp_path / "store" / "perching").rglob("*.json"))
+    bare = tmp_path / "runs" / "perching" / "cmaes" / "seed0"
+    runner.run("fixed", "perching", 5.0, 0, bare, evaluator=short_evaluator, final_score="none")
+    d = json.loads((bare / runner.RESULT).read_text())
+    assert d["final_score"] == "none" and d["final_record"] is None and not (bare / runner.FINAL_SOLUTIONS).exists()
+    assert (bare / runner.BEST).is_file()
+    with pytest.raises(ValueError, match="cmaes/seed0.*--final-score none"):
+        rescore.rescore_bench(tmp_path, overrides=SHORT, log=None)
+    with pytest.raises(ValueError, match="final_score must be one of"):
+        runner.run("fixed", "perching", 5.0, 0, tmp_path / "x", evaluator=short_evaluator, final_score="half")

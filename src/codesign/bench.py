@@ -35,6 +35,7 @@ from typing import Any, Callable, Sequence
 
 from . import interrupt, journal, rescore, rundata, runner, validation
 from . import strategies as strat
+from .store import STORE_DIR
 from .task import load_task
 
 #: The smoke version (`--quick`): a short horizon and a small budget, a few minutes in all.
@@ -71,10 +72,10 @@ _EVALUATORS: dict[str, Any] = {}
 
 def run_cell(task_name: str, strategy: str, overrides: dict[str, Any], budget_cpu_s: float,
              seed: int, out: str, workers: int, executor: str, scheduler: str | None,
-             fresh: bool, plugins: Sequence[str] = ()) -> dict[str, Any]:
-    """One cell, in a bench worker (a spawned process: it loads the command line's `plugins`
-    itself); its final score is not audited here (the bench audits the pooled score,
-    `codesign.rescore`)."""
+             fresh: bool, plugins: Sequence[str] = (), store_root: str | None = None) -> dict[str, Any]:
+    """One cell, in a bench worker (a spawned process or a Dask worker: it loads the command
+    line's `plugins` itself); its final score is the rule's task stage, through the bench's
+    store (`store_root`), not audited here (the bench audits the pooled score, `codesign.rescore`)."""
     from .evaluator import Evaluator
 
     t0 = time.time()
@@ -92,7 +93,8 @@ def run_cell(task_name: str, strategy: str, overrides: dict[str, Any], budget_cp
         ev = _EVALUATORS[key]
         ev.clear_cache()
         res = runner.run(strategy, ev.task, budget_cpu_s, seed, out, evaluator=ev, workers=workers,
-                         executor=executor, scheduler=scheduler, fresh=fresh, audit_final=False)
+                         executor=executor, scheduler=scheduler, fresh=fresh, audit_final=False,
+                         store=store_root)
         status = {"new": "done", "resumed": "resumed", "done": "skipped"}[res.resumed]
         return {**cell, **res.summary(), "status": status, "wall_s": round(time.time() - t0, 1),
                 "error": None}
@@ -104,6 +106,15 @@ def run_cell(task_name: str, strategy: str, overrides: dict[str, Any], budget_cp
 
 
 # ------------------------------------------------------------------------------ bench side
+def _last_line(path: Path) -> str:
+    """The last line of a small text file ('' if there is none)."""
+    try:
+        lines = path.read_text().strip().splitlines()
+    except OSError:
+        return ""
+    return lines[-1] if lines else ""
+
+
 def _progress_line(out: Path, cells: list[tuple[str, str, int]], budget: float) -> str:
     parts = []
     for t, s, seed in cells:
@@ -111,7 +122,10 @@ def _progress_line(out: Path, cells: list[tuple[str, str, int]], budget: float) 
         if not runner.is_running(d):
             continue
         rows = rundata.read_trace(d / runner.TRACE)
-        if not rows:
+        final = _last_line(d / runner.FINAL_LOG)
+        if final:  # the search is over: its final score is under way
+            parts.append(f"{t}/{s}/seed{seed}: {final.split(' ', 1)[-1]}")
+        elif not rows:
             parts.append(f"{t}/{s}/seed{seed}: running, no evaluation yet")
         else:
             last = rows[-1]
@@ -129,7 +143,17 @@ def bench(out: str | Path, budget_cpu_s: float = 300.0, seed: int = 0, seeds: in
     `seed` .. `seed + seeds - 1` for stochastic strategies, `seed` for deterministic ones),
     then the pooled score of every final design (`codesign.rescore`; `refine=False` audits
     the winners without the 2x-mesh re-solve), then the report. `plugins` (files or modules,
-    `strategies.load_plugins`) are loaded here and in every cell's worker process.
+    `strategies.load_plugins`) are loaded here and in every cell's worker process. Every
+    solve of the scoring goes through the store `<out>/store` (`codesign.store`), the runs'
+    final scores and the pooled score alike; a finished run and an up-to-date score are not
+    dispatched again.
+
+    `executor="process"` (default): `jobs` spawned worker processes, each cell's designs
+    evaluated in `workers` processes. `executor="dask"`: the cells, the pooled scores and the
+    validations are tasks of the Dask cluster at `scheduler` (its workers single-threaded and on
+    this filesystem, `dask_executor.map_tasks`), each cell evaluating its designs in its own
+    worker (`workers` must be 1); each run's CPU clock is its worker process's, as in a process
+    of the pool.
 
     Returns the bench summary (also written to `<out>/bench.json`)."""
     from . import report
@@ -137,6 +161,12 @@ def bench(out: str | Path, budget_cpu_s: float = 300.0, seed: int = 0, seeds: in
     runner.check_budget(budget_cpu_s)
     for name, v in (("seeds", seeds), ("jobs", 1 if jobs is None else jobs), ("workers", workers)):
         runner.check_count(name, v)
+    if executor not in ("process", "dask"):
+        raise ValueError(f"executor must be 'process' or 'dask', got {executor!r}")
+    if executor == "dask" and not scheduler:
+        raise ValueError("executor 'dask' needs a scheduler address (--scheduler ADDRESS)")
+    if executor == "dask" and workers != 1:
+        raise ValueError("with --executor dask each cell is one task of the cluster: --workers must be 1")
     plugins = list(plugins)
     strat.load_plugins(plugins)  # a missing or empty plug-in is refused before any cell starts
     tasks, names = _checked(tasks, strategies)
@@ -156,20 +186,34 @@ def bench(out: str | Path, budget_cpu_s: float = 300.0, seed: int = 0, seeds: in
     say(f"[bench] {len(cells)} runs ({', '.join(tasks)} x {', '.join(names)}, seeds {seed_list} for "
         f"stochastic strategies), {budget:g} CPU s each, "
         f"{jobs} at a time{', quick' if quick else ''} -> {out}")
-    results = _run_cells(out, cells, overrides, budget, jobs, workers, executor, scheduler, fresh,
-                         progress_s, say, t_wall, plugins)
+    results = _finished_cells(out, cells, overrides, budget, fresh, say)
+    todo = [c for c in cells if c not in results]
+    if executor == "dask":
+        results.update(_run_cells_dask(out, todo, overrides, budget, scheduler, fresh, progress_s, say, t_wall,
+                                       plugins))
+    elif todo:
+        results.update(_run_cells(out, todo, overrides, budget, jobs, workers, executor, scheduler, fresh,
+                                  progress_s, say, t_wall, plugins))
     say("[bench] pooled score of every final design (codesign rescore)")
-    scores = rescore.rescore_bench(out, jobs=jobs, log=say, fresh=fresh, overrides=overrides, refine=refine)
+    t_score, c_score = time.time(), clock.elapsed()
+    scores = rescore.rescore_bench(out, jobs=jobs, log=say, fresh=fresh, overrides=overrides, refine=refine,
+                                   executor=executor, scheduler=scheduler)
+    parts = {"runs": {"wall_s": round(t_score - t_wall, 1), "cpu_s": round(c_score, 1)}}
+    parts["scoring"] = {"wall_s": round(time.time() - t_score, 1), "cpu_s": round(clock.elapsed() - c_score, 1)}
     if any(load_task(t).validation_states for t in tasks):
         say("[bench] every final design on the validation states (codesign validate)")
-        validation.validate_bench(out, jobs=jobs, log=say, fresh=fresh, overrides=overrides)
+        t_val, c_val = time.time(), clock.elapsed()
+        validation.validate_bench(out, jobs=jobs, log=say, fresh=fresh, overrides=overrides,
+                                  executor=executor, scheduler=scheduler)
+        parts["validation"] = {"wall_s": round(time.time() - t_val, 1), "cpu_s": round(clock.elapsed() - c_val, 1)}
     summary = {
         "budget_cpu_s": budget, "seed": seed, "seeds": seed_list, "quick": quick, "overrides": overrides,
         "jobs": jobs, "workers": workers, "executor": executor, "tasks": tasks, "strategies": names,
         "started": started, "finished": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
-        "wall_s": round(time.time() - t_wall, 1), "cpu_s": round(clock.elapsed(), 1),
+        "wall_s": round(time.time() - t_wall, 1), "cpu_s": round(clock.elapsed(), 1), "parts": parts,
         "machine": runner.machine_info(), "refined_audits": refine,
         "command": "codesign bench " + _argline(budget, seed, seeds, quick, jobs) + ("" if refine else " --no-refine")
+                   + ("" if executor == "process" else f" --executor {executor} --scheduler {scheduler}")
                    + "".join(f" --plugin {p}" for p in plugins),
         "cells": [_with_score(results[c], scores) for c in cells],
     }
@@ -225,7 +269,8 @@ def _run_cells(out: Path, cells: list[tuple[str, str, int]], overrides: dict[str
     ctx = mp.get_context("spawn")
     with environ_set(worker_env()), ProcessPoolExecutor(jobs, mp_context=ctx, initializer=die_with_parent) as pool:
         futures = {pool.submit(run_cell, t, s, overrides, budget, k, str(cell_dir(out, t, s, k)),
-                               workers, executor, scheduler, fresh, list(plugins)): (t, s, k) for t, s, k in cells}
+                               workers, executor, scheduler, fresh, list(plugins), str(out / STORE_DIR)): (t, s, k)
+                   for t, s, k in cells}
         pending = set(futures)
         try:
             _collect(futures, pending, results, cells, out, budget, progress_s, say, t_wall)
@@ -236,6 +281,51 @@ def _run_cells(out: Path, cells: list[tuple[str, str, int]], overrides: dict[str
             pool.shutdown(wait=True, cancel_futures=True)  # the queued cells are cancelled, not run
             raise
     return results
+
+
+def _finished_cells(out: Path, cells: list[tuple[str, str, int]], overrides: dict[str, Any], budget: float,
+                    fresh: bool, say: Log) -> dict[tuple[str, str, int], dict[str, Any]]:
+    """The cells whose directory holds this very run finished (`runner.is_finished`): their
+    summaries (status "skipped"), not dispatched to any worker. None with `fresh`."""
+    if fresh:
+        return {}
+    tasks = {t: (load_task(t).with_overrides(**overrides) if overrides else load_task(t)) for t, _, _ in cells}
+    done = {}
+    for t, s, k in cells:
+        d = cell_dir(out, t, s, k)
+        if runner.is_finished(d, runner.run_meta(s, tasks[t], k, budget)):
+            res = runner.RunResult.load(d)
+            done[(t, s, k)] = {"task": t, "strategy": s, "seed": k, "dir": str(d), **res.summary(),
+                               "status": "skipped", "wall_s": 0.0, "error": None}
+            say(_cell_line(done[(t, s, k)], budget))
+    if done:
+        say(f"[bench] {len(done)} run(s) finished already with this budget and task: kept, not dispatched")
+    return done
+
+
+def _run_cells_dask(out: Path, cells: list[tuple[str, str, int]], overrides: dict[str, Any], budget: float,
+                    scheduler: str | None, fresh: bool, progress_s: float, say: Log, t_wall: float,
+                    plugins: Sequence[str] = ()) -> dict[tuple[str, str, int], dict[str, Any]]:
+    """Every cell as one task of the Dask cluster at `scheduler` (`dask_executor.map_tasks`),
+    each evaluating its designs in its worker; one summary dict per cell, a failure (a lost
+    worker among them) a summary with its error."""
+    if not cells:
+        return {}
+    from .dask_executor import map_tasks
+
+    todo = [(t, s, overrides, budget, k, str(cell_dir(out, t, s, k)), 1, "process", None, fresh, list(plugins),
+             str(out / STORE_DIR)) for t, s, k in cells]
+
+    def failed(args: tuple[Any, ...], exc: BaseException) -> dict[str, Any]:
+        return {"task": args[0], "strategy": args[1], "seed": args[4], "status": "failed", "wall_s": None,
+                "error": f"the cluster lost the task: {type(exc).__name__}: {exc}"}
+
+    def progress(done: int, total: int) -> str:
+        return f"[bench {_hms(time.time() - t_wall)}] {done}/{total} done on the cluster | " + \
+            _progress_line(out, cells, budget)
+    say(f"[bench] {len(cells)} run(s) sent to the Dask cluster at {scheduler}")
+    lines = map_tasks(run_cell, todo, scheduler, say, lambda r: _cell_line(r, budget), failed, progress, progress_s)
+    return {(r["task"], r["strategy"], r["seed"]): r for r in lines}
 
 
 def _collect(futures: dict[Any, tuple[str, str, int]], pending: set[Any],

@@ -271,7 +271,8 @@ def _run(a: argparse.Namespace) -> int:
         strategies.load_plugins(a.plugin)  # before the name is checked: a plug-in's strategy is then registered
         res = runner.run(a.strategy, a.task, a.budget_cpu, a.seed, a.out, workers=a.workers,
                          executor=a.executor, scheduler=a.scheduler, fresh=a.fresh,
-                         log=None if a.quiet else _log, search_degree=a.search_degree)
+                         log=None if a.quiet else _log, search_degree=a.search_degree,
+                         final_score=a.final_score, store=a.store)
     except (TaskError, KeyError, ImportError, ValueError, runner.RunLocked, runner.ResumeError,
             ConnectionError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -335,8 +336,10 @@ def _rescore(a: argparse.Namespace) -> int:
     from . import report, rescore, runner
 
     try:
+        if a.executor == "dask" and not a.scheduler:
+            raise ValueError("--executor dask needs --scheduler ADDRESS")
         lines = rescore.rescore_bench(a.out, jobs=a.jobs or 1, log=_log, fresh=a.fresh, refine=not a.no_refine,
-                                      only=a.cell)
+                                      only=a.cell, executor=a.executor, scheduler=a.scheduler)
     except (runner.RunLocked, runner.ResumeError, OSError, ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -353,7 +356,10 @@ def _validate(a: argparse.Namespace) -> int:
     from . import report, runner, validation
 
     try:
-        lines = validation.validate_bench(a.out, jobs=a.jobs or 1, log=_log, fresh=a.fresh)
+        if a.executor == "dask" and not a.scheduler:
+            raise ValueError("--executor dask needs --scheduler ADDRESS")
+        lines = validation.validate_bench(a.out, jobs=a.jobs or 1, log=_log, fresh=a.fresh,
+                                          executor=a.executor, scheduler=a.scheduler)
     except (runner.RunLocked, runner.ResumeError, OSError, ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -380,9 +386,14 @@ def _strategies(a: argparse.Namespace) -> int:
     return 0
 
 
-def _executor_args(p: argparse.ArgumentParser) -> None:
+def runner_final_scores() -> tuple[str, ...]:
+    from .runner import FINAL_SCORES
+    return tuple(FINAL_SCORES)
+
+
+def _executor_args(p: argparse.ArgumentParser, what: str = "evaluations") -> None:
     p.add_argument("--executor", choices=["process", "dask"], default="process",
-                   help="where evaluations run: this machine's processes (default) or a Dask cluster")
+                   help=f"where {what} run: this machine's processes (default) or a Dask cluster")
     p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://127.0.0.1:8786")
 
 
@@ -432,6 +443,14 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--search-degree", type=degree_pair, default=None, metavar="DAxDR",
                    help="search with a finer task surrogate of these degrees (e.g. 30x20, on the task's envelope "
                         "nodes), charged to the budget; the final score uses the task file's models as for every run")
+    r.add_argument("--final-score", choices=list(runner_final_scores()), default="rule",
+                   help="how much of the scoring rule scores the best design: 'rule' (default: task stage, "
+                        "NeuralFoil stage and audit; several times a small budget's CPU), 'task' (the task stage "
+                        "only, what a bench cell does), 'none' (the search's trace and best design only; the "
+                        "bench refuses to pool such a run)")
+    r.add_argument("--store", default=None, metavar="DIR",
+                   help="the store of candidate solves the final score solves through and adds to "
+                        "(e.g. reports/store; default: none)")
     _plugin_arg(r)
     r.set_defaults(func=_run)
     b = sub.add_parser("bench", epilog=EXIT_HELP["bench"], help="run every strategy on every task, then write the report")
@@ -447,7 +466,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--jobs", type=at_least_one, default=None,
                    help="runs at a time, each in its own process (default: the number of CPUs)")
     b.add_argument("--workers", type=at_least_one, default=1, help="worker processes per run (default 1)")
-    _executor_args(b)
+    _executor_args(b, "the runs, the pooled scores and the validations (dask: one task each on the cluster)")
     b.add_argument("--fresh", action="store_true", help="recompute finished runs too")
     b.add_argument("--progress-s", type=float, default=30.0, help="seconds between progress lines")
     b.add_argument("--no-refine", action="store_true",
@@ -474,12 +493,14 @@ def build_parser() -> argparse.ArgumentParser:
     rs.add_argument("--cell", action="append", default=None, metavar="TASK/STRATEGY[/seedK]",
                     help="score only these cells (repeatable; the pool is still every finished cell, so a "
                          "cell's score is the one a whole re-score gives); the report covers every cell")
+    _executor_args(rs, "the cells' scores")
     rs.set_defaults(func=_rescore)
     va = sub.add_parser("validate", help="score every scored cell's final design on its task's [validation] "
                                          "states (codesign.validation), then the report")
     va.add_argument("--out", default="reports")
     va.add_argument("--jobs", type=at_least_one, default=None, help="worker processes (default 1)")
     va.add_argument("--fresh", action="store_true", help="re-score cells whose validation.json is up to date too")
+    _executor_args(va, "the cells' validations")
     va.set_defaults(func=_validate)
     s = sub.add_parser("strategies", help="list registered strategies")
     s.set_defaults(func=_strategies)

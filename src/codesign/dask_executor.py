@@ -56,7 +56,7 @@ import threading
 import time
 import traceback
 import warnings
-from typing import TYPE_CHECKING, Any, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 from .executor import WORKER_ENV, BudgetLeft, Executor, OnRecord, ShouldStop, WorkerError, _evaluate, allowance
 
@@ -65,7 +65,7 @@ if TYPE_CHECKING:
     from .strategies import Request
     from .task import Task
 
-__all__ = ["DaskExecutor"]
+__all__ = ["DaskExecutor", "map_tasks"]
 
 # ------------------------------------------------------------------------- worker side
 #: Evaluators of this (worker) process, by task fingerprint, and one lock per Evaluator.
@@ -303,3 +303,58 @@ class DaskExecutor(Executor):
         client, self.client = getattr(self, "client", None), None
         if client is not None:
             client.close()
+
+
+# ------------------------------------------------------------------------- the bench's tasks
+def map_tasks(fn: Callable[..., dict[str, Any]], todo: Sequence[tuple[Any, ...]], scheduler: str | None,
+              log: Callable[[str], None] | None = None, line: Callable[[dict[str, Any]], str] | None = None,
+              failed: Callable[[tuple[Any, ...], BaseException], dict[str, Any]] | None = None,
+              progress: Callable[[int, int], str | None] | None = None, progress_s: float = 30.0,
+              connect_timeout_s: float = 10.0) -> list[dict[str, Any]]:
+    """fn(*args) for every args tuple of `todo` as one task each on the Dask cluster at
+    `scheduler` (the bench's cells, pooled scores and validations: `bench`, `rescore`,
+    `validation`), the results in `todo`'s order; each is logged as `line(result)` as it
+    arrives, and `progress(done, total)`'s line every `progress_s` s of waiting. `fn` records
+    its own failures in its result; a task lost with its worker (or raising anyway) becomes
+    `failed(args, exc)` (default: {"cell": args[0], "error": ...}). The workers write their
+    files themselves: the cluster must share this filesystem (a LocalCluster, or workers on a
+    shared disk). On Ctrl-C the tasks are cancelled and KeyboardInterrupt raised; every task
+    finished by then has written its files, so the same command resumes."""
+    from distributed import Client
+
+    if not scheduler:
+        raise ValueError("the dask executor needs a scheduler address (--scheduler ADDRESS)")
+    try:
+        client = Client(scheduler, timeout=connect_timeout_s, set_as_default=False)
+    except OSError as exc:
+        raise ConnectionError(f"cannot connect to the dask scheduler at {scheduler!r} "
+                              f"within {connect_timeout_s:g} s: {exc}") from exc
+    failed = failed or (lambda args, exc: {"cell": str(args[0]), "error": f"{type(exc).__name__}: {exc}"})
+    futures = [client.submit(fn, *args, pure=False) for args in todo]
+    results: list[dict[str, Any] | None] = [None] * len(todo)
+    pending = dict(enumerate(futures))
+    try:
+        last = time.time()
+        while pending:
+            done = [i for i, f in pending.items() if f.done()]
+            for i in done:
+                f = pending.pop(i)
+                try:
+                    results[i] = f.result()
+                except Exception as exc:  # noqa: BLE001 - recorded, the other tasks go on
+                    results[i] = failed(todo[i], exc)
+                if log and line:
+                    log(line(results[i]))
+            if not done:
+                time.sleep(0.2)
+            if pending and progress and log and time.time() - last >= progress_s:
+                msg = progress(len(todo) - len(pending), len(todo))
+                if msg:
+                    log(msg)
+                last = time.time()
+    except KeyboardInterrupt:
+        client.cancel(list(pending.values()))
+        raise
+    finally:
+        client.close()
+    return [r for r in results if r is not None]

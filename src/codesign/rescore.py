@@ -16,6 +16,14 @@ winners are audited by `codesign.verify` with refinement. Written per cell:
 Everything it reads is committed (result.json, final_solutions.npz); a missing file is an
 error naming it, never a silent fallback. The pool is the same for every cell of a task, so
 the result does not depend on the order in which cells are scored.
+
+Incremental (issue #38). Every solve goes through the bench's store of candidate solves
+(`codesign.store`, ``<out>/store``), shared with the runs' own final scores: a cell's score is
+the rule applied to stored solves, and only the solves the store lacks are made (adding a
+strategy solves its cells' final solutions warm at every other design, and what follows from
+those new candidates). A cell whose inputs (`inputs_key`: the rule, its design, its own and every
+pool member's final solutions) are those its score.json was made from is not opened at all; a
+score.json is rewritten only when its contents apart from times change (`store.content`).
 """
 
 from __future__ import annotations
@@ -25,13 +33,12 @@ import json
 import multiprocessing as mp
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 
-from . import interrupt, journal, runner
+from . import interrupt, journal, runner, store
 from .evaluator import Evaluator
 from .ocp import OCPSolution
 from .task import Task
@@ -54,10 +61,14 @@ def finished_cells(out: str | Path) -> list[Path]:
 
 def task_pool(cells: list[Path]) -> dict[str, list[tuple[str, list[OCPSolution | None]]]]:
     """Per task, (cell label, final solutions) of every cell that has a final design.
-    Raises FileNotFoundError naming a cell's missing final_solutions.npz."""
+    Raises FileNotFoundError naming a cell's missing final_solutions.npz, ValueError naming a
+    cell run without a final score (`codesign run --final-score none`: nothing to pool)."""
     pools: dict[str, list[tuple[str, list[OCPSolution | None]]]] = {}
     for cell in cells:
         d = json.loads((cell / runner.RESULT).read_text())
+        if d.get("final_score") == "none":
+            raise ValueError(f"{cell / runner.RESULT}: this run has no final score (--final-score none), so the "
+                             f"bench cannot pool it; run it again without --final-score none (or remove {cell})")
         if d.get("final_record") is None:
             continue
         _, sols, task, _ = runner.final_solutions(cell)
@@ -65,28 +76,20 @@ def task_pool(cells: list[Path]) -> dict[str, list[tuple[str, list[OCPSolution |
     return pools
 
 
-def pool_key(cells: list[Path], task: str, refine: bool = True, overrides: dict[str, Any] | None = None) -> str:
-    """A hash of what a task's pooled scores depend on: the task as read (every section's values,
-    the platform's included; not its comments, path, paper numbers or validation states, so a
-    comment edited in a task file keeps every score), the overrides the bench ran with (a rule's
-    key among them changes the score), and every finished cell's result.json and
-    final_solutions.npz bytes. A score.json with the same key is up to date."""
-    h = hashlib.sha256(b"refined" if refine else b"not refined")
-    if overrides:
-        h.update(json.dumps(overrides, sort_keys=True).encode())
-    from .task import load_task  # noqa: PLC0415
-    values = asdict(load_task(task))
-    for key in ("path", "paper", "validation_states"):
-        values.pop(key)
-    h.update(json.dumps(values, sort_keys=True, default=str).encode())
-    for cell in cells:
-        if json.loads((cell / runner.RESULT).read_text())["task"] != task:
-            continue
-        h.update(cell_label(cell).encode())
-        for name in (runner.RESULT, runner.FINAL_SOLUTIONS):
-            if (cell / name).is_file():
-                h.update(hashlib.sha256((cell / name).read_bytes()).digest())
-    return h.hexdigest()[:16]
+def inputs_key(task: Task, design: np.ndarray, own: list[OCPSolution | None],
+               others: list[tuple[str, list[OCPSolution | None]]], refine: bool = True) -> str:
+    """What one cell's pooled score depends on: the task's rule (`store.rule_key`, every value
+    that changes a solve; not its comments or path) and the [score] keys that choose among
+    solves, the audit's 2x check on or off, the cell's design, its own final solutions and every
+    pool member's (label and solutions, by `store.solution_key`). A score.json made from the
+    same key is up to date; one new cell of the task changes the key of every other (a new
+    candidate for each), and only its new solves are made (the store holds the rest)."""
+    sp = task.score
+    blob = [store.rule_key(task), [getattr(sp, k) for k in store.SELECTION_KEYS], bool(refine),
+            store.array_key(np.asarray(design, dtype=float)),
+            [None if s is None else store.solution_key(s) for s in own],
+            [[label, [None if s is None else store.solution_key(s) for s in sols]] for label, sols in others]]
+    return hashlib.sha256(json.dumps(blob).encode()).hexdigest()[:16]
 
 
 _EVALUATORS: dict[str, Evaluator] = {}
@@ -121,22 +124,38 @@ def bench_overrides(out: str | Path) -> dict[str, Any]:
         return {}
 
 
+def cell_inputs(cell: Path, pool: list[tuple[str, list[OCPSolution | None]]], overrides: dict[str, Any],
+                refine: bool) -> str | None:
+    """The cell's `inputs_key` (None for a run without a final design), from its files and the
+    task as read (no solver built). Raises FileNotFoundError naming a missing file."""
+    res = json.loads((cell / runner.RESULT).read_text())
+    if res.get("final_record") is None:
+        return None
+    design, own, task, _ = runner.final_solutions(cell)
+    label = cell_label(cell)
+    others = [(f"pool:{lab}", sols) for lab, sols in pool if lab != label]
+    return inputs_key(task_for(task, overrides), design, own, others, refine)
+
+
 def score_cell(cell: str | Path, pool: list[tuple[str, list[OCPSolution | None]]], key: str = "",
-               overrides: dict[str, Any] | None = None, refine: bool = True) -> dict[str, Any]:
-    """The pooled score of one cell's final design (score.json's contents, also written).
-    `overrides`: the task overrides the cell ran with; `refine=False` audits the winners
-    without the 2x-mesh re-solve (score.json says so: "refined": false). Raises runner.ResumeError if the task
-    file changed since the run, FileNotFoundError for a missing file."""
+               overrides: dict[str, Any] | None = None, refine: bool = True,
+               store_root: str | Path | None = None, fresh: bool = False) -> dict[str, Any]:
+    """The pooled score of one cell's final design (score.json's contents, written unless only
+    its times would change). `key`: the cell's `inputs_key`; `overrides`: the task overrides the
+    cell ran with; `refine=False` audits the winners without the 2x-mesh re-solve (score.json
+    says so: "refined": false); `store_root`: the store of candidate solves (None: none, every
+    solve made here); `fresh`: every solve made again, its record in the store replaced. Raises runner.ResumeError if the task file changed since the run,
+    FileNotFoundError for a missing file."""
     cell = Path(cell)
     res = json.loads((cell / runner.RESULT).read_text())
     base = {"cell": cell_label(cell), "task": res["task"], "strategy": res["strategy"], "seed": res["seed"],
             "scored": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
             "command": "codesign rescore" + ("" if refine else " --no-refine"),
-            "phi_run": res.get("phi"), "run_score": res.get("score"), "pool_key": key, "refined": refine}
+            "phi_run": res.get("phi"), "run_score": res.get("score"), "inputs_key": key, "refined": refine}
     if res.get("final_record") is None:
         d = {**base, "phi": None, "score": None, "verify": None, "final_record": None,
              "pool": [], "note": "the run has no final design (no feasible design was found)"}
-        journal.write_atomic(cell / SCORE, json.dumps(d, indent=1))
+        _write_if_changed(cell / SCORE, d)
         return d
     design, own, task, fingerprint = runner.final_solutions(cell)
     ev = evaluator_for(task, overrides or {})
@@ -145,9 +164,10 @@ def score_cell(cell: str | Path, pool: list[tuple[str, list[OCPSolution | None]]
                                  f"(fingerprint {fingerprint} != {ev.task.fingerprint()}); it cannot be re-scored")
     others = [(f"pool:{label}", sols) for label, sols in pool if label != base["cell"]]
     t0 = time.process_time()
-    score = runner.scorer_for(ev).score(design, cold=False, homotopy=False, given=[("run", own)], pool=others)
+    sc = runner.scorer_for(ev, store_root, read=not fresh)
+    score = sc.score(design, cold=False, homotopy=False, given=[("run", own)], pool=others)
     rec = score.record()
-    verified = runner.audit(ev, rec, refine=refine)
+    verified = runner.audit(ev, rec, refine=refine, known=score.winner_audits())
     journal.save_solutions(cell / SCORED_SOLUTIONS, rec.solutions)
     if score.reference_states is not None:
         journal.save_solutions(cell / SCORED_REFERENCE, score.reference_solutions)
@@ -159,9 +179,23 @@ def score_cell(cell: str | Path, pool: list[tuple[str, list[OCPSolution | None]]
          "feasible": score.feasible, "cpu_s": round(time.process_time() - t0, 2),
          "pool": [label for label, _ in others], "score": sd, "verify": verified,
          "final_record": rec.to_dict(trajectories=True),
-         "reference_record": None if score.reference_states is None else score.record(reference=True).to_dict(trajectories=True)}
-    journal.write_atomic(cell / SCORE, json.dumps(journal.json_safe(d), indent=1))
+         "reference_record": None if score.reference_states is None else score.record(reference=True).to_dict(trajectories=True),
+         "store_counts": sc.store.counts()}
+    _write_if_changed(cell / SCORE, journal.json_safe(d))
     return d
+
+
+def _write_if_changed(path: Path, d: dict[str, Any]) -> bool:
+    """Write score.json unless the one there has the same contents apart from times and the
+    store's counts (`store.content`); returns whether it was written."""
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, ValueError):
+        old = None
+    if old is not None and store.content(old) == store.content(json.loads(json.dumps(d))):
+        return False
+    journal.write_atomic(path, json.dumps(d, indent=1))
+    return True
 
 
 def scored_solutions(out: str | Path) -> tuple[np.ndarray, list[OCPSolution | None], str, str]:
@@ -181,24 +215,25 @@ def scored_solutions(out: str | Path) -> tuple[np.ndarray, list[OCPSolution | No
 
 
 def _score_in_worker(cell: str, pool: list[tuple[str, list[OCPSolution | None]]], key: str,
-                     overrides: dict[str, Any], refine: bool) -> dict[str, Any]:
+                     overrides: dict[str, Any], refine: bool, store_root: str | None = None,
+                     fresh: bool = False) -> dict[str, Any]:
     interrupt.check()  # queued before the user's Ctrl-C reached this worker: not started
     try:
-        d = score_cell(cell, pool, key, overrides, refine)
+        d = score_cell(cell, pool, key, overrides, refine, store_root, fresh)
         return {"cell": d["cell"], "phi": d["phi"], "phi_reference": d.get("phi_reference"), "phi_run": d["phi_run"],
-                "error": None}
+                "error": None, "store": d.get("store_counts"), "cpu_s": d.get("cpu_s")}
     except Exception as exc:  # noqa: BLE001 - recorded, the other cells go on
         return {"cell": cell_label(Path(cell)), "phi": None, "phi_reference": None, "phi_run": None,
                 "error": f"{type(exc).__name__}: {exc}"}
 
 
 def up_to_date(cell: Path, key: str) -> dict[str, Any] | None:
-    """The cell's score line if its score.json was made from the same pool (`pool_key`)."""
+    """The cell's score line if its score.json was made from the same inputs (`inputs_key`)."""
     try:
         d = json.loads((cell / SCORE).read_text())
     except (OSError, ValueError):
         return None
-    if d.get("pool_key") != key or (d.get("final_record") is not None and not (cell / SCORED_SOLUTIONS).is_file()):
+    if d.get("inputs_key") != key or (d.get("final_record") is not None and not (cell / SCORED_SOLUTIONS).is_file()):
         return None
     return {"cell": d["cell"], "phi": d.get("phi"), "phi_reference": d.get("phi_reference"), "phi_run": d.get("phi_run"),
             "error": None, "kept": True}
@@ -225,10 +260,13 @@ def select_cells(cells: list[Path], only: list[str] | None) -> list[Path]:
 
 def rescore_bench(out: str | Path, jobs: int = 1, log: Log | None = print, fresh: bool = False,
                   overrides: dict[str, Any] | None = None, refine: bool = True,
-                  only: list[str] | None = None) -> list[dict[str, Any]]:
-    """Pooled score of every finished cell under `out` (`jobs` worker processes, landing's
-    heavier cells first); a cell whose score.json was made from the same data (`pool_key`) is
-    kept unless `fresh`. `overrides`: the task overrides the cells ran with (default: the
+                  only: list[str] | None = None, executor: str = "process",
+                  scheduler: str | None = None) -> list[dict[str, Any]]:
+    """Pooled score of every finished cell under `out` (`jobs` worker processes, or the tasks of
+    the Dask cluster at `scheduler` with `executor="dask"`; landing's heavier cells first), every
+    solve through the store ``<out>/store`` (`codesign.store`); a cell whose score.json was made
+    from the same inputs (`inputs_key`) is kept, not opened, unless `fresh` (which also ignores
+    the store: every solve made again, the store's records replaced). `overrides`: the task overrides the cells ran with (default: the
     bench.json's in `out`); `refine=False`: audits without the 2x-mesh re-solve; `only`: score
     just these cells (`select_cells`; the pool is still every finished cell, so their scores are
     the ones a whole re-score gives). Returns one line per cell: cell, phi, phi_run, error.
@@ -240,30 +278,43 @@ def rescore_bench(out: str | Path, jobs: int = 1, log: Log | None = print, fresh
     chosen = select_cells(cells, only)
     overrides = bench_overrides(out) if overrides is None else dict(overrides)
     pools = task_pool(cells)
-    keys = {t: pool_key(cells, t, refine, overrides) for t in pools}
+    root = Path(out) / store.STORE_DIR
     lines, todo = [], []
     for c in chosen:
         task = json.loads((c / runner.RESULT).read_text())["task"]
-        key = keys.get(task, "")
+        key = cell_inputs(c, pools.get(task, []), overrides, refine) or ""
         kept = None if fresh else up_to_date(c, key)
         if kept is not None:
             lines.append(kept)
         else:
-            todo.append((str(c), pools.get(task, []), key, overrides, refine))
+            todo.append((str(c), pools.get(task, []), key, overrides, refine, str(root), fresh))
     if log and lines:
-        log(f"[rescore] {len(lines)} cell(s) scored from the same data already: kept")
+        log(f"[rescore] {len(lines)} cell(s) kept: their inputs (rule, design, every pool member's final "
+            f"solutions) are those their score.json was made from; not dispatched")
     todo.sort(key=lambda t: -len(t[1]) * (3 if "/landing/" in t[0] else 1))
-    return lines + map_cells(_score_in_worker, todo, jobs, log, _line)
+    done = map_cells(_score_in_worker, todo, jobs, log, _line, executor, scheduler)
+    if log and done:
+        hits = sum((r.get("store") or {}).get("hits", 0) for r in done)
+        misses = sum((r.get("store") or {}).get("misses", 0) for r in done)
+        saved = sum((r.get("store") or {}).get("saved_cpu_s", 0.0) for r in done)
+        log(f"[rescore] {len(done)} cell(s) scored: {hits} solve(s) from the store ({saved:.0f} CPU s they cost "
+            f"when made), {misses} new")
+    return lines + done
 
 
 def map_cells(fn: Callable[..., dict[str, Any]], todo: list[tuple[Any, ...]], jobs: int, log: Log | None,
-              line: Callable[[dict[str, Any]], str]) -> list[dict[str, Any]]:
+              line: Callable[[dict[str, Any]], str], executor: str = "process",
+              scheduler: str | None = None) -> list[dict[str, Any]]:
     """fn(*args) for every args tuple of `todo`, in this process (jobs <= 1) or in `jobs`
-    single-threaded worker processes, in order; each result is logged as `line(result)` when
-    it arrives. fn must record its own failures in its result (one cell's error must not stop
-    the others). On Ctrl-C the workers are stopped and KeyboardInterrupt raised: every cell
-    finished by then has written its files, so the same command resumes."""
+    single-threaded worker processes, or as tasks of the Dask cluster at `scheduler`
+    (`executor="dask"`, `dask_executor.map_tasks`), in order; each result is logged as
+    `line(result)` when it arrives. fn must record its own failures in its result (one cell's
+    error must not stop the others). On Ctrl-C the workers are stopped and KeyboardInterrupt
+    raised: every cell finished by then has written its files, so the same command resumes."""
     out: list[dict[str, Any]] = []
+    if executor == "dask" and todo:
+        from .dask_executor import map_tasks
+        return map_tasks(fn, todo, scheduler, log, line)
     if jobs <= 1 or len(todo) <= 1:
         for args in todo:
             out.append(fn(*args))
@@ -292,4 +343,6 @@ def _line(r: dict[str, Any]) -> str:
     run = "n/a" if r["phi_run"] is None else f"{r['phi_run']:.4f}"
     ref = r.get("phi_reference")
     ref = "" if "phi_reference" not in r else f", under NeuralFoil {'n/a' if ref is None else f'{ref:.4f}'}"
-    return f"[rescore] {r['cell']}: Phi {phi}{ref} (the run's own score {run})"
+    st = r.get("store")
+    got = "" if not st else f"; {st['hits']} solve(s) from the store, {st['misses']} new"
+    return f"[rescore] {r['cell']}: Phi {phi}{ref} (the run's own score {run}{got})"

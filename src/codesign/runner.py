@@ -55,7 +55,7 @@ from collections import deque
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
 import psutil
@@ -64,6 +64,7 @@ from . import __version__, geometry, journal
 from . import strategies as strat
 from .evaluator import EvaluationRecord, Evaluator
 from .scoring import Scorer
+from .store import SolveStore
 from .task import load_task
 from .verify import Verifier
 
@@ -217,6 +218,11 @@ HEARTBEAT_S = 2.0
 SOLUTIONS = "solutions"  # one .npz of OCP solutions per evaluation (warm starts after a resume)
 FINAL_SOLUTIONS = "final_solutions.npz"  # the final score's winning OCP solutions (the bench's pool)
 FINAL_REFERENCE = "final_reference_solutions.npz"  # its reference stage's winners (under NeuralFoil)
+FINAL_LOG = "final_score.log"  # the final score's progress lines (stage, state, CPU so far), appended
+#: How much of the scoring rule a run's final score applies (`run(final_score=)`), and what result.json says of it.
+FINAL_SCORES = {"rule": "the scoring rule: task stage, NeuralFoil stage, audit",
+                "task": "the scoring rule's task stage only (no NeuralFoil stage, no audit)",
+                "none": "no final score (the search's trace and best design only)"}
 
 
 @contextmanager
@@ -290,7 +296,7 @@ def last_heartbeat(path: Path) -> float:
 
 
 def _discard(out: Path) -> None:
-    for name in (JOURNAL, TRACE, LOG, META, RESULT, BEST, HEARTBEAT, BUDGET_ANSWERS):
+    for name in (JOURNAL, TRACE, LOG, META, RESULT, BEST, HEARTBEAT, BUDGET_ANSWERS, FINAL_LOG):
         (out / name).unlink(missing_ok=True)
     shutil.rmtree(out / SOLUTIONS, ignore_errors=True)
 
@@ -299,7 +305,8 @@ def run(strategy: str, task: str | Any, budget_cpu_s: float, seed: int, out: str
         evaluator: Evaluator | None = None, workers: int = 1, executor: str = "process",
         scheduler: str | None = None, fresh: bool = False,
         log: Callable[[str], None] | None = None, audit_final: bool = True,
-        search_degree: tuple[int, int] | None = None, **options: Any) -> RunResult:
+        search_degree: tuple[int, int] | None = None, store: str | Path | None = None,
+        final_score: str | None = None, **options: Any) -> RunResult:
     """Run one strategy on one task under a CPU budget, or continue / return a saved run.
 
     `out` holds one cell. If it has a finished run with the same strategy, task fingerprint,
@@ -318,8 +325,19 @@ def run(strategy: str, task: str | Any, budget_cpu_s: float, seed: int, out: str
     `log` receives one progress line per evaluation. `audit_final=False` leaves out the
     final score's audit (`result.json["verify"]` is then null) and its reference stage (no
     `phi_reference`): the bench audits its pooled score, and scores it under NeuralFoil, instead
-    (`codesign.rescore`)."""
+    (`codesign.rescore`).
 
+    `final_score` (default: "rule" with `audit_final`, else "task") says how much of the rule
+    scores the best design: "rule" (all of it: the task stage, the NeuralFoil stage, the audit),
+    "task" (the task stage only: what a bench cell does, the bench's pooled score makes the
+    NeuralFoil stage) or "none" (no final score: the search's trace and best design only; such a
+    cell has no final solutions, and the bench refuses to pool it). result.json names it.
+    `store`: the store of candidate solves (`codesign.store`) the final score solves through
+    (the bench's, `<bench>/store`, shared with its pooled score; None: none)."""
+
+    final_score = final_score or ("rule" if audit_final else "task")
+    if final_score not in FINAL_SCORES:
+        raise ValueError(f"final_score must be one of {', '.join(FINAL_SCORES)}, got {final_score!r}")
     check_run_arguments(strategy, budget_cpu_s, workers, executor, scheduler)
     if isinstance(task, str) and evaluator is None:
         task = load_task(task)  # a bad task file is refused before anything is written
@@ -338,10 +356,7 @@ def run(strategy: str, task: str | Any, budget_cpu_s: float, seed: int, out: str
             ev = Evaluator(task)
             if log:
                 log(f"{out}: Evaluator ready ({ev.compile_cpu_s:.0f} CPU s); starting {strategy}")
-        meta = {"strategy": strategy, "task": ev.task.name, "task_fingerprint": ev.task.fingerprint(),
-                "seed": seed, "budget_cpu_s": float(budget_cpu_s), "options": journal.json_safe(options)}
-        if search_degree is not None:  # (absent otherwise: a plain run's run.json is as before)
-            meta["search_degree"] = [int(d) for d in search_degree]
+        meta = run_meta(strategy, ev.task, seed, budget_cpu_s, options, search_degree)
         if fresh or not (out / META).is_file():  # no run.json: nothing resumable here
             _discard(out)
         elif json.loads((out / META).read_text()) != meta:
@@ -358,7 +373,27 @@ def run(strategy: str, task: str | Any, budget_cpu_s: float, seed: int, out: str
             search_ev = Evaluator(ev.task.with_overrides(degree_alpha=int(search_degree[0]),
                                                          degree_re=int(search_degree[1])))
         return _run(strategy, ev, budget_cpu_s, seed, out, workers, executor, scheduler, log, options,
-                    audit_final, search_ev)
+                    final_score, search_ev, store)
+
+
+def run_meta(strategy: str, task: Any, seed: int, budget_cpu_s: float, options: dict[str, Any] | None = None,
+             search_degree: tuple[int, int] | None = None) -> dict[str, Any]:
+    """run.json's contents: what a finished run in a directory must match to be reused."""
+    meta = {"strategy": strategy, "task": task.name, "task_fingerprint": task.fingerprint(),
+            "seed": seed, "budget_cpu_s": float(budget_cpu_s), "options": journal.json_safe(options or {})}
+    if search_degree is not None:  # (absent otherwise: a plain run's run.json is as before)
+        meta["search_degree"] = [int(d) for d in search_degree]
+    return meta
+
+
+def is_finished(out: str | Path, meta: dict[str, Any]) -> bool:
+    """Whether `out` holds a finished run of exactly `meta` (`run_meta`): `run` would return it
+    as it is (the bench skips it without dispatching it)."""
+    out = Path(out)
+    try:
+        return (out / RESULT).is_file() and json.loads((out / META).read_text()) == meta
+    except (OSError, ValueError):
+        return False
 
 
 def check_budget(budget_cpu_s: Any) -> float:
@@ -552,7 +587,8 @@ class Search:
 
 def _run(strategy: str, ev: Evaluator, budget_cpu_s: float, seed: int, out: Path, workers: int,
          executor: str, scheduler: str | None, log: Callable[[str], None] | None,
-         options: dict[str, Any], audit_final: bool = True, search_ev: Evaluator | None = None) -> RunResult:
+         options: dict[str, Any], final_score: str = "rule", search_ev: Evaluator | None = None,
+         store: str | Path | None = None) -> RunResult:
     """The run proper: the strategy searches with `search_ev` (default: the task's own `ev`);
     the final score always uses `ev`."""
     from .executor import ProcessExecutor, SerialExecutor
@@ -589,7 +625,7 @@ def _run(strategy: str, ev: Evaluator, budget_cpu_s: float, seed: int, out: Path
     best = s.best()
     own = s.best_record if best is not None and s.best_record is not None and \
         np.array_equal(np.asarray(s.best_record.design), np.asarray(best)) else None
-    final, final_cpu, scored, verified = _final(scoring_ev, best, own, out, strategy, seed, audit_final)
+    final, final_cpu, scored, verified = _final(scoring_ev, best, own, out, strategy, seed, final_score, store, log)
     result = RunResult(strategy, ev.task.name, seed, budget_cpu_s, used, search.n, reason, final, final_cpu, out,
                        resumed="resumed" if saved.entries else "new")
     searched = None if ev is scoring_ev else {
@@ -609,26 +645,48 @@ def _run(strategy: str, ev: Evaluator, budget_cpu_s: float, seed: int, out: Path
                "peak_rss_mb": peak_rss_mb(),
                "final_record": None if final is None else final.to_dict(trajectories=True),
                "phi_reference": None if scored is None else scored.get("phi_reference"),
-               "score": scored, "verify": verified}
+               "score": scored, "verify": verified, "final_score": final_score,
+               "final_score_means": FINAL_SCORES[final_score]}
     journal.write_atomic(out / RESULT, json.dumps(payload, indent=1))
     return result
 
 
 def _final(ev: Evaluator, best: np.ndarray | None, own: EvaluationRecord | None, out: Path,
-           strategy: str, seed: int, audit_final: bool = True
+           strategy: str, seed: int, final_score: str = "rule", store: str | Path | None = None,
+           log: Callable[[str], None] | None = None
            ) -> tuple[EvaluationRecord | None, float, dict[str, Any] | None, dict[str, Any] | None]:
     """The runner's score of a strategy's best design, by the one rule for everyone
     (`codesign.scoring`): cold starts, the design homotopy from NACA 4412 and the strategy's
     own solution for the design (if it kept one), the lowest objective among the verified
     converged solutions counting. Its solutions are saved (`final_solutions.npz`, the bench's
-    pool) and, if `audit_final`, audited by `codesign.verify` with refinement. Returns the
-    score's record, its CPU seconds, the score's dict and the audit (None without a design
-    or without the audit)."""
+    pool) and, with `final_score` "rule", scored under NeuralFoil too and audited by
+    `codesign.verify` with refinement ("task": neither; "none": no score at all, the best
+    design saved alone). `log` gets one line per stage and state (stage, state, CPU so far).
+    Returns the score's record, its CPU seconds, the score's dict and the audit (None without
+    a design or without the audit)."""
     if best is None:
         return None, 0.0, None, None
+    if final_score == "none":
+        geometry.save_design(out / BEST, best, task=ev.task.name, strategy=strategy, seed=seed, phi=None)
+        if log:
+            log(f"{out}: no final score (--final-score none): the best design is saved unscored")
+        return None, 0.0, None, None
+    full = final_score == "rule"
     t0 = time.process_time()
-    score = scorer_for(ev).score(best, own=None if own is None else own.solutions,
-                                 reference=None if audit_final else False)
+    sc = scorer_for(ev, store)
+    head = (f"final score of the best design by the rule ({FINAL_SCORES[final_score]}); it costs several times "
+            f"a search's evaluation (README, \"What a run's final score costs\")")
+
+    def note(line: str) -> None:  # to the caller and to <out>/final_score.log (the bench's progress lines read it)
+        journal.append_line(out / FINAL_LOG, f"{time.strftime('%H:%M:%S')} {line}")
+        if log:
+            log(f"{out}: {line}")
+    note(head)
+    sc.progress = lambda line: note(f"final score: {line}")
+    try:
+        score = sc.score(best, own=None if own is None else own.solutions, reference=None if full else False)
+    finally:
+        sc.progress = None
     cpu = time.process_time() - t0
     final = score.record()
     journal.save_solutions(out / FINAL_SOLUTIONS, final.solutions)
@@ -636,17 +694,25 @@ def _final(ev: Evaluator, best: np.ndarray | None, own: EvaluationRecord | None,
         journal.save_solutions(out / FINAL_REFERENCE, score.reference_solutions)
     geometry.save_design(out / BEST, best, task=ev.task.name, strategy=strategy,
                          seed=seed, phi=final.cost if final.ok else None)
-    return final, cpu, score.to_dict(), audit(ev, final) if audit_final else None
+    verified = audit(ev, final, known=score.winner_audits()) if full else None
+    note(f"final score done, Phi {final.cost:.4f} ({time.process_time() - t0:.0f} CPU s)" if final.ok else
+         f"final score done, no Phi ({'; '.join(score.unverified()) or 'no converged state'}, "
+         f"{time.process_time() - t0:.0f} CPU s)")
+    return final, cpu, score.to_dict(), verified
 
 
 _SCORERS: dict[int, Scorer] = {}
 
 
-def scorer_for(ev: Evaluator) -> Scorer:
-    """One Scorer (with its Verifier and NACA 4412's cold solutions) per Evaluator of this process."""
+def scorer_for(ev: Evaluator, store: str | Path | None = None, read: bool = True) -> Scorer:
+    """One Scorer (with its Verifier and NACA 4412's cold solutions) per Evaluator of this
+    process, its solves through the store at `store` (`codesign.store`; None: no store;
+    `read=False`: every solve made again and recorded over the store's)."""
     sc = _SCORERS.get(id(ev))
     if sc is None or sc.ev is not ev:
         sc = _SCORERS[id(ev)] = Scorer(ev, verifier_for(ev))
+    sc.store = SolveStore(store, read=read)
+    sc.progress = None
     return sc
 
 
@@ -661,10 +727,14 @@ def verifier_for(ev: Evaluator) -> Verifier:
     return v
 
 
-def audit(ev: Evaluator, rec: EvaluationRecord, refine: bool = True) -> dict[str, Any]:
+def audit(ev: Evaluator, rec: EvaluationRecord, refine: bool = True,
+          known: Sequence[Any] = ()) -> dict[str, Any]:
     """`codesign.verify`'s report on a record's solutions (JSON-ready dict); `refine=False`
-    leaves out the 2x-mesh re-solve (the report then names that check as not run)."""
-    return verifier_for(ev).audit(rec.design, rec.W, rec.solutions, refine=refine).to_dict()
+    leaves out the 2x-mesh re-solve (the report then names that check as not run). `known`:
+    per state, the audit the scoring rule already made of that solution (`Score.winner_audits`,
+    with the 2x check: used only with `refine`)."""
+    return verifier_for(ev).audit(rec.design, rec.W, rec.solutions, refine=refine,
+                                  known=known if refine else ()).to_dict()
 
 
 def final_solutions(out: str | Path) -> tuple[np.ndarray, list[Any], str, str]:

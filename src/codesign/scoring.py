@@ -33,7 +33,7 @@ solves by the same rule, refined and audited under NeuralFoil.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -42,7 +42,8 @@ from . import geometry, resolution
 from .evaluator import EvaluationRecord, Evaluator, StateResult, pick_lowest_objective
 from .ocp import OCPSolution, transfer_start
 from .refinement import RefinementRule
-from .verify import Verifier
+from .store import SolveStore, arrays_of, rule_key, solution_key, solve_key
+from .verify import StateAudit, Verifier
 
 #: Candidate sources of each subset value reported beside Phi.
 COLD = ("glide", "continuation")
@@ -80,6 +81,7 @@ class Candidate:
     resolved: OCPSolution | None = None
     resolution: dict[str, Any] | None = None
     same_as: str | None = None
+    audit: StateAudit | None = None  # the full audit of `resolved` (`verify.StateAudit`)
 
     def to_dict(self) -> dict[str, Any]:
         d = solution_summary(self.solution)
@@ -247,6 +249,11 @@ class Score:
     def reference_solutions(self) -> list[OCPSolution | None]:
         return _solutions(self.reference_states or [])
 
+    def winner_audits(self) -> list[StateAudit | None]:
+        """Per state, the audit of its winner's refined solution (`Verifier.resolve`'s, with the
+        continued 2x check), None where the state has no winner."""
+        return [None if s.winner is None else s.candidates[s.winner].audit for s in self.states]
+
     def unverified(self, reference: bool = False) -> list[str]:
         """The reasons of the states without a verified winner (`StateScore.reason`), in state order."""
         states = self.reference_states if reference else self.states
@@ -357,24 +364,72 @@ def homotopy_designs(start: np.ndarray, design: np.ndarray, steps: int) -> list[
 
 class Scorer:
     """Applies the scoring rule with one Evaluator's OCPs (and one Verifier for the audits).
-    NACA 4412's cold solutions, the homotopy's start, are computed once and kept."""
+    NACA 4412's cold solutions, the homotopy's start, are computed once and kept.
+
+    Every solve and audit goes through `store` (`codesign.store`: one key per solve, from the
+    task's rule, the model, the design, the initial state and the start's key): a solve the
+    store holds is served from it, so a score is the rule applied to stored solves and only
+    what is new is solved. Without a store (`SolveStore(None)`) every call solves."""
 
     def __init__(self, evaluator: Evaluator, verifier: Verifier | None = None,
-                 progress: Callable[[str], None] | None = None):
+                 progress: Callable[[str], None] | None = None, store: SolveStore | None = None):
         """`progress` receives one line per step of `score` (the homotopy, each state as it
         is decided): the command line shows them on a terminal."""
         self.ev = evaluator
         self.task = evaluator.task
         self.verifier = verifier if verifier is not None else Verifier(self.task, evaluator.ocp)
         self.progress = progress
+        self.store = store if store is not None else SolveStore(None)
+        self.rule_key = rule_key(self.task)
         self._naca: list[OCPSolution] | None = None
+
+    # -------------------------------------------------------------- solves, through the store
+    def _key(self, kind: str, model: str, psi: np.ndarray, x0: Any, start: str = "") -> str:
+        return solve_key(kind, self.rule_key, model, psi, x0, start)
+
+    def _cold(self, psi: np.ndarray, W: np.ndarray, x0: np.ndarray) -> list[tuple[OCPSolution, str]]:
+        """The Evaluator's two cold starts of one state at `psi`: [(solution, path)]."""
+        got = self.store.solve_group(self.task.name, self._key("cold", "task", psi, x0),
+                                     lambda: [(path, sol) for sol, path in self.ev.cold_candidates(W, x0)])
+        return [(sol, path) for path, sol in got]
+
+    def _warm(self, psi: np.ndarray, W: np.ndarray, x0: np.ndarray, start: OCPSolution) -> OCPSolution:
+        """A warm solve on the task mesh from `start`, a solution on any mesh (issue #37, item 4:
+        a refined winner is mapped onto the task mesh by interpolation in time, `ocp.transfer_start`)."""
+        def solve() -> OCPSolution:
+            s = arrays_of(start)
+            if len(s.primal) != self.ev.ocp.n_x:
+                s = transfer_start(self.ev.ocp, s, W)
+            return self.ev.ocp.solve(W, x0, s, warm=True)
+        return self.store.solve(self.task.name, self._key("warm", "task", psi, x0, solution_key(start)), solve)
+
+    def _under(self, model: str, psi: np.ndarray, x0: np.ndarray, start: OCPSolution) -> OCPSolution:
+        """The state's OCP under the wing model `model` ("screen", "reference"), warm from `start`."""
+        def solve() -> OCPSolution:
+            self.ev.prepare_reference()  # a one-off build, only when something is solved
+            return self.ev.solve_under(model, psi, x0, arrays_of(start))
+        return self.store.solve(self.task.name, self._key("warm", model, psi, x0, solution_key(start)), solve)
+
+    def _resolve(self, index: int, psi: np.ndarray, W: np.ndarray | None, sol: OCPSolution,
+                 model: str) -> tuple[StateAudit, OCPSolution]:
+        """`Verifier.resolve` of one candidate (refined to tolerance, then audited), through the
+        store: (the audit, the refined solution); a refined solution that resolved keeps its arrays."""
+        x0 = np.asarray(self.task.ocp.initial_states[index], float)
+
+        def run() -> tuple[dict[str, Any], OCPSolution, bool]:
+            ref, a = self.verifier.resolve(index, psi, W, arrays_of(sol), self.refinement_rule(), model)
+            out = replace(ref.solution, extras=dict(ref.solution.extras))  # never the candidate's own object
+            return asdict(a), out, bool(a.resolved)
+        audit, refined = self.store.audit(self.task.name, self._key("resolve", model, psi, x0, solution_key(sol)), run)
+        return StateAudit(**audit), refined
 
     # -------------------------------------------------------------- starts
     def naca_solutions(self) -> list[OCPSolution]:
         """NACA 4412's solution per state by the cold rule (lowest objective of the two cold starts)."""
         if self._naca is None:
-            W, _, _ = self.ev.design_maps(geometry.NACA4412)
-            self._naca = [pick_lowest_objective(self.ev.cold_candidates(W, np.asarray(x0, float)))[0]
+            psi = np.asarray(geometry.NACA4412, float)
+            W, _, _ = self.ev.design_maps(psi)
+            self._naca = [pick_lowest_objective(self._cold(psi, W, np.asarray(x0, float)))[0]
                           for x0 in self.task.ocp.initial_states]
         return self._naca
 
@@ -390,7 +445,7 @@ class Scorer:
             for i, x0 in enumerate(self.task.ocp.initial_states):
                 if prev[i] is None:
                     continue
-                sol = self.ev.ocp.solve(W, np.asarray(x0, float), prev[i], warm=True)
+                sol = self._warm(psi, W, np.asarray(x0, float), prev[i])
                 last[i] = sol if sol.success else None
                 if sol.success:
                     prev[i] = sol
@@ -420,17 +475,17 @@ class Scorer:
             x0 = np.asarray(x0, float)
             cands: list[Candidate] = []
             if cold:
-                cands += [Candidate(path, sol) for sol, path in self.ev.cold_candidates(W, x0)]
+                cands += [Candidate(path, sol) for sol, path in self._cold(psi, W, x0)]
             if starts is not None and starts[i] is not None:
                 cands.append(Candidate("homotopy", starts[i]))  # the line's last step is this design
             for source, sols in given:
                 if i < len(sols) and sols[i] is not None:
                     # a solution on another mesh (a refined winner) is a start, re-solved on the task mesh
                     on_mesh = len(sols[i].primal) == self.ev.ocp.n_x or not sols[i].success
-                    cands.append(Candidate(source, sols[i] if on_mesh else self._warm(W, x0, sols[i])))
+                    cands.append(Candidate(source, sols[i] if on_mesh else self._warm(psi, W, x0, sols[i])))
             for source, sols in ([("own", own)] if own is not None else []) + list(pool):
                 if i < len(sols) and sols[i] is not None and sols[i].success:
-                    cands.append(Candidate(source, self._warm(W, x0, sols[i])))
+                    cands.append(Candidate(source, self._warm(psi, W, x0, sols[i])))
             state = self._pick(i, psi, W, cands)
             if self.task.score.refined_candidates:
                 state = self._refined(i, psi, W, state)
@@ -441,7 +496,6 @@ class Scorer:
                       band_objective_rtol=self.task.score.band_objective_rtol)
         if self.task.score.uses_reference if reference is None else reference:
             t1 = time.process_time()
-            self.ev.prepare_reference()
             score.reference_states = []
             for i, x0 in enumerate(self.task.ocp.initial_states):
                 score.reference_states.append(self._reference_state(i, psi, np.asarray(x0, float), states[i]))
@@ -455,13 +509,6 @@ class Scorer:
                                                "degree": [sp.screen_degree_alpha, sp.screen_degree_re],
                                                "nodes": [sp.screen_n_alpha, sp.screen_n_re]}}
         return score
-
-    def _warm(self, W: np.ndarray, x0: np.ndarray, start: OCPSolution) -> OCPSolution:
-        """A warm solve on the task mesh from `start`, a solution on any mesh (issue #37, item 4:
-        a refined winner is mapped onto the task mesh by interpolation in time, `ocp.transfer_start`)."""
-        if len(start.primal) != self.ev.ocp.n_x:
-            start = transfer_start(self.ev.ocp, start, W)
-        return self.ev.ocp.solve(W, x0, start, warm=True)
 
     def _say(self, line: str) -> None:
         if self.progress is not None:
@@ -484,7 +531,7 @@ class Scorer:
         has no winner (issue #37: no unverified number stands in), its reason the first's."""
         order = sorted((k for k, c in enumerate(cands) if c.solution.success),
                        key=lambda k: cands[k].solution.objective)
-        rule, tried, first = self.refinement_rule(), [], None
+        tried, first = [], None
         for k in order:
             c = cands[k]
             twin = next((o for o in tried if same_solution(o.solution, c.solution)), None)
@@ -494,9 +541,9 @@ class Scorer:
             if len(tried) == self.task.score.verify_candidates:
                 break
             tried.append(c)
-            ref, a = self.verifier.resolve(index, psi, W, c.solution, rule, model)
+            a, refined = self._resolve(index, psi, W, c.solution, model)
             c.audited, c.passed, c.checks = True, bool(a.resolved), dict(a.checks)
-            c.resolved, c.resolution = ref.solution, resolution_summary(a)
+            c.resolved, c.resolution, c.audit = refined, resolution_summary(a), a
             first = c.resolution if first is None else first
             if a.resolved:
                 return StateScore(index, cands, k, True)
@@ -512,8 +559,11 @@ class Scorer:
         sol = state.solution
         if sol is None:
             return state
-        fine = self.verifier.refined_solve(W, sol)
-        back = self.verifier.coarsened_solve(W, fine) if fine.success else None
+        x0 = np.asarray(self.task.ocp.initial_states[index], float)
+        fine = self.store.solve(self.task.name, self._key("refined", "task", psi, x0, solution_key(sol)),
+                                lambda: self.verifier.refined_solve(W, arrays_of(sol)))
+        back = self.store.solve(self.task.name, self._key("coarsened", "task", psi, x0, solution_key(fine)),
+                                lambda: self.verifier.coarsened_solve(W, arrays_of(fine))) if fine.success else None
         note: dict[str, Any] = {"fine": solution_summary(fine),
                                 "coarsened": None if back is None else solution_summary(back), "added": False}
         if back is not None and back.success:
@@ -525,7 +575,7 @@ class Scorer:
                     # the rule's pick again, from scratch (the lowest objectives audited first), on
                     # fresh copies: the state given is left as it was
                     fresh = [replace(c, audited=False, passed=None, checks={}, resolved=None, resolution=None,
-                                     same_as=None) for c in state.candidates]
+                                     same_as=None, audit=None) for c in state.candidates]
                     state = self._pick(index, psi, W, fresh + [new])
                 else:
                     state = replace(state, candidates=state.candidates + [new])
@@ -538,12 +588,12 @@ class Scorer:
         from .aerodynamics import REFERENCE, SCREEN
 
         starts = distinct([c for c in state.candidates if c.solution.success])
-        screened = [(c.source, self.ev.solve_under(SCREEN, psi, x0, c.solution)) for c in starts]
+        screened = [(c.source, self._under(SCREEN, psi, x0, c.solution)) for c in starts]
         ranked = distinct([Candidate(src, sol) for src, sol in screened if sol.success])
         ranked.sort(key=lambda c: c.solution.objective)
         if not ranked:  # no screening solve converged: NeuralFoil from the task stage's best starts
             ranked = sorted(starts, key=lambda c: c.solution.objective)
-        finals = [Candidate(c.source, self.ev.solve_under(REFERENCE, psi, x0, c.solution),
+        finals = [Candidate(c.source, self._under(REFERENCE, psi, x0, c.solution),
                             screened=solution_summary(c.solution) if c.solution.extras.get("model") == SCREEN else None)
                   for c in ranked[: self.task.score.reference_solves]]
         pick = self._pick(index, psi, None, finals, model="reference")

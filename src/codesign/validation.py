@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from . import interrupt, journal, rescore, runner
+from . import interrupt, journal, rescore, runner, store
 
 VALIDATION = "validation.json"
 
@@ -41,9 +41,11 @@ def validation_key(design: list[float], task: Any) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
-def validate_cell(cell: str | Path, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+def validate_cell(cell: str | Path, overrides: dict[str, Any] | None = None,
+                  store_root: str | Path | None = None) -> dict[str, Any]:
     """Score one cell's final design (its pooled score's, score.json) on its task's validation
-    states; writes and returns validation.json's contents. Raises FileNotFoundError naming a
+    states, every solve through the store at `store_root` (`codesign.store`; None: none);
+    writes and returns validation.json's contents. Raises FileNotFoundError naming a
     missing score.json, runner.ResumeError if the task file changed since the run, and
     task.TaskError if the task has no validation states."""
     cell = Path(cell)
@@ -65,7 +67,7 @@ def validate_cell(cell: str | Path, overrides: dict[str, Any] | None = None) -> 
         states = [list(s) for s in ran.validation_task().ocp.initial_states]
         val = rescore.evaluator_for(sc["task"], {**(overrides or {}), "initial_states": states})
         t0 = time.process_time()
-        score = runner.scorer_for(val).score(design, reference=False)  # the task surrogate's rule (see the docstring)
+        score = runner.scorer_for(val, store_root).score(design, reference=False)  # the task surrogate's rule (see the docstring)
         d = {**base, "phi": score.to_dict()["phi"], "feasible": score.feasible, "design": design,
              "validation_states": states, "key": validation_key(design, ran),
              "cpu_s": round(time.process_time() - t0, 2), "score": score.to_dict()}
@@ -73,10 +75,10 @@ def validate_cell(cell: str | Path, overrides: dict[str, Any] | None = None) -> 
     return d
 
 
-def _validate_in_worker(cell: str, overrides: dict[str, Any]) -> dict[str, Any]:
+def _validate_in_worker(cell: str, overrides: dict[str, Any], store_root: str | None = None) -> dict[str, Any]:
     interrupt.check()
     try:
-        d = validate_cell(cell, overrides)
+        d = validate_cell(cell, overrides, store_root)
         return {"cell": d["cell"], "phi": d["phi"], "error": None}
     except Exception as exc:  # noqa: BLE001 - recorded, the other cells go on
         return {"cell": rescore.cell_label(Path(cell)), "phi": None, "error": f"{type(exc).__name__}: {exc}"}
@@ -97,10 +99,12 @@ def up_to_date(cell: Path, overrides: dict[str, Any]) -> dict[str, Any] | None:
 
 
 def validate_bench(out: str | Path, jobs: int = 1, log: rescore.Log | None = print, fresh: bool = False,
-                   overrides: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+                   overrides: dict[str, Any] | None = None, executor: str = "process",
+                   scheduler: str | None = None) -> list[dict[str, Any]]:
     """validation.json for every scored cell under `out` whose task has validation states
-    (`jobs` worker processes); an up-to-date one is kept unless `fresh`. Returns one line per
-    cell: cell, phi, error."""
+    (`jobs` worker processes, or tasks of the Dask cluster at `scheduler` with
+    `executor="dask"`), every solve through the bench's store (`<out>/store`); an up-to-date
+    one is kept, not dispatched, unless `fresh`. Returns one line per cell: cell, phi, error."""
     overrides = rescore.bench_overrides(out) if overrides is None else dict(overrides)
     cells = [c for c in rescore.finished_cells(out) if (c / rescore.SCORE).is_file()]
     cells = [c for c in cells if rescore.task_for(c.parts[-3], overrides).validation_states]
@@ -110,10 +114,10 @@ def validate_bench(out: str | Path, jobs: int = 1, log: rescore.Log | None = pri
         if kept is not None:
             lines.append(kept)
         else:
-            todo.append((str(c), overrides))
+            todo.append((str(c), overrides, str(Path(out) / store.STORE_DIR)))
     if log and lines:
-        log(f"[validate] {len(lines)} cell(s) validated from the same design already: kept")
-    return lines + rescore.map_cells(_validate_in_worker, todo, jobs, log, _line)
+        log(f"[validate] {len(lines)} cell(s) validated from the same design already: kept, not dispatched")
+    return lines + rescore.map_cells(_validate_in_worker, todo, jobs, log, _line, executor, scheduler)
 
 
 def _line(r: dict[str, Any]) -> str:

@@ -677,10 +677,13 @@ class Verifier:
         return a
 
     def audit(self, design: Any, W: np.ndarray | None, solutions: Sequence[OCPSolution | None],
-              refine: bool = True, model: str = TASK_MODEL, reference: bool = False) -> VerifyReport:
+              refine: bool = True, model: str = TASK_MODEL, reference: bool = False,
+              known: Sequence[StateAudit | None] = ()) -> VerifyReport:
         """Audit one evaluation's solutions (one per initial state) of design psi (18,), solved
         under `model` ("task": the surrogate of coefficients W; "reference": NeuralFoil).
-        `reference=True` adds the two aerodynamic checks (task-model solutions)."""
+        `reference=True` adds the two aerodynamic checks (task-model solutions). `known[i]`, when
+        given and not None, is state i's audit already made of this very solution with these
+        options (the scoring rule's `resolve` of its winner): taken as it is, not made again."""
         t0 = time.process_time()
         psi = np.asarray(design, dtype=float)
         W = None if W is None else np.asarray(W, dtype=float).ravel()
@@ -690,7 +693,8 @@ class Verifier:
             from . import aerodynamics
             models = {aerodynamics.SCREEN: aerodynamics.screening_model(psi, self.task),
                       aerodynamics.REFERENCE: aerodynamics.reference_model(psi, self.task)}
-        states = [self.audit_state(i, psi, W, s, refine, model, models) for i, s in enumerate(solutions)]
+        states = [known[i] if i < len(known) and known[i] is not None and not check_reference
+                  else self.audit_state(i, psi, W, s, refine, model, models) for i, s in enumerate(solutions)]
         phi = _mean_or_none([s.terminal_cost for s in states])
         phi_ref = _mean_or_none([s.refined_terminal_cost for s in states]) if refine else None
         phi_replay = _mean_or_none([s.replay_terminal_cost for s in states])
