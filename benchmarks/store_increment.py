@@ -1,19 +1,21 @@
 """What adding a strategy to a scored bench costs with the store of candidate solves (issue #38).
 
     python -P benchmarks/store_increment.py --out /tmp/inc --quick --tasks perching \
-        --strategies fixed cmaes --add nested [--jobs 2] [--budget-cpu 20]
+        --strategies fixed cmaes --add nested [--jobs 2] [--budget-cpu 20] [--overrides JSON]
 
 1. `codesign bench` of `--strategies` into `--out` (runs, pooled score, validation; the store
-   filled as it goes), or the bench already there (`--reuse`);
+   filled as it goes); skipped when `<out>/bench_first.json` says it was done;
 2. the same bench with `--add`'s strategy too: its runs, then the incremental pooled score and
    validation (every other cell gets the new cells' final solutions as candidates; what the store
-   holds is served);
-3. the same runs copied without scores or store and scored from scratch (process pool), the
-   score.json files compared with the incremental ones apart from times (`store.content`).
+   holds is served); skipped when `<out>/bench_added.json` says it was done;
+3. the same runs copied without scores or store, and the old cells scored from scratch with the
+   whole pool (`rescore --cell`, process pool): what a full re-score costs them, and their
+   score.json compared with the incremental ones apart from times (`store.content`).
 
 Prints the CPU of each part (bench.json's "parts", the CPU clock of the bench and its workers),
-the old cells' share of the increment, the store's files and size before and after, whether any
-stored file changed, and the comparison. Everything measured side by side in one invocation.
+the old cells' own scoring CPU in the increment and from scratch, the store's files and size
+before and after, whether any stored file changed, and the comparison. A step killed is redone
+by the same command.
 """
 
 from __future__ import annotations
@@ -54,18 +56,29 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--budget-cpu", type=float, default=20.0)
     p.add_argument("--seeds", type=int, default=1)
     p.add_argument("--jobs", type=int, default=2)
-    p.add_argument("--reuse", action="store_true", help="step 1 is already in --out")
+    p.add_argument("--overrides", type=json.loads, default=None,
+                   help="with --quick: these task overrides instead of the smoke bench's (JSON), e.g. the "
+                        "test suite's short task (tests/conftest.py SHORT, with SHORT_REFERENCE's stage on)")
     a = p.parse_args(argv)
+    if a.overrides is not None:
+        if not a.quick:
+            p.error("--overrides needs --quick")
+        bench.QUICK_OVERRIDES = dict(a.overrides)
     out = Path(a.out)
     kw = dict(budget_cpu_s=a.budget_cpu, tasks=a.tasks, quick=a.quick, seeds=a.seeds, jobs=a.jobs, log=print)
-    if not a.reuse:
+    if not (out / "bench_first.json").is_file():
         first = bench.bench(out, strategies=a.strategies, **kw)
         json.dump(first, open(out / "bench_first.json", "w"), indent=1, default=str)
+        json.dump({"old_cells": [rescore.cell_label(c) for c in rescore.finished_cells(out)],
+                   "files": files(out / store.STORE_DIR), "mb": size_mb(out / store.STORE_DIR)},
+                  open(out / "store_first.json", "w"))
     first = json.load(open(out / "bench_first.json"))
-    before = files(out / store.STORE_DIR)
-    mb_before = size_mb(out / store.STORE_DIR)
-    old_cells = [rescore.cell_label(c) for c in rescore.finished_cells(out)]
-    added = bench.bench(out, strategies=a.strategies + [a.add], **kw)
+    kept = json.load(open(out / "store_first.json"))
+    before, mb_before, old_cells = kept["files"], kept["mb"], kept["old_cells"]
+    if not (out / "bench_added.json").is_file():
+        added = bench.bench(out, strategies=a.strategies + [a.add], **kw)
+        json.dump(added, open(out / "bench_added.json", "w"), indent=1, default=str)
+    added = json.load(open(out / "bench_added.json"))
     after = files(out / store.STORE_DIR)
     changed = [k for k in before if after.get(k) != before[k]]
     scratch = out.with_name(out.name + "_scratch")
@@ -75,15 +88,11 @@ def main(argv: list[str] | None = None) -> int:
                     ignore=shutil.ignore_patterns(rescore.SCORE, "scored_*.npz", validation.VALIDATION))
     shutil.copy(out / "bench.json", scratch / "bench.json")  # the overrides the cells ran with
     clock, t0 = runner.CpuClock(), time.time()
-    lines = rescore.rescore_bench(scratch, jobs=a.jobs, log=print)
+    lines = rescore.rescore_bench(scratch, jobs=a.jobs, log=print, only=old_cells)
     scratch_score = {"cpu_s": round(clock.elapsed(), 1), "wall_s": round(time.time() - t0, 1)}
-    clock, t0 = runner.CpuClock(), time.time()
-    validation.validate_bench(scratch, jobs=a.jobs, log=print)
-    scratch_val = {"cpu_s": round(clock.elapsed(), 1), "wall_s": round(time.time() - t0, 1)}
     same = {}
-    for c in rescore.finished_cells(out):
-        lab = rescore.cell_label(c)
-        x = json.loads((c / rescore.SCORE).read_text())
+    for lab in old_cells:
+        x = json.loads((out / "runs" / lab / rescore.SCORE).read_text())
         y = json.loads((scratch / "runs" / lab / rescore.SCORE).read_text())
         same[lab] = store.content(x) == store.content(y)
     print("\n## store increment (issue #38)\n")
@@ -92,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"with {a.add} added: parts {added.get('parts')}")
     print(f"  old cells' own scoring CPU in the increment: {cell_cpu(out, old_cells):.1f} s "
           f"(their from-scratch scoring: {cell_cpu(scratch, old_cells):.1f} s)")
-    print(f"from scratch, the same runs: scoring {scratch_score}, validation {scratch_val}")
+    print(f"the old cells scored from scratch with the same pool: {scratch_score}")
     print(f"store: {len(before)} files {mb_before:.2f} MB -> {len(after)} files {size_mb(out / store.STORE_DIR):.2f} MB; "
           f"{len(after) - len(before)} added, {len(changed)} changed")
     print(f"score.json incremental == from scratch (apart from times): {same}")
