@@ -104,9 +104,17 @@ def test_evaluate_json_gives_both_models(tmp_path):
     p = codesign("evaluate", "--task", f, "--json")
     assert p.returncode == 0, p.stderr[-3000:]
     d = json.loads(p.stdout)
-    assert len(d["costs_reference"]) == len(PERCHING_STATES) and all(c is not None for c in d["costs_reference"])
-    assert d["phi_reference"] == pytest.approx(float(np.mean(d["costs_reference"])), rel=1e-12)
-    assert d["reference_gap"] == pytest.approx(d["phi_reference"] / d["cost"] - 1, rel=1e-9)
+    assert len(d["costs_reference"]) == len(PERCHING_STATES)
+    # issue #37: a state whose NeuralFoil candidates none resolved has no cost, says why, and the
+    # design then has no Phi under NeuralFoil (never an unverified number in its place)
+    missing = [i for i, c in enumerate(d["costs_reference"]) if c is None]
+    unverified = d["score"]["reference"]["unverified"]
+    assert [int(r.split(":")[0].split()[1]) - 1 for r in unverified] == missing, unverified
+    if missing:
+        assert d["phi_reference"] is None and d["reference_gap"] is None
+    else:
+        assert d["phi_reference"] == pytest.approx(float(np.mean(d["costs_reference"])), rel=1e-12)
+        assert d["reference_gap"] == pytest.approx(d["phi_reference"] / d["cost"] - 1, rel=1e-9)
     assert d["score"]["reference"]["screen"]["degree"] == [40, 12]
     text = codesign("evaluate", "--task", f)
     assert "Phi under NeuralFoil itself (the reference model)" in text.stdout

@@ -15,7 +15,12 @@ fails is recorded with its error; the others go on. The worker processes die wit
 bench (Linux parent-death signal), so a killed bench leaves no cell running.
 
 After the runs: the pooled score of every final design (`codesign.rescore`), then every final
-design on its task's validation states (`codesign.validation`), then the report.
+design on its task's validation states (`codesign.validation`), then the report. The runs' final
+scores, the pooled scores and the validation solve through one store of candidate solves,
+`<out>/store` (`codesign.store`), so a solve is made once, and a finished run or an up-to-date
+score is not dispatched again: adding a strategy to a scored bench costs its own runs and the
+solves its cells bring to the others. With `executor="dask"` the runs, the pooled scores and the
+validations are tasks of a Dask cluster instead of the process pool.
 
 Output: `<out>/runs/<task>/<strategy>/seed<k>/...`, `<out>/bench.json` (budget, machine,
 wall and CPU time, every cell's status), `<out>/bench.log` (the progress lines, appended),

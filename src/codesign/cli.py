@@ -487,7 +487,9 @@ def build_parser() -> argparse.ArgumentParser:
                                         "(codesign.rescore, from committed data), then the report")
     rs.add_argument("--out", default="reports")
     rs.add_argument("--jobs", type=at_least_one, default=None, help="worker processes (default 1)")
-    rs.add_argument("--fresh", action="store_true", help="re-score cells whose score.json is up to date too")
+    rs.add_argument("--fresh", action="store_true",
+                    help="re-score cells whose score.json is up to date too, every solve made again (the store's "
+                         "records replaced)")
     rs.add_argument("--no-refine", action="store_true",
                     help="audit the winners without the 2x-mesh re-solve (the report names that check as not run)")
     rs.add_argument("--cell", action="append", default=None, metavar="TASK/STRATEGY[/seedK]",

@@ -1,4 +1,5 @@
-"""DaskExecutor: evaluate a batch of requests on an existing Dask cluster.
+"""DaskExecutor: evaluate a batch of requests on an existing Dask cluster; `map_tasks`: the
+bench's runs, pooled scores and validations as tasks of one (issue #38, at the end).
 
     with DaskExecutor(task, "tcp://127.0.0.1:8786") as ex:
         records = ex.map(requests, should_stop=None, on_record=None)

@@ -42,10 +42,11 @@ def validation_key(design: list[float], task: Any) -> str:
 
 
 def validate_cell(cell: str | Path, overrides: dict[str, Any] | None = None,
-                  store_root: str | Path | None = None) -> dict[str, Any]:
+                  store_root: str | Path | None = None, fresh: bool = False) -> dict[str, Any]:
     """Score one cell's final design (its pooled score's, score.json) on its task's validation
-    states, every solve through the store at `store_root` (`codesign.store`; None: none);
-    writes and returns validation.json's contents. Raises FileNotFoundError naming a
+    states, every solve through the store at `store_root` (`codesign.store`; None: none;
+    `fresh`: every solve made again, its record replaced); writes and returns validation.json's
+    contents. Raises FileNotFoundError naming a
     missing score.json, runner.ResumeError if the task file changed since the run, and
     task.TaskError if the task has no validation states."""
     cell = Path(cell)
@@ -67,7 +68,7 @@ def validate_cell(cell: str | Path, overrides: dict[str, Any] | None = None,
         states = [list(s) for s in ran.validation_task().ocp.initial_states]
         val = rescore.evaluator_for(sc["task"], {**(overrides or {}), "initial_states": states})
         t0 = time.process_time()
-        score = runner.scorer_for(val, store_root).score(design, reference=False)  # the task surrogate's rule (see the docstring)
+        score = runner.scorer_for(val, store_root, read=not fresh).score(design, reference=False)  # the task surrogate's rule (see the docstring)
         d = {**base, "phi": score.to_dict()["phi"], "feasible": score.feasible, "design": design,
              "validation_states": states, "key": validation_key(design, ran),
              "cpu_s": round(time.process_time() - t0, 2), "score": score.to_dict()}
@@ -75,10 +76,11 @@ def validate_cell(cell: str | Path, overrides: dict[str, Any] | None = None,
     return d
 
 
-def _validate_in_worker(cell: str, overrides: dict[str, Any], store_root: str | None = None) -> dict[str, Any]:
+def _validate_in_worker(cell: str, overrides: dict[str, Any], store_root: str | None = None,
+                        fresh: bool = False) -> dict[str, Any]:
     interrupt.check()
     try:
-        d = validate_cell(cell, overrides, store_root)
+        d = validate_cell(cell, overrides, store_root, fresh)
         return {"cell": d["cell"], "phi": d["phi"], "error": None}
     except Exception as exc:  # noqa: BLE001 - recorded, the other cells go on
         return {"cell": rescore.cell_label(Path(cell)), "phi": None, "error": f"{type(exc).__name__}: {exc}"}
@@ -114,7 +116,7 @@ def validate_bench(out: str | Path, jobs: int = 1, log: rescore.Log | None = pri
         if kept is not None:
             lines.append(kept)
         else:
-            todo.append((str(c), overrides, str(Path(out) / store.STORE_DIR)))
+            todo.append((str(c), overrides, str(Path(out) / store.STORE_DIR), fresh))
     if log and lines:
         log(f"[validate] {len(lines)} cell(s) validated from the same design already: kept, not dispatched")
     return lines + rescore.map_cells(_validate_in_worker, todo, jobs, log, _line, executor, scheduler)
