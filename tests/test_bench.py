@@ -118,3 +118,19 @@ def test_make_bench_quick_end_to_end(tmp_path):
     s = bench.bench(tmp_path, quick=True, log=None)
     assert all(c["status"] == "done" for c in s["cells"]), s["cells"]
     assert (tmp_path / "results.md").is_file() and list(tmp_path.glob("convergence_*.png"))
+
+
+def test_the_bench_on_dask_is_refused_without_a_scheduler_or_with_workers(tmp_path):
+    """`bench --executor dask`: a scheduler address is required and each cell is one task (no
+    worker processes of its own); both refused before anything is written."""
+    with pytest.raises(ValueError, match="scheduler"):
+        bench.bench(tmp_path / "a", executor="dask", strategies=["fixed"], log=None)
+    with pytest.raises(ValueError, match="--workers must be 1"):
+        bench.bench(tmp_path / "b", executor="dask", scheduler="tcp://127.0.0.1:1", workers=2,
+                    strategies=["fixed"], log=None)
+    with pytest.raises(ValueError, match="executor must be"):
+        bench.bench(tmp_path / "c", executor="ray", strategies=["fixed"], log=None)
+    pytest.importorskip("distributed")
+    with pytest.raises(ConnectionError, match="tcp://127.0.0.1:9"):  # nothing listens there
+        bench.bench(tmp_path / "d", executor="dask", scheduler="tcp://127.0.0.1:9", strategies=["fixed"], log=None)
+    assert not any((tmp_path / n).exists() for n in "abcd")

@@ -268,7 +268,7 @@ def test_a_start_on_another_mesh_is_mapped_onto_the_task_mesh(scorer, far_score,
     candidate: interpolated in time onto the task mesh (`ocp.transfer_start`) and re-solved."""
     refined = far_score.states[0].solution
     assert len(refined.h) != scorer.ev.ocp.M  # the winner lives on a refined mesh
-    got = scorer._warm(far_score.W, refined.x0, refined)
+    got = scorer._warm(far_score.design, far_score.W, refined.x0, refined)
     assert got.success and len(got.h) == scorer.ev.ocp.M
     same = far_score.states[0].candidates[far_score.states[0].winner].solution  # its own task-mesh candidate
     assert got.objective == pytest.approx(same.objective, rel=1e-3)

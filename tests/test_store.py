@@ -102,17 +102,19 @@ def test_content_leaves_out_times_only():
 
 
 def test_a_score_through_the_store_is_the_score_without_it(tmp_path, short_evaluator, perturbed_design):
-    """The rule solved fresh, then through a store it filled, then from that store alone (no
-    solve at all): the same score, apart from times (the cold starts and their audits; the
-    homotopy's warm chain and the pooled candidates go the same way, tests/test_pooled_score.py)."""
+    """The rule solved into an empty store (every call a solve: the rule as without a store),
+    then from that store alone (no solve at all): the same score, apart from times (the cold
+    starts and their audits; the homotopy's warm chain, the pooled candidates and the NeuralFoil
+    stage go the same way, tests/test_pooled_score.py)."""
     kw = dict(reference=False, homotopy=False)
-    plain = Scorer(short_evaluator).score(perturbed_design, **kw)
-    filled = Scorer(short_evaluator, store=SolveStore(tmp_path)).score(perturbed_design, **kw)
+    filling = SolveStore(tmp_path)
+    plain = Scorer(short_evaluator, store=filling).score(perturbed_design, **kw)
+    assert filling.hits == 0 and filling.misses > 0
     served = SolveStore(tmp_path)
     again = Scorer(short_evaluator, store=served).score(perturbed_design, **kw)
-    assert served.misses == 0 and served.hits > 0
-    dicts = [json.loads(json.dumps(content(s.to_dict()), default=float)) for s in (plain, filled, again)]
-    assert dicts[0] == dicts[1] == dicts[2]
+    assert served.misses == 0 and served.hits == filling.misses
+    dicts = [json.loads(json.dumps(content(s.to_dict()), default=float)) for s in (plain, again)]
+    assert dicts[0] == dicts[1]
     assert [s.terminal_cost for s in again.solutions] == [s.terminal_cost for s in plain.solutions]
     # every file is a record of one key; winners keep their arrays
     files = list((tmp_path / short_evaluator.task.name).rglob("*.json"))

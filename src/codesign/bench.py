@@ -173,6 +173,9 @@ def bench(out: str | Path, budget_cpu_s: float = 300.0, seed: int = 0, seeds: in
     if executor == "dask" and workers != 1:
         raise ValueError("with --executor dask each cell is one task of the cluster: --workers must be 1")
     plugins = list(plugins)
+    if executor == "dask":
+        from .dask_executor import check_scheduler
+        check_scheduler(scheduler)  # an unreachable cluster is refused before anything is written
     strat.load_plugins(plugins)  # a missing or empty plug-in is refused before any cell starts
     tasks, names = _checked(tasks, strategies)
     out = Path(out)

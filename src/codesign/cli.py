@@ -292,7 +292,7 @@ def _bench(a: argparse.Namespace) -> int:
                               strategies=a.strategies, quick=a.quick, jobs=a.jobs, workers=a.workers,
                               executor=a.executor, scheduler=a.scheduler, fresh=a.fresh,
                               progress_s=a.progress_s, log=_log, refine=not a.no_refine, plugins=a.plugin)
-    except (KeyError, ValueError) as exc:
+    except (KeyError, ValueError, ConnectionError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     return 0 if all(c["status"] != "failed" for c in summary["cells"]) else 1

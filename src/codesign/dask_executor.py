@@ -359,3 +359,14 @@ def map_tasks(fn: Callable[..., dict[str, Any]], todo: Sequence[tuple[Any, ...]]
     finally:
         client.close()
     return [r for r in results if r is not None]
+
+
+def check_scheduler(scheduler: str, connect_timeout_s: float = 10.0) -> None:
+    """Refuse an unreachable scheduler before any work: ConnectionError naming the address."""
+    from distributed import Client
+
+    try:
+        Client(scheduler, timeout=connect_timeout_s, set_as_default=False).close()
+    except OSError as exc:
+        raise ConnectionError(f"cannot connect to the dask scheduler at {scheduler!r} "
+                              f"within {connect_timeout_s:g} s: {exc}") from exc
