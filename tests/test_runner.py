@@ -22,6 +22,9 @@ from codesign.ocp import WarmStop
 from conftest import SHORT, write_short_task_file
 
 CMAES = dict(popsize=4)
+#: CPU s of the resume tests' CMA-ES run: at least 6 evaluations of the short task, with a margin
+#: for a loaded machine (6 s gave 6 on a quiet run of the suite here and 5 on a loaded one)
+RESUME_BUDGET = 8.0
 #: CPU s a run may spend outside its evaluations between a budget check and the next row.
 BOOKKEEPING_S = 0.5
 
@@ -97,7 +100,7 @@ def test_damaged_complete_line_is_an_error(tmp_path):
 @pytest.fixture(scope="module")
 def complete_run(tmp_path_factory, short_evaluator):
     out = tmp_path_factory.mktemp("complete") / "cmaes"
-    res = runner.run("cmaes", "perching", 6.0, 1, out, evaluator=short_evaluator, **CMAES)
+    res = runner.run("cmaes", "perching", RESUME_BUDGET, 1, out, evaluator=short_evaluator, **CMAES)
     assert res.n_evaluations >= 6, "budget too small for the resume tests"
     return out, res
 
@@ -122,7 +125,7 @@ def test_resume_replays_then_continues_the_same_run(tmp_path, complete_run, shor
     dst = tmp_path / "killed"
     _killed_copy(src, dst, keep)
     n_before = len(journal.read_json_lines(dst / "evaluations.jsonl"))
-    res = runner.run("cmaes", "perching", 6.0, 1, dst, evaluator=short_evaluator, **CMAES)
+    res = runner.run("cmaes", "perching", RESUME_BUDGET, 1, dst, evaluator=short_evaluator, **CMAES)
     assert res.resumed == "resumed"
     a, b = trace_rows(src), trace_rows(dst)
     assert_clean_rows(b)
@@ -143,7 +146,7 @@ def test_finished_cell_is_not_recomputed(complete_run, short_evaluator):
     src, full = complete_run
     before = (src / "evaluations.jsonl").read_bytes()
     n = short_evaluator.n_evaluations
-    res = runner.run("cmaes", "perching", 6.0, 1, src, evaluator=short_evaluator, **CMAES)
+    res = runner.run("cmaes", "perching", RESUME_BUDGET, 1, src, evaluator=short_evaluator, **CMAES)
     assert res.resumed == "done" and res.n_evaluations == full.n_evaluations
     assert res.summary()["phi"] == full.summary()["phi"]
     assert short_evaluator.n_evaluations == n and (src / "evaluations.jsonl").read_bytes() == before
@@ -171,7 +174,7 @@ def test_resume_refuses_a_journal_that_disagrees(tmp_path, complete_run, short_e
     (dst / "evaluations.jsonl").write_text("\n".join(lines[:3]) + "\n")
     before = (dst / "evaluations.jsonl").read_bytes()
     with pytest.raises(runner.ResumeError, match="--fresh"):
-        runner.run("cmaes", "perching", 6.0, 1, dst, evaluator=short_evaluator, **CMAES)
+        runner.run("cmaes", "perching", RESUME_BUDGET, 1, dst, evaluator=short_evaluator, **CMAES)
     assert (dst / "evaluations.jsonl").read_bytes() == before  # nothing lost
 
 
@@ -382,7 +385,7 @@ def test_resume_charges_the_work_after_the_last_row(tmp_path, complete_run, shor
     _killed_copy(src, dst, 3)
     last = float(journal.read_json_lines(dst / runner.JOURNAL)[-1]["cpu_s"])
     (dst / runner.HEARTBEAT).write_text(json.dumps({"cpu_s": last + 1.5}))
-    runner.run("cmaes", "perching", 6.0, 1, dst, evaluator=short_evaluator, **CMAES)
+    runner.run("cmaes", "perching", RESUME_BUDGET, 1, dst, evaluator=short_evaluator, **CMAES)
     result = json.loads((dst / runner.RESULT).read_text())
     assert result["charged_after_last_row_s"] == pytest.approx(1.5, abs=1e-6)
     rows = trace_rows(dst)
