@@ -297,11 +297,10 @@ def _finished_cells(out: Path, cells: list[tuple[str, str, int]], overrides: dic
     summaries (status "skipped"), not dispatched to any worker. None with `fresh`."""
     if fresh:
         return {}
-    tasks = {t: (load_task(t).with_overrides(**overrides) if overrides else load_task(t)) for t, _, _ in cells}
     done = {}
     for t, s, k in cells:
         d = cell_dir(out, t, s, k)
-        if runner.is_finished(d, runner.run_meta(s, tasks[t], k, budget)):
+        if runner.is_finished(d, runner.run_meta(s, rescore.task_for(t, overrides), k, budget)):
             res = runner.RunResult.load(d)
             done[(t, s, k)] = {"task": t, "strategy": s, "seed": k, "dir": str(d), **res.summary(),
                                "status": "skipped", "wall_s": 0.0, "error": None}
