@@ -33,7 +33,7 @@ mission is its own optimal trajectories (on the real perching task 80-85 % of ea
 is inside the envelope).
 
 Operating points (`collocation_points`, `mission_points`): the wing's (alpha, Re)
-(`codesign.glider.wing_conditions`: alpha in rad from the pitch angle and the wing's velocity,
+(`codesign.inner.glider.wing_conditions`: alpha in rad from the pitch angle and the wing's velocity,
 Re from its airspeed) at every collocation point of each converged NACA 4412 solution, nodes
 and interior collocation points (Hermite-Simpson's midpoints, Radau's interior points), each
 weighted by its time weight (s; `OCPSolution.time_weights`, the quadrature the OCP's
@@ -74,8 +74,8 @@ airfoil, if it satisfies g <= 0: the design is complete once stage 1 ends (stage
 its OCPs, which the runner's scoring rule solves again, off the clock, for every strategy's
 final design).
 
-Method: gradient-based, SLSQP (scipy) on the JAX NeuralFoil (`codesign.neuralfoil_jax`: the
-envelope through `codesign.constraints.envelope_aero` / `constraint_vector`, the mission
+Method: gradient-based, SLSQP (scipy) on the JAX NeuralFoil (`codesign.aero.neuralfoil_jax`: the
+envelope through `codesign.aero.constraints.envelope_aero` / `constraint_vector`, the mission
 points through `mission_aero`), exact gradients by JAX autodiff, from NACA 4412. The
 constraints are imposed with a margin of 1e-6 (so that the Evaluator, which calls g <= 0
 feasible with no tolerance, agrees); if SLSQP stops at an infeasible point the best feasible
@@ -111,13 +111,15 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.optimize import minimize
 
-from codesign import constraints as cons
-from codesign import geometry, glider, neuralfoil_jax
+from codesign.aero import constraints as cons
+from codesign import geometry
+from codesign.inner import glider
+from codesign.aero import neuralfoil_jax
 from codesign.evaluator import EvaluationRecord, OCPSolution  # a solution's type, read only
-from codesign.glider import GliderParams
+from codesign.inner.glider import GliderParams
 from codesign.strategies import Request, Strategy
 from codesign.strategies.penalty import repair
-from codesign.surrogate import Envelope
+from codesign.aero.surrogate import Envelope
 from codesign.task import Task
 
 #: The proxy each task's design-first stage maximises by default (issue, item 6).

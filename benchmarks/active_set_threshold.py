@@ -2,7 +2,7 @@
 
 For one task and NACA 4412: each state is solved at IPOPT tolerance `--tol` (the task's 1e-6
 is what the strategies differentiate; 1e-10 is the gradient check's), then for each
-threshold R of `codesign.sensitivity.CLEAR_RATIO` (bounds with multiplier/distance above R
+threshold R of `codesign.inner.sensitivity.CLEAR_RATIO` (bounds with multiplier/distance above R
 are equalities, below 1/R dropped, in between keep the barrier's curvature) the directional
 derivative of that state's terminal cost along two random directions in w space is compared
 with central differences of precise (tol 1e-10) warm solves. Prints the worst relative error
@@ -19,10 +19,10 @@ import argparse
 import numpy as np
 
 from codesign import geometry
-from codesign import sensitivity as sens_module
+from codesign.inner import sensitivity as sens_module
 from codesign.evaluator import Evaluator
 from codesign.gradcheck import PRECISE_TOL
-from codesign.sensitivity import OCPSensitivity, complementarity_ratio
+from codesign.inner.sensitivity import OCPSensitivity, complementarity_ratio
 
 STEP = 1e-6  # central-difference step along a direction scaled to |w|
 

@@ -26,10 +26,11 @@ from typing import Any
 
 import numpy as np
 
-from codesign import aerodynamics, geometry
+from codesign.aero import aerodynamics
+from codesign import geometry
 from codesign.evaluator import Evaluator
 from codesign.task import load_task
-from codesign.verify import Verifier
+from codesign.inner.verify import Verifier
 
 
 def study(task_name: str) -> list[dict[str, Any]]:
@@ -59,7 +60,7 @@ def study(task_name: str) -> list[dict[str, Any]]:
 
 
 def _refined_primal(ver: Verifier, sol: Any) -> np.ndarray:
-    from codesign.ocp import refine_primal
+    from codesign.inner.ocp import refine_primal
     return refine_primal(ver.ocp, ver.fine, sol.primal)
 
 

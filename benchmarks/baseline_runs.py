@@ -30,9 +30,10 @@ from pathlib import Path
 
 import numpy as np  # noqa: E402
 
-from codesign import geometry, runner  # noqa: E402
+from codesign import geometry
+from codesign.bench import runner  # noqa: E402
 from codesign.evaluator import Evaluator  # noqa: E402
-from codesign.executor import ProcessExecutor  # noqa: E402
+from codesign.bench.executor import ProcessExecutor  # noqa: E402
 from codesign.strategies import Request  # noqa: E402
 from codesign.task import load_task  # noqa: E402
 

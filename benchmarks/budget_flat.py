@@ -8,7 +8,7 @@ is read as written), prints the evaluations, the CPU s of the last one, the best
 (under the search's model, the task surrogate) at 300 CPU s and at the end, and per `--fall`
 level the budget from which the curve is flat (and how much it fell over its last window): the smallest B such that at B and at every later
 evaluation B' the best-so-far fell by at most that fraction over the last `--window` of [0, B']
-(`codesign.rundata.flat_from`; "still falling" when it falls over the last window at its end).
+(`codesign.report.rundata.flat_from`; "still falling" when it falls over the last window at its end).
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from codesign import rundata
+from codesign.report import rundata
 
 
 def summary(run: Path, falls: list[float], window: float) -> dict:

@@ -15,7 +15,8 @@ import argparse
 
 import numpy as np
 
-from codesign import aerodynamics, geometry
+from codesign.aero import aerodynamics
+from codesign import geometry
 from codesign.evaluator import Evaluator
 from codesign.task import load_task
 

@@ -1,4 +1,4 @@
-"""What the on-disk cache of compiled surrogates (`codesign.compiled`) saves per OCP build.
+"""What the on-disk cache of compiled surrogates (`codesign.inner.compiled`) saves per OCP build.
 
     .venv/bin/python -P benchmarks/compile_cache.py [--task perching] [--reps 3]
 
@@ -25,7 +25,7 @@ def cpu_with_children() -> float:
 
 
 def build(task) -> float:
-    from codesign.ocp import GliderOCP
+    from codesign.inner.ocp import GliderOCP
 
     t0 = cpu_with_children()
     ocp = GliderOCP(task)
@@ -36,7 +36,7 @@ def build(task) -> float:
 
 
 def main() -> None:
-    from codesign import compiled
+    from codesign.inner import compiled
     from codesign.task import load_task
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -24,7 +24,7 @@ import numpy as np
 
 from codesign import strategies as strat
 from codesign.evaluator import Evaluator
-from codesign.executor import SerialExecutor
+from codesign.bench.executor import SerialExecutor
 
 DEFAULT = ("fixed", "sequential")
 

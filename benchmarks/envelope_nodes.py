@@ -40,8 +40,9 @@ os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from codesign import aerodynamics, geometry  # noqa: E402
-from codesign import surrogate as sg  # noqa: E402
+from codesign.aero import aerodynamics
+from codesign import geometry  # noqa: E402
+from codesign.aero import surrogate as sg  # noqa: E402
 from codesign.task import Task, load_task  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))   # its sibling, also under -P

@@ -29,9 +29,10 @@ from typing import Any, Callable
 import casadi as ca
 import numpy as np
 
-from codesign import aerodynamics, geometry
-from codesign import glider as gl
-from codesign.ocp import CASADI, N_POINT, GliderOCP, compiled_point_aero, refine_primal
+from codesign.aero import aerodynamics
+from codesign import geometry
+from codesign.inner import glider as gl
+from codesign.inner.ocp import CASADI, N_POINT, GliderOCP, compiled_point_aero, refine_primal
 from codesign.task import load_task
 
 NX, NU = N_POINT + 1, 2 * N_POINT  # stage state (node point, h) and control (midpoint, next node)

@@ -2,7 +2,7 @@
 
 For each cell given (default: the committed seed-0 cells of a task), every state's scored solution
 (`scored_solutions.npz`) is read; at its collocation points the task surrogate is compared with
-the reference model (NeuralFoil itself, `codesign.aerodynamics`), and the error is located:
+the reference model (NeuralFoil itself, `codesign.aero.aerodynamics`), and the error is located:
 inside the envelope (|alpha| <= 20 deg), in the gate band (20-27 deg: the surrogate's polynomial
 continued linearly, weighted by the gate from 0.99 to 0.5), beyond it (the flat plate dominates),
 and at low Reynolds number (Re < 2e4). Per region: the share of flight time, the time-weighted
@@ -13,7 +13,7 @@ task file's [surrogate] `fit_alpha_deg = 35`, `Task.fit_grid`: the gate unchange
 constraints still on the envelope's nodes), with the alpha degree raised to keep the envelope's
 node and term density (28 x 12 on 56 x 32 nodes; the task's is 20 x 12 on 32 x 32). Per state,
 the scored solution is re-solved under the task surrogate, the remedy and NeuralFoil (each from
-the one before, `codesign.model_ocp`), so the gap |Phi_model / Phi_NeuralFoil - 1| of each fit
+the one before, `codesign.inner.model_ocp`), so the gap |Phi_model / Phi_NeuralFoil - 1| of each fit
 is measured on the same local solution. The CPU per IPOPT iteration: each fit's own compiled
 OCP solved warm from the other fit's solution (both move by the model change, so the iteration
 counts are alike), side by side in this process, best of two.
@@ -34,12 +34,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-from codesign import aerodynamics as aero  # noqa: E402
-from codesign import journal  # noqa: E402
+from codesign.aero import aerodynamics as aero  # noqa: E402
+from codesign.bench import journal  # noqa: E402
 from codesign.evaluator import Evaluator  # noqa: E402
-from codesign.model_ocp import ModelOCP  # noqa: E402
-from codesign.ocp import GliderOCP  # noqa: E402
-from codesign.verify import wing_inputs  # noqa: E402
+from codesign.inner.model_ocp import ModelOCP  # noqa: E402
+from codesign.inner.ocp import GliderOCP  # noqa: E402
+from codesign.inner.verify import wing_inputs  # noqa: E402
 
 REMEDY = dict(fit_alpha_deg=35.0, fit_n_alpha=56, degree_alpha=28)
 LOW_RE = 2e4

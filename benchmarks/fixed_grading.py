@@ -3,7 +3,7 @@
     .venv/bin/python -P benchmarks/fixed_grading.py reports/runs/perching/cmaes/seed2 [more cells]
 
 A fixed start grading applied to every design: the task mesh with its first `--first` intervals split
-into `--split` pieces each (neighbours graded to within 2x, `codesign.mesh.graded`). For each state of a
+into `--split` pieces each (neighbours graded to within 2x, `codesign.inner.mesh.graded`). For each state of a
 cell, the committed winner under NeuralFoil (scored_reference_solutions.npz, the rule before issue #37)
 is continued on that mesh under NeuralFoil (`Verifier.solve_on`, the refinement's own continuation) and
 audited with NeuralFoil as the wing (`Verifier.audit_state`: local error, replay; `--refine` adds the
@@ -20,11 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from codesign import mesh as meshes
-from codesign.journal import load_solutions
-from codesign.rescore import SCORE, SCORED_REFERENCE
+from codesign.inner import mesh as meshes
+from codesign.bench.journal import load_solutions
+from codesign.bench.rescore import SCORE, SCORED_REFERENCE
 from codesign.task import load_task
-from codesign.verify import Verifier
+from codesign.inner.verify import Verifier
 
 
 def fixed_mesh(ratios: np.ndarray, first: int, split: int) -> np.ndarray:

@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from codesign import journal, rundata
+from codesign.bench import journal
+from codesign.report import rundata
 
 
 def trace(run: Path) -> list[dict[str, str]]:

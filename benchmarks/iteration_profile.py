@@ -10,7 +10,7 @@ Evaluator and:
 - setup: the Evaluator's build (solvers, JAX maps, flat-plate starts) and the gradient
   machinery's build (`Evaluator.prepare_gradient`), both one-off and outside any budget;
 - a cold evaluation of NACA 4412 (both cold starts, every state) and a standalone score
-  (`codesign.scoring`: cold starts + design homotopy), the population methods' and the
+  (`codesign.bench.scoring`: cold starts + design homotopy), the population methods' and the
   final score's unit of work;
 - `--iterations` upper iterations of the nested strategy (ask / evaluate with gradient /
   tell, driven here exactly as the runner drives it). Iteration 0 starts cold; the table
@@ -37,7 +37,7 @@ import numpy as np
 from codesign import geometry
 from codesign import strategies
 from codesign.evaluator import Evaluator
-from codesign.scoring import Scorer
+from codesign.bench.scoring import Scorer
 from codesign.task import load_task
 
 #: Targets of issue #11 (CPU s on the 2-core machine).

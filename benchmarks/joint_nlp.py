@@ -5,7 +5,7 @@
 
 For each task, one Evaluator, a cold evaluation of NACA 4412 (the start of every strategy) and
 its linearisation (`aerodynamics.design_linearisation`); then for each variant of the joint NLP
-(`codesign.joint_nlp.JointNLP`: "frozen", the default, the step basis at the start's flow and
+(`codesign.inner.joint_nlp.JointNLP`: "frozen", the default, the step basis at the start's flow and
 the step's change of the wing coefficients lifted as variables; "first-order", the basis expanded
 to first order in the flow; "first-order-inline", that change written into each point's lifting
 constraint instead of lifted) its
@@ -29,11 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
-from codesign import aerodynamics as aero
-from codesign import constraints as cons
+from codesign.aero import aerodynamics as aero
+from codesign.aero import constraints as cons
 from codesign import geometry
 from codesign.evaluator import Evaluator
-from codesign.joint_nlp import JointNLP
+from codesign.inner.joint_nlp import JointNLP
 from codesign.task import load_task
 
 #: variant -> JointNLP options: the step's change of the wing coefficients lifted as variables or

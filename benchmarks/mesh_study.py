@@ -3,7 +3,7 @@
 For each task and each candidate mesh (free steps N, Hermite-Simpson segments per step,
 h_max), NACA 4412 is evaluated cold (the Evaluator's two starts per state), a nearby design
 is evaluated warm from that record, and the cold solutions are audited by
-`codesign.verify` (local error, open-loop replay, 2x refinement; a Radau mesh also by degree
+`codesign.inner.verify` (local error, open-loop replay, 2x refinement; a Radau mesh also by degree
 + 2 on the same intervals, `Verifier(refinement="degree")`). Prints one row per (task, mesh),
 with each state's refined solve (status, IPOPT iterations), and writes <out>/mesh_study.md.
 
@@ -28,7 +28,7 @@ import numpy as np
 from codesign import geometry
 from codesign.evaluator import Evaluator
 from codesign.task import load_task
-from codesign.verify import Verifier
+from codesign.inner.verify import Verifier
 
 DEFAULT_MESHES = ["50x1:0.1", "50x2:0.1", "50x4:0.1", "50x2u/2:0.1", "50x4u/3:0.1"]
 

@@ -18,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from codesign import geometry, runner
+from codesign import geometry
+from codesign.bench import runner
 
 
 def main() -> None:

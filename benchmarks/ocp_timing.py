@@ -18,9 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from codesign import aerodynamics, geometry
+from codesign.aero import aerodynamics
+from codesign import geometry
 from codesign.evaluator import Evaluator
-from codesign.ocp import GliderOCP
+from codesign.inner.ocp import GliderOCP
 from codesign.task import Task, load_task
 
 PAPER_CODE_SOLVE_S = 21.0  # measured on this kind of machine (shared/MEASUREMENTS.md)

@@ -20,7 +20,7 @@ CPU s per upper iteration are the median and range over the warm iterations 1.. 
 (iteration 0 starts cold in both and is reported apart). Equal accuracy is checked with one
 measure: the one-interval local error of the last iteration's trajectories, |x(t_k+1; X_k) -
 X_k+1| from an independent DOP853 integration (rtol = atol = 1e-10) of each code's own
-dynamics under its own control (ours: `codesign.verify`, quadratic control on each
+dynamics under its own control (ours: `codesign.inner.verify`, quadratic control on each
 Hermite-Simpson interval; the paper's: the RK4 step's control held constant, its dt), divided
 per state component by max(1, max_t |x_i|). Writes DIR/speed.md and DIR/speed.json.
 
@@ -366,7 +366,7 @@ def run_ours(iterations: int) -> dict[str, Any]:
 
     from codesign.evaluator import Evaluator
     from codesign.task import load_task
-    from codesign.verify import Verifier
+    from codesign.inner.verify import Verifier
 
     t0 = time.process_time()
     ev = Evaluator(load_task("perching"))

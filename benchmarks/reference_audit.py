@@ -20,11 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from codesign.journal import load_solutions
-from codesign.rescore import SCORE, SCORED_REFERENCE
-from codesign.rundata import fmt, worst_local_error
+from codesign.bench.journal import load_solutions
+from codesign.bench.rescore import SCORE, SCORED_REFERENCE
+from codesign.report.rundata import fmt, worst_local_error
 from codesign.task import load_task
-from codesign.verify import Verifier
+from codesign.inner.verify import Verifier
 
 
 def audit_cell(cell: Path) -> None:

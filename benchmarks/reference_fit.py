@@ -8,7 +8,7 @@ local solution continued, as the mesh study did):
 * two finer fits of the task surrogate's own family (alpha over the envelope, +-20 deg, the
   polynomial continued linearly past it under the gate), each from the task solution;
 * fits of NeuralFoil over the gate's range (+-35 deg, the gate unchanged) of rising degree;
-* NeuralFoil itself (`codesign.aerodynamics.reference_model`), from the finest of those fits.
+* NeuralFoil itself (`codesign.aero.aerodynamics.reference_model`), from the finest of those fits.
 
 Printed per design: Phi under each model, the change from one fit to the next, and the CPU s
 and IPOPT iterations of the NeuralFoil solves; beside it, each fit's RMS error against
@@ -33,13 +33,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-from codesign import aerodynamics as aero  # noqa: E402
-from codesign import glider, journal  # noqa: E402
-from codesign import surrogate as sg  # noqa: E402
-from codesign.backend import NUMPY  # noqa: E402
+from codesign.aero import aerodynamics as aero  # noqa: E402
+from codesign.inner import glider
+from codesign.bench import journal  # noqa: E402
+from codesign.aero import surrogate as sg  # noqa: E402
+from codesign.aero.backend import NUMPY  # noqa: E402
 from codesign.evaluator import Evaluator  # noqa: E402
-from codesign.model_ocp import ModelOCP  # noqa: E402
-from codesign.surrogate import Envelope, SurrogateSpec  # noqa: E402
+from codesign.inner.model_ocp import ModelOCP  # noqa: E402
+from codesign.aero.surrogate import Envelope, SurrogateSpec  # noqa: E402
 
 #: (degree_alpha, degree_re, n_alpha, n_re) of the task surrogate's family, finer than the task's
 ENVELOPE_FITS = [(40, 24, 64, 48), (80, 48, 128, 80)]

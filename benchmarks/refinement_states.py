@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 
 from codesign.evaluator import Evaluator
-from codesign.journal import load_solutions
-from codesign.ocp import refine_primal
+from codesign.bench.journal import load_solutions
+from codesign.inner.ocp import refine_primal
 from codesign.task import load_task
-from codesign.verify import Verifier
+from codesign.inner.verify import Verifier
 
 DATA = Path(__file__).resolve().parent.parent / "tests" / "data"
 #: the perching task file's values before issue #25 (its fingerprint is checked against the runs')

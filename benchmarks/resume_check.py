@@ -22,7 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from codesign import journal, runner
+from codesign.bench import journal, runner
 
 
 def command(out: Path, a: argparse.Namespace) -> list[str]:

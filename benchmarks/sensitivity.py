@@ -4,7 +4,7 @@
 
 For each horizon N (perching, initial state 2, NACA 4412): a cold solve, then a warm solve
 after a small design step (the forward solve a gradient-based strategy pays per iteration),
-then dPhi/dw by the three adjoint solvers of codesign.sensitivity (banded = the O(N)
+then dPhi/dw by the three adjoint solvers of codesign.inner.sensitivity (banded = the O(N)
 method, sparse LU = the second path, dense LU = the baseline), and their log-log slopes.
 The chain rule through the fit (dw/dpsi, N-independent) is timed once. CPU seconds.
 """
@@ -17,9 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from codesign import aerodynamics, geometry
-from codesign.ocp import GliderOCP
-from codesign.sensitivity import OCPSensitivity
+from codesign.aero import aerodynamics
+from codesign import geometry
+from codesign.inner.ocp import GliderOCP
+from codesign.inner.sensitivity import OCPSensitivity
 from codesign.task import load_task
 
 

@@ -28,7 +28,7 @@ import sys
 import time
 from pathlib import Path
 
-from codesign import bench, rescore, runner, store, validation
+from codesign.bench import cells as bench, rescore, runner, store, validation
 
 
 def files(root: Path) -> dict[str, str]:

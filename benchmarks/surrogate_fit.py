@@ -35,9 +35,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from codesign import geometry  # noqa: E402
-from codesign import neuralfoil_jax as nfj  # noqa: E402
-from codesign import surrogate as sg  # noqa: E402
-from codesign.backend import NUMPY  # noqa: E402
+from codesign.aero import neuralfoil_jax as nfj  # noqa: E402
+from codesign.aero import surrogate as sg  # noqa: E402
+from codesign.aero.backend import NUMPY  # noqa: E402
 from codesign.task import load_task  # noqa: E402
 
 DEGREES = [(8, 4), (12, 6), (16, 12), (20, 12), (25, 25)]

@@ -28,10 +28,11 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from codesign import compiled, geometry
-from codesign import glider as gl
-from codesign import ocp as O
-from codesign.aerodynamics import task_maps
+from codesign.inner import compiled
+from codesign import geometry
+from codesign.inner import glider as gl
+from codesign.inner import ocp as O
+from codesign.aero.aerodynamics import task_maps
 from codesign.task import load_task
 
 #: variables per collocation point without the lifting: x (7), u (1)

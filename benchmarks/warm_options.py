@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from codesign.ocp import WarmStop
+from codesign.inner.ocp import WarmStop
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -56,7 +56,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "primal": {},  # no option: the previous primal only, solved with the cold options (no multipliers)
 }
 LINEAR_SOLVER = ("pivot_amd", "pivot_metis")
-#: Issue #23, levers 3 and 4: warm solves ended early (`codesign.ocp.WarmStop`, passed to each
+#: Issue #23, levers 3 and 4: warm solves ended early (`codesign.inner.ocp.WarmStop`, passed to each
 #: solve as the inexact strategy does). "stall<level>": once the objective's relative change per
 #: iteration stays below the level for 3 iterations on a point feasible to 1e-6; "stall-loose":
 #: the same at 1e-5 feasibility and 1e-3 complementarity; "cap<k>": after k iterations, the last
@@ -105,9 +105,9 @@ def log_summary(path: Path) -> list[dict[str, int]]:
 
 
 def replay(task_name: str, variant: str, steps: int, log_dir: Path | None = None, substeps: int = 1) -> None:
-    from codesign import aerodynamics
-    from codesign import ocp as ocpmod
-    from codesign.ocp import GliderOCP
+    from codesign.aero import aerodynamics
+    from codesign.inner import ocp as ocpmod
+    from codesign.inner.ocp import GliderOCP
     from codesign.task import load_task
 
     task = load_task(task_name)
@@ -132,7 +132,7 @@ def replay(task_name: str, variant: str, steps: int, log_dir: Path | None = None
     ocp = GliderOCP(task)
     sens = None
     if variant in STOPS and STOPS[variant].newton:
-        from codesign.sensitivity import OCPSensitivity
+        from codesign.inner.sensitivity import OCPSensitivity
         sens = OCPSensitivity(ocp)
     iterations, cpu, last = 0, 0.0, []
     for i, x0 in enumerate(task.ocp.initial_states):

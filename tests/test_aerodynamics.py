@@ -8,11 +8,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from codesign import aerodynamics as aero
+from codesign.aero import aerodynamics as aero
 from codesign import geometry
-from codesign import surrogate as sg
-from codesign.backend import NUMPY
-from codesign.glider import flat_plate
+from codesign.aero import surrogate as sg
+from codesign.aero.backend import NUMPY
+from codesign.inner.glider import flat_plate
 from codesign.task import load_task
 
 from conftest import perturbed_designs

@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from codesign import geometry, runner
+from codesign import geometry
+from codesign.bench import runner
 from codesign import strategies as strat
 from codesign.strategies import penalty
 from codesign.task import load_task

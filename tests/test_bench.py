@@ -6,7 +6,8 @@ import json
 
 import pytest
 
-from codesign import bench, runner
+from codesign.bench import cells as bench, runner
+from codesign.report.page import make_report
 
 from conftest import SHORT
 
@@ -58,7 +59,7 @@ def test_unknown_strategy_fails_before_anything_runs(tmp_path):
 def test_quick_bench_two_cells_then_rerun_skips(tmp_path, short_quick):
     lines: list[str] = []
     s = bench.bench(tmp_path, budget_cpu_s=BUDGET, tasks=["perching"], strategies=["fixed", "cmaes"],
-                    quick=True, jobs=2, progress_s=5.0, seeds=1, log=lines.append)
+                    quick=True, jobs=2, progress_s=5.0, seeds=1, log=lines.append, report=make_report)
     assert [c["status"] for c in s["cells"]] == ["done", "done"], s["cells"]
     assert s["budget_cpu_s"] == BUDGET and s["overrides"] == bench.QUICK_OVERRIDES and s["jobs"] == 2
     assert s["cpu_s"] > 0 and s["wall_s"] > 0
@@ -105,7 +106,7 @@ def test_a_failing_cell_is_recorded_and_the_others_finish(tmp_path, short_quick)
     with open(d / runner.LOCK, "a") as fh:
         fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         s = bench.bench(tmp_path, budget_cpu_s=5.0, tasks=["perching"], strategies=["fixed", "cmaes"],
-                        quick=True, jobs=1, seeds=1, log=None, refine=False)  # no 2x-mesh audit: not the point here
+                        quick=True, jobs=1, seeds=1, log=None, refine=False, report=make_report)  # no 2x-mesh audit: not the point here
     status = {c["strategy"]: c for c in s["cells"]}
     assert status["cmaes"]["status"] == "failed" and "RunLocked" in status["cmaes"]["error"]
     assert status["fixed"]["status"] == "done"
@@ -115,7 +116,7 @@ def test_a_failing_cell_is_recorded_and_the_others_finish(tmp_path, short_quick)
 @pytest.mark.slow
 def test_make_bench_quick_end_to_end(tmp_path):
     """The whole smoke bench (every registered strategy, both tasks): `make bench-quick`."""
-    s = bench.bench(tmp_path, quick=True, log=None)
+    s = bench.bench(tmp_path, quick=True, log=None, report=make_report)
     assert all(c["status"] == "done" for c in s["cells"]), s["cells"]
     assert (tmp_path / "results.md").is_file() and list(tmp_path.glob("convergence_*.png"))
 

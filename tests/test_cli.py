@@ -16,8 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from codesign import cli, geometry, rescore, runner, validation
-from codesign.rundata import fmt
+from codesign import cli, geometry
+from codesign.bench import rescore, runner, validation
+from codesign.report.rundata import fmt
 from codesign.task import load_task
 
 from conftest import PERCHING_STATES, SHORT, write_short_task_file
@@ -141,7 +142,7 @@ def test_evaluate_design_file(task_file, tmp_path, short_evaluator, perturbed_de
     assert len(re.findall(r"^  state \d+: cost", p.stdout, flags=re.M)) == len(PERCHING_STATES)
     assert "all converged: True" in p.stdout
     # the rule's score of THAT design (its winners refined to tolerance, issue #37), in process
-    from codesign.scoring import Scorer
+    from codesign.bench.scoring import Scorer
     rec = Scorer(short_evaluator).score(perturbed_design, reference=False)
     naca = short_evaluator.evaluate(geometry.NACA4412)
     assert abs(rec.phi - naca.cost) > 1e-2  # the design matters
@@ -240,7 +241,7 @@ def test_report_from_runner_output(tmp_path, short_evaluator, naca_record):
     run_dir = tmp_path / "runs" / "perching" / "fixed" / "seed0"
     res = runner.run("fixed", "perching", 20.0, 0, run_dir, evaluator=short_evaluator)
     # the run's final score is the rule's (its winners refined to tolerance, issue #37)
-    from codesign.scoring import Scorer
+    from codesign.bench.scoring import Scorer
     ruled = Scorer(short_evaluator).score(geometry.NACA4412, reference=False)
     assert res.final is not None and res.final.cost == pytest.approx(ruled.phi, rel=1e-6)
     refused = codesign("report", "--out", tmp_path)  # a complete run without its pooled score
@@ -420,7 +421,7 @@ def test_a_bench_worker_loads_the_plugin_itself(tmp_path, task_file):
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
-    from codesign import bench
+    from codesign.bench import cells as bench
     f = tmp_path / "random_search.py"
     f.write_text(readme_plugin_example())
     with ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) as pool:

@@ -1,4 +1,4 @@
-"""codesign.compiled: a CasADi function and its derivatives compiled once, cached on disk."""
+"""codesign.inner.compiled: a CasADi function and its derivatives compiled once, cached on disk."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from codesign import compiled
+from codesign.inner import compiled
 
 needs_cc = pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None,
                               reason="no C compiler")

@@ -13,8 +13,8 @@ import pytest
 distributed = pytest.importorskip("distributed")
 
 from codesign import geometry  # noqa: E402
-from codesign.dask_executor import DaskExecutor, _env_problems  # noqa: E402
-from codesign.executor import WORKER_ENV, SerialExecutor, WorkerError, environ_set, worker_env  # noqa: E402
+from codesign.bench.dask_executor import DaskExecutor, _env_problems  # noqa: E402
+from codesign.bench.executor import WORKER_ENV, SerialExecutor, WorkerError, environ_set, worker_env  # noqa: E402
 from codesign.geometry import DesignError  # noqa: E402
 from codesign.strategies import Request  # noqa: E402
 
@@ -25,13 +25,13 @@ from conftest import perturbed_designs as designs  # noqa: E402
 
 def _forget_evaluators() -> None:
     """Run on a worker: drop its Evaluators, as in a worker that joined after the constructor."""
-    from codesign import dask_executor as m
+    from codesign.bench import dask_executor as m
     m._EVALUATORS.clear()
     m._EVAL_LOCKS.clear()
 
 
 def _compile_cpu_s(fp: str) -> float | None:
-    from codesign import dask_executor as m
+    from codesign.bench import dask_executor as m
     ev = m._EVALUATORS.get(fp)
     return None if ev is None else ev.compile_cpu_s
 
@@ -180,7 +180,7 @@ def test_unreachable_scheduler_fails_fast(short_task):
 @pytest.mark.slow  # end to end, tens of CPU s: `make test-slow` (README, "Tests")
 def test_runner_sends_every_evaluation_to_the_cluster(cluster, short_evaluator, tmp_path):
     """`run --executor dask`: the runner's clock counts the cluster's CPU, not its own children."""
-    from codesign import runner
+    from codesign.bench import runner
 
     res = runner.run("cmaes", "perching", 100.0, 4, tmp_path / "dask", evaluator=short_evaluator,
                      executor="dask", scheduler=cluster.scheduler_address, popsize=2, generations=2)
@@ -203,7 +203,7 @@ def test_bench_on_the_cluster_scores_as_the_process_pool(cluster, tmp_path, monk
 
     from conftest import SHORT
 
-    from codesign import bench, rescore, store, validation
+    from codesign.bench import cells as bench, rescore, store, validation
 
     monkeypatch.setattr(bench, "QUICK_OVERRIDES", dict(SHORT))
     kw = dict(budget_cpu_s=4.0, tasks=["perching"], strategies=["fixed", "cmaes"], quick=True, seeds=1,

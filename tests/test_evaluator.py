@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from codesign import geometry
-from codesign import surrogate as sg
+from codesign.aero import surrogate as sg
 from codesign.evaluator import BUDGET_CUT, Evaluator
-from codesign.ocp import SUCCESS, GliderOCP, WarmStop, refine_primal
-from codesign.runner import status_of
+from codesign.inner.ocp import SUCCESS, GliderOCP, WarmStop, refine_primal
+from codesign.bench.runner import status_of
 
 from conftest import PERCHING_STATES, short_perching
 

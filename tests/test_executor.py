@@ -11,10 +11,11 @@ import numpy as np
 import psutil
 import pytest
 
-from codesign import cli, geometry, runner
-from codesign.executor import WORKER_ENV, ProcessExecutor, SerialExecutor, allowance, worker_env
+from codesign import cli, geometry
+from codesign.bench import runner
+from codesign.bench.executor import WORKER_ENV, ProcessExecutor, SerialExecutor, allowance, worker_env
 from codesign.geometry import DesignError
-from codesign.runner import CpuClock
+from codesign.bench.runner import CpuClock
 from codesign.strategies import Request
 
 from conftest import perturbed_designs as designs  # noqa: E402

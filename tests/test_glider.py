@@ -1,4 +1,4 @@
-"""Closed-form and cross-backend checks of codesign.glider (the planar glider dynamics).
+"""Closed-form and cross-backend checks of codesign.inner.glider (the planar glider dynamics).
 
 References used here are independent of the module under test: ballistic motion,
 flat-plate aerodynamics written out by hand (normal force only), the glide relation
@@ -17,9 +17,9 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import least_squares
 
-from codesign import backend
-from codesign import glider as gl
-from codesign.ocp import CASADI
+from codesign.aero import backend
+from codesign.inner import glider as gl
+from codesign.inner.ocp import CASADI
 from codesign.task import load_task
 
 
@@ -364,7 +364,7 @@ def test_jax_gradient_matches_finite_differences(p: gl.GliderParams) -> None:
 def test_wing_conditions_agree_with_the_verifiers_kinematics():
     """Two codes, one kinematics: the flight conditions a strategy reads (glider.wing_conditions,
     as the OCP sees them) against the verifier's own (verify.wing_inputs)."""
-    from codesign import verify
+    from codesign.inner import verify
     from codesign.task import load_task
 
     p = load_task("perching").glider

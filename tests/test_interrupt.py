@@ -1,5 +1,5 @@
 """Ctrl-C (SIGINT): a solve interrupted inside IPOPT raises instead of being recorded as a
-failure (CasADi swallows the KeyboardInterrupt, `codesign.interrupt` does not let it), and
+failure (CasADi swallows the KeyboardInterrupt, `codesign.inner.interrupt` does not let it), and
 `codesign run` stops within seconds with exit 130, its journal whole and its lock released,
 and resumes with the same command."""
 
@@ -16,9 +16,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from codesign import aerodynamics as aero
-from codesign import geometry, interrupt, runner
-from codesign.ocp import GliderOCP
+from codesign.aero import aerodynamics as aero
+from codesign import geometry
+from codesign.inner import interrupt
+from codesign.bench import runner
+from codesign.inner.ocp import GliderOCP
 from codesign.task import load_task
 
 from conftest import write_short_task_file

@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from codesign import mesh
-from codesign.ocp import GliderOCP, OCPSolution, transfer_start
-from codesign.refinement import RefinementRule, refine_to_tolerance
+from codesign.inner import mesh
+from codesign.inner.ocp import GliderOCP, OCPSolution, transfer_start
+from codesign.inner.refinement import RefinementRule, refine_to_tolerance
 
 TOL = 1e-3
 

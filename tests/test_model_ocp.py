@@ -1,4 +1,4 @@
-"""The OCP under a batched wing model (`codesign.model_ocp`) against the task's own OCP: with the
+"""The OCP under a batched wing model (`codesign.inner.model_ocp`) against the task's own OCP: with the
 task surrogate as the batched model it is the same NLP, so its constraint values, Jacobian and
 Hessian of the Lagrangian must be CasADi's, and its solution the task OCP's."""
 
@@ -8,9 +8,9 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from codesign import aerodynamics as aero
+from codesign.aero import aerodynamics as aero
 from codesign import geometry
-from codesign.model_ocp import ModelOCP
+from codesign.inner.model_ocp import ModelOCP
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from codesign import strategies as strat
-from codesign.ocp import WarmStop
+from codesign.inner.ocp import WarmStop
 
 
 def test_first_iterate_is_exact_then_every_step_is_tracked(short_task, short_evaluator):

@@ -1,4 +1,4 @@
-"""Tests for codesign.neuralfoil_jax against the neuralfoil 0.3.3 package."""
+"""Tests for codesign.aero.neuralfoil_jax against the neuralfoil 0.3.3 package."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from codesign import geometry as g
-from codesign import neuralfoil_jax as nfj
+from codesign.aero import neuralfoil_jax as nfj
 
 N_CASES = 300
 

@@ -1,4 +1,4 @@
-"""Tests of the inner OCP (codesign.ocp.GliderOCP) on short horizons.
+"""Tests of the inner OCP (codesign.inner.ocp.GliderOCP) on short horizons.
 
 Independent references: terminal cost and the wing's flow by hand, the surrogate through its
 NumPy path (not the OCP's CasADi graph), and the trajectory re-integrated with scipy's
@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from codesign import aerodynamics as aero
+from codesign.aero import aerodynamics as aero
 from codesign import geometry
-from codesign import glider as gl
-from codesign import surrogate as sg
-from codesign.ocp import CAPPED, SUCCESS, GliderOCP, WarmStop
+from codesign.inner import glider as gl
+from codesign.aero import surrogate as sg
+from codesign.inner.ocp import CAPPED, SUCCESS, GliderOCP, WarmStop
 from codesign.task import load_task
 
 from conftest import PERCHING_STATES, PLAIN, short_perching
@@ -276,7 +276,7 @@ def test_compiled_surrogate_gives_the_interpreted_numbers(monkeypatch):
     graph: the same constraints (1e-10) at random points and the same solve."""
     import casadi as ca
 
-    from codesign.ocp import COMPILE_ENV
+    from codesign.inner.ocp import COMPILE_ENV
 
     task = short_perching()
     monkeypatch.setenv(COMPILE_ENV, "1")

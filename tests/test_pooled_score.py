@@ -1,4 +1,4 @@
-"""The bench's pooled score (codesign.rescore) on a two-cell bench of the short task: every other
+"""The bench's pooled score (codesign.bench.rescore) on a two-cell bench of the short task: every other
 cell's final solutions as candidates, refusals before any work, the pool key, cell selection."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from conftest import SHORT, short_perching, write_short_task_file
 
-from codesign import journal, rescore, runner
+from codesign.bench import journal, rescore, runner
 
 
 @pytest.fixture(scope="module")
@@ -91,7 +91,7 @@ def test_pooled_score_under_neuralfoil(tiny_bench, tmp_path):
 def test_the_inputs_key_follows_the_task_values_not_its_comments(tmp_path):
     """A score.json is kept while its inputs_key matches: a comment edited in the task file keeps
     the key (and every score), a value of the rule changes it, and so does a new pool member."""
-    from codesign.rescore import inputs_key
+    from codesign.bench.rescore import inputs_key
     from codesign.task import load_task
 
     text = write_short_task_file(tmp_path / "a.toml").read_text()
@@ -125,7 +125,7 @@ def test_incremental_scoring_gives_the_from_scratch_scores(tiny_bench, third_cel
     """Issue #38: two cells scored, a third added and the bench re-scored through the store give
     the score.json files (apart from times) and winners that the three cells scored from scratch
     give; the increment solves only what is new."""
-    from codesign import store
+    from codesign.bench import store
 
     inc = tmp_path / "inc"
     shutil.copytree(tiny_bench, inc)
@@ -154,7 +154,7 @@ def test_incremental_scoring_gives_the_from_scratch_scores(tiny_bench, third_cel
 def test_cells_are_selected_by_task_strategy_and_seed(tmp_path):
     """`codesign rescore --cell`: task/strategy takes every seed, task/strategy/seedK one; a
     selector that matches nothing is refused before any work, naming it."""
-    from codesign.rescore import select_cells
+    from codesign.bench.rescore import select_cells
 
     cells = [tmp_path / "runs" / t / s / f"seed{k}" for t, s, k in
              [("landing", "cmaes", 0), ("landing", "cmaes", 1), ("landing", "fixed", 0), ("perching", "nested", 0)]]

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from codesign import verify as vf
-from codesign.journal import load_solutions, save_solutions
-from codesign.ocp import GliderOCP, coarsen_primal, interval_points, lagrange_basis, radau_matrices, refine_primal
+from codesign.inner import verify as vf
+from codesign.bench.journal import load_solutions, save_solutions
+from codesign.inner.ocp import GliderOCP, coarsen_primal, interval_points, lagrange_basis, radau_matrices, refine_primal
 from codesign.task import load_task
 
 from conftest import PERCHING_STATES, PLAIN, short_perching
@@ -250,7 +250,7 @@ def test_the_degree_refinement_raises_a_radau_degree_on_the_same_mesh(radau_case
     refined OCP solved from the interpolated solution converges near the coarse optimum), and
     the audit's mesh record says so in words; the rule stays 2x the segments, with the keys
     every earlier audit has, and a degree refinement of Hermite-Simpson is refused."""
-    from codesign.report import mesh_text
+    from codesign.report.page import mesh_text
     task, ocp, W, sols = radau_case
     assert vf.refined_task(task).ocp.segments == 2 * task.ocp.segments
     fine = vf.refined_task(task, "degree").ocp

@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from codesign import geometry, report, rundata
+from codesign import geometry
+from codesign.report import page as report, rundata
 
 TRACE_COLUMNS = ["strategy", "task", "seed", "eval", "cpu_s", "phi", "best_phi", "feasible", "ok",
                  "status", "error", "max_violation", "n_converged", "eval_cpu_s", "mode", "design"]
@@ -565,7 +566,7 @@ def test_not_reached_when_fewer_than_half_the_seeds_do(tmp_path):
 
 def test_an_audit_without_refinement_is_not_a_pass():
     """A verify dict made without the 2x-mesh re-solve names that check as not run."""
-    from codesign.rundata import failed_checks, verify_summary
+    from codesign.report.rundata import failed_checks, verify_summary
 
     state = {"checks": {"converged": True, "local_error": True, "replay": True, "surrogate": True}}
     v = {"states": [state], "passed": True, "phi_refined": None, "phi_change": None,

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from codesign import report
+from codesign.report import page as report
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -1,4 +1,4 @@
-"""Bands and ranks with ties (`codesign.resolution`, issue #25) on synthetic candidates whose
+"""Bands and ranks with ties (`codesign.bench.resolution`, issue #25) on synthetic candidates whose
 answers are known by hand."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import math
 import pandas as pd
 import pytest
 
-from codesign import resolution as rs
+from codesign.bench import resolution as rs
 
 
 def test_a_state_band_takes_the_candidates_within_epsilon_of_the_winner():

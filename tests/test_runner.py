@@ -15,9 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from codesign import geometry, journal, runner
+from codesign import geometry
+from codesign.bench import journal, runner
 from codesign import strategies as strat
-from codesign.ocp import WarmStop
+from codesign.inner.ocp import WarmStop
 
 from conftest import SHORT, write_short_task_file
 
@@ -478,7 +479,7 @@ def test_a_runs_final_score_shows_its_progress_and_can_be_left_out(tmp_path, sho
     """Issue #38, item 5: the final score prints a line per stage and state with the CPU so far,
     solves through the store it is given, and `final_score="none"` leaves it out: result.json
     says so and the bench refuses to pool such a run, naming it."""
-    from codesign import rescore
+    from codesign.bench import rescore
 
     logs: list[str] = []
     out = tmp_path / "runs" / "perching" / "fixed" / "seed0"

@@ -1,12 +1,13 @@
-"""The scoring rule (codesign.scoring) on the short task (the bench's pooled score: test_pooled_score.py)."""
+"""The scoring rule (codesign.bench.scoring) on the short task (the bench's pooled score: test_pooled_score.py)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from codesign import geometry, journal
-from codesign.scoring import COLD, STANDALONE, Scorer, homotopy_designs
+from codesign import geometry
+from codesign.bench import journal
+from codesign.bench.scoring import COLD, STANDALONE, Scorer, homotopy_designs
 
 
 @pytest.fixture(scope="module")
@@ -95,7 +96,7 @@ def test_an_optimum_the_fine_mesh_finds_is_a_candidate_never_a_failure(far_score
     "refined" and wins when its objective is lower; the same solution is not added twice.
     (The coarsened solves are stand-ins here: the winner's trajectory with another objective.)"""
     import dataclasses
-    from codesign.scoring import StateScore
+    from codesign.bench.scoring import StateScore
     for st in far_score.states:
         assert st.refined is not None and st.refined["fine"]["converged"]
         added = [c for c in st.candidates if c.source == "refined"]
@@ -161,7 +162,7 @@ def test_progress_lines_name_each_state_as_it_is_decided(far_score, far_progress
 
 # ------------------------------------------------------------------ the reference stage
 def test_distinct_keeps_the_first_of_each_local_solution(naca_record):
-    from codesign.scoring import Candidate, distinct
+    from codesign.bench.scoring import Candidate, distinct
 
     a, b = naca_record.solutions
     same = type(a)(**{**a.__dict__, "objective": a.objective * (1 + 1e-12), "extras": {}})
@@ -170,7 +171,7 @@ def test_distinct_keeps_the_first_of_each_local_solution(naca_record):
 
 
 def test_the_reference_stage_scores_under_neuralfoil(short_evaluator, far_design, far_score):
-    """The reference stage (module docstring of codesign.scoring): every distinct converged task
+    """The reference stage (module docstring of codesign.bench.scoring): every distinct converged task
     candidate screened, the best `reference_solves` solved under NeuralFoil, the lowest audited
     objective wins; Phi_reference is the mean terminal cost of those winners, with the gap.
     NeuralFoil's smallest network here (the rule is the same at any size; each of its solves is
@@ -178,7 +179,7 @@ def test_the_reference_stage_scores_under_neuralfoil(short_evaluator, far_design
     from conftest import SHORT_REFERENCE
 
     from codesign.evaluator import Evaluator
-    from codesign.scoring import distinct
+    from codesign.bench.scoring import distinct
 
     ev = Evaluator(short_evaluator.task.with_overrides(**SHORT_REFERENCE, reference_solves=1, model_size="xxsmall"))
     sc = Scorer(ev).score(far_design)
@@ -210,9 +211,9 @@ def _synthetic_state(scorer, monkeypatch, naca_record, passes: dict[str, bool]):
     says: the rule alone, without solves."""
     import dataclasses
 
-    from codesign.refinement import Refinement
-    from codesign.scoring import Candidate
-    from codesign.verify import StateAudit
+    from codesign.inner.refinement import Refinement
+    from codesign.bench.scoring import Candidate
+    from codesign.inner.verify import StateAudit
 
     base = naca_record.solutions[0]
     sols = {src: dataclasses.replace(base, objective=10.0 + k, terminal_cost=100.0 + k) for k, src in enumerate(passes)}
@@ -247,7 +248,7 @@ def test_a_lower_objective_unverified_candidate_loses_to_a_verified_one(scorer, 
 
 
 def test_a_state_without_a_verified_candidate_has_no_winner_and_the_design_no_phi(scorer, monkeypatch, naca_record):
-    from codesign.scoring import Score
+    from codesign.bench.scoring import Score
 
     state, seen = _synthetic_state(scorer, monkeypatch, naca_record, {"a": False, "b": False, "c": False, "d": True})
     assert seen == ["a", "b", "c"]  # verify_candidates = 3: "d" is never audited, so it cannot win

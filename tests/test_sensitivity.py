@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from codesign import aerodynamics as aero
+from codesign.aero import aerodynamics as aero
 from codesign import geometry
 from codesign.evaluator import Evaluator
 from codesign.gradcheck import fd_steps, gradcheck
-from codesign.ocp import GliderOCP
-from codesign.sensitivity import OCPSensitivity, banded_solve, barrier_weights, strictly_active
+from codesign.inner.ocp import GliderOCP
+from codesign.inner.sensitivity import OCPSensitivity, banded_solve, barrier_weights, strictly_active
 from codesign.task import load_task
 
 from conftest import PLAIN

@@ -16,10 +16,13 @@ import numpy as np
 import pytest
 
 from baselines import sequential as seq
-from codesign import constraints as cons
-from codesign import geometry, journal, neuralfoil_jax, runner, verify
+from codesign.aero import constraints as cons
+from codesign import geometry
+from codesign.bench import journal, runner
+from codesign.aero import neuralfoil_jax
+from codesign.inner import verify
 from codesign import strategies as strat
-from codesign.ocp import RADAU, OCPSolution, interval_points
+from codesign.inner.ocp import RADAU, OCPSolution, interval_points
 from codesign.task import load_task
 
 from conftest import short_perching

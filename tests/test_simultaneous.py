@@ -9,8 +9,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from codesign import aerodynamics as aero
-from codesign import geometry, journal
+from codesign.aero import aerodynamics as aero
+from codesign import geometry
+from codesign.bench import journal
 from codesign.evaluator import BUDGET_CUT, JointStep
 from codesign.task import load_task
 from codesign.strategies.simultaneous import SimultaneousStrategy, merit, trust_region_update

@@ -1,4 +1,4 @@
-"""The store of candidate solves (codesign.store): keys that follow exactly what a solve depends
+"""The store of candidate solves (codesign.bench.store): keys that follow exactly what a solve depends
 on, records served instead of solves, arrays re-solved from their recipe and checked, and the
 scoring rule through a store giving the score it gives without one."""
 
@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 from conftest import short_perching
 
-from codesign import geometry, store
-from codesign.scoring import Scorer
-from codesign.store import SolveStore, StoredSolution, StoreMismatch, content, rule_key, solve_key
+from codesign import geometry
+from codesign.bench import store
+from codesign.bench.scoring import Scorer
+from codesign.bench.store import SolveStore, StoredSolution, StoreMismatch, content, rule_key, solve_key
 
 
 def test_rule_key_follows_what_changes_a_solve():

@@ -14,10 +14,11 @@ from typing import Any
 import numpy as np
 import pytest
 
-from codesign import geometry, runner
+from codesign import geometry
+from codesign.bench import runner
 from codesign import strategies as strat
 from codesign.evaluator import Evaluator
-from codesign.runner import TRACE_COLUMNS
+from codesign.bench.runner import TRACE_COLUMNS
 from codesign.strategies import Request, Strategy
 
 #: The conformance suite runs in the default suite for one deterministic strategy (fixed) and
@@ -231,7 +232,7 @@ def test_run_completes_and_writes_result_json(run_output, short_evaluator, short
         return
     # the runner's score of the strategy's best design by the scoring rule (cold starts,
     # homotopy from NACA 4412, a re-solve from the strategy's own record), made again here
-    from codesign.scoring import COLD, Scorer
+    from codesign.bench.scoring import COLD, Scorer
     cold = short_evaluator.evaluate(best)
     own = run_output.strategy.best_record
     again = Scorer(short_evaluator).score(best, own=None if own is None else own.solutions)
@@ -335,7 +336,7 @@ def test_a_killed_run_resumes_from_its_journal(run_output, short_evaluator, tmp_
     started again keeps its rows and asks nothing twice."""
     import shutil
 
-    from codesign import journal
+    from codesign.bench import journal
 
     src = run_output.out
     if run_output.name == "sequential" and getattr(run_output.strategy.proxy_result, "stopped_by_budget", True):

@@ -1,4 +1,4 @@
-"""Tests of codesign.surrogate (Chebyshev fit of NeuralFoil) against independent references:
+"""Tests of codesign.aero.surrogate (Chebyshev fit of NeuralFoil) against independent references:
 the `neuralfoil` package itself, numpy.polynomial.chebyshev, dense least squares, the
 flat-plate formulas written out, central finite differences, and the OCP's CasADi copy."""
 
@@ -12,9 +12,9 @@ import pytest
 from numpy.polynomial import chebyshev as npc
 
 from codesign import geometry
-from codesign import neuralfoil_jax as nfj
-from codesign import surrogate as sg
-from codesign.backend import JAX, NUMPY
+from codesign.aero import neuralfoil_jax as nfj
+from codesign.aero import surrogate as sg
+from codesign.aero.backend import JAX, NUMPY
 from codesign.task import load_task
 
 N_HELD_OUT = 300
@@ -366,7 +366,7 @@ def test_fit_survives_new_spec_without_prewarmed_model(task) -> None:
 
 # ---------------------------------------------------------------- CasADi copy (OCP)
 def test_ocp_aero_function_matches_numpy_evaluate(task, W) -> None:
-    from codesign.ocp import GliderOCP
+    from codesign.inner.ocp import GliderOCP
 
     ocp = GliderOCP(task.with_overrides(horizon=6))
     w = np.asarray(W).ravel()

@@ -12,7 +12,7 @@ import pytest
 
 from codesign import geometry
 from codesign import task as tk
-from codesign.glider import GliderParams
+from codesign.inner.glider import GliderParams
 
 PERCHING = tk.TASKS_DIR / "perching.toml"
 PLATFORM = tk.TASKS_DIR / "glider.toml"

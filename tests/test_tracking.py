@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from codesign import geometry
-from codesign.ocp import WarmStop
+from codesign.inner.ocp import WarmStop
 
 
 def test_newton_steps_track_a_small_design_change(short_evaluator, naca_record):

@@ -1,4 +1,4 @@
-"""Tests of codesign.verify: the audit's own checks against closed-form cases, and the
+"""Tests of codesign.inner.verify: the audit's own checks against closed-form cases, and the
 audit of real (short-horizon) glider solutions.
 
 References: the exact interval map expm(h A) of linear systems (with a quadratic control
@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from codesign import aerodynamics as aero
+from codesign.aero import aerodynamics as aero
 from codesign import geometry
-from codesign import glider as gl
-from codesign import verify as vf
+from codesign.inner import glider as gl
+from codesign.inner import verify as vf
 from codesign.evaluator import Evaluator
-from codesign.ocp import GliderOCP, coarsen_primal, refine_primal
+from codesign.inner.ocp import GliderOCP, coarsen_primal, refine_primal
 
 from conftest import SHORT_REFERENCE, short_perching
 
@@ -220,7 +220,7 @@ def test_the_continued_check_passes_two_states_the_cold_check_failed():
     cold re-solve; continued, each moves by at most 0.5 %."""
     import json
     from pathlib import Path
-    from codesign.journal import load_solutions
+    from codesign.bench.journal import load_solutions
     from codesign.task import load_task
     data = Path(__file__).parent / "data"
     states = json.loads((data / "refinement_states.json").read_text())

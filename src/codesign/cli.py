@@ -99,7 +99,7 @@ def _evaluate(a: argparse.Namespace) -> int:
     if a.cold_only:
         rec, score = ev.evaluate(design), None
     else:
-        from .scoring import Scorer
+        from .bench.scoring import Scorer
         score = Scorer(ev, progress=say).score(design, reference=False if a.no_reference else None)
         rec = score.record()
     d = rec.to_dict(trajectories=a.trajectories)
@@ -166,17 +166,17 @@ def _evaluate_text(rec, score, ev, label: str, setup: float) -> str:
 
 
 def _verify(a: argparse.Namespace) -> int:
-    from . import aerodynamics as aero
-    from . import runner
+    from .aero import aerodynamics as aero
+    from .bench import runner
     from .evaluator import Evaluator
     from .task import TaskError, load_task
-    from .verify import Verifier, refined_task
+    from .inner.verify import Verifier, refined_task
 
     try:
         if a.run:
             # the run's saved solutions: only the fit (W) is recomputed, no OCP is solved. A bench
             # cell's pooled score (score.json) is what the table reports: audited when present.
-            from . import rescore
+            from .bench import rescore
             pooled = (Path(a.run) / rescore.SCORE).is_file()
             design, solutions, task_name, fingerprint = (rescore.scored_solutions if pooled
                                                          else runner.final_solutions)(a.run)
@@ -193,7 +193,7 @@ def _verify(a: argparse.Namespace) -> int:
             if not a.task:
                 raise TaskError("--task is needed unless --run names a run")
             design = geometry.load_design(a.design) if a.design else geometry.NACA4412
-            from .scoring import Scorer
+            from .bench.scoring import Scorer
             task = load_task(a.task)
             refined_task(task, a.refinement)
             ev = Evaluator(task)
@@ -214,7 +214,7 @@ def _verify(a: argparse.Namespace) -> int:
 
 def _verify_text(r, label: str) -> str:
     """The human-readable verify report."""
-    from .report import mesh_text
+    from .report.page import mesh_text
     t, fmt = r.thresholds, lambda v, f=".3g": "n/a" if v is None else format(v, f)
     lines = [f"task {r.task}  design {label}", f"  mesh: {mesh_text(r.mesh)}",
              f"  local error scaling: {r.scaling}"]
@@ -263,7 +263,7 @@ def _plugin_arg(p: argparse.ArgumentParser) -> None:
 
 
 def _run(a: argparse.Namespace) -> int:
-    from . import runner
+    from .bench import runner
     from . import strategies
     from .task import TaskError
 
@@ -282,7 +282,8 @@ def _run(a: argparse.Namespace) -> int:
 
 
 def _bench(a: argparse.Namespace) -> int:
-    from . import bench
+    from .bench import cells as bench
+    from .report.page import make_report
 
     if a.executor == "dask" and not a.scheduler:
         print("error: --executor dask needs --scheduler ADDRESS", file=sys.stderr)
@@ -291,7 +292,8 @@ def _bench(a: argparse.Namespace) -> int:
         summary = bench.bench(a.out, budget_cpu_s=a.budget_cpu, seed=a.seed, seeds=a.seeds, tasks=a.tasks,
                               strategies=a.strategies, quick=a.quick, jobs=a.jobs, workers=a.workers,
                               executor=a.executor, scheduler=a.scheduler, fresh=a.fresh,
-                              progress_s=a.progress_s, log=_log, refine=not a.no_refine, plugins=a.plugin)
+                              progress_s=a.progress_s, log=_log, refine=not a.no_refine, plugins=a.plugin,
+                              report=make_report)
     except (KeyError, ValueError, ConnectionError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -322,7 +324,7 @@ def _gradcheck(a: argparse.Namespace) -> int:
 
 
 def _report(a: argparse.Namespace) -> int:
-    from . import report
+    from .report import page as report
 
     try:
         print(report.make_report(a.out))
@@ -333,7 +335,8 @@ def _report(a: argparse.Namespace) -> int:
 
 
 def _rescore(a: argparse.Namespace) -> int:
-    from . import report, rescore, runner
+    from .report import page as report
+    from .bench import rescore, runner
 
     try:
         if a.executor == "dask" and not a.scheduler:
@@ -353,7 +356,8 @@ def _rescore(a: argparse.Namespace) -> int:
 
 
 def _validate(a: argparse.Namespace) -> int:
-    from . import report, runner, validation
+    from .report import page as report
+    from .bench import runner, validation
 
     try:
         if a.executor == "dask" and not a.scheduler:
@@ -387,7 +391,7 @@ def _strategies(a: argparse.Namespace) -> int:
 
 
 def runner_final_scores() -> tuple[str, ...]:
-    from .runner import FINAL_SCORES
+    from .bench.runner import FINAL_SCORES
     return tuple(FINAL_SCORES)
 
 
@@ -484,7 +488,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--out", default="reports")
     rp.set_defaults(func=_report)
     rs = sub.add_parser("rescore", help="the bench's pooled score of every finished run's final design "
-                                        "(codesign.rescore, from committed data), then the report")
+                                        "(codesign.bench.rescore, from committed data), then the report")
     rs.add_argument("--out", default="reports")
     rs.add_argument("--jobs", type=at_least_one, default=None, help="worker processes (default 1)")
     rs.add_argument("--fresh", action="store_true",
@@ -498,7 +502,7 @@ def build_parser() -> argparse.ArgumentParser:
     _executor_args(rs, "the cells' scores")
     rs.set_defaults(func=_rescore)
     va = sub.add_parser("validate", help="score every scored cell's final design on its task's [validation] "
-                                         "states (codesign.validation), then the report")
+                                         "states (codesign.bench.validation), then the report")
     va.add_argument("--out", default="reports")
     va.add_argument("--jobs", type=at_least_one, default=None, help="worker processes (default 1)")
     va.add_argument("--fresh", action="store_true", help="re-score cells whose validation.json is up to date too")
@@ -510,7 +514,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from . import interrupt
+    from .inner import interrupt
 
     a = build_parser().parse_args(argv)
     interrupt.install()

@@ -32,13 +32,14 @@ from typing import Any
 
 import numpy as np
 
-from . import aerodynamics as aero
-from . import constraints as cons
-from . import geometry, interrupt
-from . import surrogate as sg
-from .ocp import CAPPED, GliderOCP, OCPSolution, refine_primal
-from .ocp import WarmStop  # part of the interface: a strategy asks for it (Request.warm_stop), never imports the solver
-from .joint_nlp import JointStep  # likewise (Request.joint): the simultaneous strategy's joint solve
+from .aero import aerodynamics as aero
+from .aero import constraints as cons
+from . import geometry
+from .inner import interrupt
+from .aero import surrogate as sg
+from .inner.ocp import CAPPED, GliderOCP, OCPSolution, refine_primal
+from .inner.ocp import (WarmStop)  # part of the interface: a strategy asks for it (Request.warm_stop), never imports the solver
+from .inner.joint_nlp import JointStep  # likewise (Request.joint): the simultaneous strategy's joint solve
 from .task import Task, load_task
 
 #: The status of a state whose OCP was not solved because the evaluation's CPU allowance
@@ -172,7 +173,7 @@ class Evaluator:
     """Evaluate designs on one task. Builds the task's NLP once; caches cold records by design."""
 
     def __init__(self, task: Task | str, cache_size: int = 4096):
-        interrupt.install()  # Ctrl-C stops an evaluation instead of failing one solve (codesign.interrupt)
+        interrupt.install()  # Ctrl-C stops an evaluation instead of failing one solve (codesign.inner.interrupt)
         self.task = load_task(task) if isinstance(task, str) else task
         self.ocp = GliderOCP(self.task)
         o = self.task.ocp
@@ -220,12 +221,12 @@ class Evaluator:
         if self._sensitivity is not None:
             return 0.0
         t0 = time.process_time()
-        from .sensitivity import OCPSensitivity
+        from .inner.sensitivity import OCPSensitivity
         self._sensitivity = OCPSensitivity(self.ocp)
         return time.process_time() - t0
 
     def prepare_joint(self) -> float:
-        """Build the simultaneous strategy's joint NLP (`codesign.joint_nlp.JointNLP`: the
+        """Build the simultaneous strategy's joint NLP (`codesign.inner.joint_nlp.JointNLP`: the
         design step and the task's 4 trajectories, the surrogate linear in the step; IPOPT
         generating its derivatives: about 50 CPU s on perching) once, off the clock like
         `prepare_gradient`.
@@ -233,7 +234,7 @@ class Evaluator:
         if self._joint is not None:
             return 0.0
         t0 = time.process_time()
-        from .joint_nlp import JointNLP
+        from .inner.joint_nlp import JointNLP
         self._joint = JointNLP(self.ocp, len(self.task.ocp.initial_states), geometry.N_PARAMS,
                                len(cons.CONSTRAINT_NAMES))
         self._joint.prepare()
@@ -242,10 +243,10 @@ class Evaluator:
     # ------------------------------------------------------------ the reference model
     @property
     def model_ocp(self) -> Any:
-        """The task's OCP under a batched wing model (`codesign.model_ocp.ModelOCP`), built on
+        """The task's OCP under a batched wing model (`codesign.inner.model_ocp.ModelOCP`), built on
         first use (the reference stage of the scoring rule and `codesign verify` need it)."""
         if self._model_ocp is None:
-            from .model_ocp import ModelOCP
+            from .inner.model_ocp import ModelOCP
             self._model_ocp = ModelOCP(self.ocp, max_cpu_time=self.task.score.reference_max_cpu_time)
         return self._model_ocp
 
@@ -264,7 +265,7 @@ class Evaluator:
 
     def wing_models(self, design: Any) -> dict[str, Any]:
         """The screening fit and the reference model of one design, as point models
-        (`codesign.aerodynamics`), by name ("screen", "reference"); kept for the last few designs."""
+        (`codesign.aero.aerodynamics`), by name ("screen", "reference"); kept for the last few designs."""
         psi = self.task.check_design(design)
         key = psi.tobytes()
         if key not in self._models:
@@ -300,12 +301,12 @@ class Evaluator:
         """Evaluate one design; `start` (a previous record) asks for warm-started OCPs;
         `gradient` also computes dPhi/dpsi (implicit differentiation of every converged OCP,
         then the chain rule through the fit) and dg/dpsi. `warm_stop` ends the warm solves
-        early (`codesign.ocp.WarmStop`: an inexact strategy's tracked inner solutions; the
+        early (`codesign.inner.ocp.WarmStop`: an inexact strategy's tracked inner solutions; the
         record's mode is then "inexact"); a cold solve, and a warm one that fails and falls
         back to the cold starts, keep the task's tolerance.
 
         A final design's score (every kind of start, the lowest objective among verified
-        solutions) is `codesign.scoring`'s job, not this method's.
+        solutions) is `codesign.bench.scoring`'s job, not this method's.
 
         Raises geometry.DesignError for an invalid design vector or one outside the task's
         design box (`Task.check_design`), before any work; every solver problem is recorded
@@ -391,7 +392,7 @@ class Evaluator:
     def joint_step(self, design: Any, start: EvaluationRecord | None, step: JointStep) -> EvaluationRecord:
         """One simultaneous step from psi_k = `design`: linearise the fit and the upper
         constraints there (`aerodynamics.design_linearisation`), solve the joint NLP over the
-        design step and the 4 trajectories (`codesign.joint_nlp`) warm from `start`'s
+        design step and the 4 trajectories (`codesign.inner.joint_nlp`) warm from `start`'s
         solutions (a record of psi_k with every state converged: primal and multipliers)
         inside the trust region `step.radius` x `geometry.SEARCH_SPREAD` and the design box,
         then evaluate the design psi_k + d warm from the joint trajectories (a fresh fit and

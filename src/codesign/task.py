@@ -18,9 +18,6 @@ from typing import Any, Mapping
 import numpy as np
 
 from . import geometry
-from .glider import N_STATES, GliderParams
-from .surrogate import Envelope, SurrogateSpec
-from .neuralfoil_jax import MODEL_SIZES
 from .tables import Key, TableError, optional, read_table, read_value, unknown_key_message
 
 TASKS_DIR = Path(__file__).resolve().parents[2] / "tasks"
@@ -28,6 +25,138 @@ TASKS_DIR = Path(__file__).resolve().parents[2] / "tasks"
 
 class TaskError(TableError):
     """A task file is missing, malformed or inconsistent (the message names file, section and key)."""
+
+
+#: the glider's state x (`inner.glider`: m, m, rad, rad, m/s, m/s, rad/s)
+STATE_NAMES = ("x", "z", "theta", "phi", "xdot", "zdot", "thetadot")
+N_STATES = 7
+
+
+@dataclass(frozen=True)
+class GliderParams:
+    """Platform parameters (SI units). Read from `tasks/glider.toml` by `codesign.task`."""
+
+    m_f: float
+    m_w: float
+    m_e: float
+    l: float
+    l_e: float
+    l_f: float
+    l_w: float
+    S_w: float
+    S_e: float
+    c_w: float
+    c_e: float
+    rho: float = 1.225
+    mu: float = 1.789e-5
+    g: float = 9.81
+    moment_sign: float = 1.0  # +1: physics (nose-up moment raises theta); -1: the paper code's
+
+    @property
+    def mass(self) -> float:
+        return self.m_f + self.m_w + self.m_e
+
+    @property
+    def l_cm(self) -> float:
+        """Centre of mass, aft of the origin (m); the elevator mass sits at l + l_e."""
+        return (self.m_f * self.l_f + self.m_w * self.l_w + self.m_e * (self.l + self.l_e)) / self.mass
+
+    @property
+    def arm_wing(self) -> float:
+        """Wing aerodynamic centre, aft of the centre of mass (m)."""
+        return self.l_w - self.l_cm
+
+    @property
+    def arm_hinge(self) -> float:
+        """Elevator hinge, aft of the centre of mass (m)."""
+        return self.l - self.l_cm
+
+    @property
+    def inertia(self) -> float:
+        """Pitch inertia about the centre of mass from the three point masses (kg m^2)."""
+        c = self.l_cm
+        return (self.m_f * (self.l_f - c) ** 2 + self.m_w * (self.l_w - c) ** 2
+                + self.m_e * (self.l + self.l_e - c) ** 2)
+
+
+#: NeuralFoil's model sizes, smallest first (the `[surrogate] model_size` a task may name)
+MODEL_SIZES: tuple[str, ...] = (
+    "xxsmall", "xsmall", "small", "medium", "large", "xlarge", "xxlarge", "xxxlarge",
+)
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """Flight envelope E: alpha in degrees, Re dimensionless (nodes are log10-spaced)."""
+
+    alpha_min_deg: float
+    alpha_max_deg: float
+    re_min: float
+    re_max: float
+    n_alpha: int = 32
+    n_re: int = 32
+
+    def __post_init__(self) -> None:
+        if not (self.alpha_min_deg < self.alpha_max_deg and 0 < self.re_min < self.re_max):
+            raise ValueError(f"empty or invalid envelope: {self}")
+        if self.n_alpha < 2 or self.n_re < 2:
+            raise ValueError(f"envelope needs at least 2 nodes per axis: {self}")
+
+    @property
+    def alpha_min(self) -> float:
+        return float(np.deg2rad(self.alpha_min_deg))
+
+    @property
+    def alpha_max(self) -> float:
+        return float(np.deg2rad(self.alpha_max_deg))
+
+    @property
+    def log_re_min(self) -> float:
+        return float(np.log10(self.re_min))
+
+    @property
+    def log_re_max(self) -> float:
+        return float(np.log10(self.re_max))
+
+    def node_grid(self) -> tuple[np.ndarray, np.ndarray]:
+        """Tensor grid of nodes: (alpha_deg, Re), each of shape (n_alpha, n_re)."""
+        sa, sr = chebyshev_nodes(self.n_alpha), chebyshev_nodes(self.n_re)
+        alpha = 0.5 * (self.alpha_min_deg + self.alpha_max_deg) + 0.5 * (self.alpha_max_deg - self.alpha_min_deg) * sa
+        log_re = 0.5 * (self.log_re_min + self.log_re_max) + 0.5 * (self.log_re_max - self.log_re_min) * sr
+        a, r = np.meshgrid(alpha, 10.0 ** log_re, indexing="ij")
+        return a, r
+
+
+@dataclass(frozen=True)
+class SurrogateSpec:
+    """Polynomial degrees, NeuralFoil model size, blend-gate slope (1/rad) and margin (deg).
+
+    `fit_alpha_deg` > 0 fits the polynomial over alpha in +-fit_alpha_deg on `fit_n_alpha`
+    nodes (0: the envelope's own alpha range and node count) with the same gate: the task file
+    says it (`Task.fit_grid` gives the grid and spec the polynomial is fitted and evaluated on)."""
+
+    degree_alpha: int = 20
+    degree_re: int = 12
+    model_size: str = "xxxlarge"
+    gate_slope: float = 20.0
+    gate_margin_deg: float = 0.0
+    fit_alpha_deg: float = 0.0
+    fit_n_alpha: int = 0
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.degree_alpha + 1, self.degree_re + 1)
+
+    @property
+    def n_coefficients(self) -> int:
+        """Length of the flat parameter vector w: 3 coefficient matrices."""
+        return 3 * self.shape[0] * self.shape[1]
+
+
+def chebyshev_nodes(n: int) -> np.ndarray:
+    """Chebyshev-Gauss nodes cos((2k+1) pi / 2n), k = 0..n-1, on [-1, 1] (descending)."""
+    k = np.arange(n)
+    return np.cos((2 * k + 1) * np.pi / (2 * n))
 
 
 @dataclass(frozen=True)
@@ -92,7 +221,7 @@ class VerifySpec:
     loop; cl_rms_max / cd_rel_rms_max / cm_rms_max: the surrogate against NeuralFoil along
     the path (CD relative); rtol / atol: the adaptive integrator's tolerances;
     reference_change_max: relative difference between Phi under the reference model and under
-    the task surrogate above which a score is marked (`codesign.aerodynamics`)."""
+    the task surrogate above which a score is marked (`codesign.aero.aerodynamics`)."""
 
     local_error_max: float = 1e-3
     refinement_change_max: float = 0.01
@@ -112,13 +241,13 @@ class VerifySpec:
 
 @dataclass(frozen=True)
 class ScoreSpec:
-    """The scoring rule's numbers (the task file's `[score]` section; `codesign.scoring`).
+    """The scoring rule's numbers (the task file's `[score]` section; `codesign.bench.scoring`).
 
     homotopy_steps: K, warm steps on the straight line in psi from NACA 4412 to the design
     (0: no homotopy start); verify_candidates: how many of a state's converged candidates,
     lowest objective first, are audited before the lowest objective counts unverified.
 
-    The reference stage (`codesign.aerodynamics`): reference "neuralfoil" (or "none": no
+    The reference stage (`codesign.aero.aerodynamics`): reference "neuralfoil" (or "none": no
     reference stage, Phi under the task surrogate only); the screening fit (alpha over
     +-screen_alpha_deg, degrees screen_degree_alpha x screen_degree_re on screen_n_alpha x
     screen_n_re nodes) that ranks a state's candidates; reference_solves: how many of them,
@@ -127,11 +256,11 @@ class ScoreSpec:
 
     Issue #25: refined_candidates: each state's winner is continued on the 2x mesh and brought
     back (`verify.Verifier.refined_solve`, `coarsened_solve`), a new local solution entering the
-    candidates as "refined"; band_objective_rtol: epsilon of the band (`codesign.resolution`), the
+    candidates as "refined"; band_objective_rtol: epsilon of the band (`codesign.bench.resolution`), the
     relative objective distance from the winner within which a candidate's terminal cost is
     in the state's band.
 
-    Issue #37, mesh refinement to tolerance (`codesign.refinement`, `codesign.mesh`): every audited
+    Issue #37, mesh refinement to tolerance (`codesign.inner.refinement`, `codesign.inner.mesh`): every audited
     candidate is refined until each interval's local error is within `[verify] local_error_max`:
     at most mesh_passes refined meshes of at most mesh_max_intervals intervals, a failing interval
     split into up to mesh_max_split pieces by its error's assumed order mesh_order, neighbours
@@ -204,7 +333,7 @@ class Task:
     verify: VerifySpec = field(default_factory=VerifySpec)
     score: ScoreSpec = field(default_factory=ScoreSpec)
     #: initial states near, not equal to, the design states (the task file's [validation]
-    #: states): every final design is scored on them after the bench (`codesign.validation`)
+    #: states): every final design is scored on them after the bench (`codesign.bench.validation`)
     validation_states: tuple[tuple[float, ...], ...] = ()
 
     @property

@@ -45,8 +45,8 @@ ENTRY_POINT_GROUP = STRATEGY_ENTRY_POINTS
 class Request:
     """Evaluate `design`; warm-start its OCPs from `start` (a previous record) if given;
     `gradient=True` also asks for dPhi/dpsi (gradient-based strategies); `warm_stop` ends the
-    warm solves early (`codesign.ocp.WarmStop`: an inexact method's tracked inner solutions);
-    `joint` asks for one simultaneous step from `design` (`codesign.joint_nlp.JointStep`,
+    warm solves early (`codesign.inner.ocp.WarmStop`: an inexact method's tracked inner solutions);
+    `joint` asks for one simultaneous step from `design` (`codesign.inner.joint_nlp.JointStep`,
     `Evaluator.joint_step`: `start` must then be a record of `design` with every state
     converged, and the answer is the record of the design the step reaches)."""
 

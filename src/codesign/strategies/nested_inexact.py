@@ -11,7 +11,7 @@ lr_k = lr x decay^k, nu <- max(0, nu + mu g), each step projected into the desig
 steps a fifth of nested's (lr 0.002, decay 0.998 over 400 iterations: the same path length as
 nested's 0.01, 0.99 over 80), so that each state's last solution is near the new optimum,
 and each state tracked rather than re-solved (`codesign.evaluator.WarmStop`, the solver's
-`codesign.ocp.WarmStop`): first up to `newton_steps` Newton steps of the KKT system on the
+`codesign.inner.ocp.WarmStop`): first up to `newton_steps` Newton steps of the KKT system on the
 last solution's active set, with a proximal weight `prox` on the primal block (one real-time
 iteration each, on the KKT matrix the implicit gradient factorises anyway), kept at the first
 point feasible to `feasible_to` = 1e-5 (IPOPT's converged solutions are feasible to 3-7e-7 here,

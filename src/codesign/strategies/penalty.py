@@ -21,7 +21,7 @@ strategy and task):
 * PHI_BROKEN = 1e7 for a record whose g is not finite (nothing to rank it by).
 
 The fitness is only for ranking inside a strategy; what a strategy reports is its best
-*feasible, converged* record (Strategy.observe), scored by the runner (`codesign.scoring`).
+*feasible, converged* record (Strategy.observe), scored by the runner (`codesign.bench.scoring`).
 
 `repair` is the shared handling of the task's design box (`Task.design_box()`, held by every
 strategy as `Strategy.lower` / `upper`: the geometry sanity box with the TE thickness narrowed

@@ -2,7 +2,7 @@
 outer iteration, globalised by a trust region (Herber & Allison 2019's simultaneous family).
 
 At the accepted design psi_k, with its 4 converged OCP solutions, the Evaluator solves the
-joint NLP (`codesign.joint_nlp`, `Evaluator.joint_step`)
+joint NLP (`codesign.inner.joint_nlp`, `Evaluator.joint_step`)
 
     min_{d, s, V_1..4}  m_k(d) = 1/4 sum_i f_i(V_i; W_k + J_k d) + rho sum_j s_j
     s.t.  each state's OCP constraints at W_k + J_k d,   g_k + G_k d <= s,  s >= 0,

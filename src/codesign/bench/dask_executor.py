@@ -4,7 +4,7 @@ bench's runs, pooled scores and validations as tasks of one (issue #38, at the e
     with DaskExecutor(task, "tcp://127.0.0.1:8786") as ex:
         records = ex.map(requests, should_stop=None, on_record=None)
 
-`map` keeps the contract of `codesign.executor` exactly: the first request of a batch always
+`map` keeps the contract of `codesign.bench.executor` exactly: the first request of a batch always
 runs; before each further request is *submitted*, `should_stop()` is asked (and `budget_left()`,
 whose 1 / workers share is the request's CPU allowance); at most `workers`
 requests are in flight at once; the records returned are those of the started prefix, in
@@ -22,10 +22,10 @@ later builds its Evaluator on its first request, and that CPU counts (`remote_cp
 submitted while no worker is connected wait for one (there is no evaluation timeout).
 
 Workers must be single-threaded numerically, as ProcessExecutor's are: start them with
-`codesign.executor.worker_env()` in their environment (OMP/OpenBLAS/MKL = 1 thread, XLA
+`codesign.bench.executor.worker_env()` in their environment (OMP/OpenBLAS/MKL = 1 thread, XLA
 single-threaded) and one thread each, e.g.
 
-    env $(python -c "from codesign.executor import worker_env as w; \
+    env $(python -c "from codesign.bench.executor import worker_env as w; \
 print(' '.join(f'{k}={v}' for k, v in w().items()))") dask worker ADDRESS --nthreads 1 --nworkers 2
 
 Importing `codesign` sets these variables only where unset, which is effective only if numpy
@@ -62,9 +62,9 @@ from typing import TYPE_CHECKING, Any, Callable, Sequence
 from .executor import WORKER_ENV, BudgetLeft, Executor, OnRecord, ShouldStop, WorkerError, _evaluate, allowance
 
 if TYPE_CHECKING:
-    from .evaluator import EvaluationRecord, Evaluator
-    from .strategies import Request
-    from .task import Task
+    from ..evaluator import EvaluationRecord, Evaluator
+    from ..strategies import Request
+    from ..task import Task
 
 __all__ = ["DaskExecutor", "map_tasks"]
 
@@ -82,7 +82,7 @@ def _get_evaluator(task: "Task", fp: str) -> tuple["Evaluator", threading.Lock, 
         if ev is not None:
             return ev, _EVAL_LOCKS[fp], 0.0, False
         t0 = time.process_time()
-        from .evaluator import Evaluator
+        from ..evaluator import Evaluator
         ev = Evaluator(task)
         _EVALUATORS[fp] = ev
         _EVAL_LOCKS[fp] = threading.Lock()
@@ -217,7 +217,7 @@ class DaskExecutor(Executor):
             unset = {i["address"]: _env_problems(i["env"]) for i in self.info}
             unset = {a: v for a, v in unset.items() if v}
             if unset:
-                warnings.warn(f"dask worker(s) not started with codesign.executor.worker_env() "
+                warnings.warn(f"dask worker(s) not started with codesign.bench.executor.worker_env() "
                               f"(variables not as required: {unset}); numerical libraries may "
                               "use several threads", RuntimeWarning, stacklevel=2)
             self.workers = max(1, sum(nthreads.values()))

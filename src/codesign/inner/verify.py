@@ -26,7 +26,7 @@ reads solutions and never changes a cost. Four checks per initial state:
    there, and the share of flight time beyond the fitted alpha range (flat-plate regime).
 
 Two aerodynamic checks (`reference=True`), against the reference model of
-`codesign.aerodynamics` (NeuralFoil itself, with the surrogate's flat-plate gate):
+`codesign.aero.aerodynamics` (NeuralFoil itself, with the surrogate's flat-plate gate):
 
 5. **Phi under the reference model.** Each state re-solved under NeuralFoil (through the
    screening fit, as the scoring rule's final solves are) from its solution; Phi beside the
@@ -44,7 +44,7 @@ passes. A design passes when every state passes and Phi moves by at most the ref
 tolerance (and, with the reference checks, by at most `reference_change_max` under NeuralFoil).
 
 The scoring rule (issue #37) asks more of a candidate before it may win: `Verifier.resolve`
-first refines it to tolerance (`codesign.refinement`: the intervals over `local_error_max`
+first refines it to tolerance (`codesign.inner.refinement`: the intervals over `local_error_max`
 split, the solution continued on the new mesh, until every interval passes or the cap), then
 audits it on its final mesh; `StateAudit.resolved` is the verdict it reads (the solution's
 checks 1-3; check 4 is the task surrogate's, not the solution's). Every audit works on the
@@ -62,13 +62,13 @@ from typing import Any, Callable, Sequence
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from . import geometry
-from . import surrogate as sg
+from .. import geometry
+from ..aero import surrogate as sg
 from .glider import STATE_NAMES, GliderParams
 from . import mesh as meshes
 from .ocp import GliderOCP, OCPSolution, solution_layout, transfer_start
 from .refinement import Refinement, RefinementRule, refine_to_tolerance
-from .task import Task, VerifySpec
+from ..task import Task, VerifySpec
 
 SCALING = "gap / max(1, max_t |x_i(t)|) per state component i, over the solver's trajectory"
 
@@ -157,7 +157,7 @@ def wing_inputs(p: GliderParams, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 
 
 def neuralfoil_wing(task: Task, design: np.ndarray) -> Callable[[float, float], tuple[float, float, float]]:
-    """The reference model (NeuralFoil with the surrogate's gate, `codesign.aerodynamics`) as
+    """The reference model (NeuralFoil with the surrogate's gate, `codesign.aero.aerodynamics`) as
     wing(alpha, Re), one jitted point at a time (about 0.5 ms a call; z goes in as a NumPy array,
     which halves the call against building it with jnp.array: 0.9 against 1.96 ms side by side on
     a loaded machine, the same numbers): what the integrator flies
@@ -179,7 +179,7 @@ def neuralfoil_wing(task: Task, design: np.ndarray) -> Callable[[float, float], 
 def _reference_point(model_size: str, env: Any, spec: Any) -> Callable[[Any, Any], Any]:
     import jax
 
-    from . import aerodynamics, neuralfoil_jax
+    from ..aero import aerodynamics, neuralfoil_jax
     model = neuralfoil_jax.load_model(model_size)
     return jax.jit(lambda d, z: aerodynamics.reference_point(model, d, z, env, spec))
 
@@ -455,7 +455,7 @@ def _mean_or_none(values: Sequence[float | None]) -> float | None:
     return float(np.mean(values)) if values and all(v is not None for v in values) else None
 
 
-#: Wing models a solution can have been solved under (`codesign.aerodynamics` names them too).
+#: Wing models a solution can have been solved under (`codesign.aero.aerodynamics` names them too).
 TASK_MODEL, REFERENCE_MODEL = "task", "reference"
 
 
@@ -474,7 +474,7 @@ class Verifier:
         #: the last refined solves, by (id of the solution, W): the scoring rule's solve reused by the audit
         self._refined: dict[tuple[int, bytes], tuple[OCPSolution, OCPSolution]] = {}
         self._model_ocp = model_ocp
-        #: the NLPs of other meshes than the task's (refined solves, the 2x check; `codesign.mesh`)
+        #: the NLPs of other meshes than the task's (refined solves, the 2x check; `codesign.inner.mesh`)
         self.meshes = meshes.MeshOCPs(task, self.ocp, base_model=lambda: self.model_ocp)
         self._wing_models: dict[bytes, Any] = {}
 
@@ -510,7 +510,7 @@ class Verifier:
         what the refined solves under NeuralFoil are solved with (the last few designs' kept)."""
         key = np.asarray(design, dtype=float).tobytes()
         if key not in self._wing_models:
-            from . import aerodynamics
+            from ..aero import aerodynamics
             self._wing_models = {**dict(list(self._wing_models.items())[-3:]),
                                  key: aerodynamics.reference_model(np.asarray(design, dtype=float), self.task)}
         return self._wing_models[key]
@@ -531,7 +531,7 @@ class Verifier:
                  W: np.ndarray | None) -> OCPSolution:
         """`start` continued on the mesh `ratios` under `model` ("task": the surrogate of
         coefficients W; "reference": NeuralFoil), warm from its interpolation in time
-        (`ocp.transfer_start`): one step of the refinement to tolerance (`codesign.refinement`)."""
+        (`ocp.transfer_start`): one step of the refinement to tolerance (`codesign.inner.refinement`)."""
         if model == REFERENCE_MODEL:
             mo, mesh_arg = self.meshes.model_ocp(ratios)
             target = mo.ocp if mesh_arg is None else mo.ocp.on(mesh_arg)
@@ -572,7 +572,7 @@ class Verifier:
         """The state re-solved under the reference model from `sol`, through the screening fit
         (the scoring rule's path to its final solves); a failed screening solve leaves the
         reference solve to start from `sol` itself."""
-        from .aerodynamics import REFERENCE, SCREEN
+        from ..aero.aerodynamics import REFERENCE, SCREEN
         if len(sol.primal) != self.ocp.n_x:
             sol = transfer_start(self.ocp, sol, np.zeros(self.ocp.n_w))
         screened = self.model_ocp.solve(models[SCREEN], sol.x0, sol)
@@ -690,7 +690,7 @@ class Verifier:
         check_reference = reference and model == TASK_MODEL
         models = None
         if check_reference:
-            from . import aerodynamics
+            from ..aero import aerodynamics
             models = {aerodynamics.SCREEN: aerodynamics.screening_model(psi, self.task),
                       aerodynamics.REFERENCE: aerodynamics.reference_model(psi, self.task)}
         states = [known[i] if i < len(known) and known[i] is not None and not check_reference

@@ -25,7 +25,7 @@ A run lives in one directory (a *cell*: strategy x task x seed) and is resumable
 * `budget_answers.jsonl` - every answer the strategy got from `budget_left()`, in order (only
   strategies whose own work stops on the clock ask: the sequential baseline's stage 1).
 * `run.json` - the configuration; `result.json` (the best design's score by the scoring
-  rule, `codesign.scoring`), `best_design.json` and `final_solutions.npz` - written at the end.
+  rule, `codesign.bench.scoring`), `best_design.json` and `final_solutions.npz` - written at the end.
 
 A run killed at any point (even SIGKILL) and started again replays the journal into a fresh
 strategy with the same seed (asks are checked against the saved designs, so nothing is
@@ -60,13 +60,14 @@ from typing import Any, Callable, Iterator, Sequence
 import numpy as np
 import psutil
 
-from . import __version__, geometry, journal
-from . import strategies as strat
-from .evaluator import EvaluationRecord, Evaluator
+from .. import __version__, geometry
+from . import journal
+from .. import strategies as strat
+from ..evaluator import EvaluationRecord, Evaluator
 from .scoring import Scorer
 from .store import SolveStore
-from .task import load_task
-from .verify import Verifier
+from ..task import load_task
+from ..inner.verify import Verifier
 
 TRACE_COLUMNS = ["strategy", "task", "seed", "eval", "cpu_s", "phi", "best_phi", "objective", "feasible", "ok",
                  "status", "error", "max_violation", "n_converged", "eval_cpu_s", "mode", "design"]
@@ -325,14 +326,14 @@ def run(strategy: str, task: str | Any, budget_cpu_s: float, seed: int, out: str
     `log` receives one progress line per evaluation. `audit_final=False` leaves out the
     final score's audit (`result.json["verify"]` is then null) and its reference stage (no
     `phi_reference`): the bench audits its pooled score, and scores it under NeuralFoil, instead
-    (`codesign.rescore`).
+    (`codesign.bench.rescore`).
 
     `final_score` (default: "rule" with `audit_final`, else "task") says how much of the rule
     scores the best design: "rule" (all of it: the task stage, the NeuralFoil stage, the audit),
     "task" (the task stage only: what a bench cell does, the bench's pooled score makes the
     NeuralFoil stage) or "none" (no final score: the search's trace and best design only; such a
     cell has no final solutions, and the bench refuses to pool it). result.json names it.
-    `store`: the store of candidate solves (`codesign.store`) the final score solves through
+    `store`: the store of candidate solves (`codesign.bench.store`) the final score solves through
     (the bench's, `<bench>/store`, shared with its pooled score; None: none)."""
 
     final_score = final_score or ("rule" if audit_final else "task")
@@ -656,11 +657,11 @@ def _final(ev: Evaluator, best: np.ndarray | None, own: EvaluationRecord | None,
            log: Callable[[str], None] | None = None
            ) -> tuple[EvaluationRecord | None, float, dict[str, Any] | None, dict[str, Any] | None]:
     """The runner's score of a strategy's best design, by the one rule for everyone
-    (`codesign.scoring`): cold starts, the design homotopy from NACA 4412 and the strategy's
+    (`codesign.bench.scoring`): cold starts, the design homotopy from NACA 4412 and the strategy's
     own solution for the design (if it kept one), the lowest objective among the verified
     converged solutions counting. Its solutions are saved (`final_solutions.npz`, the bench's
     pool) and, with `final_score` "rule", scored under NeuralFoil too and audited by
-    `codesign.verify` with refinement ("task": neither; "none": no score at all, the best
+    `codesign.inner.verify` with refinement ("task": neither; "none": no score at all, the best
     design saved alone). `log` gets one line per stage and state (stage, state, CPU so far).
     Returns the score's record, its CPU seconds, the score's dict and the audit (None without
     a design or without the audit)."""
@@ -706,7 +707,7 @@ _SCORERS: dict[int, Scorer] = {}
 
 def scorer_for(ev: Evaluator, store: str | Path | None = None, read: bool = True) -> Scorer:
     """One Scorer (with its Verifier and NACA 4412's cold solutions) per Evaluator of this
-    process, its solves through the store at `store` (`codesign.store`; None: no store;
+    process, its solves through the store at `store` (`codesign.bench.store`; None: no store;
     `read=False`: every solve made again and recorded over the store's)."""
     sc = _SCORERS.get(id(ev))
     if sc is None or sc.ev is not ev:
@@ -729,7 +730,7 @@ def verifier_for(ev: Evaluator) -> Verifier:
 
 def audit(ev: Evaluator, rec: EvaluationRecord, refine: bool = True,
           known: Sequence[Any] = ()) -> dict[str, Any]:
-    """`codesign.verify`'s report on a record's solutions (JSON-ready dict); `refine=False`
+    """`codesign.inner.verify`'s report on a record's solutions (JSON-ready dict); `refine=False`
     leaves out the 2x-mesh re-solve (the report then names that check as not run). `known`:
     per state, the audit the scoring rule already made of that solution (`Score.winner_audits`,
     with the 2x check: used only with `refine`)."""

@@ -8,7 +8,7 @@ state's OCP come from fixed kinds of start, every one solved here, at the design
 * ``homotopy`` - K warm steps on the straight line in psi from NACA 4412 (started from NACA
   4412's cold solution, K = `[score] homotopy_steps`);
 * ``own`` - the strategy's own solution for the design, re-solved warm;
-* ``run`` / ``pool:<cell>`` - in the bench's pooled score (`codesign.rescore`): the run's
+* ``run`` / ``pool:<cell>`` - in the bench's pooled score (`codesign.bench.rescore`): the run's
   scored solution, and every final solution of every other cell of the same task, re-solved
   warm at this design.
 
@@ -17,7 +17,7 @@ would fly, not the terminal cost), one per local solution, the first `[score] ve
 are **refined to tolerance and audited** in turn (issue #37; `Verifier.resolve`): the intervals
 whose local error exceeds `[verify] local_error_max` are split and the solution continued warm
 on the new mesh until every interval passes or the cap (`[score] mesh_passes`,
-`mesh_max_intervals`; `codesign.refinement`), then the refined solution is audited on its mesh:
+`mesh_max_intervals`; `codesign.inner.refinement`), then the refined solution is audited on its mesh:
 local error, open-loop replay and the continued 2x check (its terminal cost moves by at most
 `[verify] refinement_change_max`). The first that passes wins, with its refined solution; if none
 does, the state has **no winner** (its reason, from the lowest-objective candidate, is kept:
@@ -38,12 +38,13 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from . import geometry, resolution
-from .evaluator import EvaluationRecord, Evaluator, StateResult, pick_lowest_objective
-from .ocp import OCPSolution, transfer_start
-from .refinement import RefinementRule
+from .. import geometry
+from . import resolution
+from ..evaluator import EvaluationRecord, Evaluator, StateResult, pick_lowest_objective
+from ..inner.ocp import OCPSolution, transfer_start
+from ..inner.refinement import RefinementRule
 from .store import SolveStore, arrays_of, rule_key, solution_key, solve_key
-from .verify import StateAudit, Verifier
+from ..inner.verify import StateAudit, Verifier
 
 #: Candidate sources of each subset value reported beside Phi.
 COLD = ("glide", "continuation")
@@ -214,7 +215,7 @@ class Score:
     reference_states: list[StateScore] | None = None  # None: the reference stage was not run
     reference_cpu_s: float = 0.0
     reference_spec: dict[str, Any] = field(default_factory=dict)
-    band_objective_rtol: float = 0.0  # epsilon of the bands (`codesign.resolution`)
+    band_objective_rtol: float = 0.0  # epsilon of the bands (`codesign.bench.resolution`)
 
     @property
     def feasible(self) -> bool:
@@ -366,7 +367,7 @@ class Scorer:
     """Applies the scoring rule with one Evaluator's OCPs (and one Verifier for the audits).
     NACA 4412's cold solutions, the homotopy's start, are computed once and kept.
 
-    Every solve and audit goes through `store` (`codesign.store`: one key per solve, from the
+    Every solve and audit goes through `store` (`codesign.bench.store`: one key per solve, from the
     task's rule, the model, the design, the initial state and the start's key): a solve the
     store holds is served from it, so a score is the rule applied to stored solves and only
     what is new is solved. Without a store (`SolveStore(None)`) every call solves."""
@@ -585,7 +586,7 @@ class Scorer:
     def _reference_state(self, index: int, psi: np.ndarray, x0: np.ndarray, state: StateScore) -> StateScore:
         """The reference stage for one state (module docstring): screen every distinct converged
         candidate of the task stage, solve the best `reference_solves` under NeuralFoil, pick."""
-        from .aerodynamics import REFERENCE, SCREEN
+        from ..aero.aerodynamics import REFERENCE, SCREEN
 
         starts = distinct([c for c in state.candidates if c.solution.success])
         screened = [(c.source, self._under(SCREEN, psi, x0, c.solution)) for c in starts]

@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from .evaluator import EvaluationRecord, StateResult
-from .ocp import HERMITE_SIMPSON, OCPSolution
+from ..evaluator import EvaluationRecord, StateResult
+from ..inner.ocp import HERMITE_SIMPSON, OCPSolution
 
 _SOLUTION_ARRAYS = ("X", "U", "Xm", "Um", "h", "primal", "lam_g", "lam_x", "x0")
 _SOLUTION_SCALARS = ("status", "success", "iterations", "cpu_s", "objective", "terminal_cost", "warm")

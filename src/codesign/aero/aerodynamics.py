@@ -2,12 +2,12 @@
 
 **The task surrogate** (`task_maps`, `design_gradients`): what every strategy searches with,
 and what the paper scores with. For one design psi, NeuralFoil on the envelope's node grid
-gives the Chebyshev coefficients W (`codesign.surrogate`) and, from the same pass, the upper
-constraints g(psi) (`codesign.constraints`); the chain rule through both gives dPhi/dpsi and
+gives the Chebyshev coefficients W (`codesign.aero.surrogate`) and, from the same pass, the upper
+constraints g(psi) (`codesign.aero.constraints`); the chain rule through both gives dPhi/dpsi and
 dg/dpsi.
 
 **The reference model** (`reference_point`, `reference_model`): what a final design is
-scored with (`codesign.scoring`). NeuralFoil itself, blended into the flat plate by the task
+scored with (`codesign.bench.scoring`). NeuralFoil itself, blended into the flat plate by the task
 surrogate's own gate:
 
     R(alpha, Re; psi) = gate(alpha) NF(psi; alpha, Re_c) + (1 - gate(alpha)) plate(alpha),
@@ -40,12 +40,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import glider, neuralfoil_jax
+from .flat_plate import flat_plate
+from . import neuralfoil_jax
 from . import surrogate as sg
 from .backend import JAX
 from .constraints import constraint_vector, envelope_aero
 from .surrogate import Envelope, SurrogateSpec
-from .task import ConstraintSpec, Task
+from ..task import ConstraintSpec, Task
 
 #: Names of the aerodynamic models a solution can be solved under (`OCPSolution.extras["model"]`).
 TASK, SCREEN, REFERENCE = "task", "screen", "reference"
@@ -153,7 +154,7 @@ def reference_point(model: neuralfoil_jax.NeuralFoilModel, design: jnp.ndarray, 
     log_re = jnp.clip(z[1], env.log_re_min, env.log_re_max)
     nf = neuralfoil_jax.aero(model, design, jnp.rad2deg(alpha), 10.0 ** log_re)
     g = sg.gate(alpha, env, spec.gate_slope, JAX, spec.gate_margin_deg)
-    plate = jnp.stack(glider.flat_plate(alpha, JAX))
+    plate = jnp.stack(flat_plate(alpha, JAX))
     return g * jnp.stack([nf["CL"], nf["CD"], nf["CM"]]) + (1.0 - g) * plate
 
 
@@ -180,7 +181,7 @@ def screening_fit(design: Any, task: Task) -> jnp.ndarray:
 @dataclass(frozen=True)
 class PointModel:
     """A wing model as batched functions of the collocation points' inputs Z (P, 2) = (alpha
-    rad, log10 Re) per row: what `codesign.model_ocp.ModelOCP` solves the OCP under.
+    rad, log10 Re) per row: what `codesign.inner.model_ocp.ModelOCP` solves the OCP under.
 
     `values(Z)` -> (P, 3) (CL, CD, CM); `jacobians(Z)` -> ((P, 3), (P, 3, 2)): values and
     d(CL, CD, CM)/dz; `hessians(Z, lam)` -> (P, 2, 2): the Hessian in z of lam_i . c(z_i) per

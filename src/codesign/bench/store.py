@@ -42,7 +42,7 @@ from typing import Any, Callable
 import numpy as np
 
 from . import journal
-from .ocp import OCPSolution
+from ..inner.ocp import OCPSolution
 
 #: The directory of a bench's store, beside its runs (`<out>/store`).
 STORE_DIR = "store"

@@ -2,7 +2,7 @@
 
 Each task file's `[validation]` states are near, not equal to, its design states. After the
 bench's pooled score, each cell's final design is scored on them by the scoring rule's
-standalone candidates (`codesign.scoring`: the cold starts and the K-step design homotopy
+standalone candidates (`codesign.bench.scoring`: the cold starts and the K-step design homotopy
 from NACA 4412, lowest objective among the audited winners); no strategy ever solved these
 states, so there is no own or pool candidate. Written per cell:
 
@@ -24,7 +24,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from . import interrupt, journal, rescore, runner, store
+from ..inner import interrupt
+from . import journal, rescore, runner, store
 
 VALIDATION = "validation.json"
 
@@ -44,7 +45,7 @@ def validation_key(design: list[float], task: Any) -> str:
 def validate_cell(cell: str | Path, overrides: dict[str, Any] | None = None,
                   store_root: str | Path | None = None, fresh: bool = False) -> dict[str, Any]:
     """Score one cell's final design (its pooled score's, score.json) on its task's validation
-    states, every solve through the store at `store_root` (`codesign.store`; None: none;
+    states, every solve through the store at `store_root` (`codesign.bench.store`; None: none;
     `fresh`: every solve made again, its record replaced); writes and returns validation.json's
     contents. Raises FileNotFoundError naming a
     missing score.json, runner.ResumeError if the task file changed since the run, and

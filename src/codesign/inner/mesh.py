@@ -33,7 +33,7 @@ from typing import Any, Callable
 import numpy as np
 
 from .ocp import GliderOCP, OCPSolution
-from .task import Task
+from ..task import Task
 
 
 def task_mesh(task: Task) -> np.ndarray:
@@ -124,7 +124,7 @@ class MeshOCPs:
     """A task's NLPs by mesh: `base` (the task mesh's, the Evaluator's) and, for any other
     mesh, one parametric-mesh NLP per interval count (`GliderOCP(task, intervals=M)`, built on
     first use, the last `keep` kept), viewed on the mesh's ratios; the same for the OCP under a
-    batched wing model (`codesign.model_ocp.ModelOCP`, `model_ocp`)."""
+    batched wing model (`codesign.inner.model_ocp.ModelOCP`, `model_ocp`)."""
 
     def __init__(self, task: Task, base: GliderOCP, base_model: Callable[[], Any] | None = None, keep: int = 32,
                  model_max_cpu_time: float | None = None):

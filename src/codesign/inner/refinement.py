@@ -4,12 +4,12 @@ local error passes (issue #37; ARCHITECTURE: "a final solve is refined until its
     pass 0: the solution's local errors e_j (the verifier's: each interval re-integrated by an
             adaptive integrator of independent equations, scaled per component);
     while some e_j > tol and the cap is not reached:
-        split the failing intervals (`codesign.mesh`: pieces from e_j / tol, neighbours graded),
+        split the failing intervals (`codesign.inner.mesh`: pieces from e_j / tol, neighbours graded),
         continue the solution warm on the new mesh (`ocp.transfer_start`), measure e_j again.
 
 The cap (`[score] mesh_passes`, `mesh_max_intervals`) ends a refinement that does not reach the
 tolerance: the solution is then *not resolved*, and the scoring rule does not let it win
-(`codesign.scoring`). A failed solve on a refined mesh ends it too, with the last converged
+(`codesign.bench.scoring`). A failed solve on a refined mesh ends it too, with the last converged
 solution and the solver's status as the reason. The loop is generic: the error and the solve
 are functions given by the caller (the scoring rule: the task surrogate or NeuralFoil), so the
 same driver refines under any wing model, and tests drive it with manufactured errors.
@@ -33,7 +33,7 @@ class RefinementRule:
     """The refinement's numbers: tol, the largest scaled local error an interval may keep
     (`[verify] local_error_max`); passes, the most refined meshes tried (`[score] mesh_passes`);
     max_intervals, the largest mesh (`[score] mesh_max_intervals`); max_split, order, grading
-    and multiple, `codesign.mesh.split_counts` / `graded` / `rounded_up`'s (`[score]
+    and multiple, `codesign.inner.mesh.split_counts` / `graded` / `rounded_up`'s (`[score]
     mesh_max_split`, `mesh_order`, `mesh_grading`, `mesh_interval_multiple`)."""
 
     tol: float

@@ -14,17 +14,17 @@ killed and started again skips finished cells and resumes unfinished ones. A cel
 fails is recorded with its error; the others go on. The worker processes die with the
 bench (Linux parent-death signal), so a killed bench leaves no cell running.
 
-After the runs: the pooled score of every final design (`codesign.rescore`), then every final
-design on its task's validation states (`codesign.validation`), then the report. The runs' final
+After the runs: the pooled score of every final design (`codesign.bench.rescore`), then every final
+design on its task's validation states (`codesign.bench.validation`), then the report. The runs' final
 scores, the pooled scores and the validation solve through one store of candidate solves,
-`<out>/store` (`codesign.store`), so a solve is made once, and a finished run or an up-to-date
+`<out>/store` (`codesign.bench.store`), so a solve is made once, and a finished run or an up-to-date
 score is not dispatched again: adding a strategy to a scored bench costs its own runs and the
 solves its cells bring to the others. With `executor="dask"` the runs, the pooled scores and the
 validations are tasks of a Dask cluster instead of the process pool.
 
 Output: `<out>/runs/<task>/<strategy>/seed<k>/...`, `<out>/bench.json` (budget, machine,
 wall and CPU time, every cell's status), `<out>/bench.log` (the progress lines, appended),
-and the report (`report.make_report`).
+and the report (`codesign.report.page.make_report`, handed in by the command line).
 """
 
 from __future__ import annotations
@@ -38,10 +38,12 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from . import interrupt, journal, rescore, rundata, runner, validation
-from . import strategies as strat
+from ..inner import interrupt
+from . import journal, rescore, runner, validation
+from .. import strategies as strat
 from .store import STORE_DIR
-from .task import load_task
+from .trace import read_trace
+from ..task import load_task
 
 #: The smoke version (`--quick`): a short horizon and a small budget, a few minutes in all.
 #: The quick smoke bench's mesh: 8 steps x the task's 4 segments (32 intervals), each step up to
@@ -80,8 +82,8 @@ def run_cell(task_name: str, strategy: str, overrides: dict[str, Any], budget_cp
              fresh: bool, plugins: Sequence[str] = (), store_root: str | None = None) -> dict[str, Any]:
     """One cell, in a bench worker (a spawned process or a Dask worker: it loads the command
     line's `plugins` itself); its final score is the rule's task stage, through the bench's
-    store (`store_root`), not audited here (the bench audits the pooled score, `codesign.rescore`)."""
-    from .evaluator import Evaluator
+    store (`store_root`), not audited here (the bench audits the pooled score, `codesign.bench.rescore`)."""
+    from ..evaluator import Evaluator
 
     t0 = time.time()
     cell = {"task": task_name, "strategy": strategy, "seed": seed, "dir": out}
@@ -126,7 +128,7 @@ def _progress_line(out: Path, cells: list[tuple[str, str, int]], budget: float) 
         d = cell_dir(out, t, s, seed)
         if not runner.is_running(d):
             continue
-        rows = rundata.read_trace(d / runner.TRACE)
+        rows = read_trace(d / runner.TRACE)
         final = _last_line(d / runner.FINAL_LOG)
         if final:  # the search is over: its final score is under way
             parts.append(f"{t}/{s}/seed{seed}: {final.split(' ', 1)[-1]}")
@@ -143,13 +145,15 @@ def bench(out: str | Path, budget_cpu_s: float = 300.0, seed: int = 0, seeds: in
           tasks: list[str] | None = None, strategies: list[str] | None = None, quick: bool = False,
           jobs: int | None = None, workers: int = 1, executor: str = "process",
           scheduler: str | None = None, fresh: bool = False, progress_s: float = 30.0,
-          log: Log | None = print, refine: bool = True, plugins: Sequence[str] = ()) -> dict[str, Any]:
+          log: Log | None = print, refine: bool = True, plugins: Sequence[str] = (),
+          report: Callable[[Path], Path] | None = None) -> dict[str, Any]:
     """Run every (task, strategy, seed) cell under `budget_cpu_s` CPU seconds each (seeds
     `seed` .. `seed + seeds - 1` for stochastic strategies, `seed` for deterministic ones),
-    then the pooled score of every final design (`codesign.rescore`; `refine=False` audits
-    the winners without the 2x-mesh re-solve), then the report. `plugins` (files or modules,
+    then the pooled score of every final design (`codesign.bench.rescore`; `refine=False` audits
+    the winners without the 2x-mesh re-solve), then `report(out)` if given (the command line
+    passes `codesign.report.page.make_report`: the bench never imports the layer above it). `plugins` (files or modules,
     `strategies.load_plugins`) are loaded here and in every cell's worker process. Every
-    solve of the scoring goes through the store `<out>/store` (`codesign.store`), the runs'
+    solve of the scoring goes through the store `<out>/store` (`codesign.bench.store`), the runs'
     final scores and the pooled score alike; a finished run and an up-to-date score are not
     dispatched again.
 
@@ -161,8 +165,6 @@ def bench(out: str | Path, budget_cpu_s: float = 300.0, seed: int = 0, seeds: in
     of the pool.
 
     Returns the bench summary (also written to `<out>/bench.json`)."""
-    from . import report
-
     runner.check_budget(budget_cpu_s)
     for name, v in (("seeds", seeds), ("jobs", 1 if jobs is None else jobs), ("workers", workers)):
         runner.check_count(name, v)
@@ -227,11 +229,12 @@ def bench(out: str | Path, budget_cpu_s: float = 300.0, seed: int = 0, seeds: in
     }
     summary.update(_totals(out / "bench.json", summary))
     journal.write_atomic(out / "bench.json", json.dumps(journal.json_safe(summary), indent=1))
-    try:
-        path = report.make_report(out)
-        say(f"[bench] wrote {path}")
-    except FileNotFoundError as exc:
-        say(f"[bench] no report: {exc}")
+    if report is not None:
+        try:
+            path = report(out)
+            say(f"[bench] wrote {path}")
+        except FileNotFoundError as exc:
+            say(f"[bench] no report: {exc}")
     say(f"[bench] {_hms(summary['wall_s'])} wall, {summary['cpu_s']:.0f} CPU s in all "
         f"({summary['total_wall_s']:.0f} s wall over {summary['invocations']} invocation(s))")
     return summary

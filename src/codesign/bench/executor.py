@@ -43,12 +43,12 @@ from contextlib import contextmanager
 from multiprocessing.connection import Connection, wait
 from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence
 
-from . import interrupt
+from ..inner import interrupt
 
 if TYPE_CHECKING:  # imported lazily: a worker must set its environment first
-    from .evaluator import EvaluationRecord, Evaluator
-    from .strategies import Request
-    from .task import Task
+    from ..evaluator import EvaluationRecord, Evaluator
+    from ..strategies import Request
+    from ..task import Task
 
 #: Environment of every worker, set before it imports anything numerical (as in the Makefile).
 WORKER_ENV: dict[str, str] = {
@@ -184,7 +184,7 @@ def environ_set(values: dict[str, str]) -> Iterator[None]:
 def _worker_main(conn: Connection, task: "Task") -> None:
     """Worker loop: build an Evaluator, then answer (index, request, CPU allowance) messages until None."""
     try:
-        from .evaluator import Evaluator
+        from ..evaluator import Evaluator
         ev = Evaluator(task)
         # process_time counts from the worker's start: imports and the Evaluator build
         conn.send(("ready", {"pid": os.getpid(), "setup_cpu_s": time.process_time(),

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from . import geometry
+from .. import geometry
 from .rundata import (anytime_curves, final_phi, fixed_targets, fmt, improvements, ranked_phi, representative,
                       shown_record,
                       run_label, runs_frame, strategies_in, task_file, tasks_in, to_float)

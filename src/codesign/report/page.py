@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 
 from . import figures
-from .resolution import resolved_pairs
+from ..bench.resolution import resolved_pairs
 from .rundata import (BUDGET_FRACTIONS, DETERMINISTIC, HEAD_TO_HEAD, TARGET_LEVELS, TASKS, band_epsilon, best_at_fractions,
                       final_phi, final_phi_reference, fixed_targets, ranked_objective, fmt, generalisation_frame, head_to_head,
                       load_bench, load_runs, ranked_stage, reference_marked, reference_threshold, refined_to_tolerance, unverified,

@@ -15,8 +15,6 @@ The aggregations over seeds are pandas groupbys over tidy frames (`runs_frame`,
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 from pathlib import Path
 from typing import Any
@@ -24,7 +22,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from . import geometry, resolution
+from .. import geometry
+from ..bench import resolution
+from ..bench.trace import read_trace, to_float  # noqa: F401  (read here by the report's callers)
 
 PAPER_ORDER = ["fixed", "sequential", "evolutionary", "cmaes", "ngopt", "nested", "nested-sqp"]
 TASKS = ["perching", "landing"]
@@ -47,16 +47,6 @@ TARGET_LEVELS = (0.05, 0.10, 0.20)
 BUDGET_FRACTIONS = (0.25, 0.50, 1.00)
 
 
-def to_float(x: Any) -> float | None:
-    """A finite float, or None for '', None, nan, inf and garbage."""
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        return None
-    return v if np.isfinite(v) else None
-
-
-
 def _read_json(path: Path) -> dict[str, Any] | None:
     try:
         d = json.loads(path.read_text())
@@ -64,22 +54,6 @@ def _read_json(path: Path) -> dict[str, Any] | None:
         return None
     return d if isinstance(d, dict) else None
 
-
-
-def read_trace(path: Path) -> list[dict[str, str]]:
-    """Rows of a trace.csv as strings; a torn last line and malformed rows are dropped."""
-    try:
-        text = path.read_text(errors="replace")
-    except OSError:
-        return []
-    if not text.endswith("\n"):  # the runner writes whole lines: a missing newline is a torn line
-        text = text[: text.rfind("\n") + 1]
-    rows = []
-    for row in csv.DictReader(io.StringIO(text)):
-        if None in row or None in row.values() or to_float(row.get("cpu_s")) is None:
-            continue
-        rows.append(row)
-    return rows
 
 
 
@@ -163,7 +137,7 @@ def load_bench(out: Path) -> dict[str, Any] | None:
 
 def task_file(task: str) -> dict[str, Any]:
     """The parsed ``tasks/<task>.toml`` (read as data, not as a `Task`), or {} if unreadable."""
-    from .task import TASKS_DIR, TaskError, read_toml
+    from ..task import TASKS_DIR, TaskError, read_toml
     try:
         return read_toml(TASKS_DIR / f"{task}.toml")
     except TaskError:

@@ -2,7 +2,7 @@
 state's trajectory as the decision variables of one IPOPT solve.
 
 At the current design psi_k the surrogate coefficients and the upper constraints are
-linearised (their values and Jacobians come from `codesign.aerodynamics.design_linearisation`):
+linearised (their values and Jacobians come from `codesign.aero.aerodynamics.design_linearisation`):
 
     W(psi_k + d) ~ W_k + J_k d,        g(psi_k + d) ~ g_k + G_k d,
 
@@ -52,7 +52,7 @@ import casadi as ca
 import numpy as np
 
 from . import interrupt
-from . import surrogate as sg
+from ..aero import surrogate as sg
 from .ocp import CASADI, IPOPT_WARM, SUCCESS, Deadline, GliderOCP, OCPSolution, call_solver
 
 

@@ -9,7 +9,7 @@ g(psi) <= 0 componentwise is feasible:
 where conf and LD aggregate NeuralFoil's confidence and CL/CD over the envelope's nodes
 (the task file says "mean" or "min"; we use the mean, as the paper code does, because a
 pointwise L/D >= 2.5 is impossible at low Re for any airfoil). The same NeuralFoil pass
-over the envelope feeds the surrogate fit: `codesign.aerodynamics.task_maps` returns both.
+over the envelope feeds the surrogate fit: `codesign.aero.aerodynamics.task_maps` returns both.
 """
 
 from __future__ import annotations
@@ -18,9 +18,10 @@ from typing import Any
 
 import jax.numpy as jnp
 
-from . import geometry, neuralfoil_jax
+from .. import geometry
+from . import neuralfoil_jax
 from .surrogate import Envelope
-from .task import ConstraintSpec
+from ..task import ConstraintSpec
 
 CONSTRAINT_NAMES = (["confidence", "lift_to_drag"] + [f"thickness_{i}" for i in range(8)]
                     + ["te_thickness"])

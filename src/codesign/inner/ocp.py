@@ -46,9 +46,9 @@ import numpy as np
 from . import compiled
 from . import glider as gl
 from . import interrupt
-from . import surrogate as sg
-from .backend import Ops
-from .task import Task
+from ..aero import surrogate as sg
+from ..aero.backend import Ops
+from ..task import Task
 
 CASADI = Ops(ca.sin, ca.cos, ca.tanh, ca.sqrt, ca.atan2, ca.log10, ca.fmin, ca.fmax)
 
@@ -199,7 +199,7 @@ def compiled_point_aero(fn: ca.Function) -> ca.Function | None:
     """The point surrogate `fn` (z, W) -> (3,) compiled to C (gcc -O2) with the derivatives
     IPOPT's exact Hessian asks of it (forward, reverse, forward-over-reverse), not
     differentiated in W (a parameter for IPOPT), loaded from the on-disk cache of
-    `codesign.compiled`; None when no C compiler is found, `CODESIGN_COMPILE=0`, or the
+    `codesign.inner.compiled`; None when no C compiler is found, `CODESIGN_COMPILE=0`, or the
     compilation fails.
 
     Inlined, the 21 x 13 Chebyshev surrogate's second derivatives at every collocation point
@@ -332,7 +332,7 @@ class GliderOCP:
         """The NLP of `task` on the task's mesh, or, with `intervals` = M, on M intervals
         whose relative lengths are NLP parameters (`on(ratios)` picks them per solve; one
         step of one interval each): the refined meshes of the scoring rule's final solves
-        (`codesign.mesh`), built once per interval count, whatever the ratios."""
+        (`codesign.inner.mesh`), built once per interval count, whatever the ratios."""
         self.task = task
         #: the mesh's interval ratios are parameters of the NLP (`intervals` given), not constants
         self.parametric_mesh = intervals is not None
@@ -371,7 +371,7 @@ class GliderOCP:
         return view
 
     def interval_ratios(self) -> np.ndarray:
-        """Each collocation interval's length in regular steps (M,): the mesh (`codesign.mesh`)."""
+        """Each collocation interval's length in regular steps (M,): the mesh (`codesign.inner.mesh`)."""
         return self.ratios[self.step_of] / self.segments
 
     def parameters(self, w: np.ndarray, x0: np.ndarray) -> np.ndarray:
@@ -459,7 +459,7 @@ class GliderOCP:
               aero: Callable[[Any], Any]) -> tuple[Any, Any, np.ndarray, np.ndarray, Any]:
         """This task's transcription over other symbols: (objective, g, lbg, ubg, terminal cost)
         in the variables V (n_x), coefficients W (n_w, any expression) and target xt (7), the
-        surrogate at a point given by `aero(z)` (3,). The joint NLP (`codesign.joint_nlp`)
+        surrogate at a point given by `aero(z)` (3,). The joint NLP (`codesign.inner.joint_nlp`)
         builds one per state with W an expression of the design step."""
         return self._graph(V, W, xt, aero)
 
@@ -711,7 +711,7 @@ class GliderOCP:
     def solution_of(self, v: np.ndarray, objective: float, lam_g: np.ndarray, lam_x: np.ndarray,
                     x0: np.ndarray, status: str, success: bool, iterations: int, cpu_s: float) -> OCPSolution:
         """An `OCPSolution` of this OCP from a primal point v (n_x,) and its multipliers found
-        by another NLP that contains this one (the joint NLP, `codesign.joint_nlp`)."""
+        by another NLP that contains this one (the joint NLP, `codesign.inner.joint_nlp`)."""
         sol = self._solution(np.asarray(v, dtype=float), {"f": objective, "lam_g": lam_g, "lam_x": lam_x},
                              status, {"iter_count": iterations}, cpu_s, np.asarray(x0, dtype=float), True)
         sol.success = bool(success)

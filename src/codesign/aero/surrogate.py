@@ -19,7 +19,6 @@ blend does not spoil the fit there. Re outside the envelope is clamped likewise.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any, Mapping
 
@@ -27,84 +26,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import glider
+from .flat_plate import flat_plate
+from ..task import Envelope, SurrogateSpec, chebyshev_nodes  # noqa: F401  (the task's sections)
 from .backend import JAX, MATH, NUMPY, Ops
 
 COEFFICIENTS = ("CL", "CD", "CM")
-
-
-@dataclass(frozen=True)
-class Envelope:
-    """Flight envelope E: alpha in degrees, Re dimensionless (nodes are log10-spaced)."""
-
-    alpha_min_deg: float
-    alpha_max_deg: float
-    re_min: float
-    re_max: float
-    n_alpha: int = 32
-    n_re: int = 32
-
-    def __post_init__(self) -> None:
-        if not (self.alpha_min_deg < self.alpha_max_deg and 0 < self.re_min < self.re_max):
-            raise ValueError(f"empty or invalid envelope: {self}")
-        if self.n_alpha < 2 or self.n_re < 2:
-            raise ValueError(f"envelope needs at least 2 nodes per axis: {self}")
-
-    @property
-    def alpha_min(self) -> float:
-        return float(np.deg2rad(self.alpha_min_deg))
-
-    @property
-    def alpha_max(self) -> float:
-        return float(np.deg2rad(self.alpha_max_deg))
-
-    @property
-    def log_re_min(self) -> float:
-        return float(np.log10(self.re_min))
-
-    @property
-    def log_re_max(self) -> float:
-        return float(np.log10(self.re_max))
-
-    def node_grid(self) -> tuple[np.ndarray, np.ndarray]:
-        """Tensor grid of nodes: (alpha_deg, Re), each of shape (n_alpha, n_re)."""
-        sa, sr = chebyshev_nodes(self.n_alpha), chebyshev_nodes(self.n_re)
-        alpha = 0.5 * (self.alpha_min_deg + self.alpha_max_deg) + 0.5 * (self.alpha_max_deg - self.alpha_min_deg) * sa
-        log_re = 0.5 * (self.log_re_min + self.log_re_max) + 0.5 * (self.log_re_max - self.log_re_min) * sr
-        a, r = np.meshgrid(alpha, 10.0 ** log_re, indexing="ij")
-        return a, r
-
-
-@dataclass(frozen=True)
-class SurrogateSpec:
-    """Polynomial degrees, NeuralFoil model size, blend-gate slope (1/rad) and margin (deg).
-
-    `fit_alpha_deg` > 0 fits the polynomial over alpha in +-fit_alpha_deg on `fit_n_alpha`
-    nodes (0: the envelope's own alpha range and node count) with the same gate: the task file
-    says it (`Task.fit_grid` gives the grid and spec the polynomial is fitted and evaluated on)."""
-
-    degree_alpha: int = 20
-    degree_re: int = 12
-    model_size: str = "xxxlarge"
-    gate_slope: float = 20.0
-    gate_margin_deg: float = 0.0
-    fit_alpha_deg: float = 0.0
-    fit_n_alpha: int = 0
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        return (self.degree_alpha + 1, self.degree_re + 1)
-
-    @property
-    def n_coefficients(self) -> int:
-        """Length of the flat parameter vector w: 3 coefficient matrices."""
-        return 3 * self.shape[0] * self.shape[1]
-
-
-def chebyshev_nodes(n: int) -> np.ndarray:
-    """Chebyshev-Gauss nodes cos((2k+1) pi / 2n), k = 0..n-1, on [-1, 1] (descending)."""
-    k = np.arange(n)
-    return np.cos((2 * k + 1) * np.pi / (2 * n))
 
 
 def chebyshev_vector(s: Any, degree: int) -> list[Any]:
@@ -182,7 +108,7 @@ _fit_jit = jax.jit(_fit_impl, static_argnums=(2, 3))
 def fit_flat_plate(env: Envelope, spec: SurrogateSpec) -> np.ndarray:
     """Coefficients of the flat plate fitted on the envelope: a design-free reference model."""
     alpha_deg, _ = env.node_grid()
-    cl, cd, cm = glider.flat_plate(np.deg2rad(alpha_deg))
+    cl, cd, cm = flat_plate(np.deg2rad(alpha_deg))
     return np.asarray(fit_samples({"CL": cl, "CD": cd, "CM": cm}, env, spec))
 
 
@@ -205,7 +131,7 @@ def blend(polynomial: tuple[Any, Any, Any], alpha: Any, env: Envelope, spec: Sur
           ops: Ops) -> tuple[Any, Any, Any]:
     """gate * polynomial + (1 - gate) * flat plate, per coefficient."""
     g = gate(alpha, env, spec.gate_slope, ops, spec.gate_margin_deg)
-    plate = glider.flat_plate(alpha, ops)
+    plate = flat_plate(alpha, ops)
     return tuple(g * p + (1.0 - g) * f for p, f in zip(polynomial, plate))  # type: ignore[return-value]
 
 
@@ -245,7 +171,7 @@ def point_jax(W: jnp.ndarray, z: jnp.ndarray, env: Envelope, spec: SurrogateSpec
     tr = _chebyshev_scan(sr, sr, spec.degree_re + 1)
     poly = jnp.einsum("i,kij,j->k", ta, W, tr)
     g = gate(alpha, env, spec.gate_slope, JAX, spec.gate_margin_deg)
-    return g * poly + (1.0 - g) * jnp.stack(glider.flat_plate(alpha, JAX))
+    return g * poly + (1.0 - g) * jnp.stack(flat_plate(alpha, JAX))
 
 
 def evaluate_point(W: np.ndarray, alpha: float, re: float, env: Envelope,
@@ -253,7 +179,7 @@ def evaluate_point(W: np.ndarray, alpha: float, re: float, env: Envelope,
     """`evaluate` at one point in plain floats, W (3, ka+1, kr+1): the same formula (the same
     basis and blend functions, with `MATH` ops), several times faster per call than the array
     path, for callers that evaluate one point at a time (the adaptive integrator of
-    `codesign.verify`, ~10^4 calls per audited trajectory)."""
+    `codesign.inner.verify`, ~10^4 calls per audited trajectory)."""
     sa, sr = scaled_inputs(alpha, math.log10(re), env, MATH)
     ta = np.array(alpha_basis(sa, spec.degree_alpha, MATH))
     tr = np.array(chebyshev_vector(sr, spec.degree_re))

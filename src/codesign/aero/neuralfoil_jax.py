@@ -22,7 +22,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from codesign import geometry
+from .. import geometry
+from ..task import MODEL_SIZES
 
 # ``import codesign`` is meant to enable float64, but if the package is resolved as a
 # namespace package (stale editable install made before src/codesign/__init__.py existed)
@@ -30,9 +31,6 @@ from codesign import geometry
 if not jax.config.jax_enable_x64:
     jax.config.update("jax_enable_x64", True)
 
-MODEL_SIZES: tuple[str, ...] = (
-    "xxsmall", "xsmall", "small", "medium", "large", "xlarge", "xxlarge", "xxxlarge",
-)
 N_INPUTS: int = 25
 OUTPUT_KEYS: tuple[str, ...] = ("analysis_confidence", "CL", "CD", "CM")
 

@@ -12,66 +12,19 @@ lift perpendicular to the surface's velocity (upward for level flight), drag aga
 and the moment positive nose-up (NeuralFoil's convention, about the quarter chord).
 
 No solver in here: every function takes an `Ops` namespace and works on NumPy arrays,
-JAX arrays or CasADi symbols alike.
+JAX arrays or CasADi symbols alike. The platform's parameters (`GliderParams`) and the state's
+names are the task's platform section, defined in `codesign.task` (every layer reads the task).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any, NamedTuple
 
-from .backend import NUMPY, Ops
+from ..aero.backend import NUMPY, Ops
+from ..aero.flat_plate import flat_plate
+from ..task import N_STATES, STATE_NAMES, GliderParams  # noqa: F401  (the task's platform section)
 
-STATE_NAMES = ("x", "z", "theta", "phi", "xdot", "zdot", "thetadot")
-N_STATES = 7
 SPEED_EPS = 1e-8  # m^2/s^2, keeps |v| differentiable at rest (as the paper's code)
-
-
-@dataclass(frozen=True)
-class GliderParams:
-    """Platform parameters (SI units). Read from `tasks/glider.toml` by `codesign.task`."""
-
-    m_f: float
-    m_w: float
-    m_e: float
-    l: float
-    l_e: float
-    l_f: float
-    l_w: float
-    S_w: float
-    S_e: float
-    c_w: float
-    c_e: float
-    rho: float = 1.225
-    mu: float = 1.789e-5
-    g: float = 9.81
-    moment_sign: float = 1.0  # +1: physics (nose-up moment raises theta); -1: the paper code's
-
-    @property
-    def mass(self) -> float:
-        return self.m_f + self.m_w + self.m_e
-
-    @property
-    def l_cm(self) -> float:
-        """Centre of mass, aft of the origin (m); the elevator mass sits at l + l_e."""
-        return (self.m_f * self.l_f + self.m_w * self.l_w + self.m_e * (self.l + self.l_e)) / self.mass
-
-    @property
-    def arm_wing(self) -> float:
-        """Wing aerodynamic centre, aft of the centre of mass (m)."""
-        return self.l_w - self.l_cm
-
-    @property
-    def arm_hinge(self) -> float:
-        """Elevator hinge, aft of the centre of mass (m)."""
-        return self.l - self.l_cm
-
-    @property
-    def inertia(self) -> float:
-        """Pitch inertia about the centre of mass from the three point masses (kg m^2)."""
-        c = self.l_cm
-        return (self.m_f * (self.l_f - c) ** 2 + self.m_w * (self.l_w - c) ** 2
-                + self.m_e * (self.l + self.l_e - c) ** 2)
 
 
 class SurfaceFlow(NamedTuple):
@@ -115,13 +68,6 @@ def wing_conditions(p: GliderParams, X: Any) -> tuple[Any, Any]:
 
     w = wing_flow(p, np.asarray(X, dtype=float).T)
     return np.asarray(w.alpha), np.asarray(reynolds(p, w.speed, p.c_w))
-
-
-def flat_plate(alpha: Any, ops: Ops = NUMPY) -> tuple[Any, Any, Any]:
-    """Flat-plate section (alpha in rad): CL = sin 2a, CD = 2 sin^2 a, CM = -CL/4 (paper code)."""
-    s = ops.sin(alpha)
-    cl = 2.0 * s * ops.cos(alpha)
-    return cl, 2.0 * s * s, -0.25 * cl
 
 
 def surface_load(p: GliderParams, flow: SurfaceFlow, area: float, chord: float,

@@ -1,12 +1,12 @@
 """The bench's pooled score: every final design tried from every cell's final trajectories.
 
-The runner scores each final design by the rule of `codesign.scoring` from the starts it
+The runner scores each final design by the rule of `codesign.bench.scoring` from the starts it
 has alone (cold, homotopy, own) and saves the winners (`final_solutions.npz`). Here, after
 the bench, each cell's design is scored again by the same rule over a larger candidate set:
 its run's scored solutions as they are (source ``run``) and every *other* cell's final
 solutions of the same task, re-solved warm at this design (source ``pool:<task>/<strategy>/
 seed<k>``), so Fixed is also tried from nested's trajectories and nested from CMA-ES's. The
-winners are audited by `codesign.verify` with refinement. Written per cell:
+winners are audited by `codesign.inner.verify` with refinement. Written per cell:
 
 * ``score.json`` - the pooled score (`Score.to_dict`), the run's own values beside it
   (``phi_run``, ``phi_cold``, ``phi_standalone``, ``phi_own``), the audit and the final
@@ -18,7 +18,7 @@ error naming it, never a silent fallback. The pool is the same for every cell of
 the result does not depend on the order in which cells are scored.
 
 Incremental (issue #38). Every solve goes through the bench's store of candidate solves
-(`codesign.store`, ``<out>/store``), shared with the runs' own final scores: a cell's score is
+(`codesign.bench.store`, ``<out>/store``), shared with the runs' own final scores: a cell's score is
 the rule applied to stored solves, and only the solves the store lacks are made (adding a
 strategy solves its cells' final solutions warm at every other design, and what follows from
 those new candidates). A cell whose inputs (`inputs_key`: the rule, its design, its own and every
@@ -38,10 +38,11 @@ from typing import Any, Callable
 
 import numpy as np
 
-from . import interrupt, journal, runner, store
-from .evaluator import Evaluator
-from .ocp import OCPSolution
-from .task import Task
+from ..inner import interrupt
+from . import journal, runner, store
+from ..evaluator import Evaluator
+from ..inner.ocp import OCPSolution
+from ..task import Task
 
 SCORE, SCORED_SOLUTIONS = "score.json", "scored_solutions.npz"
 SCORED_REFERENCE = "scored_reference_solutions.npz"  # the reference stage's winners (under NeuralFoil)
@@ -99,7 +100,7 @@ _TASKS: dict[str, Task] = {}
 def task_for(task: str, overrides: dict[str, Any]) -> Task:
     """The task a cell ran (its file with the bench's overrides; the quick bench overrides the
     horizon), read once per (task, overrides) in this process: cheap, no solver is built."""
-    from .task import load_task  # noqa: PLC0415
+    from ..task import load_task  # noqa: PLC0415
 
     key = json.dumps([task, overrides], sort_keys=True)
     if key not in _TASKS:
@@ -264,7 +265,7 @@ def rescore_bench(out: str | Path, jobs: int = 1, log: Log | None = print, fresh
                   scheduler: str | None = None) -> list[dict[str, Any]]:
     """Pooled score of every finished cell under `out` (`jobs` worker processes, or the tasks of
     the Dask cluster at `scheduler` with `executor="dask"`; landing's heavier cells first), every
-    solve through the store ``<out>/store`` (`codesign.store`); a cell whose score.json was made
+    solve through the store ``<out>/store`` (`codesign.bench.store`); a cell whose score.json was made
     from the same inputs (`inputs_key`) is kept, not opened, unless `fresh` (which also ignores
     the store: every solve made again, the store's records replaced). `overrides`: the task overrides the cells ran with (default: the
     bench.json's in `out`); `refine=False`: audits without the 2x-mesh re-solve; `only`: score

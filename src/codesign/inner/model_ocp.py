@@ -5,7 +5,7 @@ point). A model that is not a CasADi graph, NeuralFoil's network above all, ente
 instead: the same lifted NLP (same variables, constraints, bounds and costs, so any
 `OCPSolution` of the task's OCP is a warm start, primal and multipliers), with the lifting
 constraint c_i = A(z_i) replaced by c_i = R(z_i), R evaluated for all P collocation points
-at once by a `PointModel` (`codesign.aerodynamics`: batched JAX).
+at once by a `PointModel` (`codesign.aero.aerodynamics`: batched JAX).
 
 IPOPT needs, besides g, the Jacobian of g and the Hessian of the Lagrangian. The NLP is split
 into the part without the wing model (the task's expressions with A = 0, differentiated by
@@ -37,7 +37,7 @@ from .ocp import IPOPT_WARM, GliderOCP, OCPSolution
 
 
 class BatchedModel(Protocol):
-    """What `ModelOCP.solve` needs of a wing model (`codesign.aerodynamics.PointModel`)."""
+    """What `ModelOCP.solve` needs of a wing model (`codesign.aero.aerodynamics.PointModel`)."""
 
     name: str
 

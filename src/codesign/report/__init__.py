@@ -1,0 +1,26 @@
+"""The report: the bench's pages and figures, functions of saved data alone.
+
+Layer 6 of the house (ARCHITECTURE.md). Everything here reads `<out>/runs/...` and
+`<out>/bench.json` back (`rundata`) and never the evaluator or a solver: a figure or a table
+comes from what the bench saved, so `codesign report` rebuilds it from committed data.
+
+Modules:
+    rundata       saved run data read back into tidy frames (pandas)
+    figures       the PNG figures
+    page          results.md and the report's other files, assembled from the sections below
+    (sections)    one module per part of results.md (see `page`)
+
+May import: the layers below for their constants and pure read-outs (`codesign.geometry`,
+`codesign.task`, `codesign.bench.resolution`, `codesign.bench.trace`) and itself. Never the
+evaluator, a solver, the runner or the command line.
+"""
+
+
+#: the names of the module this package replaced (issue #39), now in `codesign.report.page`
+_MOVED_NAMES = frozenset(('RATIO_TARGET', 'VERSION_KEYS', 'RESULT_COLUMNS', 'AGREEMENT_TOL', 'MARK_GAP', 'MARK_UNRESOLVED', 'COST_TABLE_NOTE', 'PAPER_NOTES', 'mesh_text', 'ANYTIME_RULE', 'peak_rss', 'write_tables', 'make_report', 'quick_label'))
+
+
+def __getattr__(name: str) -> object:
+    if name in _MOVED_NAMES:
+        raise AttributeError(f"{__name__}.{name} moved to codesign.report.page.{name} (issue #39: the layout by layers)")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
