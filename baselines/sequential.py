@@ -111,16 +111,14 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.optimize import minimize
 
-from codesign.aero import constraints as cons
 from codesign import geometry
-from codesign.inner import glider
+from codesign.aero import constraints as cons
 from codesign.aero import neuralfoil_jax
 from codesign.evaluator import EvaluationRecord, OCPSolution  # a solution's type, read only
-from codesign.inner.glider import GliderParams
+from codesign.inner import glider
 from codesign.strategies import Request, Strategy
 from codesign.strategies.penalty import repair
-from codesign.aero.surrogate import Envelope
-from codesign.task import Task
+from codesign.task import Envelope, GliderParams, Task
 
 #: The proxy each task's design-first stage maximises by default (issue, item 6).
 PROXY_BY_TASK = {"perching": "mission_lift_to_drag", "landing": "mission_drag"}

@@ -795,21 +795,25 @@ def test_resolution_counts_read_the_audits_and_the_refined_notes():
 def test_refined_tried_reads_every_winning_state_s_note():
     """score.json's rule text predates the refined candidates: the report reads them from the
     states' "refined" notes, and says when only some runs have them."""
+    from codesign.report.rule import _refined_rule_lines
+
     tried = {"task": "perching", "strategy": "fixed", "seed": 0,
              "score": {"states": [{"source": "run", "refined": {"added": False}}, {"source": None}]}}
     older = {"task": "perching", "strategy": "cmaes", "seed": 0, "score": {"states": [{"source": "run"}]}}
     assert rundata.refined_tried(tried) and not rundata.refined_tried(older)
     assert not rundata.refined_tried({"score": {"states": [{"source": None}]}})  # no winner: nothing tried
-    assert report._refined_rule_lines([older]) == []
-    line = report._refined_rule_lines([tried, older])[1]
+    assert _refined_rule_lines([older]) == []
+    line = _refined_rule_lines([tried, older])[1]
     assert line.startswith("**Refined candidates** (1 of 2 scored runs; the others without)")
-    assert report._refined_rule_lines([tried])[1].startswith("**Refined candidates**: ")
+    assert _refined_rule_lines([tried])[1].startswith("**Refined candidates**: ")
 
 
 def test_the_neuralfoil_column_shows_its_own_audit():
     """The Phi the table ranks by is the reference stage's: a state whose winner under NeuralFoil
     failed its audit is counted in the Verification counts, and (issue #37) leaves the run without
     a ranked Phi: a score made before the rule is named with the checks its states failed."""
+    from codesign.report.ranked import _marker_lines
+
     def run(verified: list[bool]) -> dict:
         states = [{"index": i, "source": "run", "verified": v,
                    "candidates": [{"source": "run", "checks": {"local_error": v, "replay": True}}]}
@@ -830,11 +834,11 @@ def test_the_neuralfoil_column_shows_its_own_audit():
     # the report says how many scores predate the rule (none refined to tolerance): never "every ranked
     # number was refined" over such scores
     assert not rundata.refined_to_tolerance(good)
-    older = report._marker_lines(set(), [good, bad])[0]
+    older = _marker_lines(set(), [good, bad])[0]
     assert older.startswith("2 of 2 runs were scored before issue #37's rule") and "refined to tolerance" in older
     good["score"]["reference"]["unverified"] = []
     assert rundata.refined_to_tolerance(good)
-    assert report._marker_lines(set(), [good])[0].startswith("Every ranked number is a verified solution")
+    assert _marker_lines(set(), [good])[0].startswith("Every ranked number is a verified solution")
 
 
 def test_an_unverified_cell_is_listed_with_its_reason_never_ranked(tmp_path):

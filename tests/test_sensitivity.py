@@ -132,7 +132,7 @@ def test_dphi_dw_on_the_task_mesh_where_the_active_set_threshold_mattered():
     """Perching's full 60 x 4 graded mesh, state 3, solved precisely: the directional
     derivative along random w directions against central differences to 1e-4. With the old
     threshold CLEAR_RATIO = 1e4 (bounds with multiplier/distance 1e4-1e6 held as equalities)
-    it was off by 3.0e-4 (benchmarks/active_set_threshold.py)."""
+    it was off by 3.0e-4 (benchmarks/studies/active_set_threshold.py)."""
     task = load_task("perching")
     ev = Evaluator(task)
     rec = ev.evaluate(geometry.NACA4412, use_cache=False)

@@ -32,13 +32,13 @@ from typing import Any
 
 import numpy as np
 
+from . import geometry
 from .aero import aerodynamics as aero
 from .aero import constraints as cons
-from . import geometry
-from .inner import interrupt
 from .aero import surrogate as sg
+from .inner import interrupt
 from .inner.ocp import CAPPED, GliderOCP, OCPSolution, refine_primal
-from .inner.ocp import (WarmStop)  # part of the interface: a strategy asks for it (Request.warm_stop), never imports the solver
+from .inner.ocp import WarmStop  # part of the interface: a strategy asks for it (Request.warm_stop), never imports the solver
 from .inner.joint_nlp import JointStep  # likewise (Request.joint): the simultaneous strategy's joint solve
 from .task import Task, load_task
 

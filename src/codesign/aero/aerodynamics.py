@@ -17,7 +17,7 @@ surrogate is a fit of the first term; beyond the envelope's alpha edges (where t
 still weighs the polynomial, up to 0.5 at `gate_margin_deg` outside) the surrogate continues
 its polynomial linearly with the fit's own edge slope, while R keeps NeuralFoil's values:
 that extrapolation is part of the surrogate's error, and the convergence study behind this
-choice (`benchmarks/reference_fit.py`, NOTES "Reference aerodynamics") shows the strategies
+choice (`benchmarks/studies/reference_fit.py`, NOTES "Reference aerodynamics") shows the strategies
 fly there (perching's flare crosses 20-27 deg).
 
 **The screening fit** (`screening_fit`, `screening_model`): a Chebyshev fit of NeuralFoil
@@ -40,13 +40,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .flat_plate import flat_plate
+from ..task import ConstraintSpec, Task
 from . import neuralfoil_jax
 from . import surrogate as sg
 from .backend import JAX
 from .constraints import constraint_vector, envelope_aero
+from .flat_plate import flat_plate
 from .surrogate import Envelope, SurrogateSpec
-from ..task import ConstraintSpec, Task
 
 #: Names of the aerodynamic models a solution can be solved under (`OCPSolution.extras["model"]`).
 TASK, SCREEN, REFERENCE = "task", "screen", "reference"

@@ -19,9 +19,9 @@ from typing import Any
 import jax.numpy as jnp
 
 from .. import geometry
+from ..task import ConstraintSpec
 from . import neuralfoil_jax
 from .surrogate import Envelope
-from ..task import ConstraintSpec
 
 CONSTRAINT_NAMES = (["confidence", "lift_to_drag"] + [f"thickness_{i}" for i in range(8)]
                     + ["te_thickness"])

@@ -38,12 +38,12 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from ..inner import interrupt
-from . import journal, rescore, runner, validation
 from .. import strategies as strat
+from ..inner import interrupt
+from ..task import load_task
+from . import journal, rescore, runner, validation
 from .store import STORE_DIR
 from .trace import read_trace
-from ..task import load_task
 
 #: The smoke version (`--quick`): a short horizon and a small budget, a few minutes in all.
 #: The quick smoke bench's mesh: 8 steps x the task's 4 segments (32 intervals), each step up to

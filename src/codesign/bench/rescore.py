@@ -38,11 +38,11 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..inner import interrupt
-from . import journal, runner, store
 from ..evaluator import Evaluator
+from ..inner import interrupt
 from ..inner.ocp import OCPSolution
 from ..task import Task
+from . import journal, runner, store
 
 SCORE, SCORED_SOLUTIONS = "score.json", "scored_solutions.npz"
 SCORED_REFERENCE = "scored_reference_solutions.npz"  # the reference stage's winners (under NeuralFoil)

@@ -61,13 +61,13 @@ import numpy as np
 import psutil
 
 from .. import __version__, geometry
-from . import journal
 from .. import strategies as strat
 from ..evaluator import EvaluationRecord, Evaluator
+from ..inner.verify import Verifier
+from ..task import load_task
+from . import journal
 from .scoring import Scorer
 from .store import SolveStore
-from ..task import load_task
-from ..inner.verify import Verifier
 
 TRACE_COLUMNS = ["strategy", "task", "seed", "eval", "cpu_s", "phi", "best_phi", "objective", "feasible", "ok",
                  "status", "error", "max_violation", "n_converged", "eval_cpu_s", "mode", "design"]

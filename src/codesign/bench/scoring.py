@@ -39,12 +39,12 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from .. import geometry
-from . import resolution
 from ..evaluator import EvaluationRecord, Evaluator, StateResult, pick_lowest_objective
 from ..inner.ocp import OCPSolution, transfer_start
 from ..inner.refinement import RefinementRule
-from .store import SolveStore, arrays_of, rule_key, solution_key, solve_key
 from ..inner.verify import StateAudit, Verifier
+from . import resolution
+from .store import SolveStore, arrays_of, rule_key, solution_key, solve_key
 
 #: Candidate sources of each subset value reported beside Phi.
 COLD = ("glide", "continuation")

@@ -41,8 +41,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from . import journal
 from ..inner.ocp import OCPSolution
+from . import journal
 
 #: The directory of a bench's store, beside its runs (`<out>/store`).
 STORE_DIR = "store"

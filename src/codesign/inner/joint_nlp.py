@@ -25,7 +25,7 @@ design-step basis B is taken at the start trajectory's flow z_k at that point, B
 (CL, CD, CM) there is lifted as 3 variables q = B(z_k) d, so that d enters the NLP linearly,
 in those rows only: the Hessian is the S separate OCPs' and only MUMPS pays for the coupling.
 The neglected term, (B(z) - B(z_k)) d, is of order |z - z_k| |d|; the strategy's trust-region
-ratio measures it with everything else. Measured at NACA 4412 (`benchmarks/joint_nlp.py`,
+ratio measures it with everything else. Measured at NACA 4412 (`benchmarks/studies/joint_nlp.py`,
 reports/joint_nlp.md): perching, radius 0.25 / 1, 24.2 / 36.3 CPU s a joint solve, actual
 decrease 1.71 / 4.39 (ratios 0.63 / 0.52), against `first_order=True` (B expanded to first
 order about z_k: bilinear in z and d) 47.0 / 44.0 s, 1.52 / 1.22 (0.37 / 0.06), its Hessian
@@ -51,8 +51,8 @@ from typing import Any, Sequence
 import casadi as ca
 import numpy as np
 
-from . import interrupt
 from ..aero import surrogate as sg
+from . import interrupt
 from .ocp import CASADI, IPOPT_WARM, SUCCESS, Deadline, GliderOCP, OCPSolution, call_solver
 
 

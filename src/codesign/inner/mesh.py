@@ -32,8 +32,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .ocp import GliderOCP, OCPSolution
 from ..task import Task
+from .ocp import GliderOCP, OCPSolution
 
 
 def task_mesh(task: Task) -> np.ndarray:

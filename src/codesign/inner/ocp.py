@@ -43,12 +43,12 @@ from typing import Any, Callable
 import casadi as ca
 import numpy as np
 
-from . import compiled
-from . import glider as gl
-from . import interrupt
 from ..aero import surrogate as sg
 from ..aero.backend import Ops
 from ..task import Task
+from . import compiled
+from . import glider as gl
+from . import interrupt
 
 CASADI = Ops(ca.sin, ca.cos, ca.tanh, ca.sqrt, ca.atan2, ca.log10, ca.fmin, ca.fmax)
 

@@ -64,11 +64,11 @@ from scipy.integrate import solve_ivp
 
 from .. import geometry
 from ..aero import surrogate as sg
-from .glider import STATE_NAMES, GliderParams
+from ..task import Task, VerifySpec
 from . import mesh as meshes
+from .glider import STATE_NAMES, GliderParams
 from .ocp import GliderOCP, OCPSolution, solution_layout, transfer_start
 from .refinement import Refinement, RefinementRule, refine_to_tolerance
-from ..task import Task, VerifySpec
 
 SCALING = "gap / max(1, max_t |x_i(t)|) per state component i, over the solver's trajectory"
 

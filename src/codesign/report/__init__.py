@@ -5,10 +5,26 @@ Layer 6 of the house (ARCHITECTURE.md). Everything here reads `<out>/runs/...` a
 comes from what the bench saved, so `codesign report` rebuilds it from committed data.
 
 Modules:
-    rundata       saved run data read back into tidy frames (pandas)
-    figures       the PNG figures
-    page          results.md and the report's other files, assembled from the sections below
-    (sections)    one module per part of results.md (see `page`)
+    rundata         saved run data read back into tidy frames (pandas)
+    figures         the PNG figures
+    page            results.md and the report's other files, assembled from the sections below
+    header          results.md's title and command, then its budget and machine lines
+    rule            the scoring rule under the title (text, K, refined candidates, reference stage)
+    ranked          the ranked table: Phi per strategy and task, with bands and ranks, beside the paper's
+    ranks           the rank tables: ranks with ties, and the ranking under NeuralFoil against the surrogate's
+    runs            the Runs table: per-run detail
+    agreement       agreement with `codesign evaluate`
+    determinism     which strategies are deterministic
+    anytime         the anytime view: time to targets, best so far at budget fractions
+    head_to_head    CPU s for one strategy to reach another's final value
+    generalisation  the final designs on the validation states
+    verification    the per-state audits of the final designs; `mesh_text`
+    budgets         budget accuracy and peak memory; `peak_rss`
+    constraints     the upper-level constraints of the final designs
+    bench_summary   the Bench section, from bench.json
+    provenance      where the numbers come from
+    csvfiles        results.csv and evaluations.csv
+    text            the formatting several sections share
 
 May import: the layers below for their constants and pure read-outs (`codesign.geometry`,
 `codesign.task`, `codesign.bench.resolution`, `codesign.bench.trace`) and itself. Never the

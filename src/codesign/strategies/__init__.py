@@ -18,6 +18,12 @@ Registering is the decorator above, run by importing the module: from the comman
 ``codesign run|bench --plugin my_strategies/random_search.py`` (a file or an importable module,
 `load_plugins`), or, for an installed package, an entry point in the group
 ``codesign.strategies`` (how the baselines in ``baselines/`` are registered).
+
+Layer 4 of the house (ARCHITECTURE.md). May import: `codesign.geometry`, `codesign.task`, the
+aerodynamics and the glider's physics (the sequential baseline's proxy computes with them), the
+evaluator's record types (`codesign.evaluator`) and itself. Never a solver (`inner.ocp`,
+`inner.sensitivity`), the bench or the report: a strategy asks the evaluator, it never solves an
+OCP itself (tests/test_architecture.py).
 """
 
 from __future__ import annotations

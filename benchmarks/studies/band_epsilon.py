@@ -1,6 +1,6 @@
 """The band's epsilon and the continued refinement check, on NACA 4412 (issue #25).
 
-    .venv/bin/python -P benchmarks/band_epsilon.py [--tasks perching landing] [--out reports]
+    .venv/bin/python -P benchmarks/studies/band_epsilon.py [--tasks perching landing] [--out reports]
 
 For each task (one process each, side by side), NACA 4412's two cold candidates per state
 (`Evaluator.cold_candidates`) are re-solved on the 2x mesh by the verifier's continued solve
@@ -92,7 +92,7 @@ def main() -> None:
     limit = min(load_task(t).verify.refinement_change_max for t in a.tasks)
     eps, worst = epsilon(rows, limit)
     L = ["# The band's epsilon and the continued refinement check (issue #25)", "",
-         f"Command: `.venv/bin/python -P benchmarks/band_epsilon.py --tasks {' '.join(a.tasks)} --out {a.out}` "
+         f"Command: `.venv/bin/python -P benchmarks/studies/band_epsilon.py --tasks {' '.join(a.tasks)} --out {a.out}` "
          "(the committed task files; NACA 4412, both cold candidates of every state).", "",
          "Each refined solve on the 2x mesh: relative change of the objective J / of the terminal cost "
          "(IPOPT iterations, CPU s). *continued*: the check since issue #25 (`Verifier.refined_solve`, warm from "

@@ -8,8 +8,8 @@ derivative of that state's terminal cost along two random directions in w space 
 with central differences of precise (tol 1e-10) warm solves. Prints the worst relative error
 per state for each R, and how the bounds' ratios are spread.
 
-    .venv/bin/python -P benchmarks/active_set_threshold.py --task perching --tol 1e-6
-    .venv/bin/python -P benchmarks/active_set_threshold.py --task landing --tol 1e-10 --ratios 1e4 1e6 1e8
+    .venv/bin/python -P benchmarks/studies/active_set_threshold.py --task perching --tol 1e-6
+    .venv/bin/python -P benchmarks/studies/active_set_threshold.py --task landing --tol 1e-10 --ratios 1e4 1e6 1e8
 """
 
 from __future__ import annotations

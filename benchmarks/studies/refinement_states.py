@@ -1,6 +1,6 @@
 """The refinement check on the two states issue #25 names, three ways.
 
-    .venv/bin/python -P benchmarks/refinement_states.py
+    .venv/bin/python -P benchmarks/studies/refinement_states.py
 
 Perching Fixed state 1 and nested state 3 of the Hermite-Simpson bench (the committed scored
 solutions, kept in tests/data with their designs; the task file as it was then: Hermite-Simpson
@@ -25,7 +25,7 @@ from codesign.inner.ocp import refine_primal
 from codesign.task import load_task
 from codesign.inner.verify import Verifier
 
-DATA = Path(__file__).resolve().parent.parent / "tests" / "data"
+DATA = Path(__file__).resolve().parents[2] / "tests" / "data"
 #: the perching task file's values before issue #25 (its fingerprint is checked against the runs')
 OLD_PERCHING = dict(transcription="hermite-simpson", segments=4, cold_levels=3, cold_degree=0,
                     fit_alpha_deg=0.0, fit_n_alpha=0, degree_alpha=20)

@@ -1,6 +1,6 @@
 """What the on-disk cache of compiled surrogates (`codesign.inner.compiled`) saves per OCP build.
 
-    .venv/bin/python -P benchmarks/compile_cache.py [--task perching] [--reps 3]
+    .venv/bin/python -P benchmarks/studies/compile_cache.py [--task perching] [--reps 3]
 
 Builds the task's GliderOCP (the NLP and its cold and warm IPOPT solvers) alternately with an
 empty cache directory (the library is compiled: gcc's CPU counted, it runs as a child

@@ -1,6 +1,6 @@
 """How many envelope nodes the surrogate fit and the envelope constraints need (issue #11).
 
-    .venv/bin/python -P benchmarks/envelope_nodes.py [--task perching] [--grids 32x32 32x16 ...]
+    .venv/bin/python -P benchmarks/studies/envelope_nodes.py [--task perching] [--grids 32x32 32x16 ...]
         [--designs reports/runs] [--repeats 5]
 
 The chain rule through the fit (NeuralFoil's backward pass over the envelope's node grid) is
@@ -45,7 +45,7 @@ from codesign import geometry  # noqa: E402
 from codesign.aero import surrogate as sg  # noqa: E402
 from codesign.task import Task, load_task  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))   # its sibling, also under -P
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # benchmarks/, the maintained tool; also under -P
 from surrogate_fit import THRESHOLDS, errors, held_out_grid, neuralfoil_reference  # noqa: E402
 
 REFERENCE = (64, 64)
@@ -167,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
     held_out = held_out_grid(task.envelope)
     designs = designs_from(args.designs)
 
-    command = " ".join([".venv/bin/python -P benchmarks/envelope_nodes.py", *map(shlex.quote, sys.argv[1:])])
+    command = " ".join([".venv/bin/python -P benchmarks/studies/envelope_nodes.py", *map(shlex.quote, sys.argv[1:])])
     lines = ["# Envelope nodes: fit error, constraint aggregates and chain-rule CPU per node grid", "",
              f"`{command}`, {dt.datetime.now(dt.timezone.utc):%Y-%m-%d %H:%M} UTC, task {task.name}; "
              "the rule is in the script's docstring.", ""]

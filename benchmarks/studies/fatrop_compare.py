@@ -1,6 +1,6 @@
 """fatrop (CasADi's structured interior-point solver) against IPOPT on the same inner OCP.
 
-    .venv/bin/python -P benchmarks/fatrop_compare.py [--task perching] [--state 1] [--reps 3]
+    .venv/bin/python -P benchmarks/studies/fatrop_compare.py [--task perching] [--state 1] [--reps 3]
 
 fatrop needs stages with explicit dynamics s_j+1 = F(s_j, e_j); Hermite-Simpson's end point is
 implicit. `LiftedOCP` lifts it: stage j (one collocation interval) has the state

@@ -1,6 +1,6 @@
 """IPOPT options for the nested method's warm solves: iterations and CPU over real design steps.
 
-    .venv/bin/python -P benchmarks/warm_options.py [--task perching] [--steps 6] [--substeps 1]
+    .venv/bin/python -P benchmarks/studies/warm_options.py [--task perching] [--steps 6] [--substeps 1]
         [--variants base mu1e-3 monotone ...] [--ipopt-log DIR]
 
 Replays the first `--steps` upper iterations of the committed nested run
@@ -34,7 +34,7 @@ import numpy as np
 
 from codesign.inner.ocp import WarmStop
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]   # the repository (this file is in benchmarks/studies/)
 
 #: Each variant: IPOPT options over the warm solver's (and, for the linear-solver options,
 #: the cold solver's too, so both solves of a state see the same factorisation).

@@ -1,6 +1,6 @@
 """The alternative to adaptive refinement that issue #37 asks to measure beside it: one finer start.
 
-    .venv/bin/python -P benchmarks/fixed_grading.py reports/runs/perching/cmaes/seed2 [more cells]
+    .venv/bin/python -P benchmarks/studies/fixed_grading.py reports/runs/perching/cmaes/seed2 [more cells]
 
 A fixed start grading applied to every design: the task mesh with its first `--first` intervals split
 into `--split` pieces each (neighbours graded to within 2x, `codesign.inner.mesh.graded`). For each state of a

@@ -17,7 +17,7 @@ fixed before the first run: a fit may be the reference model only if, on every d
 moves less than 0.5 % under the next refinement and lies within 0.5 % of NeuralFoil's;
 otherwise NeuralFoil itself is the reference, and the fits only rank a state's candidates.
 
-    .venv/bin/python -P benchmarks/reference_fit.py --tasks perching landing --out reports
+    .venv/bin/python -P benchmarks/studies/reference_fit.py --tasks perching landing --out reports
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]   # the repository (this file is in benchmarks/studies/)
 sys.path.insert(0, str(ROOT / "src"))
 
 from codesign.aero import aerodynamics as aero  # noqa: E402
@@ -174,11 +174,11 @@ def main() -> None:
     ap.add_argument("--from-json", nargs="+", default=None, metavar="FILE",
                     help="no solve: render the tables of saved reference_fit.json files (runs made per task in parallel)")
     a = ap.parse_args()
-    command = (f"`.venv/bin/python -P benchmarks/reference_fit.py --tasks {' '.join(a.tasks)}"
+    command = (f"`.venv/bin/python -P benchmarks/studies/reference_fit.py --tasks {' '.join(a.tasks)}"
                f"{' --out ' + a.out if a.out else ''}`")
     if a.from_json:
-        command = ("the saved runs of `.venv/bin/python -P benchmarks/reference_fit.py --tasks <task> --out <dir>`, one per "
-                   f"task, rendered by `benchmarks/reference_fit.py --from-json {' '.join(a.from_json)}"
+        command = ("the saved runs of `.venv/bin/python -P benchmarks/studies/reference_fit.py --tasks <task> --out <dir>`, one per "
+                   f"task, rendered by `benchmarks/studies/reference_fit.py --from-json {' '.join(a.from_json)}"
                    f"{' --out ' + a.out if a.out else ''}`")
     out_lines = ["# Reference aerodynamics: the convergence study", "",
                  f"Made by {command} ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}); "

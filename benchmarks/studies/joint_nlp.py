@@ -1,6 +1,6 @@
 """One simultaneous step at NACA 4412, and what it costs beside a nested step's solves.
 
-    .venv/bin/python -P benchmarks/joint_nlp.py [--tasks perching landing] [--radii 0.25 1]
+    .venv/bin/python -P benchmarks/studies/joint_nlp.py [--tasks perching landing] [--radii 0.25 1]
         [--variants frozen first-order] [--out reports]
 
 For each task, one Evaluator, a cold evaluation of NACA 4412 (the start of every strategy) and
@@ -92,7 +92,7 @@ def main() -> None:
     ap.add_argument("--variants", nargs="+", choices=sorted(VARIANTS), default=["frozen", "first-order"])
     ap.add_argument("--out", type=Path, default=Path("reports"))
     args = ap.parse_args()
-    command = ("benchmarks/joint_nlp.py --tasks " + " ".join(args.tasks) + " --radii "
+    command = ("benchmarks/studies/joint_nlp.py --tasks " + " ".join(args.tasks) + " --radii "
                + " ".join(f"{r:g}" for r in args.radii) + " --variants " + " ".join(args.variants))
     lines = ["# One simultaneous step at NACA 4412", "", f"Made by `.venv/bin/python -P {command}` "
              f"({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}). See the script's docstring for the columns.", ""]

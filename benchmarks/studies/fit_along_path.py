@@ -18,7 +18,7 @@ is measured on the same local solution. The CPU per IPOPT iteration: each fit's 
 OCP solved warm from the other fit's solution (both move by the model change, so the iteration
 counts are alike), side by side in this process, best of two.
 
-    .venv/bin/python -P benchmarks/fit_along_path.py --task perching --strategies nested-sqp nested cmaes fixed --out reports
+    .venv/bin/python -P benchmarks/studies/fit_along_path.py --task perching --strategies nested-sqp nested cmaes fixed --out reports
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]   # the repository (this file is in benchmarks/studies/)
 sys.path.insert(0, str(ROOT / "src"))
 
 from codesign.aero import aerodynamics as aero  # noqa: E402
@@ -173,7 +173,7 @@ def main() -> None:
         print(f"[{a.task}] {cell.parent.name}", flush=True)
         rows.append(study(ev, mo, rem_ocp, rem_task, cell, lambda s: print(s, flush=True)))
     head = [f"## Where the fit fails the flight: {a.task}", "",
-            f"Made by `.venv/bin/python -P benchmarks/fit_along_path.py --task {a.task}"
+            f"Made by `.venv/bin/python -P benchmarks/studies/fit_along_path.py --task {a.task}"
             + (f" --strategies {' '.join(a.strategies)}" if a.strategies else "") + (f" --out {a.out}" if a.out else "")
             + f"` ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}); the method is the script's docstring.", ""]
     text = "\n".join(head + lines_for(a.task, rows))

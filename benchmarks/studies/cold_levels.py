@@ -1,6 +1,6 @@
 """Does mesh sequencing pay for the cold starts? CPU and optimum per number of levels.
 
-    .venv/bin/python -P benchmarks/cold_levels.py [--tasks perching landing] [--levels 1 2 3]
+    .venv/bin/python -P benchmarks/studies/cold_levels.py [--tasks perching landing] [--levels 1 2 3]
 
 For each task and each `cold_levels` (1: the task's mesh solved directly; L: solved on
 meshes with 2^(L-1), ..., 1 times fewer segments per step, each level started from the one

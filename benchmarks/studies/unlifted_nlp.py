@@ -1,7 +1,7 @@
 """Issue #23, lever 1: the un-lifted NLP (c = A(Z(x)) composed at every collocation point)
 against the task's lifted one (z and c decision variables tied by equality constraints).
 
-    .venv/bin/python -P benchmarks/unlifted_nlp.py [--tasks perching landing] [--step 0.25]
+    .venv/bin/python -P benchmarks/studies/unlifted_nlp.py [--tasks perching landing] [--step 0.25]
         [--out reports]
 
 For each task, both NLPs are built from the same task file (the same transcription, mesh,
@@ -160,7 +160,7 @@ def main() -> None:
     a = ap.parse_args()
     rng = np.random.default_rng(0)
     lines = ["# Lifted against un-lifted NLP (issue #23, lever 1)", "",
-             f"Command: `.venv/bin/python -P benchmarks/unlifted_nlp.py --tasks {' '.join(a.tasks)} --step {a.step}"
+             f"Command: `.venv/bin/python -P benchmarks/studies/unlifted_nlp.py --tasks {' '.join(a.tasks)} --step {a.step}"
              + (f" --states {' '.join(map(str, a.states))}" if a.states else "") + "`"
              f" ({time.strftime('%Y-%m-%d %H:%M %Z')}). NACA 4412 cold, then a warm re-solve one search step away "
              f"({a.step} x SEARCH_SPREAD). CPU s; ms/it = CPU per IPOPT iteration; hess / other derivatives / "
