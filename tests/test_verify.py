@@ -17,6 +17,7 @@ from codesign.aero import aerodynamics as aero
 from codesign import geometry
 from codesign.inner import glider as gl
 from codesign.inner import verify as vf
+from codesign.aero import surrogate as sg
 from codesign.evaluator import Evaluator
 from codesign.inner.ocp import GliderOCP, coarsen_primal, refine_primal
 
@@ -176,6 +177,27 @@ def test_surrogate_audit_matches_neuralfoil_and_catches_a_wrong_model(short_audi
     # the flat plate is not NeuralFoil's NACA 4412: the same path audited with its fit fails
     plate = vf.surrogate_audit(task, geometry.NACA4412, ev._W_flat_plate, rec.solutions[0])
     assert plate["cl_rms"] > 0.1
+
+
+def test_low_confidence_time_is_where_neuralfoil_weighs_and_doubts(short_audit):
+    """Issue #40's column: the share of the flight time where the gate gives NeuralFoil more than
+    half the wing's weight and NeuralFoil's confidence is below the constraint's. A threshold of
+    0 finds none; one above 1 finds all the time on NeuralFoil's side of the gate; the task's
+    threshold lies between, as the audit records it."""
+    from dataclasses import replace
+
+    task, _, rec, report = short_audit
+    sol = rec.solutions[0]
+    w = np.concatenate(sol.time_weights())
+    alpha, _ = vf.wing_inputs(task.glider, np.concatenate([sol.X, sol.Xm]))
+    gate = np.asarray(sg.gate(alpha, task.envelope, task.surrogate.gate_slope, sg.NUMPY, task.surrogate.gate_margin_deg))
+    nf_side = float(w[gate > 0.5].sum() / w.sum())
+    at = lambda c: vf.low_confidence_time_fraction(  # noqa: E731
+        replace(task, constraints=replace(task.constraints, confidence_min=c)), geometry.NACA4412, sol)
+    assert at(0.0) == 0.0 and at(1.01) == pytest.approx(nf_side) and nf_side > 0.5
+    got = report.states[0].low_confidence_time_fraction
+    assert got == pytest.approx(at(task.constraints.confidence_min)) and 0.0 <= got <= nf_side
+    assert at(0.3) <= at(0.6) <= at(0.9)
 
 
 def test_refined_start_keeps_the_coarse_points_and_resolves(short_audit):

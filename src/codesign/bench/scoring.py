@@ -99,7 +99,8 @@ class Candidate:
 def resolution_summary(a: Any) -> dict[str, Any]:
     """What score.json keeps of a candidate's audit after refinement (`verify.StateAudit`): the
     final mesh, its local error and where, the replay's and the continued 2x solve's changes of
-    the terminal cost, the checks, and the refinement's passes."""
+    the terminal cost, the checks, the refinement's passes, and the share of its flight time where
+    NeuralFoil weighs most and doubts itself (`verify.low_confidence_time_fraction`, issue #40)."""
     ref = a.refinement or {}
     return {"resolved": bool(a.resolved), "terminal_cost": _num(a.terminal_cost),
             "mesh": a.mesh, "local_error_max": a.local_error_max, "worst_interval": a.local_error_worst_interval,
@@ -108,6 +109,7 @@ def resolution_summary(a: Any) -> dict[str, Any]:
             "replay_change": a.replay_change, "refined_change": a.refined_change,
             "refined_status": a.refined_status, "refined_iterations": a.refined_iterations,
             "refined_cpu_s": a.refined_cpu_s, "error": a.error,
+            "low_confidence_time_fraction": a.low_confidence_time_fraction, "flight_time_s": a.flight_time_s,
             "refinement": {k: ref.get(k) for k in ("resolved", "reason", "solve_cpu_s", "error_cpu_s", "passes")}}
 
 

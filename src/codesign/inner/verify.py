@@ -23,7 +23,10 @@ reads solutions and never changes a cost. Four checks per initial state:
 4. **Surrogate along the path.** At every collocation point where the wing is inside the
    envelope, the surrogate's (CL, CD, CM) are compared with the `neuralfoil` package itself
    (direct, not the fit, not our JAX port). Also reported: the lowest NeuralFoil confidence
-   there, and the share of flight time beyond the fitted alpha range (flat-plate regime).
+   there, the share of flight time beyond the fitted alpha range (flat-plate regime), and the
+   share where the gate gives NeuralFoil more than half the weight and its confidence is below
+   the task's constraint (`low_confidence_time_fraction`: where a cost rests on NeuralFoil's
+   extrapolation; reported, not a check).
 
 Two aerodynamic checks (`reference=True`), against the reference model of
 `codesign.aero.aerodynamics` (NeuralFoil itself, with the surrogate's flat-plate gate):
@@ -312,6 +315,31 @@ def _package_reference(task: Task, design: np.ndarray, alpha: np.ndarray, re: np
     return out
 
 
+def low_confidence_time_fraction(task: Task, design: np.ndarray, sol: OCPSolution) -> float:
+    """The share of the flight time (s/s, time-weighted over the collocation points: nodes and
+    interior points, `OCPSolution.time_weights`) where the gate gives NeuralFoil more than half the
+    wing's weight and NeuralFoil's own confidence (the `neuralfoil` package, Re clamped to the
+    envelope) is below the task's confidence constraint (`[constraints] confidence_min`): the part
+    of a flight whose cost rests on NeuralFoil's extrapolation. The paper's constraint (the mean
+    confidence over the envelope's nodes) allows it; the results page shows it (issue #40)."""
+    import neuralfoil
+
+    env, spec = task.envelope, task.surrogate
+    X = np.concatenate([sol.X, sol.Xm])
+    wn, wm = sol.time_weights()
+    weights = np.concatenate([wn, wm])
+    alpha, re = wing_inputs(task.glider, X)
+    g = np.asarray(sg.gate(alpha, env, spec.gate_slope, sg.NUMPY, spec.gate_margin_deg))
+    nf_side = g > 0.5
+    if not nf_side.any():
+        return 0.0
+    nf = neuralfoil.get_aero_from_kulfan_parameters(
+        geometry.to_kulfan_dict(design), alpha=np.rad2deg(alpha[nf_side]),
+        Re=np.clip(re[nf_side], env.re_min, env.re_max), model_size=spec.model_size)
+    low = np.asarray(nf["analysis_confidence"], dtype=float) < task.constraints.confidence_min
+    return float(weights[nf_side][low].sum() / weights.sum())
+
+
 def model_audit(task: Task, design: np.ndarray, coefficients: np.ndarray, sol: OCPSolution) -> dict[str, Any]:
     """For a solution solved under the reference model: its lifted coefficients (M+1 nodes then
     the M q interior points, (M+1+Mq, 3)) beside the reference model computed from the `neuralfoil` package,
@@ -363,6 +391,9 @@ class StateAudit:
     surrogate_errors: dict[str, Any] = field(default_factory=dict)
     min_confidence_visited: float | None = None
     post_stall_time_fraction: float | None = None
+    #: `low_confidence_time_fraction`: where the flight rests on NeuralFoil's extrapolation
+    low_confidence_time_fraction: float | None = None
+    flight_time_s: float | None = None  # s, the solution's duration (what the fraction is of)
     model: str = "task"
     reference_terminal_cost: float | None = None
     reference_change: float | None = None
@@ -657,6 +688,8 @@ class Verifier:
                else surrogate_audit(self.task, design, W, sol))
         a.min_confidence_visited = sur.pop("min_confidence_visited")
         a.post_stall_time_fraction = sur.pop("post_stall_time_fraction")
+        a.low_confidence_time_fraction = low_confidence_time_fraction(self.task, design, sol)
+        a.flight_time_s = float(np.sum(sol.h))
         a.surrogate_errors = sur
         a.checks = {
             "converged": True,
