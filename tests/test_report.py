@@ -867,3 +867,62 @@ def test_an_unverified_cell_is_listed_with_its_reason_never_ranked(tmp_path):
     assert "'(unverified: state k, ...)'" in cost
     rows = {(r["strategy"], r["seed"]): r for r in csv.DictReader(open(tmp_path / "results.csv"))}
     assert rows[("cmaes", "1")]["phi_reference"] == "" and rows[("cmaes", "0")]["phi_reference"] != ""
+
+
+def test_the_first_screen_gives_the_verdict_and_one_ranked_table_per_task(tmp_path):
+    """Issue #40: the verdict in plain words and the ranked table (rank with ties, Phi under
+    NeuralFoil with its band, the seeds' range, verified states, gain over Fixed, mean OCP
+    objective, low-confidence flight time, CPU) come first, under 60 lines; the flags follow."""
+    bands = {"fixed": [((1000.0, 20.0), (1000.1, 19.0))], "nested": [((900.0, 15.0), (900.05, 16.0))],
+             "cmaes": [((950.0, 17.0), (950.01, 16.5)), ((950.0, 15.5), (951.0, 10.0))]}
+    share = {"fixed": 0.003, "nested": 0.35, "cmaes": 0.01}
+    for s, per_seed in bands.items():
+        for seed, (w, o) in enumerate(per_seed):
+            d = make_run(tmp_path, "perching", s, seed=seed, pooled=w[1], used=290.0 + seed)
+            sc = json.loads((d / "score.json").read_text())
+            states = _banded_states(w, o)
+            for i, st in enumerate(states):  # two states of 1 s, two of 3 s: time-weighted
+                st["winner"] = 0
+                frac = share[s] * (2.0 if i < 2 else 2.0 / 3.0)
+                st["candidates"][0]["resolution"] = {"low_confidence_time_fraction": frac,
+                                                     "flight_time_s": 1.0 if i < 2 else 3.0}
+            sc["score"]["reference"]["states"] = states
+            sc["phi_reference"] = w[1]
+            (d / "score.json").write_text(json.dumps(sc))
+    make_run(tmp_path, "perching", "ngopt", pooled=18.0)  # its stage has no verified state: not ranked
+    d = tmp_path / "runs" / "perching" / "ngopt" / "seed0"
+    sc = json.loads((d / "score.json").read_text())
+    sc["score"]["reference"]["states"] = [{"index": i, "source": None, "verified": False, "candidates": []}
+                                          for i in range(4)]
+    sc["score"]["reference"]["unverified"] = [f"state {i + 1}: no candidate resolved" for i in range(4)]
+    (d / "score.json").write_text(json.dumps(sc))
+    md = report.make_report(tmp_path).read_text()
+    first = md.split("## The scoring rule and the setting")[0]
+    assert len(first.splitlines()) < 60 and "## Verdict" in first
+    verdict = section(md, "Verdict")
+    assert "3 of 4 strategies ranked, 16 of 20 states verified under NeuralFoil" in verdict
+    assert "not ranked (a state without a verified winner in every seed): ngopt" in verdict
+    assert "Rank 1: nested and cmaes" in verdict and "-25.0 %" in verdict
+    assert "resolved ahead of 1 of the 1 other ranked strategies (fixed)" in verdict
+    rows = {k: table_row(first, k) for k in ("3", "—")}
+    nested = next(ln for ln in first.splitlines() if ln.startswith("| 1 | nested |"))
+    cells = [c.strip() for c in nested.strip("|").split("|")]
+    assert cells[2:] == ["15.00 [15.00–16.00]", "15.00 (1 seed)", "4 of 4", "-25.0 %", f"{REFERENCE_OBJECTIVE + 16.5:.2f}",
+                         "35.0 %", "290"]
+    cmaes = next(ln for ln in first.splitlines() if ln.startswith("| 1 | cmaes |"))
+    assert "15.50–17.00 (2 seeds)" in cmaes and "1.0 %" in cmaes and "| 8 of 8 |" in cmaes
+    assert rows["3"][1] == "fixed" and rows["3"][5] == "—"
+    assert rows["—"][1:4] == ["ngopt", "not ranked", "n/a"] and rows["—"][4] == "0 of 4"
+    assert md.index("## Verdict") < md.index("## Both models beside the paper's") < md.index("### Ranks with ties")
+    assert (tmp_path / "believed_perching.png").is_file() and "believed_perching.png" in md
+
+
+def test_the_believed_figure_draws_every_seed_that_has_a_value(tmp_path):
+    """The believed-against-scored figure: one axis per task, written when a seed has either Phi."""
+    from codesign.report import figures
+
+    make_run(tmp_path, "perching", "fixed")
+    make_run(tmp_path, "landing", "fixed", result=False, phis=())  # no evaluation, no score: no figure
+    runs = rundata.load_runs(tmp_path)
+    paths = figures.plot_believed(tmp_path, runs)
+    assert [p.name for p in paths] == ["believed_perching.png"]

@@ -9,6 +9,7 @@ Modules:
     figures         the PNG figures
     page            results.md and the report's other files, assembled from the sections below
     header          results.md's title and command, then its budget and machine lines
+    summary         the first screen: the verdict in plain words and one ranked table per task
     rule            the scoring rule under the title (text, K, refined candidates, reference stage)
     ranked          the ranked table: Phi per strategy and task, with bands and ranks, beside the paper's
     ranks           the rank tables: ranks with ties, and the ranking under NeuralFoil against the surrogate's

@@ -13,7 +13,7 @@ from .rundata import fmt, to_float
 
 
 #: used/budget a run stopped by the budget may reach (the overshoot: about one IPOPT iteration per worker
-#: and the strategy's bookkeeping, `codesign.runner`).
+#: and the strategy's bookkeeping, `codesign.bench.runner`).
 RATIO_TARGET = 1.05
 
 

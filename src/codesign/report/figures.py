@@ -3,7 +3,8 @@ written by ``codesign report --out <out>`` (results.md lists them under Provenan
 
 ``convergence_<task>`` (best-so-far feasible Phi vs CPU s, every seed), ``anytime_<task>``
 (median best-so-far over seeds with a min-max band, and the targets below Fixed's Phi),
-``airfoil_evolution_<task>``, ``trajectories_<task>`` (Fixed vs the best strategy's design,
+``believed_<task>`` (per strategy and seed, the Phi the search believed beside the ranked Phi of the
+same design, issue #40), ``airfoil_evolution_<task>``, ``trajectories_<task>`` (Fixed vs the best strategy's design,
 4 initial states, dots at the collocation nodes), ``airfoils_<task>``. Where a figure shows
 one design per strategy, it is the strategy's median-Phi seed (`rundata.representative`).
 Times are CPU seconds; lengths in metres (trajectories) or chords (airfoils).
@@ -23,7 +24,7 @@ from .rundata import (anytime_curves, final_phi, fixed_targets, fmt, improvement
 
 COLORS = {"fixed": "tab:green", "sequential": "tab:purple", "evolutionary": "tab:orange",
           "cmaes": "tab:blue", "ngopt": "tab:cyan", "nested": "tab:red", "nested-sqp": "tab:brown"}
-FIGURES = ("convergence_", "anytime_", "airfoil_evolution_", "trajectories_", "airfoils_")
+FIGURES = ("believed_", "convergence_", "anytime_", "airfoil_evolution_", "trajectories_", "airfoils_")
 #: how `plot_trajectories` marks the collocation nodes on a path or a speed curve
 NODE_MARKER = {"marker": ".", "ms": 3.5}
 
@@ -121,8 +122,9 @@ def plot_convergence(out: Path, runs: list[dict[str, Any]], label: str | None = 
         _log_scale_if_spread(ax, ys)
         ax.set_xlim(left=0)
         ax.set_xlabel("CPU time (s)")
-        ax.set_ylabel("best feasible Phi so far" + (" (log scale)" if ax.get_yscale() == "log" else ""))
-        ax.set_title(f"{t}: best feasible Phi vs CPU time (every seed)")
+        ax.set_ylabel("best feasible Phi so far (the search's own: task surrogate)"
+                      + (" (log scale)" if ax.get_yscale() == "log" else ""))
+        ax.set_title(f"{t}: the search's own best feasible Phi vs CPU time (every seed; not the ranked Phi)")
         ax.grid(alpha=0.3, which="both")
         handles, labels = ax.get_legend_handles_labels()
         handles.append(Line2D([], [], ls="", marker="D", color="0.7", mec="k", ms=7))
@@ -180,13 +182,57 @@ def plot_anytime(out: Path, runs: list[dict[str, Any]], label: str | None = None
         _draw_targets(ax, targets.get(t, {}))
         ax.set_xlim(left=0)
         ax.set_xlabel("CPU time (s)")
-        ax.set_ylabel("best feasible Phi so far (search's own)")
-        ax.set_title(f"{t}: best so far, median over seeds (line) and min–max (band)")
+        ax.set_ylabel("best feasible Phi so far (the search's own: task surrogate)")
+        ax.set_title(f"{t}: the search's own best so far, median over seeds (line) and min–max (band); "
+                     "not the ranked Phi", fontsize=9)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
         paths.append(_save(fig, out / f"anytime_{t}.png", label))
     return paths
 
+
+
+def plot_believed(out: Path, runs: list[dict[str, Any]], label: str | None = None) -> list[Path]:
+    """Per task, one axis: for every strategy and seed, the Phi the search believed (its own best
+    so far at the end, `search_best_phi`: the task surrogate and its own trajectories; hollow) beside
+    the ranked Phi of the same final design (`ranked_phi`: the rule's pooled score under NeuralFoil;
+    filled), joined by a line. A seed without a ranked Phi (a state without a verified winner) is
+    drawn believed only, with an x at the top of its line."""
+    plt = _pyplot()
+    paths = []
+    for t in tasks_in(runs):
+        rs_t = [r for r in runs if r["task"] == t]
+        names = strategies_in(rs_t)
+        fig, ax = plt.subplots(figsize=(max(6.0, 0.9 * len(names) + 2.5), 4.5))
+        drawn = False
+        for i, s in enumerate(names):
+            rs = sorted((r for r in rs_t if r["strategy"] == s), key=lambda r: r["seed"])
+            for j, r in enumerate(rs):
+                x = i + (j - (len(rs) - 1) / 2) * 0.18
+                believed, scored = to_float(r.get("search_best_phi")), ranked_phi(r)
+                if believed is None and scored is None:
+                    continue
+                drawn = True
+                c = _color(s)
+                if believed is not None and scored is not None:
+                    ax.plot([x, x], [believed, scored], color=c, lw=1.2, alpha=0.7)
+                if believed is not None:
+                    ax.plot(x, believed, "o", mfc="white", mec=c, mew=1.5, ms=7)
+                if scored is not None:
+                    ax.plot(x, scored, "o", color=c, ms=7)
+                elif believed is not None:
+                    ax.plot(x, believed, "x", color="0.3", ms=9)
+        if not drawn:
+            plt.close(fig)
+            continue
+        ax.set_xticks(range(len(names)), names, rotation=30, ha="right")
+        ax.set_ylabel("Phi (mean terminal cost over the initial states)")
+        ax.set_title(f"{t}: the Phi each search believed (hollow: its task surrogate, its own trajectories) "
+                     "and the ranked Phi of the same design (filled: the rule's pooled score under NeuralFoil; "
+                     "x: not ranked)", fontsize=9, wrap=True)
+        ax.grid(alpha=0.3, axis="y")
+        paths.append(_save(fig, out / f"believed_{t}.png", label))
+    return paths
 
 
 def _evolution_panel(r: dict[str, Any], max_intermediate: int) -> tuple[dict[str, Any], list, Any, int]:
@@ -236,7 +282,7 @@ def plot_airfoil_evolution(out: Path, runs: list[dict[str, Any]], max_intermedia
             if final is not None:
                 ax.plot(final[:, 0], final[:, 1], "k-", lw=2.2)
             what = ("no feasible design" if final is None else
-                    f"final Phi {fmt(r.get('phi'))}" if r["status"] == "complete" else "best so far")
+                    f"final Phi {fmt(r.get('phi'))} (pooled, task surrogate)" if r["status"] == "complete" else "best so far")
             ax.set_title(f"{representative_label(r, runs)}: {what}; {n_imp} earlier best designs"
                          + (f", {len(inter)} shown" if n_imp > len(inter) else ""), fontsize=9)
             ax.set_aspect("equal")
@@ -349,7 +395,7 @@ def plot_airfoils(out: Path, runs: list[dict[str, Any]], label: str | None = Non
             c = _coords(r["final_record"]["design"])
             if c is not None:
                 ax.plot(c[:, 0], c[:, 1], color=_color(r["strategy"]), lw=1.4,
-                        label=f"{representative_label(r, runs)} (Phi {fmt(r.get('phi'))})")
+                        label=f"{representative_label(r, runs)} (pooled Phi, task surrogate: {fmt(r.get('phi'))})")
         ax.set_aspect("equal")
         ax.grid(alpha=0.3)
         ax.set_xlabel("x / c")

@@ -13,7 +13,8 @@ here re-runs them. Seeds are aggregated with pandas (`rundata.runs_frame`, `seed
 Times are CPU seconds unless said otherwise.
 
 The page is assembled here from one module per part, in the order results.md shows them: `header`
-(title, command; budget and machines under) and `rule` (the scoring rule), `ranked` (the ranked table),
+(title, command), `summary` (the first screen: the verdict and one ranked table per task, issue #40),
+`rule` (the scoring rule) and `header`'s budget and machines, `ranked` (the ranked table),
 `ranks` (the rank tables), `runs`, `agreement`, `determinism`, `anytime`, `head_to_head`,
 `generalisation`, `verification`, `budgets` (budget accuracy), `constraints`, `bench_summary` and `provenance`;
 `csvfiles` writes the two CSV files and `text` holds the formatting several of them share.
@@ -41,6 +42,7 @@ from .ranks import rank_lines, ranking_lines
 from .rule import rule_lines
 from .rundata import fmt, load_bench, load_runs, paper_numbers
 from .runs import runs_lines
+from .summary import first_screen_lines
 from .text import MARK_FAILED, MARK_UNVERIFIED
 from .verification import mesh_text, verification_lines
 
@@ -58,8 +60,14 @@ def write_tables(out: Path, runs: list[dict[str, Any]], bench: dict[str, Any] | 
     paper = {} if label else paper_numbers()  # a smoke run's costs are not set beside the paper's
     write_results_csv(out, runs, paper)
     write_evaluations_csv(out, runs)
-    L = title_lines(out, label) + rule_lines(runs) + setting_lines(runs, bench)
-    L += cost_table_lines(out, runs, paper) + rank_lines(runs) + ranking_lines(runs) + runs_lines(runs) + [""]
+    L = title_lines(out, label) + first_screen_lines(runs, paper)  # the first screen (issue #40)
+    believed = sorted(p.name for p in out.glob("believed_*.png"))
+    if believed:
+        L += ["What each search believed against what it got: " + ", ".join(f"[{n}]({n})" for n in believed)
+              + " (figures.plot_believed).", ""]
+    L += ["## The scoring rule and the setting", ""] + rule_lines(runs) + setting_lines(runs, bench)
+    L += ["## Both models beside the paper's, with the flags", ""] + cost_table_lines(out, runs, paper)
+    L += rank_lines(runs) + ranking_lines(runs) + runs_lines(runs) + [""]
     L += agreement_lines(runs) + determinism_lines(out, runs) + anytime_lines(runs)
     L += head_to_head_lines(runs) + generalisation_lines(runs)
     L += verification_lines(out, runs) + budget_accuracy_lines(runs) + constraint_lines(runs)
@@ -81,6 +89,7 @@ def make_report(out: str | Path) -> Path:
         raise FileNotFoundError(f"no runs under {out / 'runs'}: run `codesign bench` first")
     bench = load_bench(out)
     label = quick_label(bench)
+    figures.plot_believed(out, runs, label=label)
     figures.plot_convergence(out, runs, label=label)
     figures.plot_anytime(out, runs, label=label)
     figures.plot_airfoil_evolution(out, runs, label=label)

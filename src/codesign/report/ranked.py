@@ -115,7 +115,7 @@ def _cost_cell(rs: list[dict[str, Any]], stats: pd.DataFrame, value: Any = final
 
 def _banded(stats: pd.Series, band: pd.Series | None) -> str:
     """'m [low–high] (rank k)' for one seed, 'm [low–high] (rank k; n seeds min–max)' for more:
-    the median over seeds, the band (`codesign.resolution`: its best seed's low to its worst
+    the median over seeds, the band (`codesign.bench.resolution`: its best seed's low to its worst
     seed's high) and the rank with ties of the task's rank table (`rundata.rank_tables`)."""
     n = int(stats["n"])
     seeds = "" if n == 1 else f"; {n} seeds {fmt(stats['min'])}–{fmt(stats['max'])}"
@@ -191,7 +191,7 @@ def _band_note(runs: list[dict[str, Any]]) -> list[str]:
     """What the brackets and ranks of the NeuralFoil column mean, with each task's epsilon."""
     eps = ", ".join(f"{t} {band_epsilon(t):.2g}" for t in tasks_in(runs))
     return [f"'m [low–high] (rank k)' under NeuralFoil: the median Phi over seeds, its band and its rank with ties "
-            "(`codesign.resolution`). A state's band is the range of the terminal costs of its converged candidates "
+            "(`codesign.bench.resolution`). A state's band is the range of the terminal costs of its converged candidates "
             f"whose OCP objective is within epsilon of the winner's (`[score] band_objective_rtol`: {eps}; "
             "reports/band_epsilon.md); a run's band is the mean of its states' lows and highs; a strategy's band "
             "runs from its best seed's low to its worst seed's high. The seeds' range of Phi follows the rank.", ""]

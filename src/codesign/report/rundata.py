@@ -33,7 +33,7 @@ TASKS = ["perching", "landing"]
 VERIFY_CHECKS = ("converged", "local_error", "replay", "surrogate", "refined_converged", "refinement")
 #: the pooled score of a run, written by ``codesign rescore`` (or the bench after all cells)
 SCORE = "score.json"
-#: a cell's score on its task's validation states (`codesign.validation`), when made
+#: a cell's score on its task's validation states (`codesign.bench.validation`), when made
 VALIDATION = "validation.json"
 #: what a complete run takes from its score.json (the values the report shows)
 SCORE_KEYS = ("phi", "phi_reference", "reference_gap", "phi_run", "phi_cold", "phi_standalone", "phi_own",
@@ -259,7 +259,7 @@ def refined_tried(r: dict[str, Any]) -> bool:
 
 
 def ranked_band(r: dict[str, Any]) -> tuple[float | None, float | None]:
-    """(low, high) of the band of the Phi the run is ranked by (`ranked_phi`; `codesign.resolution`):
+    """(low, high) of the band of the Phi the run is ranked by (`ranked_phi`; `codesign.bench.resolution`):
     the reference stage's states when it was scored under NeuralFoil, else the task stage's;
     (None, None) without a feasible scored design."""
     if ranked_phi(r) is None:
