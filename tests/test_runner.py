@@ -23,6 +23,10 @@ from codesign.inner.ocp import WarmStop
 from conftest import SHORT, write_short_task_file
 
 CMAES = dict(popsize=4)
+#: the resume tests check the search's rows, journal and clock, not the final score: they leave it
+#: out (`final_score="none"`, what the default rule's NeuralFoil stage and audits cost is most of
+#: such a run's time); the final score's own tests are test_a_runs_final_score_* and test_strategies
+NO_SCORE = "none"
 #: CPU s of the resume tests' CMA-ES run: at least 6 evaluations of the short task, with a margin
 #: for a loaded machine (6 s gave 6 on a quiet run of the suite here and 5 on a loaded one)
 RESUME_BUDGET = 8.0
@@ -101,7 +105,7 @@ def test_damaged_complete_line_is_an_error(tmp_path):
 @pytest.fixture(scope="module")
 def complete_run(tmp_path_factory, short_evaluator):
     out = tmp_path_factory.mktemp("complete") / "cmaes"
-    res = runner.run("cmaes", "perching", RESUME_BUDGET, 1, out, evaluator=short_evaluator, **CMAES)
+    res = runner.run("cmaes", "perching", RESUME_BUDGET, 1, out, evaluator=short_evaluator, **CMAES, final_score=NO_SCORE)
     assert res.n_evaluations >= 6, "budget too small for the resume tests"
     return out, res
 
@@ -126,7 +130,7 @@ def test_resume_replays_then_continues_the_same_run(tmp_path, complete_run, shor
     dst = tmp_path / "killed"
     _killed_copy(src, dst, keep)
     n_before = len(journal.read_json_lines(dst / "evaluations.jsonl"))
-    res = runner.run("cmaes", "perching", RESUME_BUDGET, 1, dst, evaluator=short_evaluator, **CMAES)
+    res = runner.run("cmaes", "perching", RESUME_BUDGET, 1, dst, evaluator=short_evaluator, **CMAES, final_score=NO_SCORE)
     assert res.resumed == "resumed"
     a, b = trace_rows(src), trace_rows(dst)
     assert_clean_rows(b)
@@ -147,7 +151,7 @@ def test_finished_cell_is_not_recomputed(complete_run, short_evaluator):
     src, full = complete_run
     before = (src / "evaluations.jsonl").read_bytes()
     n = short_evaluator.n_evaluations
-    res = runner.run("cmaes", "perching", RESUME_BUDGET, 1, src, evaluator=short_evaluator, **CMAES)
+    res = runner.run("cmaes", "perching", RESUME_BUDGET, 1, src, evaluator=short_evaluator, **CMAES, final_score=NO_SCORE)
     assert res.resumed == "done" and res.n_evaluations == full.n_evaluations
     assert res.summary()["phi"] == full.summary()["phi"]
     assert short_evaluator.n_evaluations == n and (src / "evaluations.jsonl").read_bytes() == before
@@ -175,7 +179,7 @@ def test_resume_refuses_a_journal_that_disagrees(tmp_path, complete_run, short_e
     (dst / "evaluations.jsonl").write_text("\n".join(lines[:3]) + "\n")
     before = (dst / "evaluations.jsonl").read_bytes()
     with pytest.raises(runner.ResumeError, match="--fresh"):
-        runner.run("cmaes", "perching", RESUME_BUDGET, 1, dst, evaluator=short_evaluator, **CMAES)
+        runner.run("cmaes", "perching", RESUME_BUDGET, 1, dst, evaluator=short_evaluator, **CMAES, final_score=NO_SCORE)
     assert (dst / "evaluations.jsonl").read_bytes() == before  # nothing lost
 
 
@@ -241,12 +245,12 @@ def test_sigkill_and_restart_loses_and_duplicates_nothing(tmp_path):
 
 def test_resume_refuses_saved_rows_the_strategy_no_longer_asks_for(tmp_path, short_evaluator):
     out = tmp_path / "fixed"
-    runner.run("fixed", "perching", 5.0, 0, out, evaluator=short_evaluator)
+    runner.run("fixed", "perching", 5.0, 0, out, evaluator=short_evaluator, final_score=NO_SCORE)
     line = (out / runner.JOURNAL).read_text()
     (out / runner.JOURNAL).write_text(line + line.replace('"eval":1', '"eval":2'))
     (out / runner.RESULT).unlink()
     with pytest.raises(runner.ResumeError, match="not replayed"):
-        runner.run("fixed", "perching", 5.0, 0, out, evaluator=short_evaluator)
+        runner.run("fixed", "perching", 5.0, 0, out, evaluator=short_evaluator, final_score=NO_SCORE)
     assert len(journal.read_json_lines(out / runner.JOURNAL)) == 2
 
 
@@ -290,14 +294,14 @@ def test_work_stopped_by_the_clock_replays_the_same_designs_on_resume(tmp_path, 
     the clock stands still until the saved evaluations are replayed."""
     monkeypatch.setitem(strat._REGISTRY, "clock-stopped-test", ClockStopped)
     out = tmp_path / "clock"
-    runner.run("clock-stopped-test", "perching", 60.0, 0, out, evaluator=short_evaluator, audit_final=False)
+    runner.run("clock-stopped-test", "perching", 60.0, 0, out, evaluator=short_evaluator, final_score=NO_SCORE)
     entries = journal.read_json_lines(out / runner.JOURNAL)
     answers = journal.read_json_lines(out / runner.BUDGET_ANSWERS)
     assert len(entries) == 2 and len(answers) > 2
     polls = round((entries[1]["record"]["design"][0] - geometry.NACA4412[0]) / 1e-7)
     assert polls == len(answers) - 2  # left0, the polls that went on, the one that stopped
     (out / runner.RESULT).unlink()  # killed after its last evaluation, before the result
-    res = runner.run("clock-stopped-test", "perching", 60.0, 0, out, evaluator=short_evaluator, audit_final=False)
+    res = runner.run("clock-stopped-test", "perching", 60.0, 0, out, evaluator=short_evaluator, final_score=NO_SCORE)
     assert res.resumed == "resumed"
     assert journal.read_json_lines(out / runner.JOURNAL) == entries  # replayed, nothing evaluated again
     assert journal.read_json_lines(out / runner.BUDGET_ANSWERS) == answers
@@ -386,7 +390,7 @@ def test_resume_charges_the_work_after_the_last_row(tmp_path, complete_run, shor
     _killed_copy(src, dst, 3)
     last = float(journal.read_json_lines(dst / runner.JOURNAL)[-1]["cpu_s"])
     (dst / runner.HEARTBEAT).write_text(json.dumps({"cpu_s": last + 1.5}))
-    runner.run("cmaes", "perching", RESUME_BUDGET, 1, dst, evaluator=short_evaluator, **CMAES)
+    runner.run("cmaes", "perching", RESUME_BUDGET, 1, dst, evaluator=short_evaluator, **CMAES, final_score=NO_SCORE)
     result = json.loads((dst / runner.RESULT).read_text())
     assert result["charged_after_last_row_s"] == pytest.approx(1.5, abs=1e-6)
     rows = trace_rows(dst)
@@ -426,7 +430,7 @@ def test_result_records_peak_memory(tmp_path, short_evaluator):
     """Every result.json carries the peak RSS so far (MB), the process's at least this run's own arrays."""
     import resource
 
-    runner.run("fixed", short_evaluator.task, 5.0, 0, tmp_path / "fixed", evaluator=short_evaluator, audit_final=False)
+    runner.run("fixed", short_evaluator.task, 5.0, 0, tmp_path / "fixed", evaluator=short_evaluator, final_score=NO_SCORE)
     peak = json.loads((tmp_path / "fixed" / runner.RESULT).read_text())["peak_rss_mb"]
     assert set(peak) == {"process", "children"}
     assert 50.0 < peak["process"] <= resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0 + 0.05  # rounded to 0.1 MB

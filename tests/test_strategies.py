@@ -185,9 +185,12 @@ class RunOutput:
     header: list[str]
 
 
-def run_strategy(name: str, out: Path, evaluator: Evaluator, seed: int = SEED) -> RunOutput:
+def run_strategy(name: str, out: Path, evaluator: Evaluator, seed: int = SEED,
+                 final_score: str | None = None) -> RunOutput:
     """runner.run, keeping the strategy instance (spied on at creation) and any exception,
-    so that each file the runner wrote can be checked separately."""
+    so that each file the runner wrote can be checked separately. `final_score="none"`: a run
+    whose rows, not its final score, are compared (the final score is most of a short run's time;
+    test_run_completes_and_writes_result_json checks it on the fixture's run)."""
     created: list[Strategy] = []
     real_create = strat.create
 
@@ -199,7 +202,8 @@ def run_strategy(name: str, out: Path, evaluator: Evaluator, seed: int = SEED) -
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(strat, "create", spy)
         try:
-            result = runner.run(name, evaluator.task.name, budget_for(name), seed, out, evaluator=evaluator)
+            result = runner.run(name, evaluator.task.name, budget_for(name), seed, out, evaluator=evaluator,
+                                final_score=final_score)
         except Exception as exc:  # checked by test_run_completes_and_writes_result_json
             error = exc
     assert len(created) == 1, "runner.run must create exactly one strategy"
@@ -309,7 +313,7 @@ def test_same_seed_same_trace(run_output, short_task, tmp_path):
         # where the budget stops SLSQP depends on CPU time (the first run also pays the JIT
         # compile): the same reason a budget-cut stage 1 is not replayable (documented)
         pytest.skip("sequential's stage 1 was cut by its budget: its last iterate depends on CPU time")
-    again = run_strategy(run_output.name, tmp_path, Evaluator(short_task))
+    again = run_strategy(run_output.name, tmp_path, Evaluator(short_task), final_score="none")
     n = min(len(again.rows), len(run_output.rows))
     assert n >= 1
     for a, b in zip(run_output.rows[:n], again.rows[:n]):
@@ -324,7 +328,7 @@ def test_a_deterministic_strategy_ignores_its_seed(run_output, short_task, tmp_p
         pytest.skip(f"{run_output.name} is stochastic: one run per seed")
     if run_output.name == "sequential" and getattr(run_output.strategy.proxy_result, "stopped_by_budget", True):
         pytest.skip("sequential's stage 1 was cut by its budget: its last iterate depends on CPU time")
-    other = run_strategy(run_output.name, tmp_path, Evaluator(short_task), seed=SEED + 17)
+    other = run_strategy(run_output.name, tmp_path, Evaluator(short_task), seed=SEED + 17, final_score="none")
     n = min(len(other.rows), len(run_output.rows))
     assert n >= 1
     assert [(r["phi"], r["design"]) for r in other.rows[:n]] == [(r["phi"], r["design"]) for r in run_output.rows[:n]]
@@ -352,7 +356,8 @@ def test_a_killed_run_resumes_from_its_journal(run_output, short_evaluator, tmp_
         # a kill leaves the budget answers the strategy was given (one per joint step for
         # simultaneous): the replay gives them again, so its asks are the saved ones
         shutil.copy(src / runner.BUDGET_ANSWERS, dst / runner.BUDGET_ANSWERS)
-    res = runner.run(run_output.name, "perching", budget_for(run_output.name), SEED, dst, evaluator=short_evaluator)
+    res = runner.run(run_output.name, "perching", budget_for(run_output.name), SEED, dst, evaluator=short_evaluator,
+                     final_score="none")
     assert res.resumed == "resumed"
     rows = list(csv.DictReader(open(dst / "trace.csv", newline="")))
     assert [int(r["eval"]) for r in rows] == list(range(1, len(rows) + 1))
