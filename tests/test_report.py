@@ -902,12 +902,12 @@ def test_the_first_screen_gives_the_verdict_and_one_ranked_table_per_task(tmp_pa
     verdict = section(md, "Verdict")
     assert "3 of 4 strategies ranked, 16 of 20 states verified under NeuralFoil" in verdict
     assert "not ranked (a state without a verified winner in every seed): ngopt" in verdict
-    assert "Rank 1: nested and cmaes" in verdict and "-25.0 %" in verdict
+    assert "Rank 1: nested and cmaes" in verdict and "nested +25.0 %" in verdict
     assert "resolved ahead of 1 of the 1 other ranked strategies (fixed)" in verdict
     rows = {k: table_row(first, k) for k in ("3", "—")}
     nested = next(ln for ln in first.splitlines() if ln.startswith("| 1 | nested |"))
     cells = [c.strip() for c in nested.strip("|").split("|")]
-    assert cells[2:] == ["15.00 [15.00–16.00]", "15.00 (1 seed)", "4 of 4", "-25.0 %", f"{REFERENCE_OBJECTIVE + 16.5:.2f}",
+    assert cells[2:] == ["15.00 [15.00–16.00]", "15.00 (1 seed)", "4 of 4", "+25.0 %", f"{REFERENCE_OBJECTIVE + 16.5:.2f}",
                          "35.0 %", "290"]
     cmaes = next(ln for ln in first.splitlines() if ln.startswith("| 1 | cmaes |"))
     assert "15.50–17.00 (2 seeds)" in cmaes and "1.0 %" in cmaes and "| 8 of 8 |" in cmaes

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
 
 from ..bench.resolution import resolved_pairs
 from .rundata import fmt, rank_tables, runs_frame, seed_stats, tasks_in, unverified
+from .text import gain_over
 
 
 def rank_lines(runs: list[dict[str, Any]]) -> list[str]:
@@ -84,12 +84,11 @@ def ranking_lines(runs: list[dict[str, Any]]) -> list[str]:
         n_ref, n_task = ref.loc[t]["n"], task.loc[t]["n"]
         for i, (s, v) in enumerate(r_t.items(), 1):
             sv = s_t.get(s)
-            imp = lambda a, f: "n/a" if a is None or f is None or not np.isfinite(a) else f"{100 * (1 - a / f):+.1f} %"  # noqa: E731
             # a median over fewer seeds than the task surrogate's says so (a re-score under way)
             part = (f" ({int(n_ref[s])} of {int(n_task[s])} seeds)" if s in n_task.index and n_ref[s] < n_task[s]
                     else "")
-            L.append(f"| {i} | {s} | {fmt(v)}{part} | {fmt(sv)} | {task_rank.get(s, 'n/a')} | {imp(v, fixed_r)} | "
-                     f"{imp(sv, fixed_s)} |")
+            L.append(f"| {i} | {s} | {fmt(v)}{part} | {fmt(sv)} | {task_rank.get(s, 'n/a')} | {gain_over(v, fixed_r)} | "
+                     f"{gain_over(sv, fixed_s)} |")
             if s != "fixed" and _below(sv, fixed_s):
                 (kept if _below(v, fixed_r) else lost).append(s)
         L += ["", f"Of the strategies that beat Fixed under the task surrogate, under NeuralFoil "

@@ -19,6 +19,7 @@ import numpy as np
 
 from .rundata import (TASKS, fmt, rank_tables, ranked_objective, ranked_phi, ranked_stage, runs_frame,
                       strategies_in, task_file, tasks_in, to_float)
+from .text import gain_over
 
 #: the paper's strategy whose number the verdict sets beside the paper's Fixed
 PAPER_BEST = "nested"
@@ -60,12 +61,6 @@ def _range(values: list[float], unit: str = "", scale: float = 1.0, nd: int = 2)
         return "n/a"
     lo, hi = min(values) * scale, max(values) * scale
     return f"{lo:.{nd}f}{unit}" if np.isclose(lo, hi) else f"{lo:.{nd}f}–{hi:.{nd}f}{unit}"
-
-
-def _gain(x: float | None, fixed: float | None) -> str:
-    if x is None or fixed is None or not np.isfinite(x) or not np.isfinite(fixed) or fixed == 0:
-        return "n/a"
-    return f"{100.0 * (x / fixed - 1.0):+.1f} %"
 
 
 def task_rows(runs: list[dict[str, Any]], task: str) -> list[dict[str, Any]]:
@@ -116,7 +111,7 @@ def ranked_table_lines(runs: list[dict[str, Any]], task: str) -> list[str]:
             phi = f"{fmt(x['median'])} [{fmt(x['low'])}–{fmt(x['high'])}]"
         seeds = _range(x["phis"]) + (f" ({n_ranked} of {x['seeds']} seeds)" if n_ranked != x["seeds"]
                                      else f" ({x['seeds']} seed{'s' if x['seeds'] != 1 else ''})")
-        gain = "—" if x["strategy"] == "fixed" else _gain(x["median"], fixed)
+        gain = "—" if x["strategy"] == "fixed" else gain_over(x["median"], fixed)
         L.append(f"| {x['rank'] if x['rank'] is not None else '—'} | {x['strategy']} | {phi} | "
                  f"{seeds if x['phis'] else 'n/a'} | {x['verified']} of {x['states']} | {gain} | {fmt(x['objective'])} | "
                  f"{_range(x['low_conf'], ' %', 100.0, 1)} | {fmt(x['cpu'], 0)} |")
@@ -143,14 +138,14 @@ def verdict_lines(runs: list[dict[str, Any]], paper: dict[str, dict[str, float]]
             top = [x for x in ranked if x["rank"] == 1]
             ahead = set.intersection(*(set(_ahead_of(runs, t, x["strategy"])) for x in top))
             names = " and ".join(x["strategy"] for x in top)
-            gains = ", ".join(f"{x['strategy']} {_gain(x['median'], fixed)}" for x in top if x["strategy"] != "fixed")
+            gains = ", ".join(f"{x['strategy']} {gain_over(x['median'], fixed)}" for x in top if x["strategy"] != "fixed")
             others = len(ranked) - len(top)
             nxt = next((x for x in ranked if x["rank"] != 1), None)
             worst_top = max(x["median"] for x in top)
             margin = (f", {100.0 * (1.0 - worst_top / nxt['median']):.1f} % below the next, {nxt['strategy']}"
                       if nxt is not None and nxt["median"] else "")
             L.append(f"Rank 1: {names} (median Phi {', '.join(fmt(x['median']) for x in top)}{margin}"
-                     + (f"; against Fixed's {fmt(fixed)}: {gains}" if fixed is not None and gains else "") + "); "
+                     + (f"; gain over Fixed's {fmt(fixed)}: {gains}" if fixed is not None and gains else "") + "); "
                      + (f"resolved ahead of {len(ahead)} of the {others} other ranked strategies"
                         + (f" ({', '.join(sorted(ahead))})" if ahead else "")
                         + ("; the rest tie with it within the bands." if len(ahead) < others else ".")
@@ -158,12 +153,12 @@ def verdict_lines(runs: list[dict[str, Any]], paper: dict[str, dict[str, float]]
         p = paper.get(t) or {}
         if p.get("fixed") is not None and p.get(PAPER_BEST) is not None:
             ours = next((x["median"] for x in rows if x["strategy"] == PAPER_BEST), None)
-            here = (f"here {PAPER_BEST} {fmt(ours)} against Fixed {fmt(fixed)} ({_gain(ours, fixed)}) under NeuralFoil"
+            here = (f"here {PAPER_BEST} {fmt(ours)} against Fixed {fmt(fixed)} (gain {gain_over(ours, fixed)}) under NeuralFoil"
                     if ours is not None and fixed is not None else
                     "here " + " and ".join(n for n, v in ((PAPER_BEST, ours), ("Fixed", fixed)) if v is None)
                     + " not ranked (a state without a verified winner)")
             L.append(f"The paper: {PAPER_BEST} {fmt(p[PAPER_BEST])} against Fixed {fmt(p['fixed'])} "
-                     f"({_gain(p[PAPER_BEST], p['fixed'])}); {here}.")
+                     f"(gain {gain_over(p[PAPER_BEST], p['fixed'])}); {here}.")
         blocks.append(L)
     out: list[str] = []
     for b in blocks:  # a hard line break (two spaces) between a task's lines, a blank line between tasks

@@ -31,6 +31,13 @@ def pct(x: Any, signed: bool = True) -> str:
     return "n/a" if v is None else f"{100.0 * v:{'+' if signed else ''}.2f}%"
 
 
+def gain_over(x: Any, fixed: Any) -> str:
+    """The improvement of Phi `x` over Fixed's Phi `fixed`, 100 (1 - x / fixed), as '+12.3 %'
+    (positive: lower than Fixed), or n/a."""
+    a, f = to_float(x), to_float(fixed)
+    return "n/a" if a is None or f is None or f == 0 else f"{100 * (1 - a / f):+.1f} %"
+
+
 def cpu_cell(value: Any) -> str:
     """'123.4 s', or 'not reached' for NaN."""
     v = to_float(value)
