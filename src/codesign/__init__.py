@@ -102,6 +102,18 @@ class _MovedFinder:
 sys.meta_path.insert(0, _MovedFinder())
 
 
+def moved_names(package: str, names: tuple[str, ...], module: str):
+    """The `__getattr__` of a package that replaced a module of the same path (issue #39:
+    `codesign.bench`, `codesign.report`): the old module's `names` are refused, naming `module`."""
+    moved = frozenset(names)
+
+    def __getattr__(name: str) -> object:
+        if name in moved:
+            raise AttributeError(f"{package}.{name} moved to {module}.{name} (issue #39: the layout by layers)")
+        raise AttributeError(f"module {package!r} has no attribute {name!r}")
+    return __getattr__
+
+
 def __getattr__(name: str) -> object:
     if f"codesign.{name}" in MOVED:
         raise AttributeError(_moved_message(f"codesign.{name}"))

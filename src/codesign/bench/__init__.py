@@ -23,11 +23,7 @@ the command line: the command line hands the bench its report (`cells.bench(repo
 """
 
 
+from .. import moved_names
+
 #: the names of the module this package replaced (issue #39), now in `codesign.bench.cells`
-_MOVED_NAMES = frozenset(('QUICK_OVERRIDES', 'QUICK_BUDGET_CPU_S', 'FINISH_EARLY', 'cell_dir', 'plan', 'run_cell', 'bench'))
-
-
-def __getattr__(name: str) -> object:
-    if name in _MOVED_NAMES:
-        raise AttributeError(f"{__name__}.{name} moved to codesign.bench.cells.{name} (issue #39: the layout by layers)")
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = moved_names(__name__, ('QUICK_OVERRIDES', 'QUICK_BUDGET_CPU_S', 'FINISH_EARLY', 'cell_dir', 'plan', 'run_cell', 'bench'), "codesign.bench.cells")

@@ -33,11 +33,7 @@ evaluator, a solver, the runner or the command line.
 """
 
 
+from .. import moved_names
+
 #: the names of the module this package replaced (issue #39), now in `codesign.report.page`
-_MOVED_NAMES = frozenset(('RATIO_TARGET', 'VERSION_KEYS', 'RESULT_COLUMNS', 'AGREEMENT_TOL', 'MARK_GAP', 'MARK_UNRESOLVED', 'COST_TABLE_NOTE', 'PAPER_NOTES', 'mesh_text', 'ANYTIME_RULE', 'peak_rss', 'write_tables', 'make_report', 'quick_label'))
-
-
-def __getattr__(name: str) -> object:
-    if name in _MOVED_NAMES:
-        raise AttributeError(f"{__name__}.{name} moved to codesign.report.page.{name} (issue #39: the layout by layers)")
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = moved_names(__name__, ('RATIO_TARGET', 'VERSION_KEYS', 'RESULT_COLUMNS', 'AGREEMENT_TOL', 'MARK_GAP', 'MARK_UNRESOLVED', 'COST_TABLE_NOTE', 'PAPER_NOTES', 'mesh_text', 'ANYTIME_RULE', 'peak_rss', 'write_tables', 'make_report', 'quick_label'), "codesign.report.page")

@@ -66,7 +66,8 @@ def _range(values: list[float], unit: str = "", scale: float = 1.0, nd: int = 2)
 def task_rows(runs: list[dict[str, Any]], task: str) -> list[dict[str, Any]]:
     """One row per strategy of `task`: ranked ones by rank then best band low, the others after
     (never dropped). Keys: strategy, rank (None unranked), median, low, high, phis (the seeds'
-    ranked Phi), seeds, verified, states, objective, low_conf (per seed), cpu (median)."""
+    ranked Phi), seeds, verified, states, objective, low_conf (per seed), cpu (median), above (the
+    strategies it is resolved ahead of, `resolution.rank_table`)."""
     rs_task = [r for r in runs if r["task"] == task]
     ranks = rank_tables(runs_frame(rs_task)).get(task)
     rows = []
@@ -80,6 +81,7 @@ def task_rows(runs: list[dict[str, Any]], task: str) -> list[dict[str, Any]]:
         rows.append({"strategy": s, "rank": int(ranks.at[s, "rank"]) if ranked else None,
                      "low": float(ranks.at[s, "low"]) if ranked else None,
                      "high": float(ranks.at[s, "high"]) if ranked else None,
+                     "above": list(ranks.at[s, "above"]) if ranked else [],
                      "median": float(np.median(phis)) if phis else None, "phis": phis, "seeds": len(rs),
                      "verified": sum(v for v, _ in counts), "states": sum(n for _, n in counts),
                      "objective": float(np.median(objs)) if objs else None,
@@ -92,11 +94,15 @@ def _fixed(rows: list[dict[str, Any]]) -> float | None:
     return next((x["median"] for x in rows if x["strategy"] == "fixed"), None)
 
 
-def ranked_table_lines(runs: list[dict[str, Any]], task: str) -> list[str]:
+def task_order(runs: list[dict[str, Any]]) -> list[str]:
+    """The tasks of `runs`, the paper's first (`TASKS`), then any other."""
+    return [t for t in TASKS if t in tasks_in(runs)] + [t for t in tasks_in(runs) if t not in TASKS]
+
+
+def ranked_table_lines(rows: list[dict[str, Any]], task: str) -> list[str]:
     """The task's ranked table: rank (ties shared), strategy, Phi under NeuralFoil as median [band],
     the seeds' range, verified states, gain over Fixed, mean OCP objective, the share of flight
     time where NeuralFoil's confidence is below the constraint's, the search's CPU."""
-    rows = task_rows(runs, task)
     fixed, cmin = _fixed(rows), confidence_min(task)
     conf = f"flight time at NeuralFoil confidence < {fmt(cmin)}" if cmin is not None else "low-confidence flight time"
     L = [f"**{task.capitalize()}** (Phi: the rule's pooled score under NeuralFoil, lower is better)", "",
@@ -118,14 +124,13 @@ def ranked_table_lines(runs: list[dict[str, Any]], task: str) -> list[str]:
     return L + [""]
 
 
-def verdict_lines(runs: list[dict[str, Any]], paper: dict[str, dict[str, float]]) -> list[str]:
+def verdict_lines(rows_by_task: dict[str, list[dict[str, Any]]], paper: dict[str, dict[str, float]]) -> list[str]:
     """At most 4 lines per task, in plain words: how many strategies are ranked and states verified,
     which strategies share rank 1 and whom they are resolved ahead of, by how much against Fixed
-    under NeuralFoil, and the paper's numbers beside ours."""
+    under NeuralFoil, and the paper's numbers beside ours. `rows_by_task`: `task_rows` per task."""
     blocks: list[list[str]] = []
-    for t in [t for t in TASKS if t in tasks_in(runs)] + [t for t in tasks_in(runs) if t not in TASKS]:
+    for t, rows in rows_by_task.items():
         L: list[str] = []
-        rows = task_rows(runs, t)
         ranked = [x for x in rows if x["rank"] is not None]
         unranked = [x["strategy"] for x in rows if x["rank"] is None]
         v, n = sum(x["verified"] for x in rows), sum(x["states"] for x in rows)
@@ -136,7 +141,7 @@ def verdict_lines(runs: list[dict[str, Any]], paper: dict[str, dict[str, float]]
         fixed = _fixed(rows)
         if ranked:
             top = [x for x in ranked if x["rank"] == 1]
-            ahead = set.intersection(*(set(_ahead_of(runs, t, x["strategy"])) for x in top))
+            ahead = set.intersection(*(set(x["above"]) for x in top))
             names = " and ".join(x["strategy"] for x in top)
             gains = ", ".join(f"{x['strategy']} {gain_over(x['median'], fixed)}" for x in top if x["strategy"] != "fixed")
             others = len(ranked) - len(top)
@@ -166,14 +171,10 @@ def verdict_lines(runs: list[dict[str, Any]], paper: dict[str, dict[str, float]]
     return out
 
 
-def _ahead_of(runs: list[dict[str, Any]], task: str, strategy: str) -> list[str]:
-    ranks = rank_tables(runs_frame([r for r in runs if r["task"] == task])).get(task)
-    return list(ranks.at[strategy, "above"]) if ranks is not None and strategy in ranks.index else []
-
-
 def first_screen_lines(runs: list[dict[str, Any]], paper: dict[str, dict[str, float]]) -> list[str]:
     """The verdict, then each task's ranked table (`ranked_table_lines`)."""
-    L = ["## Verdict", ""] + verdict_lines(runs, paper)
-    for t in [t for t in TASKS if t in tasks_in(runs)] + [t for t in tasks_in(runs) if t not in TASKS]:
-        L += ranked_table_lines(runs, t)
+    rows = {t: task_rows(runs, t) for t in task_order(runs)}
+    L = ["## Verdict", ""] + verdict_lines(rows, paper)
+    for t, of_task in rows.items():
+        L += ranked_table_lines(of_task, t)
     return L
