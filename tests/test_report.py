@@ -287,7 +287,7 @@ def test_a_resumed_bench_names_its_last_invocation(tmp_path):
     (tmp_path / "bench.json").write_text(json.dumps({
         "budget_cpu_s": 300.0, "started": "2026-12-24 00:14:11 UTC", "finished": "2026-12-24 00:14:49 UTC",
         "wall_s": 38.0, "cpu_s": 73.0, "invocations": 2, "total_wall_s": 3733.0, "total_cpu_s": 6818.0}))
-    text = report.make_report(tmp_path).read_text()
+    text = tables(tmp_path).read_text()
     assert ("Bench (the last of 2 recorded invocations; bench.log has them all): started 2026-12-24 00:14:11 UTC"
             in text)
     assert "over its 2 recorded invocations (killed or stopped, and resumed): 3733 s wall" in text
@@ -351,7 +351,7 @@ def test_failed_and_missing_verification(tmp_path):
     make_run(tmp_path, "perching", "nested", verify=verify_dict("perching", design(3), 15.1, states))
     make_run(tmp_path, "perching", "fixed", used=40.0, phis=(17.4,), verify=None)
     make_run(tmp_path, "landing", "fixed", used=50.0, phis=(18.7,))
-    text = report.make_report(tmp_path).read_text()
+    text = tables(tmp_path).read_text()
     runs = text.split("## Runs")[1].split("\n## ")[0]
     nested = table_row(runs, "perching | nested")
     assert nested[18:23] == ["FAILED (local_error, replay)", "4.0e-03", "-0.20%", "8.00%", "ok"]
@@ -392,7 +392,7 @@ def test_refinement_failure_is_named(tmp_path):
     v = verify_dict("perching", design(3), 15.1, states)
     assert not v["passed"]
     make_run(tmp_path, "perching", "nested", verify=v)
-    text = report.make_report(tmp_path).read_text()
+    text = tables(tmp_path).read_text()
     assert table_row(text, "perching | nested")[18:21] == ["FAILED (refinement)", "2.0e-05", "-3.00%"]
 
 
@@ -409,7 +409,7 @@ def test_unconverged_state_and_no_final_design(tmp_path):
     v["states"][2] = dead
     make_run(tmp_path, "perching", "nested", verify=v)
     make_run(tmp_path, "perching", "cmaes", final=False, phis=())
-    text = report.make_report(tmp_path).read_text()
+    text = tables(tmp_path).read_text()
     assert table_row(text, "perching | nested")[18:20] == ["FAILED (converged)", "2.0e-05"]
     assert table_row(text, "perching | cmaes")[18] == "n/a (no final design)"
     section = text.split("## Verification")[1]
@@ -478,6 +478,13 @@ def seeds(tmp_path_factory):
     return root, report.make_report(root).read_text()
 
 
+def tables(out: Path) -> Path:
+    """results.md and the other tables from the saved data in `out`, without redrawing the figures
+    (`make_report` is the figures, then `page.write_tables`; drawing them is nine tenths of its CPU).
+    For the tests that read the tables; the figures have tests of their own."""
+    return report.write_tables(out, rundata.load_runs(out), rundata.load_bench(out))
+
+
 def section(md: str, title: str) -> str:
     return md.split(f"## {title}")[1].split("\n## ")[0]
 
@@ -524,7 +531,7 @@ def test_determinism_line_and_link(seeds, tmp_path):
     assert "determinism.md" not in section(seeds[1], "Determinism")
     make_run(tmp_path, "perching", "fixed", used=40.0, phis=(17.4,))
     (tmp_path / "determinism.md").write_text("# same\n")
-    assert "[determinism.md](determinism.md)" in report.make_report(tmp_path).read_text()
+    assert "[determinism.md](determinism.md)" in tables(tmp_path).read_text()
 
 
 def test_time_to_target_on_a_known_trace(seeds):
@@ -560,7 +567,7 @@ def test_not_reached_when_fewer_than_half_the_seeds_do(tmp_path):
     assert reach.loc[("landing", "evolutionary", 0.05)].tolist() == [3, 2, 100.0]
     row = reach.loc[("landing", "evolutionary", 0.20)]
     assert (row["n"], row["reached"]) == (3, 1) and np.isnan(row["cpu_s"])
-    table = section(report.make_report(tmp_path).read_text(), "Anytime view")
+    table = section(tables(tmp_path).read_text(), "Anytime view")
     assert table_row(table, "evolutionary")[1:4] == ["100.0 s (2/3)", "not reached (1/3)", "not reached (1/3)"]
 
 
@@ -593,7 +600,7 @@ def test_quick_bench_says_what_it_is_and_drops_the_paper(tmp_path):
     for name in ("convergence", "anytime", "trajectories", "airfoils"):
         assert (tmp_path / f"{name}_perching.png").is_file()
     (tmp_path / "bench.json").write_text(json.dumps({"quick": False, "budget_cpu_s": 20.0}))
-    assert "| Perching (paper) |" in report.make_report(tmp_path).read_text()
+    assert "| Perching (paper) |" in tables(tmp_path).read_text()
 
 
 def write_validation(d: Path, phi: float | None, verified: bool = True) -> None:
@@ -639,7 +646,7 @@ def test_head_to_head_cpu_to_the_same_phi(tmp_path):
     assert (row["task"], row["ref_final"], row["chal_final"]) == ("landing", 16.0, 15.8)
     assert (row["ref_cpu"], row["chal_cpu"], row["chal_to_ref"]) == (300.0, 150.0, 150.0)
     assert np.isnan(row["ref_to_chal"])
-    table = section(report.make_report(tmp_path).read_text(), "nested-sqp against nested")
+    table = section(tables(tmp_path).read_text(), "nested-sqp against nested")
     assert table_row(table, "landing")[1:] == ["0", "16.00 (300.0 s)", "15.80 (150.0 s)", "150.0 s", "0.50",
                                               "not reached"]
     assert rundata.head_to_head(rundata.load_runs(tmp_path), "nested-sqp", "cmaes").empty
@@ -661,7 +668,7 @@ def test_head_to_head_cpu_to_the_same_mean_objective(tmp_path):
     row = frame.iloc[0]
     assert (row["ref_final"], row["chal_final"], row["ref_cpu"], row["chal_cpu"]) == (670.0, 668.0, 300.0, 75.0)
     assert row["chal_to_ref"] == 75.0 and np.isnan(row["ref_to_chal"])
-    table = section(report.make_report(tmp_path).read_text(), "simultaneous against nested")
+    table = section(tables(tmp_path).read_text(), "simultaneous against nested")
     assert "CPU s to the same mean OCP objective" in table and "at most a fifth" in table
     assert table_row(table, "perching")[1:] == ["0", "670.00 (300.0 s)", "668.00 (75.0 s)", "75.0 s", "0.25",
                                                "not reached"]
@@ -679,7 +686,7 @@ def test_a_gain_over_fixed_the_table_cannot_show_is_none(tmp_path):
     make_run(tmp_path, "landing", "fixed", pooled=19.587278828820327, reference_gap=0.0)
     make_run(tmp_path, "landing", "sequential", pooled=19.587278828236222, reference_gap=0.0)
     make_run(tmp_path, "landing", "cmaes", pooled=19.577, reference_gap=0.0)
-    ranked = report.make_report(tmp_path).read_text().split("### Ranked by Phi under NeuralFoil")[1]
+    ranked = tables(tmp_path).read_text().split("### Ranked by Phi under NeuralFoil")[1]
     sentence = ranked.split("Of the strategies that beat Fixed")[1].split("\n")[0]
     assert "cmaes still do" in sentence and "sequential" not in sentence
 
@@ -693,7 +700,7 @@ def test_the_table_ranks_by_neuralfoil_and_marks_the_model_gap(tmp_path):
     make_run(tmp_path, "perching", "nested", pooled=16.0, reference_gap=0.30)   # 20.80 under NeuralFoil
     make_run(tmp_path, "perching", "cmaes", pooled=18.0, reference_gap=0.015)   # 18.27
     make_run(tmp_path, "perching", "sequential", pooled=19.0, reference_gap=None)  # never scored so
-    md = report.make_report(tmp_path).read_text()
+    md = tables(tmp_path).read_text()
     cost = md.split("## Runs")[0]
     assert table_row(cost, "fixed")[1:4] == ["20.20", "20.00", "+1.0 %"]
     # the gap's mark is the gap column's, not the ranked cell's (issue #37, item 5)
@@ -722,7 +729,7 @@ def test_the_ranking_says_when_neuralfoil_covers_fewer_seeds(tmp_path):
     make_run(tmp_path, "perching", "fixed", used=40.0, phis=(17.4,), pooled=20.0)
     for seed, gap in ((0, 0.01), (1, None), (2, None)):
         make_run(tmp_path, "perching", "cmaes", seed=seed, pooled=18.0 + seed, reference_gap=gap)
-    ranked = report.make_report(tmp_path).read_text().split("### Ranked by Phi under NeuralFoil")[1]
+    ranked = tables(tmp_path).read_text().split("### Ranked by Phi under NeuralFoil")[1]
     assert table_row(ranked, "1")[1:3] == ["cmaes", "18.18 (1 of 3 seeds)"]
     assert table_row(ranked, "2")[1:3] == ["fixed", "20.00"]
 
@@ -765,7 +772,7 @@ def test_the_table_shows_bands_and_ranks_with_ties(tmp_path):
             sc["score"]["reference"]["states"] = _banded_states(w, o)
             sc["phi_reference"] = w[1]
             (d / "score.json").write_text(json.dumps(sc))
-    md = report.make_report(tmp_path).read_text()
+    md = tables(tmp_path).read_text()
     ranks = section(md, "Ranks with ties (Phi under NeuralFoil)")
     assert table_row(ranks, "1")[1:3] in (["nested", "[15.00–16.00]"], ["cmaes", "[15.50–17.00]"])
     assert table_row(ranks, "3")[1:5] == ["fixed", "[19.00–20.00]", "—", "—"]
@@ -856,7 +863,7 @@ def test_an_unverified_cell_is_listed_with_its_reason_never_ranked(tmp_path):
             sc["score"]["reference"]["unverified"] = [why]
             sc["score"]["reference"]["states"][2].update(source=None, verified=False, reason=why)
         (d / "score.json").write_text(json.dumps(sc))
-    md = report.make_report(tmp_path).read_text()
+    md = tables(tmp_path).read_text()
     cost = md.split("## Runs")[0]
     cell = table_row(cost, "cmaes")[1]
     assert cell.startswith("18.00 [18.00–18.00] (rank ") and cell.endswith(

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from codesign.report import page as report
+from codesign.report import page as report, rundata
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -46,7 +46,8 @@ def test_results_md_is_rebuilt_exactly_from_committed_data(tmp_path):
     committed_md = (clone / "results.md").read_text()
     committed_csv = (clone / "results.csv").read_text()
     (clone / "results.md").unlink()
-    report.make_report(clone)
+    # the tables only: redrawing the figures (test_report.test_real_runs) is most of make_report's CPU
+    report.write_tables(clone, rundata.load_runs(clone), rundata.load_bench(clone))
     rebuilt = (clone / "results.md").read_text().replace(clone.as_posix(), "reports")  # the --out path it names
     assert without_dates(rebuilt) == without_dates(committed_md)
     assert (clone / "results.csv").read_text() == committed_csv

@@ -12,10 +12,26 @@ from codesign.bench.scoring import COLD, STANDALONE, Scorer, homotopy_designs
 
 @pytest.fixture(scope="module")
 def scorer(short_task):
-    """The rule with its refined candidates on (issue #25; the short task leaves them off)."""
+    """The rule with its refined candidates on (issue #25; the short task leaves them off) and the
+    reference stage's settings (`SHORT_REFERENCE`'s screening fit, NeuralFoil's smallest network,
+    one NeuralFoil solve per state; `score(reference=False)` leaves the stage out). No store:
+    the tests that replace a solve or an audit by a stand-in use it."""
+    from conftest import SHORT_REFERENCE
+
     from codesign.evaluator import Evaluator
 
-    return Scorer(Evaluator(short_task.with_overrides(refined_candidates=True)))
+    return Scorer(Evaluator(short_task.with_overrides(refined_candidates=True, **SHORT_REFERENCE,
+                                                      model_size="xxsmall", reference_solves=1)))
+
+
+@pytest.fixture(scope="module")
+def stored(scorer, tmp_path_factory):
+    """`scorer` solving through a store of candidate solves (`codesign.bench.store`): the reference
+    stage's test scores the far design again and gets its task stage from the store (a score
+    through the store is the score without it: test_store.py)."""
+    from codesign.bench.store import SolveStore
+
+    return Scorer(scorer.ev, scorer.verifier, store=SolveStore(tmp_path_factory.mktemp("store")))
 
 
 @pytest.fixture(scope="module")
@@ -60,26 +76,26 @@ def far_progress() -> list[str]:
 
 
 @pytest.fixture(scope="module")
-def far_score(scorer, far_design, far_progress):
+def far_score(stored, far_design, far_progress):
     """The far design scored by the rule on the short task (no reference stage), its progress
     lines kept in `far_progress`."""
-    scorer.progress = far_progress.append
+    stored.progress = far_progress.append
     try:
-        return scorer.score(far_design)
+        return stored.score(far_design, reference=False)
     finally:
-        scorer.progress = None
+        stored.progress = None
 
 
-def test_score_follows_the_rule(far_score, far_design, short_evaluator):
+def test_score_follows_the_rule(far_score, far_design, scorer):
     sc = far_score
-    k = short_evaluator.task.score.verify_candidates
+    k = scorer.task.score.verify_candidates
     assert [c.source for c in sc.states[0].candidates][:2] == list(COLD)
     assert any(c.source == "homotopy" for c in sc.states[0].candidates)
     for s in sc.states:
         _check_rule(s, k)
     assert sc.phi == pytest.approx(np.mean([s.solution.terminal_cost for s in sc.states]), rel=1e-12)
     # the cold-only value is the Evaluator's own cold evaluation (same starts, same pick)
-    cold = short_evaluator.evaluate(far_design, use_cache=False)
+    cold = scorer.ev.evaluate(far_design, use_cache=False)
     assert sc.phi_of(COLD) == pytest.approx(cold.cost, rel=1e-9)
     d = sc.to_dict()
     assert d["phi_standalone"] == pytest.approx(sc.phi_of(STANDALONE)) and d["phi_own"] is None
@@ -133,7 +149,7 @@ def test_the_homotopy_reaches_the_design_from_naca(scorer, far_design):
 
 def test_own_and_pool_candidates_are_resolved_at_the_design(scorer, far_design, naca_record):
     sc = scorer.score(far_design, own=naca_record.solutions, cold=False, homotopy=False,
-                      pool=[("pool:x", naca_record.solutions)])
+                      pool=[("pool:x", naca_record.solutions)], reference=False)
     for s in sc.states:
         assert [c.source for c in s.candidates][:2] == ["own", "pool:x"]
         assert {c.source for c in s.candidates[2:]} <= {"refined"}  # an optimum the 2x mesh found (issue #25)
@@ -170,19 +186,18 @@ def test_distinct_keeps_the_first_of_each_local_solution(naca_record):
     assert [c.source for c in out] == ["x", "z"]
 
 
-def test_the_reference_stage_scores_under_neuralfoil(short_evaluator, far_design, far_score):
+def test_the_reference_stage_scores_under_neuralfoil(stored, far_design, far_score):
     """The reference stage (module docstring of codesign.bench.scoring): every distinct converged task
     candidate screened, the best `reference_solves` solved under NeuralFoil, the lowest audited
     objective wins; Phi_reference is the mean terminal cost of those winners, with the gap.
     NeuralFoil's smallest network here (the rule is the same at any size; each of its solves is
-    refined to tolerance under it, issue #37): 85 against 263 CPU s for xxxlarge and 2 solves."""
-    from conftest import SHORT_REFERENCE
-
-    from codesign.evaluator import Evaluator
+    refined to tolerance under it, issue #37): 85 against 263 CPU s for xxxlarge and 2 solves.
+    The task stage is `far_score`'s, served by the store."""
     from codesign.bench.scoring import distinct
 
-    ev = Evaluator(short_evaluator.task.with_overrides(**SHORT_REFERENCE, reference_solves=1, model_size="xxsmall"))
-    sc = Scorer(ev).score(far_design)
+    ev = stored.ev
+    sc = stored.score(far_design)
+    assert sc.phi == far_score.phi and [s.winner for s in sc.states] == [s.winner for s in far_score.states]
     assert sc.reference_states is not None and len(sc.reference_states) == len(sc.states)
     for task_state, ref_state in zip(sc.states, sc.reference_states):
         starts = distinct([c for c in task_state.candidates if c.solution.success])

@@ -306,13 +306,45 @@ def test_mission_drag_improves_and_holds_cruise_lift_to_drag(landing_task, landi
     check_upper_constraints(x, landing_task)
 
 
+@pytest.fixture(scope="module")
+def perching_envelope_stage():
+    """Stage 1 with perching's envelope proxy (L/D) on the small envelope from NACA 4412, solved
+    once: test_envelope_proxies_improve_and_are_feasible checks it against the `neuralfoil`
+    package; the strategy's tests below are handed it (`given_envelope_stage`) instead of
+    running the same SLSQP stage again (about 18 CPU s each)."""
+    task = short_perching(**SMALL_ENVELOPE)
+    return task, seq.optimise_proxy(task, proxy="lift_to_drag")
+
+
+@pytest.fixture
+def given_envelope_stage(perching_envelope_stage, monkeypatch):
+    """`seq.optimise_proxy` answering the strategy's call for perching's envelope stage with the
+    module's solved stage; any other call (another proxy, start or problem) fails the test."""
+    stage_task, result = perching_envelope_stage
+
+    def given(task, start=geometry.NACA4412, proxy=None, maxiter=200, ftol=1e-9, should_stop=None, mission=None):
+        assert proxy == "lift_to_drag" and mission is None and np.array_equal(start, geometry.NACA4412)
+        assert (maxiter, ftol) == (200, 1e-9)  # optimise_proxy's defaults, which the module's stage used
+        assert (task.envelope, task.constraints, task.surrogate, task.design_box()[0].tolist(),
+                task.design_box()[1].tolist()) == (stage_task.envelope, stage_task.constraints,
+                                                   stage_task.surrogate, *(b.tolist() for b in stage_task.design_box()))
+        return result
+
+    monkeypatch.setattr(seq, "optimise_proxy", given)
+    return result
+
+
 # landing's envelope proxy runs under `make test-slow` (the same code path on the other task's file)
 @pytest.mark.parametrize("name, proxy", [("perching", "lift_to_drag"),
                                          pytest.param("landing", "drag", marks=pytest.mark.slow)])
-def test_envelope_proxies_improve_and_are_feasible(name, proxy):
+def test_envelope_proxies_improve_and_are_feasible(name, proxy, request):
     """The named envelope-mean variants (moved from test_baselines, explicit proxy)."""
     task = load_task(name).with_overrides(**SMALL_ENVELOPE)
-    res = seq.optimise_proxy(task, proxy=proxy)
+    if name == "perching":  # the stage the strategy's tests are handed, on the same envelope
+        stage_task, res = request.getfixturevalue("perching_envelope_stage")
+        assert (stage_task.envelope, stage_task.constraints) == (task.envelope, task.constraints)
+    else:
+        res = seq.optimise_proxy(task, proxy=proxy)
     x = res.design
     geometry.validate_design(x)
     ref, ref0 = numpy_envelope(x, task), numpy_envelope(geometry.NACA4412, task)
@@ -362,7 +394,7 @@ def test_asks_naca4412_then_one_design_deterministically(naca_record):
         np.testing.assert_array_equal(a, b)
 
 
-def test_falls_back_to_the_envelope_proxy_without_a_converged_reference(naca_record):
+def test_falls_back_to_the_envelope_proxy_without_a_converged_reference(naca_record, given_envelope_stage):
     task = short_perching(**SMALL_ENVELOPE)
     failed = dataclasses.replace(
         naca_record, cost=float("nan"), solutions=[None] * len(naca_record.states),
@@ -373,16 +405,16 @@ def test_falls_back_to_the_envelope_proxy_without_a_converged_reference(naca_rec
     assert s.proxy_used == "lift_to_drag" and s.mission is None
     assert "envelope proxy 'lift_to_drag'" in s.trace_info[0]["fallback"]
     reqs = s.ask()
-    assert s.proxy_result.proxy == "lift_to_drag" and s.proxy_result.feasible
+    assert s.proxy_result is given_envelope_stage and s.proxy_result.proxy == "lift_to_drag" and s.proxy_result.feasible
     np.testing.assert_array_equal(reqs[0].design, s.proxy_result.design)
 
 
-def test_envelope_variant_asks_one_design_only(naca_record):
+def test_envelope_variant_asks_one_design_only(naca_record, given_envelope_stage):
     """proxy="lift_to_drag": the former strategy, no reference evaluation."""
     task = short_perching(**SMALL_ENVELOPE)
     s = strat.create("sequential", task, seed=0, proxy="lift_to_drag")
     reqs = s.ask()
-    assert len(reqs) == 1 and s.proxy_result is not None and s.proxy_result.proxy == "lift_to_drag"
+    assert len(reqs) == 1 and s.proxy_result is given_envelope_stage and s.proxy_result.proxy == "lift_to_drag"
     assert not np.array_equal(reqs[0].design, geometry.NACA4412)
     s.tell(reqs, [fake(naca_record, reqs[0].design, 1.0)])
     assert s.ask() is None

@@ -29,6 +29,12 @@ from codesign.strategies import Request, Strategy
 DEFAULT_CONFORMANCE = ("fixed", "cmaes")
 STRATEGIES = [name if name in DEFAULT_CONFORMANCE else pytest.param(name, marks=pytest.mark.slow)
               for name in sorted(strat.available())]
+#: How much of the scoring rule each conformance run's final score applies (`runner.run(final_score=)`):
+#: the whole rule for fixed (what `codesign run` does), checked against the Scorer's score of its
+#: best design through the run's store (test_run_completes_and_writes_result_json); none for the
+#: others, whose result.json is checked for saying so. The final score is the same code for every
+#: strategy and most of a short run's CPU.
+FINAL_SCORE = {"fixed": "rule"}
 #: CPU s per conformance run: several CMA-ES generations on the short task (about 0.2 s per
 #: evaluation). Sequential finishes on its own (two evaluations) but needs a budget far above
 #: its SLSQP stage's ~20 s: a stage cut by the budget is not replayable, and a resumed run
@@ -186,11 +192,12 @@ class RunOutput:
 
 
 def run_strategy(name: str, out: Path, evaluator: Evaluator, seed: int = SEED,
-                 final_score: str | None = None) -> RunOutput:
+                 final_score: str | None = None, store: Path | None = None) -> RunOutput:
     """runner.run, keeping the strategy instance (spied on at creation) and any exception,
     so that each file the runner wrote can be checked separately. `final_score="none"`: a run
     whose rows, not its final score, are compared (the final score is most of a short run's time;
-    test_run_completes_and_writes_result_json checks it on the fixture's run)."""
+    test_run_completes_and_writes_result_json checks it on the fixture's run). `store`: the
+    store of candidate solves the final score solves through."""
     created: list[Strategy] = []
     real_create = strat.create
 
@@ -203,7 +210,7 @@ def run_strategy(name: str, out: Path, evaluator: Evaluator, seed: int = SEED,
         mp.setattr(strat, "create", spy)
         try:
             result = runner.run(name, evaluator.task.name, budget_for(name), seed, out, evaluator=evaluator,
-                                final_score=final_score)
+                                final_score=final_score, store=store)
         except Exception as exc:  # checked by test_run_completes_and_writes_result_json
             error = exc
     assert len(created) == 1, "runner.run must create exactly one strategy"
@@ -217,7 +224,8 @@ def run_strategy(name: str, out: Path, evaluator: Evaluator, seed: int = SEED,
 @pytest.fixture(scope="module", params=STRATEGIES)
 def run_output(request, short_evaluator, tmp_path_factory) -> RunOutput:
     out = tmp_path_factory.mktemp(f"run-{request.param}")
-    return run_strategy(request.param, out, short_evaluator)
+    return run_strategy(request.param, out, short_evaluator, final_score=FINAL_SCORE.get(request.param, "none"),
+                        store=out / "store")
 
 
 def test_run_completes_and_writes_result_json(run_output, short_evaluator, short_task):
@@ -231,15 +239,20 @@ def test_run_completes_and_writes_result_json(run_output, short_evaluator, short
     assert payload["stop_reason"] in ("finished", "budget")
     assert payload["task_fingerprint"] == short_task.fingerprint()
     best = run_output.strategy.best()
-    if best is None:
-        assert payload["phi"] is None and payload["final_record"] is None
+    final_score = FINAL_SCORE.get(run_output.name, "none")
+    assert payload["final_score"] == final_score and payload["final_score_means"] == runner.FINAL_SCORES[final_score]
+    if best is None or final_score == "none":
+        assert payload["phi"] is None and payload["final_record"] is None and payload["score"] is None
+        assert not (run_output.out / runner.FINAL_SOLUTIONS).exists()
         return
-    # the runner's score of the strategy's best design by the scoring rule (cold starts,
-    # homotopy from NACA 4412, a re-solve from the strategy's own record), made again here
-    from codesign.bench.scoring import COLD, Scorer
+    # the runner's score of the strategy's best design by the scoring rule (cold starts, homotopy
+    # from NACA 4412, a re-solve from the strategy's own record), asked of the Scorer again through
+    # the run's store (a score through the store is the score without it: test_store.py)
+    from codesign.bench.scoring import COLD
     cold = short_evaluator.evaluate(best)
     own = run_output.strategy.best_record
-    again = Scorer(short_evaluator).score(best, own=None if own is None else own.solutions)
+    again = runner.scorer_for(short_evaluator, run_output.out / "store").score(
+        best, own=None if own is None else own.solutions)
     assert res.final is not None and res.final.design == best.tolist()
     assert payload["phi"] == pytest.approx(again.phi, rel=1e-9)
     assert payload["phi"] == pytest.approx(res.final.cost, rel=1e-12)
