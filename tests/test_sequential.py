@@ -325,9 +325,9 @@ def given_envelope_stage(perching_envelope_stage, monkeypatch):
     def given(task, start=geometry.NACA4412, proxy=None, maxiter=200, ftol=1e-9, should_stop=None, mission=None):
         assert proxy == "lift_to_drag" and mission is None and np.array_equal(start, geometry.NACA4412)
         assert (maxiter, ftol) == (200, 1e-9)  # optimise_proxy's defaults, which the module's stage used
-        assert (task.envelope, task.constraints, task.surrogate, task.design_box()[0].tolist(),
-                task.design_box()[1].tolist()) == (stage_task.envelope, stage_task.constraints,
-                                                   stage_task.surrogate, *(b.tolist() for b in stage_task.design_box()))
+        assert (task.envelope, task.constraints, task.surrogate) == (stage_task.envelope, stage_task.constraints,
+                                                                     stage_task.surrogate)
+        assert np.array_equal(task.design_box(), stage_task.design_box())
         return result
 
     monkeypatch.setattr(seq, "optimise_proxy", given)

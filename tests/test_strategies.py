@@ -29,12 +29,18 @@ from codesign.strategies import Request, Strategy
 DEFAULT_CONFORMANCE = ("fixed", "cmaes")
 STRATEGIES = [name if name in DEFAULT_CONFORMANCE else pytest.param(name, marks=pytest.mark.slow)
               for name in sorted(strat.available())]
-#: How much of the scoring rule each conformance run's final score applies (`runner.run(final_score=)`):
-#: the whole rule for fixed (what `codesign run` does), checked against the Scorer's score of its
-#: best design through the run's store (test_run_completes_and_writes_result_json); none for the
-#: others, whose result.json is checked for saying so. The final score is the same code for every
-#: strategy and most of a short run's CPU.
-FINAL_SCORE = {"fixed": "rule"}
+#: The conformance runs that make no final score (`runner.run(final_score="none")`; result.json is
+#: checked for saying so): the default suite's stochastic one, whose final score and its re-check
+#: took 155 + 179 s under load after an 8 CPU s search, and are the same code as fixed's. Every other
+#: run makes the whole rule's final score (what `codesign run` does), checked against the Scorer's
+#: score of its best design through the run's store (test_run_completes_and_writes_result_json).
+NO_FINAL_SCORE = ("cmaes",)
+
+
+def final_score_of(name: str) -> str:
+    return "none" if name in NO_FINAL_SCORE else "rule"
+
+
 #: CPU s per conformance run: several CMA-ES generations on the short task (about 0.2 s per
 #: evaluation). Sequential finishes on its own (two evaluations) but needs a budget far above
 #: its SLSQP stage's ~20 s: a stage cut by the budget is not replayable, and a resumed run
@@ -224,7 +230,7 @@ def run_strategy(name: str, out: Path, evaluator: Evaluator, seed: int = SEED,
 @pytest.fixture(scope="module", params=STRATEGIES)
 def run_output(request, short_evaluator, tmp_path_factory) -> RunOutput:
     out = tmp_path_factory.mktemp(f"run-{request.param}")
-    return run_strategy(request.param, out, short_evaluator, final_score=FINAL_SCORE.get(request.param, "none"),
+    return run_strategy(request.param, out, short_evaluator, final_score=final_score_of(request.param),
                         store=out / "store")
 
 
@@ -239,7 +245,7 @@ def test_run_completes_and_writes_result_json(run_output, short_evaluator, short
     assert payload["stop_reason"] in ("finished", "budget")
     assert payload["task_fingerprint"] == short_task.fingerprint()
     best = run_output.strategy.best()
-    final_score = FINAL_SCORE.get(run_output.name, "none")
+    final_score = final_score_of(run_output.name)
     assert payload["final_score"] == final_score and payload["final_score_means"] == runner.FINAL_SCORES[final_score]
     if best is None or final_score == "none":
         assert payload["phi"] is None and payload["final_record"] is None and payload["score"] is None
