@@ -15,11 +15,15 @@ from codesign.bench import journal, rescore, runner
 
 @pytest.fixture(scope="module")
 def tiny_bench(tmp_path_factory, short_evaluator):
-    """Two finished cells of a short-task bench: fixed and a 6-evaluation CMA-ES."""
+    """Two finished cells of a short-task bench: fixed and a 6-evaluation CMA-ES, their final scores
+    made through the bench's store `<out>/store`, as `codesign bench` makes them: the pooled score
+    then solves what the pool adds (a score through the store is the score without it: test_store.py)."""
+    from codesign.bench.store import STORE_DIR
+
     out = tmp_path_factory.mktemp("bench")
     for name, budget, opts in (("fixed", 5.0, {}), ("cmaes", 10.0, dict(popsize=4, sigma0=0.05))):
         runner.run(name, "perching", budget, 0, out / "runs" / "perching" / name / "seed0",
-                   evaluator=short_evaluator, audit_final=False, **opts)
+                   evaluator=short_evaluator, audit_final=False, store=out / STORE_DIR, **opts)
     return out
 
 
